@@ -1,0 +1,12 @@
+//! The workpiece: its mesh, its pose in the robot base frame, and ray casting
+//! onto it (the only module that sees parry).
+
+mod dome;
+mod mesh;
+mod pose;
+mod surface;
+
+pub use dome::{Dome, DomeError};
+pub use mesh::{Mesh, MeshError, MeshProblem};
+pub use pose::{Pose, PoseError};
+pub use surface::{Footprint, Surface, SurfaceHit};

@@ -1,0 +1,67 @@
+//! toolpath.png: the raster as the tool will engrave it (darker = more
+//! power), overscan frames in blue beside it, and arrows showing the
+//! serpentine travel on a few row pairs.
+
+use image::{Rgb, RgbImage};
+
+use super::canvas::{self, BLACK, WHITE};
+use crate::toolpath::{FrameKind, Toolpath};
+
+const OVERSCAN: Rgb<u8> = Rgb([150, 190, 255]);
+const TRAVEL: Rgb<u8> = Rgb([220, 30, 30]);
+
+pub fn toolpath_picture(path: &Toolpath, width: u32, height: u32, overscan: u32) -> RgbImage {
+    let cols = (width + 2 * overscan) as i64;
+    let rows = height as i64;
+    // Small rasters are magnified so that they stay readable.
+    let scale = (720 / cols.max(rows)).clamp(1, 12);
+    let margin = 24;
+    let header = 48;
+    let footer = 28;
+    let (w, h) = (cols * scale + 2 * margin, rows * scale + header + footer);
+    let w = w.max(canvas::text_width("toolpath 00000x00000, overscan 000", 1) + 2 * margin);
+    let mut img = RgbImage::from_pixel(w as u32, h as u32, WHITE);
+    let origin_x = (w - cols * scale) / 2;
+    let cell = |col: i64, row: i64| (origin_x + (col + overscan as i64) * scale, header + row * scale);
+
+    for i in 0..path.len() {
+        let (x, y) = cell(path.col[i], path.row[i] as i64);
+        let color = match path.kind[i] {
+            FrameKind::Overscan => OVERSCAN,
+            FrameKind::Pixel => {
+                let v = (255.0 * (1.0 - path.power[i])).round().clamp(0.0, 255.0) as u8;
+                Rgb([v, v, v])
+            }
+        };
+        canvas::fill_rect(&mut img, x, y, scale, scale, color);
+    }
+    canvas::line(&mut img, (origin_x - 1, header - 1), (origin_x + cols * scale, header - 1), 1, BLACK);
+    canvas::line(&mut img, (origin_x - 1, header + rows * scale), (origin_x + cols * scale, header + rows * scale), 1, BLACK);
+
+    // Travel arrows on evenly spaced row pairs, joined by their turnaround.
+    let pairs = (rows / 2).clamp(1, 8);
+    let stride = (rows / pairs).max(1);
+    let thickness = (scale / 2).clamp(1, 3);
+    for p in 0..pairs {
+        let r0 = p * stride;
+        for r in [r0, r0 + 1].into_iter().filter(|&r| r < rows) {
+            let y = cell(0, r).1 + scale / 2;
+            let (left, right) = (cell(-(overscan as i64), r).0, cell(width as i64 + overscan as i64, r).0);
+            let (from, to) = if r % 2 == 0 { (left, right) } else { (right, left) };
+            canvas::arrow(&mut img, (from, y), (to, y), (6 * thickness) as f64, thickness, TRAVEL);
+        }
+        if r0 + 1 < rows {
+            let side = if r0 % 2 == 0 { cell(width as i64 + overscan as i64, r0).0 + 2 } else { cell(-(overscan as i64), r0).0 - 2 };
+            canvas::line(&mut img, (side, cell(0, r0).1 + scale / 2), (side, cell(0, r0 + 1).1 + scale / 2), thickness, TRAVEL);
+        }
+    }
+
+    let title = format!("toolpath {width}x{height}, overscan {overscan}, {} frames at {:.0} Hz", path.len(), 1.0 / path.dt);
+    canvas::text(&mut img, margin, 8, 1, &title, BLACK);
+    canvas::text(&mut img, margin, 24, 1, "gray: power 0 (white) .. 1 (black)", BLACK);
+    let legend_x = margin + canvas::text_width("gray: power 0 (white) .. 1 (black)  ", 1);
+    canvas::fill_rect(&mut img, legend_x, 24, 8, 8, OVERSCAN);
+    canvas::text(&mut img, legend_x + 12, 24, 1, "overscan", BLACK);
+    canvas::text(&mut img, margin, h - 20, 1, "red arrows: travel direction (serpentine, shown on a few row pairs)", TRAVEL);
+    img
+}

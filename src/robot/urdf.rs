@@ -1,0 +1,222 @@
+//! URDF -> [`Chain`]. The only module that sees urdf-rs.
+
+use std::collections::{HashMap, HashSet};
+use std::path::Path;
+
+use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
+
+use super::{Chain, ChainJoint, JointKind, JointLimits, RobotError};
+
+/// Loads the serial chain from `base` (default: the URDF's root link) to `tip`.
+pub fn load_chain(path: &Path, base: Option<&str>, tip: &str) -> Result<Chain, RobotError> {
+    let text = std::fs::read_to_string(path).map_err(|source| RobotError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    chain_from_str(&text, path, base, tip)
+}
+
+/// As [`load_chain`], from URDF text; `path` only names the source in errors.
+pub fn chain_from_str(
+    text: &str,
+    path: &Path,
+    base: Option<&str>,
+    tip: &str,
+) -> Result<Chain, RobotError> {
+    let robot = urdf_rs::read_from_string(text).map_err(|e| RobotError::Parse {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    let links: HashSet<&str> = robot.links.iter().map(|l| l.name.as_str()).collect();
+    let missing = |link: &str| RobotError::MissingLink {
+        path: path.to_path_buf(),
+        link: link.to_string(),
+        available: sorted_names(&links),
+    };
+
+    let mut parent_joint: HashMap<&str, &urdf_rs::Joint> = HashMap::new();
+    for joint in &robot.joints {
+        for link in [&joint.parent.link, &joint.child.link] {
+            if !links.contains(link.as_str()) {
+                return Err(RobotError::DanglingJoint {
+                    joint: joint.name.clone(),
+                    link: link.clone(),
+                });
+            }
+        }
+        if let Some(first) = parent_joint.insert(&joint.child.link, joint) {
+            return Err(RobotError::Loop {
+                link: joint.child.link.clone(),
+                first: first.name.clone(),
+                second: joint.name.clone(),
+            });
+        }
+    }
+    if !links.contains(tip) {
+        return Err(missing(tip));
+    }
+    if let Some(base) = base
+        && !links.contains(base)
+    {
+        return Err(missing(base));
+    }
+
+    // Walk up from the tip; a link seen twice means the parent relation cycles.
+    let mut path_joints = Vec::new();
+    let mut seen = HashSet::new();
+    let mut link = tip;
+    loop {
+        if Some(link) == base {
+            break;
+        }
+        if !seen.insert(link) {
+            let joint = parent_joint[link];
+            return Err(RobotError::Loop {
+                link: link.to_string(),
+                first: joint.name.clone(),
+                second: path_joints
+                    .last()
+                    .map(|j: &&urdf_rs::Joint| j.name.clone())
+                    .unwrap_or_default(),
+            });
+        }
+        match parent_joint.get(link) {
+            Some(joint) => {
+                path_joints.push(*joint);
+                link = &joint.parent.link;
+            }
+            None if base.is_none() => break,
+            None => {
+                return Err(RobotError::NoPath {
+                    base: base.unwrap_or_default().to_string(),
+                    tip: tip.to_string(),
+                });
+            }
+        }
+    }
+    path_joints.reverse();
+    let base = base.unwrap_or(link).to_string();
+
+    let mut joints = Vec::new();
+    let mut pending = Isometry3::identity();
+    for joint in path_joints {
+        let origin = pending * origin_of(joint)?;
+        let kind = match joint.joint_type {
+            urdf_rs::JointType::Fixed => {
+                pending = origin;
+                continue;
+            }
+            urdf_rs::JointType::Revolute | urdf_rs::JointType::Continuous => JointKind::Revolute,
+            urdf_rs::JointType::Prismatic => JointKind::Prismatic,
+            ref other => {
+                return Err(RobotError::UnsupportedJoint {
+                    joint: joint.name.clone(),
+                    kind: format!("{other:?}").to_lowercase(),
+                });
+            }
+        };
+        joints.push(ChainJoint {
+            name: joint.name.clone(),
+            kind,
+            origin,
+            axis: axis_of(joint)?,
+            limits: limits_of(joint)?,
+        });
+        pending = Isometry3::identity();
+    }
+    if joints.is_empty() {
+        return Err(RobotError::NoMovingJoint {
+            base,
+            tip: tip.to_string(),
+        });
+    }
+    Ok(Chain {
+        base,
+        tip: tip.to_string(),
+        joints,
+        tip_offset: pending,
+    })
+}
+
+fn sorted_names(links: &HashSet<&str>) -> String {
+    let mut names: Vec<&str> = links.iter().copied().collect();
+    names.sort_unstable();
+    names.join(", ")
+}
+
+fn bad(joint: &urdf_rs::Joint, what: &'static str, value: f64, expected: &'static str) -> RobotError {
+    RobotError::BadJointValue {
+        joint: joint.name.clone(),
+        what,
+        value,
+        expected,
+    }
+}
+
+/// URDF origin: translation `xyz`, then rotation `rpy` = Rz(yaw) Ry(pitch) Rx(roll).
+fn origin_of(joint: &urdf_rs::Joint) -> Result<Isometry3<f64>, RobotError> {
+    let [x, y, z] = joint.origin.xyz.0;
+    let [roll, pitch, yaw] = joint.origin.rpy.0;
+    for (what, v) in [
+        ("origin x", x),
+        ("origin y", y),
+        ("origin z", z),
+        ("origin roll", roll),
+        ("origin pitch", pitch),
+        ("origin yaw", yaw),
+    ] {
+        if !v.is_finite() {
+            return Err(bad(joint, what, v, "expected a finite number"));
+        }
+    }
+    Ok(Isometry3::from_parts(
+        Translation3::new(x, y, z),
+        UnitQuaternion::from_euler_angles(roll, pitch, yaw),
+    ))
+}
+
+fn axis_of(joint: &urdf_rs::Joint) -> Result<Unit<Vector3<f64>>, RobotError> {
+    let axis = Vector3::from(joint.axis.xyz.0);
+    let norm = axis.norm();
+    if !norm.is_finite() || norm < 1e-12 {
+        return Err(bad(joint, "axis length", norm, "expected a nonzero finite axis"));
+    }
+    Ok(Unit::new_normalize(axis))
+}
+
+fn limits_of(joint: &urdf_rs::Joint) -> Result<JointLimits, RobotError> {
+    let l = &joint.limit;
+    let (lower, upper) = if joint.joint_type == urdf_rs::JointType::Continuous {
+        (f64::NEG_INFINITY, f64::INFINITY)
+    } else {
+        if !l.lower.is_finite() {
+            return Err(bad(joint, "lower limit", l.lower, "expected a finite number"));
+        }
+        if !(l.upper.is_finite() && l.upper > l.lower) {
+            return Err(bad(joint, "upper limit", l.upper, "expected a finite number above the lower limit"));
+        }
+        (l.lower, l.upper)
+    };
+    // URDF before 1.2 has no way to say "no velocity limit" for a continuous joint.
+    let velocity = if joint.joint_type == urdf_rs::JointType::Continuous && l.velocity == 0.0 {
+        f64::INFINITY
+    } else {
+        l.velocity
+    };
+    for (what, v) in [
+        ("velocity limit", velocity),
+        ("acceleration limit", l.acceleration),
+        ("jerk limit", l.jerk),
+    ] {
+        if v.is_nan() || v <= 0.0 {
+            return Err(bad(joint, what, v, "expected a positive number"));
+        }
+    }
+    Ok(JointLimits {
+        lower,
+        upper,
+        velocity,
+        acceleration: l.acceleration,
+        jerk: l.jerk,
+    })
+}

@@ -1,0 +1,191 @@
+//! Serpentine (boustrophedon) frame order with optional overscan frames.
+
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use nalgebra::{Point3, Vector3};
+use rayon::prelude::*;
+
+use super::ProcessImage;
+use crate::part::Surface;
+use crate::progress::Progress;
+
+/// What produced a frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FrameKind {
+    /// An image pixel: tracked tightly, carries its process value.
+    Pixel,
+    /// A turnaround frame beyond a row end: power 0, tracked loosely.
+    Overscan,
+}
+
+/// How the raster becomes frames.
+#[derive(Debug, Clone, Copy)]
+pub struct ToolpathSpec {
+    /// Frames beyond each row end, on both sides.
+    pub overscan: u32,
+    /// Frame period in seconds.
+    pub dt: f64,
+}
+
+impl Default for ToolpathSpec {
+    fn default() -> Self {
+        Self {
+            overscan: 0,
+            dt: 1.0 / 120.0,
+        }
+    }
+}
+
+/// Per-frame targets in the robot base frame, in execution order.
+#[derive(Debug, Clone, Default)]
+pub struct Toolpath {
+    pub position: Vec<Point3<f64>>,
+    /// Unit tool axis target: the inward surface normal.
+    pub axis: Vec<Vector3<f64>>,
+    pub power: Vec<f64>,
+    pub kind: Vec<FrameKind>,
+    pub row: Vec<u32>,
+    /// Image column; overscan frames run from -overscan to width + overscan - 1.
+    pub col: Vec<i64>,
+    pub dt: f64,
+    pub frames_per_row: usize,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ToolpathError {
+    #[error("{count} of {total} pixel rays miss the part (first: row {row}, column {col}, part-local x = {x:.4} m, y = {y:.4} m); the image footprint must lie on the mesh")]
+    RaysMiss {
+        count: usize,
+        total: usize,
+        row: u32,
+        col: u32,
+        x: f64,
+        y: f64,
+    },
+    #[error("frame period dt = {0} s must be positive and finite")]
+    BadPeriod(f64),
+}
+
+struct Miss {
+    count: usize,
+    first: Option<(u32, u32, f64, f64)>,
+}
+
+impl Toolpath {
+    pub fn len(&self) -> usize {
+        self.position.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.position.is_empty()
+    }
+
+    pub fn time(&self, frame: usize) -> f64 {
+        frame as f64 * self.dt
+    }
+
+    /// Projects each pixel centre of `image` onto `surface` along the part's
+    /// up axis (pixel pitch = footprint / raster) and orders the frames
+    /// serpentine: even rows left to right, odd rows right to left.
+    pub fn plan(image: &ProcessImage, surface: &Surface, spec: ToolpathSpec, progress: &dyn Progress) -> Result<Self, ToolpathError> {
+        if !(spec.dt.is_finite() && spec.dt > 0.0) {
+            return Err(ToolpathError::BadPeriod(spec.dt));
+        }
+        let (w, h) = (image.raster.width, image.raster.height);
+        let f = surface.footprint();
+        let (pitch_x, pitch_y) = (f.width() / w as f64, f.depth() / h as f64);
+        let local = |row: u32, col: u32| (f.x_min + (col as f64 + 0.5) * pitch_x, f.y_max - (row as f64 + 0.5) * pitch_y);
+        let row_step = surface.placement().rotation * Vector3::new(pitch_x, 0.0, 0.0);
+        let n = spec.overscan as usize;
+        let frames_per_row = w as usize + 2 * n;
+
+        progress.start("ray casting", h as u64);
+        let done = AtomicU64::new(0);
+        let rows: Vec<(Vec<(Point3<f64>, Vector3<f64>)>, Miss)> = (0..h)
+            .into_par_iter()
+            .map(|row| {
+                let mut hits = Vec::with_capacity(w as usize);
+                let mut miss = Miss { count: 0, first: None };
+                for col in 0..w {
+                    let (x, y) = local(row, col);
+                    match surface.cast_down(x, y) {
+                        Some(hit) => hits.push((hit.point, -hit.normal)),
+                        None => {
+                            miss.count += 1;
+                            miss.first.get_or_insert((row, col, x, y));
+                        }
+                    }
+                }
+                progress.advance(done.fetch_add(1, Ordering::Relaxed) + 1);
+                (hits, miss)
+            })
+            .collect();
+        progress.finish();
+
+        let count: usize = rows.iter().map(|(_, m)| m.count).sum();
+        if let Some(&(row, col, x, y)) = rows.iter().find_map(|(_, m)| m.first.as_ref()) {
+            return Err(ToolpathError::RaysMiss {
+                count,
+                total: image.raster.pixels(),
+                row,
+                col,
+                x,
+                y,
+            });
+        }
+
+        let total = frames_per_row * h as usize;
+        let mut path = Toolpath {
+            position: Vec::with_capacity(total),
+            axis: Vec::with_capacity(total),
+            power: Vec::with_capacity(total),
+            kind: Vec::with_capacity(total),
+            row: Vec::with_capacity(total),
+            col: Vec::with_capacity(total),
+            dt: spec.dt,
+            frames_per_row,
+        };
+        for (row, (hits, _)) in rows.iter().enumerate() {
+            let row = row as u32;
+            let forward = row % 2 == 0;
+            // Columns in travel order, then the leading and trailing row ends.
+            let order: Vec<u32> = if forward { (0..w).collect() } else { (0..w).rev().collect() };
+            let step_of = |end: usize, inner: usize, sign: f64| {
+                if w > 1 { hits[end].0 - hits[inner].0 } else { row_step * sign }
+            };
+            let travel = if forward { 1.0 } else { -1.0 };
+            let (first, last) = (order[0] as usize, order[order.len() - 1] as usize);
+            let second = order.get(1).map_or(first, |&c| c as usize);
+            let before_last = order.len().checked_sub(2).map_or(last, |i| order[i] as usize);
+            let lead_step = step_of(first, second, -travel);
+            let trail_step = step_of(last, before_last, travel);
+            let col_sign = if forward { 1i64 } else { -1 };
+            for k in (1..=n).rev() {
+                let col = first as i64 - col_sign * k as i64;
+                path.push_overscan(hits[first].0 + lead_step * k as f64, hits[first].1, row, col);
+            }
+            for &col in &order {
+                let (p, a) = hits[col as usize];
+                path.push(p, a, image.value(row, col), FrameKind::Pixel, row, col as i64);
+            }
+            for k in 1..=n {
+                let col = last as i64 + col_sign * k as i64;
+                path.push_overscan(hits[last].0 + trail_step * k as f64, hits[last].1, row, col);
+            }
+        }
+        Ok(path)
+    }
+
+    fn push(&mut self, p: Point3<f64>, a: Vector3<f64>, power: f64, kind: FrameKind, row: u32, col: i64) {
+        self.position.push(p);
+        self.axis.push(a);
+        self.power.push(power);
+        self.kind.push(kind);
+        self.row.push(row);
+        self.col.push(col);
+    }
+
+    fn push_overscan(&mut self, p: Point3<f64>, a: Vector3<f64>, row: u32, col: i64) {
+        self.push(p, a, 0.0, FrameKind::Overscan, row, col);
+    }
+}
