@@ -1,7 +1,9 @@
 //! engrave: image + curved workpiece -> serpentine toolpath -> whole-trajectory IK.
 
-pub mod robot;
 pub mod part;
+pub mod plan;
 pub mod progress;
-pub mod toolpath;
 pub mod report;
+pub mod robot;
+pub mod sample;
+pub mod toolpath;

@@ -43,15 +43,44 @@ impl Dome {
     fn check(&self) -> Result<(), DomeError> {
         let half_diagonal = 0.5 * self.width.hypot(self.depth);
         let checks = [
-            ("width", self.width, self.width > 0.0 && self.width.is_finite(), "a positive length"),
-            ("depth", self.depth, self.depth > 0.0 && self.depth.is_finite(), "a positive length"),
-            ("radius", self.radius, self.radius > half_diagonal && self.radius.is_finite(), "larger than half the footprint diagonal"),
-            ("cells_x", self.cells_x as f64, self.cells_x >= 1 && self.cells_x <= 4096, "1..=4096"),
-            ("cells_y", self.cells_y as f64, self.cells_y >= 1 && self.cells_y <= 4096, "1..=4096"),
+            (
+                "width",
+                self.width,
+                self.width > 0.0 && self.width.is_finite(),
+                "a positive length",
+            ),
+            (
+                "depth",
+                self.depth,
+                self.depth > 0.0 && self.depth.is_finite(),
+                "a positive length",
+            ),
+            (
+                "radius",
+                self.radius,
+                self.radius > half_diagonal && self.radius.is_finite(),
+                "larger than half the footprint diagonal",
+            ),
+            (
+                "cells_x",
+                self.cells_x as f64,
+                self.cells_x >= 1 && self.cells_x <= 4096,
+                "1..=4096",
+            ),
+            (
+                "cells_y",
+                self.cells_y as f64,
+                self.cells_y >= 1 && self.cells_y <= 4096,
+                "1..=4096",
+            ),
         ];
         for (what, value, ok, expected) in checks {
             if !ok {
-                return Err(DomeError::Parameter { what, value, expected });
+                return Err(DomeError::Parameter {
+                    what,
+                    value,
+                    expected,
+                });
             }
         }
         Ok(())

@@ -18,7 +18,10 @@ pub struct Mesh {
 #[derive(Debug, thiserror::Error)]
 pub enum MeshError {
     #[error("cannot read mesh file {path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("mesh file {path} has extension '{extension}'; engrave reads .obj and .stl")]
     UnsupportedFormat { path: PathBuf, extension: String },
     #[error("mesh file {path} could not be parsed: {message}")]
@@ -32,14 +35,26 @@ pub enum MeshError {
 pub enum MeshProblem {
     #[error("it has no triangles")]
     Empty,
-    #[error("face {face} has {vertices} vertices; engrave needs a triangle mesh (export it triangulated)")]
+    #[error(
+        "face {face} has {vertices} vertices; engrave needs a triangle mesh (export it triangulated)"
+    )]
     NonTriangular { face: usize, vertices: u32 },
     #[error("vertex {vertex} has a non-finite coordinate ({value})")]
     NonFinite { vertex: usize, value: f64 },
     #[error("triangle {triangle} refers to vertex {index}, but the mesh has {vertices} vertices")]
-    BadIndex { triangle: usize, index: u32, vertices: usize },
-    #[error("{count} degenerate triangle(s) (zero area or repeated vertex), first: triangle {triangle} with vertices {corners:?}")]
-    Degenerate { count: usize, triangle: usize, corners: [u32; 3] },
+    BadIndex {
+        triangle: usize,
+        index: u32,
+        vertices: usize,
+    },
+    #[error(
+        "{count} degenerate triangle(s) (zero area or repeated vertex), first: triangle {triangle} with vertices {corners:?}"
+    )]
+    Degenerate {
+        count: usize,
+        triangle: usize,
+        corners: [u32; 3],
+    },
     #[error("vertex {vertex} has an unusable normal ({normal:?})")]
     BadNormal { vertex: usize, normal: [f64; 3] },
     #[error("the file has {normals} normals for {vertices} vertices")]
@@ -97,7 +112,10 @@ impl Mesh {
         let min_double_area = 1e-12 * scale * scale;
         let mut degenerate = triangles.iter().enumerate().filter(|(_, t)| {
             let [a, b, c] = t.map(|i| vertices[i as usize]);
-            t[0] == t[1] || t[1] == t[2] || t[0] == t[2] || (b - a).cross(&(c - a)).norm() <= min_double_area
+            t[0] == t[1]
+                || t[1] == t[2]
+                || t[0] == t[2]
+                || (b - a).cross(&(c - a)).norm() <= min_double_area
         });
         if let Some((triangle, &corners)) = degenerate.next() {
             return Err(MeshProblem::Degenerate {
@@ -139,8 +157,13 @@ impl Mesh {
     }
 
     /// Writes `mesh` as Wavefront OBJ with vertex normals.
-    pub fn write_obj(&self, out: &mut impl Write) -> std::io::Result<()> {
-        writeln!(out, "# engrave mesh: {} vertices, {} triangles, metres", self.vertices.len(), self.triangles.len())?;
+    pub fn write_obj(&self, out: &mut dyn Write) -> std::io::Result<()> {
+        writeln!(
+            out,
+            "# engrave mesh: {} vertices, {} triangles, metres",
+            self.vertices.len(),
+            self.triangles.len()
+        )?;
         let mut buf = ryu::Buffer::new();
         let mut triple = |out: &mut dyn Write, tag: &str, v: [f64; 3]| -> std::io::Result<()> {
             write!(out, "{tag}")?;
@@ -163,7 +186,7 @@ impl Mesh {
     }
 
     /// Writes `mesh` as binary STL (single precision, face normals).
-    pub fn write_stl(&self, out: &mut impl Write) -> std::io::Result<()> {
+    pub fn write_stl(&self, out: &mut dyn Write) -> std::io::Result<()> {
         let vertex = |i: u32| {
             let p = self.vertices[i as usize];
             stl_io::Vertex::new([p.x as f32, p.y as f32, p.z as f32])
@@ -176,7 +199,7 @@ impl Mesh {
                 vertices: t.map(vertex),
             }
         });
-        stl_io::write_stl(out, triangles)
+        stl_io::write_stl(&mut &mut *out, triangles)
     }
 
     /// Axis-aligned bounds of the vertices: (min, max).
@@ -226,13 +249,14 @@ fn read_obj(path: &Path) -> Result<RawMesh, MeshError> {
         source,
     })?;
     // Materials do not matter for machining; a missing .mtl is no error.
-    let (models, _materials) = tobj::load_obj_buf(&mut std::io::BufReader::new(file), &options, |_| {
-        Err(tobj::LoadError::OpenFileFailed)
-    })
-    .map_err(|e| MeshError::Parse {
-        path: path.to_path_buf(),
-        message: e.to_string(),
-    })?;
+    let (models, _materials) =
+        tobj::load_obj_buf(&mut std::io::BufReader::new(file), &options, |_| {
+            Err(tobj::LoadError::OpenFileFailed)
+        })
+        .map_err(|e| MeshError::Parse {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
     let mut vertices = Vec::new();
     let mut triangles = Vec::new();
     let mut normals = Vec::new();
@@ -250,10 +274,22 @@ fn read_obj(path: &Path) -> Result<RawMesh, MeshError> {
             });
         }
         let base = vertices.len() as u32;
-        vertices.extend(m.positions.chunks_exact(3).map(|p| Point3::new(p[0], p[1], p[2])));
-        triangles.extend(m.indices.chunks_exact(3).map(|t| [base + t[0], base + t[1], base + t[2]]));
+        vertices.extend(
+            m.positions
+                .chunks_exact(3)
+                .map(|p| Point3::new(p[0], p[1], p[2])),
+        );
+        triangles.extend(
+            m.indices
+                .chunks_exact(3)
+                .map(|t| [base + t[0], base + t[1], base + t[2]]),
+        );
         all_have_normals &= m.normals.len() == m.positions.len();
-        normals.extend(m.normals.chunks_exact(3).map(|n| Vector3::new(n[0], n[1], n[2])));
+        normals.extend(
+            m.normals
+                .chunks_exact(3)
+                .map(|n| Vector3::new(n[0], n[1], n[2])),
+        );
         face_offset += m.indices.len() / 3;
     }
     Ok((vertices, triangles, all_have_normals.then_some(normals)))
@@ -274,6 +310,10 @@ fn read_stl(path: &Path) -> Result<RawMesh, MeshError> {
         .iter()
         .map(|v| Point3::new(v[0] as f64, v[1] as f64, v[2] as f64))
         .collect();
-    let triangles = mesh.faces.iter().map(|f| f.vertices.map(|i| i as u32)).collect();
+    let triangles = mesh
+        .faces
+        .iter()
+        .map(|f| f.vertices.map(|i| i as u32))
+        .collect();
     Ok((vertices, triangles, None))
 }

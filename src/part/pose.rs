@@ -15,7 +15,9 @@ pub struct Pose {
 
 #[derive(Debug, thiserror::Error)]
 pub enum PoseError {
-    #[error("a pose needs 6 comma-separated numbers x,y,z,roll,pitch,yaw (m, m, m, rad, rad, rad); got {0} in '{1}'")]
+    #[error(
+        "a pose needs 6 comma-separated numbers x,y,z,roll,pitch,yaw (m, m, m, rad, rad, rad); got {0} in '{1}'"
+    )]
     Count(usize, String),
     #[error("pose {field} is '{text}', expected a finite number")]
     Value { field: &'static str, text: String },
@@ -56,7 +58,14 @@ impl std::str::FromStr for Pose {
                 })?;
         }
         let [x, y, z, roll, pitch, yaw] = v;
-        Ok(Self { x, y, z, roll, pitch, yaw })
+        Ok(Self {
+            x,
+            y,
+            z,
+            roll,
+            pitch,
+            yaw,
+        })
     }
 }
 

@@ -7,8 +7,8 @@ use parry3d_f64::math::Vector as PVector;
 use parry3d_f64::query::Ray;
 use parry3d_f64::shape::{CompositeShapeRef, TriMesh};
 
-use super::{Mesh, MeshError, Pose};
 use super::MeshProblem;
+use super::{Mesh, MeshError, Pose};
 
 /// The part's extent seen along its up axis (local +z), in metres.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -48,11 +48,16 @@ pub struct Surface {
 
 impl Surface {
     pub fn new(mesh: Mesh, pose: &Pose, source: &std::path::Path) -> Result<Self, MeshError> {
-        let vertices = mesh.vertices.iter().map(|p| PVector::new(p.x, p.y, p.z)).collect();
-        let shape = TriMesh::new(vertices, mesh.triangles.clone()).map_err(|_| MeshError::Invalid {
-            path: source.to_path_buf(),
-            problem: MeshProblem::Empty,
-        })?;
+        let vertices = mesh
+            .vertices
+            .iter()
+            .map(|p| PVector::new(p.x, p.y, p.z))
+            .collect();
+        let shape =
+            TriMesh::new(vertices, mesh.triangles.clone()).map_err(|_| MeshError::Invalid {
+                path: source.to_path_buf(),
+                problem: MeshProblem::Empty,
+            })?;
         let (lo, hi) = mesh.bounds();
         let footprint = Footprint {
             x_min: lo.x,
@@ -87,7 +92,8 @@ impl Surface {
         let clearance = 1.0 + f.width() + f.depth();
         let origin = PVector::new(x, y, f.z_top + clearance);
         let ray = Ray::new(origin, PVector::new(0.0, 0.0, -1.0));
-        let (triangle, hit) = CompositeShapeRef(&self.shape).cast_local_ray_and_get_normal(&ray, f64::MAX, false)?;
+        let (triangle, hit) =
+            CompositeShapeRef(&self.shape).cast_local_ray_and_get_normal(&ray, f64::MAX, false)?;
         let point = Point3::new(x, y, origin.z - hit.time_of_impact);
         let mut normal = self.interpolated_normal(triangle, &point);
         if normal.z < 0.0 {

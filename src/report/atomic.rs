@@ -48,11 +48,12 @@ impl OutputSet {
             path: path.clone(),
             source,
         };
-        let temp = tempfile::Builder::new()
-            .prefix(".engrave-")
-            .suffix(".partial")
-            .tempfile_in(&self.dir)
-            .map_err(fail)?;
+        let mut builder = tempfile::Builder::new();
+        builder.prefix(".engrave-").suffix(".partial");
+        // Temporary files are private by default; outputs are ordinary files.
+        #[cfg(unix)]
+        builder.permissions(std::os::unix::fs::PermissionsExt::from_mode(0o644));
+        let temp = builder.tempfile_in(&self.dir).map_err(fail)?;
         let mut out = BufWriter::with_capacity(1 << 20, temp);
         write(&mut out).map_err(fail)?;
         let temp = out.into_inner().map_err(|e| fail(e.into_error()))?;

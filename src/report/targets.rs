@@ -7,10 +7,14 @@ use rayon::prelude::*;
 
 use crate::toolpath::{FrameKind, Toolpath};
 
-pub const TARGET_COLUMNS: [&str; 11] = ["px", "py", "pz", "ax", "ay", "az", "power", "in_image", "row", "col", "t"];
+pub const TARGET_COLUMNS: [&str; 11] = [
+    "px", "py", "pz", "ax", "ay", "az", "power", "in_image", "row", "col", "t",
+];
 
 /// Integer-valued columns, written without a decimal point in CSV.
-const INTEGER_COLUMNS: [bool; 11] = [false, false, false, false, false, false, false, true, true, true, false];
+const INTEGER_COLUMNS: [bool; 11] = [
+    false, false, false, false, false, false, false, true, true, true, false,
+];
 
 fn row_of(path: &Toolpath, i: usize) -> [f64; 11] {
     let (p, a) = (path.position[i], path.axis[i]);
@@ -32,7 +36,9 @@ fn row_of(path: &Toolpath, i: usize) -> [f64; 11] {
 /// The table, row-major.
 pub fn target_rows(path: &Toolpath) -> Vec<f64> {
     let mut rows = vec![0.0; path.len() * 11];
-    rows.par_chunks_mut(11).enumerate().for_each(|(i, row)| row.copy_from_slice(&row_of(path, i)));
+    rows.par_chunks_mut(11)
+        .enumerate()
+        .for_each(|(i, row)| row.copy_from_slice(&row_of(path, i)));
     rows
 }
 

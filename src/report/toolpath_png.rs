@@ -19,10 +19,17 @@ pub fn toolpath_picture(path: &Toolpath, width: u32, height: u32, overscan: u32)
     let header = 48;
     let footer = 28;
     let (w, h) = (cols * scale + 2 * margin, rows * scale + header + footer);
-    let w = w.max(canvas::text_width("toolpath 00000x00000, overscan 000", 1) + 2 * margin);
+    let footer_text =
+        "red: travel direction on sample rows (even rows left to right, odd rows right to left)";
+    let w = w.max(canvas::text_width(footer_text, 1) + 2 * margin);
     let mut img = RgbImage::from_pixel(w as u32, h as u32, WHITE);
     let origin_x = (w - cols * scale) / 2;
-    let cell = |col: i64, row: i64| (origin_x + (col + overscan as i64) * scale, header + row * scale);
+    let cell = |col: i64, row: i64| {
+        (
+            origin_x + (col + overscan as i64) * scale,
+            header + row * scale,
+        )
+    };
 
     for i in 0..path.len() {
         let (x, y) = cell(path.col[i], path.row[i] as i64);
@@ -35,33 +42,69 @@ pub fn toolpath_picture(path: &Toolpath, width: u32, height: u32, overscan: u32)
         };
         canvas::fill_rect(&mut img, x, y, scale, scale, color);
     }
-    canvas::line(&mut img, (origin_x - 1, header - 1), (origin_x + cols * scale, header - 1), 1, BLACK);
-    canvas::line(&mut img, (origin_x - 1, header + rows * scale), (origin_x + cols * scale, header + rows * scale), 1, BLACK);
+    canvas::line(
+        &mut img,
+        (origin_x - 1, header - 1),
+        (origin_x + cols * scale, header - 1),
+        1,
+        BLACK,
+    );
+    canvas::line(
+        &mut img,
+        (origin_x - 1, header + rows * scale),
+        (origin_x + cols * scale, header + rows * scale),
+        1,
+        BLACK,
+    );
 
-    // Travel arrows on evenly spaced row pairs, joined by their turnaround.
-    let pairs = (rows / 2).clamp(1, 8);
-    let stride = (rows / pairs).max(1);
-    let thickness = (scale / 2).clamp(1, 3);
-    for p in 0..pairs {
-        let r0 = p * stride;
-        for r in [r0, r0 + 1].into_iter().filter(|&r| r < rows) {
-            let y = cell(0, r).1 + scale / 2;
-            let (left, right) = (cell(-(overscan as i64), r).0, cell(width as i64 + overscan as i64, r).0);
-            let (from, to) = if r % 2 == 0 { (left, right) } else { (right, left) };
-            canvas::arrow(&mut img, (from, y), (to, y), (6 * thickness) as f64, thickness, TRAVEL);
+    // Travel direction on a few rows of alternating parity: a line with
+    // chevrons along it, so both directions of the serpentine are visible.
+    let shown = rows.clamp(1, 8);
+    let thickness = (scale / 3).clamp(1, 2);
+    for i in 0..shown {
+        let mut r = i * rows / shown;
+        if r % 2 != i % 2 && r + 1 < rows {
+            r += 1;
         }
-        if r0 + 1 < rows {
-            let side = if r0 % 2 == 0 { cell(width as i64 + overscan as i64, r0).0 + 2 } else { cell(-(overscan as i64), r0).0 - 2 };
-            canvas::line(&mut img, (side, cell(0, r0).1 + scale / 2), (side, cell(0, r0 + 1).1 + scale / 2), thickness, TRAVEL);
+        let y = cell(0, r).1 + scale / 2;
+        let (left, right) = (
+            cell(-(overscan as i64), r).0,
+            cell(width as i64 + overscan as i64, r).0,
+        );
+        canvas::line(&mut img, (left, y), (right, y), thickness, TRAVEL);
+        let dir = if r % 2 == 0 { 1 } else { -1 };
+        let spacing = 64;
+        let mut x = left + spacing / 2;
+        while x + 6 < right {
+            canvas::arrow(
+                &mut img,
+                (x - 6 * dir, y),
+                (x + 6 * dir, y),
+                6.0,
+                thickness,
+                TRAVEL,
+            );
+            x += spacing;
         }
     }
 
-    let title = format!("toolpath {width}x{height}, overscan {overscan}, {} frames at {:.0} Hz", path.len(), 1.0 / path.dt);
+    let title = format!(
+        "toolpath {width}x{height}, overscan {overscan}, {} frames at {:.0} Hz",
+        path.len(),
+        1.0 / path.dt
+    );
     canvas::text(&mut img, margin, 8, 1, &title, BLACK);
-    canvas::text(&mut img, margin, 24, 1, "gray: power 0 (white) .. 1 (black)", BLACK);
+    canvas::text(
+        &mut img,
+        margin,
+        24,
+        1,
+        "gray: power 0 (white) .. 1 (black)",
+        BLACK,
+    );
     let legend_x = margin + canvas::text_width("gray: power 0 (white) .. 1 (black)  ", 1);
     canvas::fill_rect(&mut img, legend_x, 24, 8, 8, OVERSCAN);
     canvas::text(&mut img, legend_x + 12, 24, 1, "overscan", BLACK);
-    canvas::text(&mut img, margin, h - 20, 1, "red arrows: travel direction (serpentine, shown on a few row pairs)", TRAVEL);
+    canvas::text(&mut img, margin, h - 20, 1, footer_text, TRAVEL);
     img
 }

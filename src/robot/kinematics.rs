@@ -98,7 +98,10 @@ impl<const N: usize> Kinematics<N> {
     }
 
     /// Tip pose plus each joint's world axis and origin.
-    fn joint_frames(&self, q: &SVector<f64, N>) -> (Isometry3<f64>, [Vector3<f64>; N], [Point3<f64>; N]) {
+    fn joint_frames(
+        &self,
+        q: &SVector<f64, N>,
+    ) -> (Isometry3<f64>, [Vector3<f64>; N], [Point3<f64>; N]) {
         let mut pose = Isometry3::identity();
         let mut axes = [Vector3::zeros(); N];
         let mut origins = [Point3::origin(); N];

@@ -31,7 +31,9 @@ pub enum RobotError {
     },
     #[error("joint '{joint}' names link '{link}', which does not exist")]
     DanglingJoint { joint: String, link: String },
-    #[error("link '{link}' has two parent joints ('{first}' and '{second}'): URDF models must be trees, loops are not supported")]
+    #[error(
+        "link '{link}' has two parent joints ('{first}' and '{second}'): URDF models must be trees, loops are not supported"
+    )]
     Loop {
         link: String,
         first: String,
@@ -39,7 +41,9 @@ pub enum RobotError {
     },
     #[error("no chain from base link '{base}' to tip link '{tip}': '{tip}' is not below '{base}'")]
     NoPath { base: String, tip: String },
-    #[error("joint '{joint}' is of type {kind}, which engrave does not support (revolute, continuous, prismatic and fixed are)")]
+    #[error(
+        "joint '{joint}' is of type {kind}, which engrave does not support (revolute, continuous, prismatic and fixed are)"
+    )]
     UnsupportedJoint { joint: String, kind: String },
     #[error("joint '{joint}': {what} is {value}, {expected}")]
     BadJointValue {
@@ -48,7 +52,9 @@ pub enum RobotError {
         value: f64,
         expected: &'static str,
     },
-    #[error("the chain from '{base}' to '{tip}' has {found} moving joints, this build needs {expected}")]
+    #[error(
+        "the chain from '{base}' to '{tip}' has {found} moving joints, this build needs {expected}"
+    )]
     DofMismatch {
         base: String,
         tip: String,

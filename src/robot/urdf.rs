@@ -144,7 +144,12 @@ fn sorted_names(links: &HashSet<&str>) -> String {
     names.join(", ")
 }
 
-fn bad(joint: &urdf_rs::Joint, what: &'static str, value: f64, expected: &'static str) -> RobotError {
+fn bad(
+    joint: &urdf_rs::Joint,
+    what: &'static str,
+    value: f64,
+    expected: &'static str,
+) -> RobotError {
     RobotError::BadJointValue {
         joint: joint.name.clone(),
         what,
@@ -179,7 +184,12 @@ fn axis_of(joint: &urdf_rs::Joint) -> Result<Unit<Vector3<f64>>, RobotError> {
     let axis = Vector3::from(joint.axis.xyz.0);
     let norm = axis.norm();
     if !norm.is_finite() || norm < 1e-12 {
-        return Err(bad(joint, "axis length", norm, "expected a nonzero finite axis"));
+        return Err(bad(
+            joint,
+            "axis length",
+            norm,
+            "expected a nonzero finite axis",
+        ));
     }
     Ok(Unit::new_normalize(axis))
 }
@@ -190,10 +200,20 @@ fn limits_of(joint: &urdf_rs::Joint) -> Result<JointLimits, RobotError> {
         (f64::NEG_INFINITY, f64::INFINITY)
     } else {
         if !l.lower.is_finite() {
-            return Err(bad(joint, "lower limit", l.lower, "expected a finite number"));
+            return Err(bad(
+                joint,
+                "lower limit",
+                l.lower,
+                "expected a finite number",
+            ));
         }
         if !(l.upper.is_finite() && l.upper > l.lower) {
-            return Err(bad(joint, "upper limit", l.upper, "expected a finite number above the lower limit"));
+            return Err(bad(
+                joint,
+                "upper limit",
+                l.upper,
+                "expected a finite number above the lower limit",
+            ));
         }
         (l.lower, l.upper)
     };

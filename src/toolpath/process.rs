@@ -71,7 +71,11 @@ pub enum ProcessImageError {
     #[error("cannot read image {path}: {message}")]
     Read { path: PathBuf, message: String },
     #[error("image {path} is empty ({width}x{height} pixels)")]
-    Empty { path: PathBuf, width: u32, height: u32 },
+    Empty {
+        path: PathBuf,
+        width: u32,
+        height: u32,
+    },
     #[error("raster '{0}' is not WIDTHxHEIGHT with both at least 1 (e.g. 1152x912)")]
     RasterSyntax(String),
     #[error("power range '{0}' is not MIN,MAX with 0 <= MIN <= MAX <= 1 (e.g. 0,1)")]
@@ -86,9 +90,31 @@ pub struct ProcessImage {
 }
 
 impl ProcessImage {
+    /// The pixel size of an image file, read from its header.
+    pub fn dimensions(path: &Path) -> Result<Raster, ProcessImageError> {
+        let (width, height) =
+            image::image_dimensions(path).map_err(|e| ProcessImageError::Read {
+                path: path.to_path_buf(),
+                message: e.to_string(),
+            })?;
+        if width == 0 || height == 0 {
+            return Err(ProcessImageError::Empty {
+                path: path.to_path_buf(),
+                width,
+                height,
+            });
+        }
+        Ok(Raster { width, height })
+    }
+
     /// Loads any image the `image` crate reads, optionally resampled to
     /// `raster`, and maps luminance to power: dark pixels burn more.
-    pub fn load(path: &Path, raster: Option<Raster>, power: PowerRange, invert: bool) -> Result<Self, ProcessImageError> {
+    pub fn load(
+        path: &Path,
+        raster: Option<Raster>,
+        power: PowerRange,
+        invert: bool,
+    ) -> Result<Self, ProcessImageError> {
         let read_error = |message: String| ProcessImageError::Read {
             path: path.to_path_buf(),
             message,
@@ -116,7 +142,11 @@ impl ProcessImage {
     }
 
     /// Maps a luminance image (0 black .. 1 white) to process values.
-    pub fn from_luma(luma: &image::ImageBuffer<image::Luma<f32>, Vec<f32>>, power: PowerRange, invert: bool) -> Self {
+    pub fn from_luma(
+        luma: &image::ImageBuffer<image::Luma<f32>, Vec<f32>>,
+        power: PowerRange,
+        invert: bool,
+    ) -> Self {
         let span = power.max - power.min;
         let values = luma
             .pixels()

@@ -1,0 +1,341 @@
+//! `engrave plan`: robot + placed part + image -> checked per-frame targets,
+//! and the files that describe them.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use crate::part::{Footprint, Mesh, MeshError, Pose, Surface};
+use crate::progress::Progress;
+use crate::report::{self, OutputError, OutputSet};
+use crate::robot::{Chain, Reach, RobotError, load_chain};
+use crate::toolpath::{
+    PowerRange, ProcessImage, ProcessImageError, Raster, Toolpath, ToolpathError, ToolpathSpec,
+};
+
+/// Everything that defines a plan.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct PlanSettings {
+    pub robot: PathBuf,
+    /// Chain base link; `None` takes the URDF's root link.
+    pub base: Option<String>,
+    pub tip: String,
+    pub part: PathBuf,
+    pub pose: Pose,
+    pub image: PathBuf,
+    /// Resample the image to this raster; `None` keeps its own size.
+    pub raster: Option<Raster>,
+    pub power: PowerRange,
+    pub invert: bool,
+    pub overscan: u32,
+    pub dt: f64,
+}
+
+/// The built-in sample files, found in `./parts` or in the source tree the
+/// binary was built from.
+pub fn sample_path(relative: &str) -> PathBuf {
+    let local = Path::new("parts").join(relative);
+    if local.exists() {
+        local
+    } else {
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("parts")
+            .join(relative)
+    }
+}
+
+impl PlanSettings {
+    /// FR3 + dome + sample image at 1152x912, placed with the apex 0.45 m in
+    /// front of the base at z = 0.25 m, where every pixel is comfortably reachable.
+    pub fn sample() -> Self {
+        Self {
+            robot: sample_path("robots/fr3.urdf"),
+            base: None,
+            tip: "tool".into(),
+            part: sample_path("workpieces/dome.obj"),
+            pose: SAMPLE_POSE,
+            image: sample_path("images/engrave-sample.png"),
+            raster: None,
+            power: PowerRange::default(),
+            invert: false,
+            overscan: 0,
+            dt: 1.0 / 120.0,
+        }
+    }
+}
+
+pub const SAMPLE_POSE: Pose = Pose {
+    x: 0.45,
+    y: 0.0,
+    z: 0.25,
+    roll: 0.0,
+    pitch: 0.0,
+    yaw: 0.0,
+};
+
+#[derive(Debug, thiserror::Error)]
+pub enum PlanError {
+    #[error(transparent)]
+    Robot(#[from] RobotError),
+    #[error(transparent)]
+    Mesh(#[from] MeshError),
+    #[error(transparent)]
+    Image(#[from] ProcessImageError),
+    #[error(transparent)]
+    Toolpath(#[from] ToolpathError),
+    #[error(
+        "{count} of {total} targets are out of the arm's reach (first: frame {frame}, row {row}, column {col}, {distance:.3} m from the shoulder, reach {reach:.3} m); move the part closer with --pose"
+    )]
+    Unreachable {
+        count: usize,
+        total: usize,
+        frame: usize,
+        row: u32,
+        col: i64,
+        distance: f64,
+        reach: f64,
+    },
+    #[error(
+        "a {raster} raster with overscan {overscan} is {frames} frames and needs about {need_mib} MiB to plan, but only {available_mib} MiB of memory is available; use a smaller --raster"
+    )]
+    TooLarge {
+        raster: Raster,
+        overscan: u32,
+        frames: usize,
+        need_mib: u64,
+        available_mib: u64,
+    },
+    #[error(transparent)]
+    Output(#[from] OutputError),
+}
+
+/// Which part of the job a failure belongs to (the binary maps it to an exit code).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FailureKind {
+    /// A robot, mesh or image file is unreadable or invalid.
+    Input,
+    /// The inputs are valid but the job cannot be done (rays miss, out of reach, too large).
+    Infeasible,
+    /// An output could not be written.
+    Output,
+}
+
+impl PlanError {
+    pub fn kind(&self) -> FailureKind {
+        match self {
+            Self::Robot(_) | Self::Mesh(_) | Self::Image(_) => FailureKind::Input,
+            Self::Toolpath(ToolpathError::BadPeriod(_)) => FailureKind::Input,
+            Self::Toolpath(_) | Self::Unreachable { .. } | Self::TooLarge { .. } => {
+                FailureKind::Infeasible
+            }
+            Self::Output(_) => FailureKind::Output,
+        }
+    }
+}
+
+/// Seconds spent per planning step, in order.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct Timings(pub Vec<(String, f64)>);
+
+impl Timings {
+    fn time<T>(&mut self, step: &str, f: impl FnOnce() -> T) -> T {
+        let start = Instant::now();
+        let out = f();
+        self.0
+            .push((step.to_string(), start.elapsed().as_secs_f64()));
+        out
+    }
+}
+
+/// A checked plan: targets for every frame.
+pub struct Plan {
+    pub settings: PlanSettings,
+    pub chain: Chain,
+    pub raster: Raster,
+    pub footprint: Footprint,
+    pub toolpath: Toolpath,
+    pub timings: Timings,
+}
+
+/// Bytes per frame while planning and writing (toolpath, table, CSV chunks).
+const BYTES_PER_FRAME: u64 = 260;
+
+impl Plan {
+    pub fn new(settings: PlanSettings, progress: &dyn Progress) -> Result<Self, PlanError> {
+        let mut timings = Timings::default();
+        let chain = timings.time("load_robot", || {
+            load_chain(&settings.robot, settings.base.as_deref(), &settings.tip)
+        })?;
+        let surface = timings.time("load_part", || {
+            Mesh::load(&settings.part)
+                .and_then(|mesh| Surface::new(mesh, &settings.pose, &settings.part))
+        })?;
+        let raster = match settings.raster {
+            Some(raster) => raster,
+            None => ProcessImage::dimensions(&settings.image)?,
+        };
+        check_memory(raster, settings.overscan)?;
+        let image = timings.time("load_image", || {
+            ProcessImage::load(
+                &settings.image,
+                settings.raster,
+                settings.power,
+                settings.invert,
+            )
+        })?;
+        let spec = ToolpathSpec {
+            overscan: settings.overscan,
+            dt: settings.dt,
+        };
+        let toolpath = timings.time("ray_cast", || {
+            Toolpath::plan(&image, &surface, spec, progress)
+        })?;
+        timings.time("reach_check", || check_reach(&chain, &toolpath))?;
+        Ok(Self {
+            raster: image.raster,
+            footprint: surface.footprint(),
+            settings,
+            chain,
+            toolpath,
+            timings,
+        })
+    }
+
+    pub fn frames(&self) -> usize {
+        self.toolpath.len()
+    }
+
+    /// Stages targets.npy, targets.csv, toolpath.png and plan.json.
+    pub fn stage_outputs(&mut self, out: &mut OutputSet) -> Result<(), PlanError> {
+        let rows = report::target_rows(&self.toolpath);
+        let columns = report::TARGET_COLUMNS.len();
+        let mut timings = std::mem::take(&mut self.timings);
+        timings.time("write_npy", || {
+            out.stage("targets.npy", |w| report::write_npy(w, &rows, columns))
+        })?;
+        timings.time("write_csv", || {
+            out.stage("targets.csv", |w| report::write_csv(w, &rows))
+        })?;
+        drop(rows);
+        timings.time("write_png", || {
+            let picture = report::toolpath_picture(
+                &self.toolpath,
+                self.raster.width,
+                self.raster.height,
+                self.settings.overscan,
+            );
+            out.stage("toolpath.png", |w| report::write_png(&picture, w))
+        })?;
+        self.timings = timings;
+        let summary = self.summary();
+        out.stage("plan.json", |w| {
+            serde_json::to_writer_pretty(&mut *w, &summary)?;
+            writeln!(w)
+        })?;
+        Ok(())
+    }
+
+    pub fn summary(&self) -> PlanSummary {
+        PlanSummary {
+            frames: self.frames(),
+            image_frames: self.raster.pixels(),
+            raster: self.raster,
+            overscan: self.settings.overscan,
+            frames_per_row: self.toolpath.frames_per_row,
+            dt: self.settings.dt,
+            duration_s: self.frames() as f64 * self.settings.dt,
+            footprint: self.footprint,
+            pixel_pitch_m: [
+                self.footprint.width() / self.raster.width as f64,
+                self.footprint.depth() / self.raster.height as f64,
+            ],
+            pose: self.settings.pose,
+            robot: self.settings.robot.display().to_string(),
+            base: self.chain.base.clone(),
+            tip: self.chain.tip.clone(),
+            joints: self
+                .chain
+                .joint_names()
+                .into_iter()
+                .map(String::from)
+                .collect(),
+            part: self.settings.part.display().to_string(),
+            image: self.settings.image.display().to_string(),
+            power: self.settings.power,
+            invert: self.settings.invert,
+            columns: report::TARGET_COLUMNS.to_vec(),
+            timings_s: self.timings.0.iter().cloned().collect(),
+        }
+    }
+}
+
+/// What plan.json records.
+#[derive(Debug, serde::Serialize)]
+pub struct PlanSummary {
+    pub frames: usize,
+    pub image_frames: usize,
+    pub raster: Raster,
+    pub overscan: u32,
+    pub frames_per_row: usize,
+    pub dt: f64,
+    pub duration_s: f64,
+    pub footprint: Footprint,
+    pub pixel_pitch_m: [f64; 2],
+    pub pose: Pose,
+    pub robot: String,
+    pub base: String,
+    pub tip: String,
+    pub joints: Vec<String>,
+    pub part: String,
+    pub image: String,
+    pub power: PowerRange,
+    pub invert: bool,
+    pub columns: Vec<&'static str>,
+    pub timings_s: std::collections::BTreeMap<String, f64>,
+}
+
+fn check_memory(raster: Raster, overscan: u32) -> Result<(), PlanError> {
+    let frames = raster.height as usize * (raster.width as usize + 2 * overscan as usize);
+    let need = frames as u64 * BYTES_PER_FRAME;
+    match available_memory() {
+        Some(available) if need > available => Err(PlanError::TooLarge {
+            raster,
+            overscan,
+            frames,
+            need_mib: need >> 20,
+            available_mib: available >> 20,
+        }),
+        _ => Ok(()),
+    }
+}
+
+/// MemAvailable from /proc/meminfo, where there is one.
+fn available_memory() -> Option<u64> {
+    let info = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = info.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib * 1024)
+}
+
+fn check_reach(chain: &Chain, path: &Toolpath) -> Result<(), PlanError> {
+    let reach = Reach::of(chain);
+    let mut count = 0;
+    let mut first = None;
+    for i in 0..path.len() {
+        if let Some(v) = reach.violation(&path.position[i], &path.axis[i]) {
+            count += 1;
+            first.get_or_insert((i, v));
+        }
+    }
+    match first {
+        None => Ok(()),
+        Some((frame, (distance, reach))) => Err(PlanError::Unreachable {
+            count,
+            total: path.len(),
+            frame,
+            row: path.row[frame],
+            col: path.col[frame],
+            distance,
+            reach,
+        }),
+    }
+}
