@@ -134,12 +134,21 @@ impl Mesh {
             Some(normals) => normals,
             None => area_weighted_normals(&vertices, &triangles),
         };
+        // Vertices no triangle uses (common in CAD exports) need no normal.
+        let mut used = vec![false; vertices.len()];
+        for t in &triangles {
+            for &i in t {
+                used[i as usize] = true;
+            }
+        }
         let normals = normals
             .into_iter()
             .enumerate()
             .map(|(vertex, n)| {
                 let norm = n.norm();
-                if norm.is_finite() && norm > 1e-12 {
+                if !used[vertex] {
+                    Ok(Vector3::z())
+                } else if norm.is_finite() && norm > 1e-12 {
                     Ok(n / norm)
                 } else {
                     Err(MeshProblem::BadNormal {

@@ -1,0 +1,227 @@
+//! End-to-end runs of the `engrave` binary in temporary directories.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn engrave(args: &[&str], dir: &Path) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_engrave"))
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .expect("engrave runs")
+}
+
+fn sample(relative: &str) -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("parts")
+        .join(relative)
+        .display()
+        .to_string()
+}
+
+fn stderr(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+fn read_npy(path: &Path) -> (Vec<u64>, Vec<f64>) {
+    let bytes = std::fs::read(path).unwrap();
+    let npy = npyz::NpyFile::new(&bytes[..]).unwrap();
+    let shape = npy.shape().to_vec();
+    (shape, npy.into_vec::<f64>().unwrap())
+}
+
+#[test]
+fn plan_writes_consistent_targets() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = engrave(
+        &[
+            "plan",
+            "--raster",
+            "16x12",
+            "--overscan",
+            "3",
+            "--out",
+            "job",
+            "--quiet",
+        ],
+        dir.path(),
+    );
+    assert!(out.status.success(), "{}", stderr(&out));
+    let job = dir.path().join("job");
+    let (frames, per_row) = (12 * (16 + 6), 16 + 6);
+
+    let (shape, data) = read_npy(&job.join("targets.npy"));
+    assert_eq!(shape, [frames as u64, 11]);
+    let csv = std::fs::read_to_string(job.join("targets.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(
+        lines.next(),
+        Some("px,py,pz,ax,ay,az,power,in_image,row,col,t")
+    );
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
+    assert_eq!(rows.len(), frames);
+    for (i, row) in rows.iter().enumerate() {
+        assert_eq!(
+            row.as_slice(),
+            &data[i * 11..(i + 1) * 11],
+            "CSV and NPY agree exactly at frame {i}"
+        );
+        let axis = (row[3] * row[3] + row[4] * row[4] + row[5] * row[5]).sqrt();
+        assert!((axis - 1.0).abs() < 1e-12, "unit tool axis");
+        assert!(row[5] < -0.8, "the tool points down into the dome");
+        assert!((0.0..=1.0).contains(&row[6]));
+        let in_image = (0.0..16.0).contains(&row[9]);
+        assert_eq!(row[7], in_image as u8 as f64);
+        assert_eq!(row[8], (i / per_row) as f64);
+        assert!((row[10] - i as f64 / 120.0).abs() < 1e-12);
+        // The sample pose puts the apex at (0.45, 0, 0.25), the corners 57 mm lower.
+        if in_image {
+            assert!(
+                (0.25..=0.65).contains(&row[0])
+                    && row[1].abs() <= 0.16
+                    && (0.19..=0.25).contains(&row[2]),
+                "{row:?}"
+            );
+        }
+    }
+    assert!(
+        rows.iter().any(|r| r[6] > 0.5) && rows.iter().any(|r| r[7] == 1.0 && r[6] < 0.1),
+        "the image has dark and light pixels"
+    );
+
+    let plan: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(job.join("plan.json")).unwrap()).unwrap();
+    assert_eq!(plan["frames"], frames);
+    assert_eq!(plan["raster"]["width"], 16);
+    assert_eq!(plan["overscan"], 3);
+    assert_eq!(plan["tip"], "tool");
+    assert_eq!(plan["pose"]["x"], 0.45);
+    assert!(plan["timings_s"]["ray_cast"].as_f64().unwrap() >= 0.0);
+
+    let picture = image::open(job.join("toolpath.png")).unwrap();
+    assert!(picture.width() >= 16 * 3 && picture.height() >= 12 * 3);
+    let leftovers: Vec<_> = std::fs::read_dir(&job)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().contains("partial"))
+        .collect();
+    assert!(leftovers.is_empty(), "no temporary files left behind");
+}
+
+#[test]
+fn other_parts_images_and_poses() {
+    let dir = tempfile::tempdir().unwrap();
+    let args = [
+        "plan",
+        "--part",
+        &sample("workpieces/dome.stl"),
+        "--image",
+        &sample("images/calibration.png"),
+        "--raster",
+        "24x19",
+        "--pose",
+        "0.5,-0.05,0.3,0,0,0.3",
+        "--out",
+        "stl",
+        "-q",
+    ];
+    let out = engrave(&args, dir.path());
+    assert!(out.status.success(), "{}", stderr(&out));
+    let (shape, data) = read_npy(&dir.path().join("stl/targets.npy"));
+    assert_eq!(shape, [24 * 19, 11]);
+    assert!((data[2] - 0.3).abs() < 0.06);
+}
+
+#[test]
+fn bad_input_gets_a_clear_error_and_its_exit_code() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("broken.png"), b"not a png").unwrap();
+    std::fs::write(
+        dir.path().join("robot.urdf"),
+        b"<robot name='r'><link name='a'>",
+    )
+    .unwrap();
+    let cases: [(&[&str], i32, &str); 7] = [
+        (&["plan", "--image", "missing.png"], 3, "missing.png"),
+        (&["plan", "--image", "broken.png"], 3, "broken.png"),
+        (&["plan", "--part", "missing.obj"], 3, "missing.obj"),
+        (&["plan", "--robot", "robot.urdf"], 3, "robot.urdf"),
+        (
+            &["plan", "--tip", "gripper", "--raster", "8x6"],
+            3,
+            "gripper",
+        ),
+        (
+            &["plan", "--pose", "2.0,0,0.25,0,0,0", "--raster", "8x6"],
+            4,
+            "out of the arm's reach",
+        ),
+        (&["plan", "--raster", "12by9"], 2, "WIDTHxHEIGHT"),
+    ];
+    for (args, code, needle) in cases {
+        let mut with_out = args.to_vec();
+        with_out.extend(["--out", "never"]);
+        let out = engrave(&with_out, dir.path());
+        assert_eq!(out.status.code(), Some(code), "{args:?}: {}", stderr(&out));
+        assert!(stderr(&out).contains(needle), "{args:?}: {}", stderr(&out));
+        assert!(!stderr(&out).contains("panicked"), "{args:?}");
+        assert!(
+            !dir.path().join("never/targets.npy").exists(),
+            "{args:?} wrote output"
+        );
+    }
+}
+
+#[test]
+fn help_explains_every_flag_with_units() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = engrave(&["plan", "--help"], dir.path());
+    assert!(out.status.success());
+    let help = String::from_utf8_lossy(&out.stdout);
+    for flag in [
+        "--image",
+        "--part",
+        "--pose",
+        "--robot",
+        "--tip",
+        "--raster",
+        "--overscan",
+        "--out",
+        "--power",
+    ] {
+        assert!(help.contains(flag), "{flag} missing from help");
+    }
+    assert!(help.contains("metres") && help.contains("radians"));
+}
+
+#[test]
+fn make_dome_and_make_images_reproduce_the_committed_samples() {
+    let dir = tempfile::tempdir().unwrap();
+    assert!(
+        engrave(&["make-dome", "--out", "parts"], dir.path())
+            .status
+            .success()
+    );
+    assert!(
+        engrave(&["make-images", "--out", "images"], dir.path())
+            .status
+            .success()
+    );
+    for (made, committed) in [
+        ("parts/dome.obj", "workpieces/dome.obj"),
+        ("parts/dome.stl", "workpieces/dome.stl"),
+        ("images/engrave-sample.png", "images/engrave-sample.png"),
+        ("images/calibration.png", "images/calibration.png"),
+    ] {
+        let a = std::fs::read(dir.path().join(made)).unwrap();
+        let b = std::fs::read(sample(committed)).unwrap();
+        assert!(
+            a == b,
+            "{made} differs from the committed parts/{committed}"
+        );
+    }
+    let sample_image = image::open(dir.path().join("images/engrave-sample.png")).unwrap();
+    assert_eq!((sample_image.width(), sample_image.height()), (1152, 912));
+}
