@@ -143,7 +143,8 @@ fn bad_input_gets_a_clear_error_and_its_exit_code() {
         b"<robot name='r'><link name='a'>",
     )
     .unwrap();
-    let cases: [(&[&str], i32, &str); 7] = [
+    let cases: [(&[&str], i32, &str); 8] = [
+        (&["plan", "--raster", "100000x100000"], 4, "MiB of memory"),
         (&["plan", "--image", "missing.png"], 3, "missing.png"),
         (&["plan", "--image", "broken.png"], 3, "broken.png"),
         (&["plan", "--part", "missing.obj"], 3, "missing.obj"),

@@ -57,6 +57,26 @@ fn planar_arm_matches_hand_computed_poses() {
 }
 
 #[test]
+fn prismatic_joints_translate_along_their_axis() {
+    let urdf = PLANAR.replace(
+        r#"<joint name="elbow" type="continuous">
+    <parent link="upper"/><child link="lower"/>
+    <origin xyz="0.5 0 0"/><axis xyz="0 0 1"/>"#,
+        r#"<joint name="elbow" type="prismatic">
+    <parent link="upper"/><child link="lower"/>
+    <origin xyz="0.5 0 0"/><axis xyz="2 0 0"/>
+    <limit lower="0" upper="0.4" velocity="0.5"/>"#,
+    );
+    let kin = Kinematics::<2>::new(&from_str(&urdf, "tip").unwrap()).unwrap();
+    let (q1, d) = (0.4, 0.25);
+    let state = kin.tool_state(&SVector::from([q1, d]));
+    let reach = 0.5 + d + 0.3;
+    assert!((state.position.coords - Vector3::new(reach * q1.cos(), reach * q1.sin(), 0.1)).norm() < 1e-12);
+    assert!((state.jac_position.column(1) - Vector3::new(q1.cos(), q1.sin(), 0.0)).norm() < 1e-12);
+    assert!(state.jac_axis.column(1).norm() < 1e-15, "sliding does not turn the tool");
+}
+
+#[test]
 fn fr3_zero_pose_is_straight_up_with_the_tool_pointing_down() {
     let kin = Kinematics::<7>::new(&fr3()).unwrap();
     let state = kin.tool_state(&SVector::zeros());
