@@ -71,9 +71,15 @@ fn prismatic_joints_translate_along_their_axis() {
     let (q1, d) = (0.4, 0.25);
     let state = kin.tool_state(&SVector::from([q1, d]));
     let reach = 0.5 + d + 0.3;
-    assert!((state.position.coords - Vector3::new(reach * q1.cos(), reach * q1.sin(), 0.1)).norm() < 1e-12);
+    assert!(
+        (state.position.coords - Vector3::new(reach * q1.cos(), reach * q1.sin(), 0.1)).norm()
+            < 1e-12
+    );
     assert!((state.jac_position.column(1) - Vector3::new(q1.cos(), q1.sin(), 0.0)).norm() < 1e-12);
-    assert!(state.jac_axis.column(1).norm() < 1e-15, "sliding does not turn the tool");
+    assert!(
+        state.jac_axis.column(1).norm() < 1e-15,
+        "sliding does not turn the tool"
+    );
 }
 
 #[test]

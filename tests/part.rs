@@ -6,18 +6,9 @@ use engrave::part::{Dome, Mesh, MeshError, MeshProblem, Pose, Surface};
 use nalgebra::{Point3, Vector3};
 use rand::{Rng, SeedableRng, rngs::StdRng};
 
-const IDENTITY: Pose = Pose {
-    x: 0.0,
-    y: 0.0,
-    z: 0.0,
-    roll: 0.0,
-    pitch: 0.0,
-    yaw: 0.0,
-};
-
 fn surface(path: &str) -> Surface {
     let mesh = Mesh::load(Path::new(path)).expect("sample mesh loads");
-    Surface::new(mesh, &IDENTITY, Path::new(path)).unwrap()
+    Surface::new(mesh, &Pose::IDENTITY, Path::new(path)).unwrap()
 }
 
 fn write(dir: &tempfile::TempDir, name: &str, text: &str) -> PathBuf {
@@ -107,7 +98,7 @@ fn interpolated_normals_are_continuous_across_triangle_edges() {
             (b - a).cross(&(c - a)).normalize()
         })
         .collect();
-    let s = Surface::new(mesh, &IDENTITY, Path::new("coarse")).unwrap();
+    let s = Surface::new(mesh, &Pose::IDENTITY, Path::new("coarse")).unwrap();
     let mut rng = StdRng::seed_from_u64(3);
     let mut crossings = 0;
     for _ in 0..400 {

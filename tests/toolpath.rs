@@ -9,15 +9,6 @@ use engrave::toolpath::{
 };
 use nalgebra::{Point3, Vector3};
 
-const IDENTITY: Pose = Pose {
-    x: 0.0,
-    y: 0.0,
-    z: 0.0,
-    roll: 0.0,
-    pitch: 0.0,
-    yaw: 0.0,
-};
-
 /// A flat 0.4 m x 0.3 m plate at z = 0, as two triangles (or one, half the plate).
 fn plate(both_halves: bool) -> Surface {
     let vertices = vec![
@@ -31,7 +22,7 @@ fn plate(both_halves: bool) -> Surface {
         triangles.push([0, 2, 3]);
     }
     let mesh = Mesh::new(vertices, triangles, None).unwrap();
-    Surface::new(mesh, &IDENTITY, Path::new("plate")).unwrap()
+    Surface::new(mesh, &Pose::IDENTITY, Path::new("plate")).unwrap()
 }
 
 /// A 4x3 image whose luminance encodes the pixel index.

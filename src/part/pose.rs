@@ -26,6 +26,16 @@ pub enum PoseError {
 const FIELDS: [&str; 6] = ["x", "y", "z", "roll", "pitch", "yaw"];
 
 impl Pose {
+    /// The part frame coincides with the robot base frame.
+    pub const IDENTITY: Pose = Pose {
+        x: 0.0,
+        y: 0.0,
+        z: 0.0,
+        roll: 0.0,
+        pitch: 0.0,
+        yaw: 0.0,
+    };
+
     pub fn isometry(&self) -> Isometry3<f64> {
         Isometry3::from_parts(
             Translation3::new(self.x, self.y, self.z),

@@ -68,6 +68,9 @@ pub enum ToolpathError {
     BadPeriod(f64),
 }
 
+/// One row's surface points and inward normals, and its missed rays.
+type RowHits = (Vec<(Point3<f64>, Vector3<f64>)>, Miss);
+
 struct Miss {
     count: usize,
     first: Option<(u32, u32, f64, f64)>,
@@ -113,7 +116,7 @@ impl Toolpath {
 
         progress.start("ray casting", h as u64);
         let done = AtomicU64::new(0);
-        let rows: Vec<(Vec<(Point3<f64>, Vector3<f64>)>, Miss)> = (0..h)
+        let rows: Vec<RowHits> = (0..h)
             .into_par_iter()
             .map(|row| {
                 let mut hits = Vec::with_capacity(w as usize);
