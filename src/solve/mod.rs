@@ -1,0 +1,69 @@
+//! Solvers: the whole-trajectory Levenberg-Marquardt driver and its linear
+//! backends, which all solve (A + lambda_b diag(A)) x = rhs on the canonical
+//! block-tridiagonal shape.
+
+mod direct;
+mod oracle;
+mod pcg;
+mod spike;
+
+pub use direct::Direct;
+pub use oracle::DenseOracle;
+pub use pcg::{Pcg, PcgSettings};
+pub use spike::Spike;
+
+use crate::band::BlockTridiagonal;
+
+/// A linear system was not positive definite where it must be.
+#[derive(Debug, Clone, thiserror::Error, PartialEq)]
+pub enum SolveError {
+    #[error(
+        "the damped Gauss-Newton matrix is not positive definite: trajectory {trajectory}, frame {frame}, joint {joint} (pivot {pivot:e})"
+    )]
+    NotPositiveDefinite {
+        trajectory: usize,
+        frame: usize,
+        joint: usize,
+        pivot: f64,
+    },
+}
+
+impl SolveError {
+    pub(crate) fn pivot(
+        a: &BlockTridiagonal,
+        trajectory: usize,
+        block: usize,
+        row: usize,
+        pivot: f64,
+    ) -> Self {
+        let frames_per_block = a.m / a.dofs;
+        SolveError::NotPositiveDefinite {
+            trajectory,
+            frame: block * frames_per_block + row / a.dofs,
+            joint: row % a.dofs,
+            pivot,
+        }
+    }
+}
+
+/// A linear backend. `lambda[b]` damps trajectory b by lambda_b diag(A).
+pub trait LinearSolver: Send {
+    fn name(&self) -> &'static str;
+    fn solve(
+        &mut self,
+        a: &BlockTridiagonal,
+        lambda: &[f64],
+        rhs: &[f64],
+        x: &mut [f64],
+    ) -> Result<(), SolveError>;
+}
+
+/// Copies block `range` of `a` into `out`, adding lambda * diag to diagonal blocks.
+pub(crate) fn damped_copy(src: &[f64], m: usize, lambda: f64, diagonal: bool, out: &mut [f64]) {
+    out.copy_from_slice(src);
+    if diagonal {
+        for j in 0..m {
+            out[j * m + j] *= 1.0 + lambda;
+        }
+    }
+}

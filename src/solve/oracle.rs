@@ -1,0 +1,39 @@
+//! The test oracle: a dense Cholesky of the whole damped matrix (small T only).
+
+use super::{LinearSolver, SolveError};
+use crate::band::{BlockTridiagonal, kernels};
+
+#[derive(Default)]
+pub struct DenseOracle;
+
+impl LinearSolver for DenseOracle {
+    fn name(&self) -> &'static str {
+        "dense"
+    }
+
+    fn solve(
+        &mut self,
+        a: &BlockTridiagonal,
+        lambda: &[f64],
+        rhs: &[f64],
+        x: &mut [f64],
+    ) -> Result<(), SolveError> {
+        let dim = a.dim();
+        for b in 0..a.batch {
+            // Symmetric, so the row-major dense form is also column-major.
+            let mut dense = a.to_dense(b);
+            for j in 0..dim {
+                dense[j * dim + j] *= 1.0 + lambda[b];
+            }
+            kernels::cholesky(dim, &mut dense).map_err(|p| {
+                let m = a.m;
+                SolveError::pivot(a, b, p.row / m, p.row % m, p.value)
+            })?;
+            let xb = &mut x[b * dim..(b + 1) * dim];
+            xb.copy_from_slice(&rhs[b * dim..(b + 1) * dim]);
+            kernels::solve_lower(dim, &dense, xb);
+            kernels::solve_lower_t(dim, &dense, xb);
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,199 @@
+//! pcg: block-Jacobi preconditioned conjugate gradients. The preconditioner
+//! is the Cholesky factor of every per-frame (n x n) diagonal block; the
+//! iteration is warm-started from the previous solution of each trajectory
+//! and stops per trajectory at a relative residual tolerance.
+
+use rayon::prelude::*;
+
+use super::{LinearSolver, SolveError};
+use crate::band::{BlockTridiagonal, kernels};
+
+#[derive(Debug, Clone, Copy)]
+pub struct PcgSettings {
+    /// Stop when |r| <= tolerance |rhs|.
+    pub tolerance: f64,
+    pub max_iterations: usize,
+}
+
+impl Default for PcgSettings {
+    fn default() -> Self {
+        Self {
+            tolerance: 1e-8,
+            max_iterations: 500,
+        }
+    }
+}
+
+pub struct Pcg {
+    pub settings: PcgSettings,
+    /// CG iterations of the last solve, per trajectory.
+    pub last_iterations: Vec<usize>,
+    preconditioner: Vec<f64>,
+    previous: Vec<f64>,
+    r: Vec<f64>,
+    z: Vec<f64>,
+    p: Vec<f64>,
+    ap: Vec<f64>,
+}
+
+impl Pcg {
+    pub fn new(settings: PcgSettings) -> Self {
+        Self {
+            settings,
+            last_iterations: Vec::new(),
+            preconditioner: Vec::new(),
+            previous: Vec::new(),
+            r: Vec::new(),
+            z: Vec::new(),
+            p: Vec::new(),
+            ap: Vec::new(),
+        }
+    }
+}
+
+/// y = (A + lambda diag(A)) x for one trajectory.
+fn damped_matvec(a: &BlockTridiagonal, b: usize, lambda: f64, x: &[f64], y: &mut [f64]) {
+    let m = a.m;
+    y.par_chunks_mut(m).enumerate().for_each(|(i, yi)| {
+        yi.fill(0.0);
+        let d = &a.diag[a.block_range(b, i)];
+        kernels::gemv_add(m, d, &x[i * m..(i + 1) * m], yi);
+        for j in 0..m {
+            yi[j] += lambda * d[j * m + j] * x[i * m + j];
+        }
+        if i + 1 < a.blocks {
+            kernels::gemv_t_add(
+                m,
+                &a.lower[a.block_range(b, i)],
+                &x[(i + 1) * m..(i + 2) * m],
+                yi,
+            );
+        }
+        if i > 0 {
+            kernels::gemv_add(
+                m,
+                &a.lower[a.block_range(b, i - 1)],
+                &x[(i - 1) * m..i * m],
+                yi,
+            );
+        }
+    });
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.par_chunks(4096)
+        .zip(b.par_chunks(4096))
+        .map(|(x, y)| x.iter().zip(y).map(|(p, q)| p * q).sum::<f64>())
+        .sum()
+}
+
+impl Pcg {
+    fn factor_preconditioner(
+        &mut self,
+        a: &BlockTridiagonal,
+        b: usize,
+        lambda: f64,
+    ) -> Result<(), SolveError> {
+        let (m, n) = (a.m, a.dofs);
+        let per_block = m / n;
+        let frames = a.blocks * per_block;
+        self.preconditioner.resize(frames * n * n, 0.0);
+        self.preconditioner
+            .par_chunks_mut(n * n)
+            .enumerate()
+            .try_for_each(|(f, pc)| {
+                let (i, k) = (f / per_block, f % per_block);
+                let d = &a.diag[a.block_range(b, i)];
+                for c in 0..n {
+                    for r in 0..n {
+                        pc[c * n + r] = d[(k * n + c) * m + k * n + r];
+                    }
+                    pc[c * n + c] *= 1.0 + lambda;
+                }
+                kernels::cholesky(n, pc)
+                    .map_err(|p| SolveError::pivot(a, b, i, k * n + p.row, p.value))
+            })
+    }
+
+    fn precondition(&self, n: usize, r: &[f64], z: &mut [f64]) {
+        z.par_chunks_mut(n)
+            .zip(r.par_chunks(n))
+            .zip(self.preconditioner.par_chunks(n * n))
+            .for_each(|((zf, rf), pc)| {
+                zf.copy_from_slice(rf);
+                kernels::solve_lower(n, pc, zf);
+                kernels::solve_lower_t(n, pc, zf);
+            });
+    }
+}
+
+impl LinearSolver for Pcg {
+    fn name(&self) -> &'static str {
+        "pcg"
+    }
+
+    fn solve(
+        &mut self,
+        a: &BlockTridiagonal,
+        lambda: &[f64],
+        rhs: &[f64],
+        x: &mut [f64],
+    ) -> Result<(), SolveError> {
+        let dim = a.dim();
+        if self.previous.len() != rhs.len() {
+            self.previous = vec![0.0; rhs.len()];
+        }
+        for v in [&mut self.r, &mut self.z, &mut self.p, &mut self.ap] {
+            v.resize(dim, 0.0);
+        }
+        self.last_iterations = vec![0; a.batch];
+        for b in 0..a.batch {
+            self.factor_preconditioner(a, b, lambda[b])?;
+            let (rb, xb) = (&rhs[b * dim..(b + 1) * dim], &mut x[b * dim..(b + 1) * dim]);
+            xb.copy_from_slice(&self.previous[b * dim..(b + 1) * dim]);
+            let mut ax = std::mem::take(&mut self.ap);
+            damped_matvec(a, b, lambda[b], xb, &mut ax);
+            self.r
+                .iter_mut()
+                .zip(rb)
+                .zip(&ax)
+                .for_each(|((r, &bb), &q)| *r = bb - q);
+            self.ap = ax;
+            let target = self.settings.tolerance * dot(rb, rb).sqrt();
+            let mut z = std::mem::take(&mut self.z);
+            self.precondition(a.dofs, &self.r, &mut z);
+            self.p.copy_from_slice(&z);
+            let mut rz = dot(&self.r, &z);
+            let mut iterations = 0;
+            while dot(&self.r, &self.r).sqrt() > target && iterations < self.settings.max_iterations
+            {
+                damped_matvec(a, b, lambda[b], &self.p, &mut self.ap);
+                let pap = dot(&self.p, &self.ap);
+                if !(pap > 0.0) {
+                    break;
+                }
+                let alpha = rz / pap;
+                xb.par_iter_mut()
+                    .zip(&self.p)
+                    .for_each(|(x, &p)| *x += alpha * p);
+                self.r
+                    .par_iter_mut()
+                    .zip(&self.ap)
+                    .for_each(|(r, &q)| *r -= alpha * q);
+                self.precondition(a.dofs, &self.r, &mut z);
+                let rz_next = dot(&self.r, &z);
+                let beta = rz_next / rz;
+                rz = rz_next;
+                self.p
+                    .par_iter_mut()
+                    .zip(&z)
+                    .for_each(|(p, &zz)| *p = zz + beta * *p);
+                iterations += 1;
+            }
+            self.z = z;
+            self.last_iterations[b] = iterations;
+            self.previous[b * dim..(b + 1) * dim].copy_from_slice(xb);
+        }
+        Ok(())
+    }
+}
