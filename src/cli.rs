@@ -9,10 +9,13 @@ use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
+use engrave::job::{Backend, JobError, Solution, SolveSettings, solve_plan};
 use engrave::part::{Dome, Pose};
 use engrave::plan::{FailureKind, Plan, PlanError, PlanSettings, SAMPLE_POSE};
+use engrave::problem::Weights;
 use engrave::progress::Progress;
 use engrave::report::OutputSet;
+use engrave::solve::{LmSettings, PcgSettings};
 use engrave::toolpath::{PowerRange, Raster};
 
 /// Exit codes, documented in the README.
@@ -42,6 +45,10 @@ struct Cli {
 enum Command {
     /// Plan the toolpath: per-frame tool targets, written as targets.npy/.csv, plan.json, toolpath.png
     Plan(PlanArgs),
+    /// Plan, then solve inverse kinematics for the whole program at once: joints.npy/.csv, report.json
+    Solve(SolveArgs),
+    /// Time raster sizes x backends on the sample and print a table (and JSON)
+    Bench(BenchArgs),
     /// Write the sample domed panel mesh (spherical cap) as OBJ and STL
     MakeDome(DomeArgs),
     /// Draw the sample images (engrave-sample.png 1152x912, calibration.png 576x456)
@@ -73,7 +80,7 @@ struct JobArgs {
     #[arg(long, value_name = "WxH")]
     raster: Option<Raster>,
     /// Overscan frames beyond each row end, on both sides (power 0, for the turnaround)
-    #[arg(long, value_name = "N", default_value_t = 0)]
+    #[arg(long, value_name = "N", default_value_t = 16)]
     overscan: u32,
     /// Process value range MIN,MAX in [0,1]: white pixels get MIN, black pixels MAX
     #[arg(long, value_name = "MIN,MAX", default_value = "0,1")]
@@ -117,6 +124,117 @@ struct PlanArgs {
     quiet: bool,
 }
 
+#[derive(Args, Clone)]
+struct SolverArgs {
+    /// Linear backend: direct (block Cholesky), spike (parallel in time), pcg (block-Jacobi CG),
+    /// perframe (the sequential per-frame baseline), dense (oracle, tiny problems only)
+    #[arg(long, value_name = "NAME", default_value = "direct")]
+    backend: Backend,
+    /// Where to solve: cpu, gpu or auto (auto picks the GPU when one is present)
+    #[arg(long, value_name = "DEVICE", default_value = "auto")]
+    device: Device,
+    /// Levenberg-Marquardt iterations
+    #[arg(long, value_name = "N", default_value_t = 32)]
+    iters: usize,
+    /// Stop early once every accepted step lowers the cost by less than this fraction
+    #[arg(long, value_name = "REL")]
+    tol: Option<f64>,
+    /// Worker threads [default: all cores]
+    #[arg(long, value_name = "N")]
+    threads: Option<usize>,
+    /// Objective weights from a JSON file (keys as in report.json's "weights")
+    #[arg(long, value_name = "FILE")]
+    weights: Option<PathBuf>,
+    /// Override one weight, e.g. --weight acceleration=1e-3 (repeatable)
+    #[arg(long = "weight", value_name = "NAME=VALUE")]
+    weight: Vec<String>,
+    /// spike: number of partitions [default: 4 per thread, interiors of at least 8 superblocks]
+    #[arg(long, value_name = "P")]
+    partitions: Option<usize>,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum Device {
+    Cpu,
+    Gpu,
+    Auto,
+}
+
+impl SolverArgs {
+    fn settings(&self) -> Result<SolveSettings> {
+        if self.device == Device::Gpu {
+            anyhow::bail!("--device gpu: this build has no GPU solver yet; use --device cpu");
+        }
+        let mut weights = match &self.weights {
+            Some(path) => Weights::from_file(path)?,
+            None => Weights::default(),
+        };
+        for assignment in &self.weight {
+            weights.set(assignment)?;
+        }
+        Ok(SolveSettings {
+            backend: self.backend,
+            lm: LmSettings {
+                iterations: self.iters,
+                tolerance: self.tol,
+                ..LmSettings::default()
+            },
+            weights,
+            spike_partitions: self.partitions,
+            pcg: PcgSettings::default(),
+        })
+    }
+
+    fn thread_pool(&self) -> Result<rayon::ThreadPool> {
+        let mut builder = rayon::ThreadPoolBuilder::new();
+        if let Some(n) = self.threads {
+            builder = builder.num_threads(n);
+        }
+        Ok(builder.build()?)
+    }
+}
+
+#[derive(Args)]
+struct SolveArgs {
+    #[command(flatten)]
+    job: JobArgs,
+    #[command(flatten)]
+    solver: SolverArgs,
+    /// Output directory (created if missing; files are replaced atomically)
+    #[arg(long, value_name = "DIR", default_value = "out")]
+    out: PathBuf,
+    /// No progress bars or summary
+    #[arg(long, short)]
+    quiet: bool,
+}
+
+#[derive(Args)]
+struct BenchArgs {
+    #[command(flatten)]
+    job: JobArgs,
+    #[command(flatten)]
+    solver: SolverArgs,
+    /// Raster sizes to time
+    #[arg(
+        long,
+        value_name = "WxH,...",
+        value_delimiter = ',',
+        default_value = "64x48,288x228"
+    )]
+    sizes: Vec<Raster>,
+    /// Backends to time, in the same run
+    #[arg(
+        long,
+        value_name = "NAME,...",
+        value_delimiter = ',',
+        default_value = "direct,spike,pcg,perframe"
+    )]
+    backends: Vec<Backend>,
+    /// Write the results as JSON here
+    #[arg(long, value_name = "FILE", default_value = "bench.json")]
+    json: PathBuf,
+}
+
 #[derive(Args)]
 struct DomeArgs {
     /// Output directory for dome.obj and dome.stl
@@ -151,6 +269,8 @@ pub fn run() -> Result<ExitCode> {
     };
     match cli.command {
         Command::Plan(args) => plan(args),
+        Command::Solve(args) => solve(args),
+        Command::Bench(args) => bench(args),
         Command::MakeDome(args) => make_dome(args),
         Command::MakeImages(args) => make_images(args),
     }
@@ -158,6 +278,15 @@ pub fn run() -> Result<ExitCode> {
 
 /// Maps an error to its documented exit code.
 pub fn exit_code(error: &anyhow::Error) -> ExitCode {
+    if error
+        .downcast_ref::<engrave::problem::WeightError>()
+        .is_some()
+    {
+        return ExitCode::from(EXIT_INPUT);
+    }
+    if let Some(JobError::Solve(_)) = error.downcast_ref::<JobError>() {
+        return ExitCode::from(EXIT_INFEASIBLE);
+    }
     let code = match error.downcast_ref::<PlanError>().map(PlanError::kind) {
         Some(FailureKind::Input) => EXIT_INPUT,
         Some(FailureKind::Infeasible) => EXIT_INFEASIBLE,
@@ -197,6 +326,185 @@ fn plan(args: PlanArgs) -> Result<ExitCode> {
             println!("  {}", path.display());
         }
     }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn solve(args: SolveArgs) -> Result<ExitCode> {
+    let start = Instant::now();
+    let settings = args.solver.settings()?;
+    let pool = args.solver.thread_pool()?;
+    let progress = Bars::new(args.quiet);
+    let (mut plan, plan_s) = {
+        let t = Instant::now();
+        (
+            Plan::new(args.job.settings(), &progress)?,
+            t.elapsed().as_secs_f64(),
+        )
+    };
+    if !args.quiet {
+        eprintln!("device: cpu ({} threads)", pool.current_num_threads());
+    }
+    let solution = pool.install(|| solve_plan(&plan, &settings, &progress))?;
+    let mut out = OutputSet::new(&args.out).map_err(PlanError::from)?;
+    progress.spinner("writing outputs");
+    let report = solve_report(
+        &plan,
+        &settings,
+        &solution,
+        pool.current_num_threads(),
+        plan_s,
+        start.elapsed().as_secs_f64(),
+    );
+    stage_joints(&mut out, &plan, &solution)?;
+    out.stage("report.json", |w| {
+        serde_json::to_writer_pretty(&mut *w, &report)?;
+        writeln!(w)
+    })?;
+    plan.stage_outputs(&mut out)?;
+    let written = out.commit().map_err(PlanError::from)?;
+    progress.finish();
+    if !args.quiet {
+        let m = &solution.metrics;
+        println!(
+            "solved {} frames x {} joints with {} on cpu in {:.2} s ({} LM iterations); image: pos err mean {:.4} mm max {:.4} mm, axis err mean {:.4} deg max {:.4} deg; all: qdd peak {:.3} rad/s^2, qddd max {:.1} rad/s^3, limit margin {:.3} rad",
+            solution.frames,
+            solution.dofs,
+            solution.backend,
+            solution.time_solve_s,
+            solution.lm.iterations,
+            m.image.pos_err_mm.mean,
+            m.image.pos_err_mm.max,
+            m.image.axis_err_deg.mean,
+            m.image.axis_err_deg.max,
+            m.all.qdd_peak,
+            m.all.qddd_max,
+            m.all.limit_margin_rad
+        );
+        for path in written {
+            println!("  {}", path.display());
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn stage_joints(out: &mut OutputSet, plan: &Plan, solution: &Solution) -> Result<()> {
+    let n = solution.dofs;
+    out.stage("joints.npy", |w| {
+        engrave::report::write_npy(w, &solution.q, n)
+    })?;
+    let names = plan.chain.joint_names();
+    out.stage("joints.csv", |w| {
+        engrave::report::write_joints_csv(w, &names, &solution.q, plan.settings.dt)
+    })?;
+    Ok(())
+}
+
+fn solve_report(
+    plan: &Plan,
+    settings: &SolveSettings,
+    s: &Solution,
+    threads: usize,
+    plan_s: f64,
+    total_s: f64,
+) -> serde_json::Value {
+    serde_json::json!({
+        "frames": s.frames,
+        "image_frames": plan.raster.pixels(),
+        "dofs": s.dofs,
+        "backend": s.backend,
+        "device": "cpu",
+        "threads": threads,
+        "iterations": s.lm.iterations,
+        "cost_trace": s.lm.cost_trace.iter().map(|c| c[0]).collect::<Vec<_>>(),
+        "accepted": s.lm.accepted.iter().map(|a| a[0]).collect::<Vec<_>>(),
+        "damping": s.lm.damping.iter().map(|d| d[0]).collect::<Vec<_>>(),
+        "final_cost": s.final_cost,
+        "time_s": {
+            "plan": plan_s,
+            "init": s.time_init_s,
+            "solve": s.time_solve_s,
+            "assemble": s.lm.time_assemble_s,
+            "factor_solve": s.lm.time_solve_s,
+            "evaluate": s.lm.time_evaluate_s,
+            "total": total_s,
+        },
+        "peak_rss_bytes": engrave::report::peak_rss_bytes(),
+        "metrics": s.metrics,
+        "weights": settings.weights,
+        "raster": plan.raster,
+        "overscan": plan.settings.overscan,
+    })
+}
+
+fn bench(args: BenchArgs) -> Result<ExitCode> {
+    let settings = args.solver.settings()?;
+    let pool = args.solver.thread_pool()?;
+    let mut rows = Vec::new();
+    println!(
+        "{:>10} {:>9} {:>9} {:>9} {:>8} {:>9} {:>10} {:>10} {:>9} {:>10} {:>10}",
+        "raster",
+        "frames",
+        "backend",
+        "time_s",
+        "ms/iter",
+        "rss_MiB",
+        "pos_mean",
+        "pos_max",
+        "axis_max",
+        "qdd_peak",
+        "qddd_max"
+    );
+    for size in &args.sizes {
+        let mut job = args.job.clone();
+        job.raster = Some(*size);
+        let plan = Plan::new(job.settings(), &engrave::progress::Silent)?;
+        for &backend in &args.backends {
+            let s = SolveSettings {
+                backend,
+                ..settings.clone()
+            };
+            let solution = pool.install(|| solve_plan(&plan, &s, &engrave::progress::Silent))?;
+            let m = &solution.metrics;
+            let per_iter = 1e3 * solution.time_solve_s / solution.lm.iterations.max(1) as f64;
+            let rss = engrave::report::peak_rss_bytes().unwrap_or(0) as f64 / (1 << 20) as f64;
+            println!(
+                "{:>10} {:>9} {:>9} {:>9.3} {:>8.1} {:>9.0} {:>10.5} {:>10.5} {:>9.4} {:>10.3} {:>10.1}",
+                size.to_string(),
+                solution.frames,
+                backend.to_string(),
+                solution.time_solve_s,
+                per_iter,
+                rss,
+                m.image.pos_err_mm.mean,
+                m.image.pos_err_mm.max,
+                m.image.axis_err_deg.max,
+                m.all.qdd_peak,
+                m.all.qddd_max
+            );
+            rows.push(serde_json::json!({
+                "raster": size, "frames": solution.frames, "backend": backend, "threads": pool.current_num_threads(),
+                "time_s": solution.time_solve_s, "ms_per_iteration": per_iter, "iterations": solution.lm.iterations,
+                "peak_rss_bytes": engrave::report::peak_rss_bytes(), "metrics": m,
+            }));
+        }
+    }
+    let mut out = OutputSet::new(
+        args.json
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(std::path::Path::new(".")),
+    )?;
+    let name = args
+        .json
+        .file_name()
+        .and_then(|n| n.to_str())
+        .unwrap_or("bench.json")
+        .to_string();
+    out.stage(&name, |w| {
+        serde_json::to_writer_pretty(&mut *w, &rows)?;
+        writeln!(w)
+    })?;
+    out.commit()?;
     Ok(ExitCode::SUCCESS)
 }
 

@@ -1,8 +1,10 @@
 //! engrave: image + curved workpiece -> serpentine toolpath -> whole-trajectory IK.
 
 pub mod band;
+pub mod job;
 pub mod part;
 pub mod plan;
+pub mod problem;
 pub mod progress;
 pub mod report;
 pub mod robot;

@@ -44,8 +44,12 @@ pub fn sample_path(relative: &str) -> PathBuf {
 }
 
 impl PlanSettings {
-    /// FR3 + dome + sample image at 1152x912, placed with the apex 0.45 m in
-    /// front of the base at z = 0.25 m, where every pixel is comfortably reachable.
+    /// FR3 + dome + sample image at 1152x912. The panel is turned 90 degrees
+    /// (long side across the robot) and tilted 0.2 rad about that side, apex
+    /// 0.50 m in front of the base at z = 0.25 m: every pixel is reachable
+    /// with the joints well clear of their limits and of the stretched-arm
+    /// region (with the panel flat at 0.45 m, joints 2 and 4 run into their
+    /// limits in the rows nearest the base).
     pub fn sample() -> Self {
         Self {
             robot: sample_path("robots/fr3.urdf"),
@@ -64,12 +68,12 @@ impl PlanSettings {
 }
 
 pub const SAMPLE_POSE: Pose = Pose {
-    x: 0.45,
+    x: 0.50,
     y: 0.0,
     z: 0.25,
-    roll: 0.0,
+    roll: 0.2,
     pitch: 0.0,
-    yaw: 0.0,
+    yaw: std::f64::consts::FRAC_PI_2,
 };
 
 #[derive(Debug, thiserror::Error)]

@@ -70,18 +70,19 @@ fn plan_writes_consistent_targets() {
         );
         let axis = (row[3] * row[3] + row[4] * row[4] + row[5] * row[5]).sqrt();
         assert!((axis - 1.0).abs() < 1e-12, "unit tool axis");
-        assert!(row[5] < -0.8, "the tool points down into the dome");
+        assert!(row[5] < -0.75, "the tool points down into the dome");
         assert!((0.0..=1.0).contains(&row[6]));
         let in_image = (0.0..16.0).contains(&row[9]);
         assert_eq!(row[7], in_image as u8 as f64);
         assert_eq!(row[8], (i / per_row) as f64);
         assert!((row[10] - i as f64 / 120.0).abs() < 1e-12);
-        // The sample pose puts the apex at (0.45, 0, 0.25), the corners 57 mm lower.
+        // The sample pose puts the apex at (0.50, 0, 0.25), the panel 0.32 m deep
+        // along x, 0.40 m wide along y, tilted by 0.2 rad.
         if in_image {
             assert!(
-                (0.25..=0.65).contains(&row[0])
-                    && row[1].abs() <= 0.16
-                    && (0.19..=0.25).contains(&row[2]),
+                (0.3..=0.7).contains(&row[0])
+                    && row[1].abs() <= 0.205
+                    && (0.15..=0.3).contains(&row[2]),
                 "{row:?}"
             );
         }
@@ -97,7 +98,7 @@ fn plan_writes_consistent_targets() {
     assert_eq!(plan["raster"]["width"], 16);
     assert_eq!(plan["overscan"], 3);
     assert_eq!(plan["tip"], "tool");
-    assert_eq!(plan["pose"]["x"], 0.45);
+    assert_eq!(plan["pose"]["x"], 0.5);
     assert!(plan["timings_s"]["ray_cast"].as_f64().unwrap() >= 0.0);
 
     let picture = image::open(job.join("toolpath.png")).unwrap();
@@ -123,6 +124,8 @@ fn other_parts_images_and_poses() {
         "24x19",
         "--pose",
         "0.5,-0.05,0.3,0,0,0.3",
+        "--overscan",
+        "2",
         "--out",
         "stl",
         "-q",
@@ -130,7 +133,7 @@ fn other_parts_images_and_poses() {
     let out = engrave(&args, dir.path());
     assert!(out.status.success(), "{}", stderr(&out));
     let (shape, data) = read_npy(&dir.path().join("stl/targets.npy"));
-    assert_eq!(shape, [24 * 19, 11]);
+    assert_eq!(shape, [(24 + 2 * 2) * 19, 11]);
     assert!((data[2] - 0.3).abs() < 0.06);
 }
 

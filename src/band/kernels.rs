@@ -11,6 +11,7 @@ pub struct NonPositivePivot {
 
 /// In-place lower Cholesky: a = C C^T, C in the lower triangle (the strict
 /// upper triangle is left as it was).
+#[inline(always)]
 pub fn cholesky(m: usize, a: &mut [f64]) -> Result<(), NonPositivePivot> {
     for j in 0..m {
         let pivot = a[j * m + j];
@@ -42,6 +43,7 @@ pub fn cholesky(m: usize, a: &mut [f64]) -> Result<(), NonPositivePivot> {
 
 /// Number of leading rows of each column that may be nonzero, as a
 /// nondecreasing prefix bound (exact for the triangular couplings we build).
+#[inline(always)]
 fn column_extents(m: usize, a: &[f64], extents: &mut [usize]) {
     let mut running = 0;
     for c in 0..m {
@@ -54,6 +56,7 @@ fn column_extents(m: usize, a: &[f64], extents: &mut [usize]) {
 
 /// Solves W C^T = L for W in place of `l` (C lower triangular, from
 /// [`cholesky`]); returns W's column extents in `extents`.
+#[inline(always)]
 pub fn solve_right_lower_t(m: usize, c: &[f64], l: &mut [f64], extents: &mut [usize]) {
     column_extents(m, l, extents);
     for j in 0..m {
@@ -76,6 +79,7 @@ pub fn solve_right_lower_t(m: usize, c: &[f64], l: &mut [f64], extents: &mut [us
 }
 
 /// S -= W W^T on the lower triangle (and mirrors it to the upper one).
+#[inline(always)]
 pub fn sub_outer(m: usize, w: &[f64], extents: &[usize], s: &mut [f64]) {
     for p in 0..m {
         let e = extents[p];
@@ -93,6 +97,7 @@ pub fn sub_outer(m: usize, w: &[f64], extents: &[usize], s: &mut [f64]) {
 }
 
 /// Copies the lower triangle onto the upper one.
+#[inline(always)]
 pub fn mirror_lower(m: usize, s: &mut [f64]) {
     for c in 0..m {
         for r in c + 1..m {
@@ -102,6 +107,7 @@ pub fn mirror_lower(m: usize, s: &mut [f64]) {
 }
 
 /// x <- C^{-1} x (forward substitution, C lower triangular).
+#[inline(always)]
 pub fn solve_lower(m: usize, c: &[f64], x: &mut [f64]) {
     for j in 0..m {
         let v = x[j] / c[j * m + j];
@@ -115,6 +121,7 @@ pub fn solve_lower(m: usize, c: &[f64], x: &mut [f64]) {
 }
 
 /// x <- C^{-T} x (backward substitution).
+#[inline(always)]
 pub fn solve_lower_t(m: usize, c: &[f64], x: &mut [f64]) {
     for j in (0..m).rev() {
         let col = &c[j * m + j + 1..(j + 1) * m];
@@ -124,6 +131,7 @@ pub fn solve_lower_t(m: usize, c: &[f64], x: &mut [f64]) {
 }
 
 /// y += A x.
+#[inline(always)]
 pub fn gemv_add(m: usize, a: &[f64], x: &[f64], y: &mut [f64]) {
     for (c, &xc) in x.iter().enumerate().take(m) {
         if xc != 0.0 {
@@ -135,6 +143,7 @@ pub fn gemv_add(m: usize, a: &[f64], x: &[f64], y: &mut [f64]) {
 }
 
 /// y -= A x.
+#[inline(always)]
 pub fn gemv_sub(m: usize, a: &[f64], x: &[f64], y: &mut [f64]) {
     for (c, &xc) in x.iter().enumerate().take(m) {
         if xc != 0.0 {
@@ -146,6 +155,7 @@ pub fn gemv_sub(m: usize, a: &[f64], x: &[f64], y: &mut [f64]) {
 }
 
 /// y += A^T x.
+#[inline(always)]
 pub fn gemv_t_add(m: usize, a: &[f64], x: &[f64], y: &mut [f64]) {
     for (c, yc) in y.iter_mut().enumerate().take(m) {
         *yc += a[c * m..(c + 1) * m]
@@ -157,6 +167,7 @@ pub fn gemv_t_add(m: usize, a: &[f64], x: &[f64], y: &mut [f64]) {
 }
 
 /// y -= A^T x.
+#[inline(always)]
 pub fn gemv_t_sub(m: usize, a: &[f64], x: &[f64], y: &mut [f64]) {
     for (c, yc) in y.iter_mut().enumerate().take(m) {
         *yc -= a[c * m..(c + 1) * m]

@@ -2,11 +2,12 @@
 
 mod atomic;
 pub mod canvas;
+pub mod metrics;
 mod targets;
 mod toolpath_png;
 
 pub use atomic::{OutputError, OutputSet};
-pub use targets::{TARGET_COLUMNS, target_rows, write_csv, write_npy};
+pub use targets::{TARGET_COLUMNS, target_rows, write_csv, write_joints_csv, write_npy};
 pub use toolpath_png::toolpath_picture;
 
 /// Encodes an image as PNG into `w`.
@@ -24,4 +25,12 @@ where
         .write_to(&mut buffer, image::ImageFormat::Png)
         .map_err(std::io::Error::other)?;
     w.write_all(buffer.get_ref())
+}
+
+/// Peak resident set size of this process (VmHWM), where the OS reports it.
+pub fn peak_rss_bytes() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib * 1024)
 }

@@ -85,3 +85,40 @@ fn format_rows(rows: &[f64]) -> String {
     }
     text
 }
+
+/// Writes a joint trajectory (T x n, frame-major) as CSV: frame, t, one
+/// column per joint (rad).
+pub fn write_joints_csv(
+    out: &mut dyn Write,
+    names: &[&str],
+    q: &[f64],
+    dt: f64,
+) -> std::io::Result<()> {
+    let n = names.len();
+    writeln!(out, "frame,t,{}", names.join(","))?;
+    const CHUNK: usize = 1 << 14;
+    let texts: Vec<String> = q
+        .par_chunks(CHUNK * n)
+        .enumerate()
+        .map(|(chunk, rows)| {
+            let mut text = String::with_capacity(rows.len() * 20);
+            let mut float = ryu::Buffer::new();
+            for (i, row) in rows.chunks_exact(n).enumerate() {
+                let frame = chunk * CHUNK + i;
+                text.push_str(itoa::Buffer::new().format(frame));
+                text.push(',');
+                text.push_str(float.format(frame as f64 * dt));
+                for v in row {
+                    text.push(',');
+                    text.push_str(float.format(*v));
+                }
+                text.push('\n');
+            }
+            text
+        })
+        .collect();
+    for text in texts {
+        out.write_all(text.as_bytes())?;
+    }
+    Ok(())
+}

@@ -33,6 +33,7 @@ impl Factor {
 
 /// Factors superblocks `first..=last` of trajectory `b` on their own (as if
 /// cut out of the chain). `c`, `w` and `extents` hold exactly those blocks.
+/// Common block sizes get code specialized for them (constant loop bounds).
 pub(crate) fn factor_range(
     a: &BlockTridiagonal,
     b: usize,
@@ -43,7 +44,28 @@ pub(crate) fn factor_range(
     w: &mut [f64],
     extents: &mut [usize],
 ) -> Result<(), SolveError> {
-    let (m, len) = (a.m, a.block_len());
+    match a.m {
+        7 => factor_range_m::<7>(a, b, lambda, first, last, c, w, extents),
+        14 => factor_range_m::<14>(a, b, lambda, first, last, c, w, extents),
+        21 => factor_range_m::<21>(a, b, lambda, first, last, c, w, extents),
+        _ => factor_range_m::<0>(a, b, lambda, first, last, c, w, extents),
+    }
+}
+
+/// [`factor_range`] with block size `M` known at compile time (0: use `a.m`).
+#[allow(clippy::too_many_arguments)]
+fn factor_range_m<const M: usize>(
+    a: &BlockTridiagonal,
+    b: usize,
+    lambda: f64,
+    first: usize,
+    last: usize,
+    c: &mut [f64],
+    w: &mut [f64],
+    extents: &mut [usize],
+) -> Result<(), SolveError> {
+    let m = if M == 0 { a.m } else { M };
+    let len = m * m;
     for i in first..=last {
         let k = i - first;
         damped_copy(
@@ -76,6 +98,20 @@ pub(crate) fn factor_range(
 /// Solves with the factors of [`factor_range`] (`blocks` of them); `x`
 /// holds the right-hand side of those blocks on entry.
 pub(crate) fn substitute(m: usize, blocks: usize, c: &[f64], w: &[f64], x: &mut [f64]) {
+    match m {
+        7 => substitute_m::<7>(blocks, c, w, x),
+        14 => substitute_m::<14>(blocks, c, w, x),
+        21 => substitute_m::<21>(blocks, c, w, x),
+        _ => substitute_general(m, blocks, c, w, x),
+    }
+}
+
+fn substitute_m<const M: usize>(blocks: usize, c: &[f64], w: &[f64], x: &mut [f64]) {
+    substitute_general(M, blocks, c, w, x)
+}
+
+#[inline(always)]
+fn substitute_general(m: usize, blocks: usize, c: &[f64], w: &[f64], x: &mut [f64]) {
     let (first, last) = (0, blocks - 1);
     let len = m * m;
     for i in first..=last {

@@ -3,13 +3,21 @@
 //! block-tridiagonal shape.
 
 mod direct;
+mod frame_ik;
+mod init;
+mod lm;
 mod oracle;
 mod pcg;
+mod perframe;
 mod spike;
 
 pub use direct::Direct;
+pub use frame_ik::solve_frame;
+pub use init::{RasterLayout, initialize};
+pub use lm::{LmReport, LmSettings, levenberg_marquardt};
 pub use oracle::DenseOracle;
 pub use pcg::{Pcg, PcgSettings};
+pub use perframe::{ITERATIONS_PER_FRAME, per_frame_baseline};
 pub use spike::Spike;
 
 use crate::band::BlockTridiagonal;

@@ -1,0 +1,149 @@
+//! Whole-trajectory Levenberg-Marquardt: one damping and one accept/reject
+//! decision per trajectory, a fixed iteration count (or an early-stop
+//! tolerance), NaN-safe trial steps.
+
+use std::time::Instant;
+
+use super::{LinearSolver, SolveError};
+use crate::problem::Problem;
+use crate::progress::Progress;
+
+#[derive(Debug, Clone, Copy)]
+pub struct LmSettings {
+    pub iterations: usize,
+    /// Stop early once every trajectory's relative cost decrease in an
+    /// accepted step falls below this.
+    pub tolerance: Option<f64>,
+    pub initial_damping: f64,
+}
+
+impl Default for LmSettings {
+    fn default() -> Self {
+        Self {
+            iterations: 32,
+            tolerance: None,
+            initial_damping: 1e-4,
+        }
+    }
+}
+
+/// What happened in one solve.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct LmReport {
+    /// Cost per trajectory: before the first iteration, then after each.
+    pub cost_trace: Vec<Vec<f64>>,
+    /// Per iteration, per trajectory: was the step accepted.
+    pub accepted: Vec<Vec<bool>>,
+    /// Damping used in each iteration, per trajectory.
+    pub damping: Vec<Vec<f64>>,
+    pub iterations: usize,
+    pub time_assemble_s: f64,
+    pub time_solve_s: f64,
+    pub time_evaluate_s: f64,
+}
+
+impl LmReport {
+    pub fn final_cost(&self) -> &[f64] {
+        self.cost_trace.last().map_or(&[], |c| c.as_slice())
+    }
+}
+
+/// Runs LM from `q` (B*T*N, frame-major), leaving the solution in `q`.
+pub fn levenberg_marquardt<const N: usize>(
+    problem: &Problem<N>,
+    q: &mut [f64],
+    solver: &mut dyn LinearSolver,
+    settings: &LmSettings,
+    progress: &dyn Progress,
+) -> Result<LmReport, SolveError> {
+    let batch = problem.batch();
+    let mut band = problem.band();
+    let dim = band.dim();
+    let frame_len = problem.frames() * N;
+    let (mut g, mut rhs, mut delta) = (
+        vec![0.0; batch * dim],
+        vec![0.0; batch * dim],
+        vec![0.0; batch * dim],
+    );
+    let mut trial = q.to_vec();
+    let (mut cost, mut trial_cost) = (vec![0.0; batch], vec![0.0; batch]);
+    let mut lambda = vec![settings.initial_damping; batch];
+    let mut growth = vec![2.0; batch];
+    let mut converged = vec![false; batch];
+    let mut report = LmReport::default();
+
+    let start = Instant::now();
+    problem.assemble(q, &mut band, &mut g, &mut cost);
+    report.time_assemble_s += start.elapsed().as_secs_f64();
+    report.cost_trace.push(cost.clone());
+    progress.start("LM iterations", settings.iterations as u64);
+
+    for iteration in 0..settings.iterations {
+        let start = Instant::now();
+        rhs.iter_mut().zip(&g).for_each(|(r, &gi)| *r = -gi);
+        solver.solve(&band, &lambda, &rhs, &mut delta)?;
+        report.time_solve_s += start.elapsed().as_secs_f64();
+
+        let start = Instant::now();
+        for b in 0..batch {
+            let (qb, tb, db) = (
+                &q[b * frame_len..(b + 1) * frame_len],
+                &mut trial[b * frame_len..(b + 1) * frame_len],
+                &delta[b * dim..b * dim + frame_len],
+            );
+            for ((t, &x), &d) in tb.iter_mut().zip(qb).zip(db) {
+                *t = x + d;
+            }
+        }
+        problem.cost(&trial, &mut trial_cost);
+        report.damping.push(lambda.clone());
+        let mut accepted = vec![false; batch];
+        let mut any = false;
+        for b in 0..batch {
+            let (gb, db) = (&g[b * dim..(b + 1) * dim], &delta[b * dim..(b + 1) * dim]);
+            let g_dot: f64 = gb.iter().zip(db).map(|(x, y)| x * y).sum();
+            let damped: f64 = (0..band.blocks)
+                .map(|i| {
+                    let d = &band.diag[band.block_range(b, i)];
+                    (0..band.m)
+                        .map(|j| d[j * band.m + j] * db[i * band.m + j] * db[i * band.m + j])
+                        .sum::<f64>()
+                })
+                .sum();
+            let predicted = 0.5 * (-g_dot + lambda[b] * damped);
+            let actual = cost[b] - trial_cost[b];
+            let rho = actual / predicted;
+            if trial_cost[b].is_finite() && predicted > 0.0 && rho > 1e-4 {
+                accepted[b] = true;
+                any = true;
+                converged[b] = settings
+                    .tolerance
+                    .is_some_and(|tol| actual <= tol * cost[b]);
+                q[b * frame_len..(b + 1) * frame_len]
+                    .copy_from_slice(&trial[b * frame_len..(b + 1) * frame_len]);
+                lambda[b] *= (1.0 - (2.0 * rho - 1.0).powi(3)).max(1.0 / 3.0);
+                growth[b] = 2.0;
+            } else {
+                // Also taken for NaN/inf trial costs: the step is never written out.
+                lambda[b] *= growth[b];
+                growth[b] *= 2.0;
+            }
+            lambda[b] = lambda[b].clamp(1e-12, 1e12);
+        }
+        report.time_evaluate_s += start.elapsed().as_secs_f64();
+        report.accepted.push(accepted);
+        if any {
+            let start = Instant::now();
+            problem.assemble(q, &mut band, &mut g, &mut cost);
+            report.time_assemble_s += start.elapsed().as_secs_f64();
+        }
+        report.cost_trace.push(cost.clone());
+        report.iterations = iteration + 1;
+        progress.advance(iteration as u64 + 1);
+        if settings.tolerance.is_some() && converged.iter().all(|&c| c) {
+            break;
+        }
+    }
+    progress.finish();
+    Ok(report)
+}
