@@ -134,7 +134,7 @@ fn other_parts_images_and_poses() {
     assert!(out.status.success(), "{}", stderr(&out));
     let (shape, data) = read_npy(&dir.path().join("stl/targets.npy"));
     assert_eq!(shape, [(24 + 2 * 2) * 19, 11]);
-    assert!((data[2] - 0.3).abs() < 0.06);
+    assert!((data[2 * 11 + 2] - 0.3).abs() < 0.06, "first pixel near the pose height");
 }
 
 #[test]
