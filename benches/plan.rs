@@ -9,15 +9,9 @@ use engrave::report::OutputSet;
 
 fn main() {
     let sizes = ["288x228", "576x456", "1152x912"];
-    println!(
-        "{:>10} {:>10} {:>12} {:>12} {:>12}",
-        "raster", "frames", "plan_ms", "write_ms", "Mframes/s"
-    );
+    println!("{:>10} {:>10} {:>12} {:>12} {:>12}", "raster", "frames", "plan_ms", "write_ms", "Mframes/s");
     for size in sizes {
-        let settings = PlanSettings {
-            raster: Some(size.parse().expect("valid raster")),
-            ..PlanSettings::sample()
-        };
+        let settings = PlanSettings { raster: Some(size.parse().expect("valid raster")), ..PlanSettings::sample() };
         let dir = tempfile::tempdir().expect("temp dir");
         let mut runs = Vec::new();
         let mut frames = 0;

@@ -174,11 +174,7 @@ impl SolverArgs {
         }
         Ok(SolveSettings {
             backend: self.backend,
-            lm: LmSettings {
-                iterations: self.iters,
-                tolerance: self.tol,
-                ..LmSettings::default()
-            },
+            lm: LmSettings { iterations: self.iters, tolerance: self.tol, ..LmSettings::default() },
             weights,
             spike_partitions: self.partitions,
             pcg: PcgSettings::default(),
@@ -215,20 +211,10 @@ struct BenchArgs {
     #[command(flatten)]
     solver: SolverArgs,
     /// Raster sizes to time
-    #[arg(
-        long,
-        value_name = "WxH,...",
-        value_delimiter = ',',
-        default_value = "64x48,288x228"
-    )]
+    #[arg(long, value_name = "WxH,...", value_delimiter = ',', default_value = "64x48,288x228")]
     sizes: Vec<Raster>,
     /// Backends to time, in the same run
-    #[arg(
-        long,
-        value_name = "NAME,...",
-        value_delimiter = ',',
-        default_value = "direct,spike,pcg,perframe"
-    )]
+    #[arg(long, value_name = "NAME,...", value_delimiter = ',', default_value = "direct,spike,pcg,perframe")]
     backends: Vec<Backend>,
     /// Write the results as JSON here
     #[arg(long, value_name = "FILE", default_value = "bench.json")]
@@ -278,10 +264,7 @@ pub fn run() -> Result<ExitCode> {
 
 /// Maps an error to its documented exit code.
 pub fn exit_code(error: &anyhow::Error) -> ExitCode {
-    if error
-        .downcast_ref::<engrave::problem::WeightError>()
-        .is_some()
-    {
+    if error.downcast_ref::<engrave::problem::WeightError>().is_some() {
         return ExitCode::from(EXIT_INPUT);
     }
     if let Some(JobError::Solve(_)) = error.downcast_ref::<JobError>() {
@@ -291,12 +274,7 @@ pub fn exit_code(error: &anyhow::Error) -> ExitCode {
         Some(FailureKind::Input) => EXIT_INPUT,
         Some(FailureKind::Infeasible) => EXIT_INFEASIBLE,
         Some(FailureKind::Output) => EXIT_OUTPUT,
-        None if error
-            .downcast_ref::<engrave::report::OutputError>()
-            .is_some() =>
-        {
-            EXIT_OUTPUT
-        }
+        None if error.downcast_ref::<engrave::report::OutputError>().is_some() => EXIT_OUTPUT,
         None => EXIT_FAILURE,
     };
     ExitCode::from(code)
@@ -336,10 +314,7 @@ fn solve(args: SolveArgs) -> Result<ExitCode> {
     let progress = Bars::new(args.quiet);
     let (mut plan, plan_s) = {
         let t = Instant::now();
-        (
-            Plan::new(args.job.settings(), &progress)?,
-            t.elapsed().as_secs_f64(),
-        )
+        (Plan::new(args.job.settings(), &progress)?, t.elapsed().as_secs_f64())
     };
     if !args.quiet {
         eprintln!("device: cpu ({} threads)", pool.current_num_threads());
@@ -347,14 +322,8 @@ fn solve(args: SolveArgs) -> Result<ExitCode> {
     let solution = pool.install(|| solve_plan(&plan, &settings, &progress))?;
     let mut out = OutputSet::new(&args.out).map_err(PlanError::from)?;
     progress.spinner("writing outputs");
-    let report = solve_report(
-        &plan,
-        &settings,
-        &solution,
-        pool.current_num_threads(),
-        plan_s,
-        start.elapsed().as_secs_f64(),
-    );
+    let report =
+        solve_report(&plan, &settings, &solution, pool.current_num_threads(), plan_s, start.elapsed().as_secs_f64());
     stage_joints(&mut out, &plan, &solution)?;
     out.stage("report.json", |w| {
         serde_json::to_writer_pretty(&mut *w, &report)?;
@@ -389,13 +358,9 @@ fn solve(args: SolveArgs) -> Result<ExitCode> {
 
 fn stage_joints(out: &mut OutputSet, plan: &Plan, solution: &Solution) -> Result<()> {
     let n = solution.dofs;
-    out.stage("joints.npy", |w| {
-        engrave::report::write_npy(w, &solution.q, n)
-    })?;
+    out.stage("joints.npy", |w| engrave::report::write_npy(w, &solution.q, n))?;
     let names = plan.chain.joint_names();
-    out.stage("joints.csv", |w| {
-        engrave::report::write_joints_csv(w, &names, &solution.q, plan.settings.dt)
-    })?;
+    out.stage("joints.csv", |w| engrave::report::write_joints_csv(w, &names, &solution.q, plan.settings.dt))?;
     Ok(())
 }
 
@@ -459,10 +424,7 @@ fn bench(args: BenchArgs) -> Result<ExitCode> {
         job.raster = Some(*size);
         let plan = Plan::new(job.settings(), &engrave::progress::Silent)?;
         for &backend in &args.backends {
-            let s = SolveSettings {
-                backend,
-                ..settings.clone()
-            };
+            let s = SolveSettings { backend, ..settings.clone() };
             let solution = pool.install(|| solve_plan(&plan, &s, &engrave::progress::Silent))?;
             let m = &solution.metrics;
             let per_iter = 1e3 * solution.time_solve_s / solution.lm.iterations.max(1) as f64;
@@ -488,18 +450,9 @@ fn bench(args: BenchArgs) -> Result<ExitCode> {
             }));
         }
     }
-    let mut out = OutputSet::new(
-        args.json
-            .parent()
-            .filter(|p| !p.as_os_str().is_empty())
-            .unwrap_or(std::path::Path::new(".")),
-    )?;
-    let name = args
-        .json
-        .file_name()
-        .and_then(|n| n.to_str())
-        .unwrap_or("bench.json")
-        .to_string();
+    let mut out =
+        OutputSet::new(args.json.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(std::path::Path::new(".")))?;
+    let name = args.json.file_name().and_then(|n| n.to_str()).unwrap_or("bench.json").to_string();
     out.stage(&name, |w| {
         serde_json::to_writer_pretty(&mut *w, &rows)?;
         writeln!(w)
@@ -513,12 +466,7 @@ fn make_dome(args: DomeArgs) -> Result<ExitCode> {
         .size
         .split_once(['x', 'X'])
         .and_then(|(w, d)| Some((w.trim().parse::<f64>().ok()?, d.trim().parse::<f64>().ok()?)))
-        .with_context(|| {
-            format!(
-                "--size '{}' is not WIDTHxDEPTH in metres (e.g. 0.40x0.32)",
-                args.size
-            )
-        })?;
+        .with_context(|| format!("--size '{}' is not WIDTHxDEPTH in metres (e.g. 0.40x0.32)", args.size))?;
     let dome = Dome {
         radius: args.radius,
         width,
@@ -531,11 +479,7 @@ fn make_dome(args: DomeArgs) -> Result<ExitCode> {
     out.stage("dome.obj", |w| mesh.write_obj(w))?;
     out.stage("dome.stl", |w| mesh.write_stl(w))?;
     for path in out.commit()? {
-        println!(
-            "wrote {} ({} triangles)",
-            path.display(),
-            mesh.triangles.len()
-        );
+        println!("wrote {} ({} triangles)", path.display(), mesh.triangles.len());
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -543,14 +487,8 @@ fn make_dome(args: DomeArgs) -> Result<ExitCode> {
 fn make_images(args: ImagesArgs) -> Result<ExitCode> {
     let mut out = OutputSet::new(&args.out)?;
     let images = [
-        (
-            "engrave-sample.png",
-            engrave::sample::engraving_sample(1152, 912),
-        ),
-        (
-            "calibration.png",
-            engrave::sample::calibration_chart(576, 456),
-        ),
+        ("engrave-sample.png", engrave::sample::engraving_sample(1152, 912)),
+        ("calibration.png", engrave::sample::calibration_chart(576, 456)),
     ];
     for (name, img) in &images {
         out.stage(name, |w| engrave::report::write_png(img, w))?;
@@ -569,18 +507,11 @@ struct Bars {
 
 impl Bars {
     fn new(quiet: bool) -> Self {
-        Self {
-            quiet,
-            bar: Mutex::new(None),
-        }
+        Self { quiet, bar: Mutex::new(None) }
     }
 
     fn target(&self) -> ProgressDrawTarget {
-        if self.quiet {
-            ProgressDrawTarget::hidden()
-        } else {
-            ProgressDrawTarget::stderr()
-        }
+        if self.quiet { ProgressDrawTarget::hidden() } else { ProgressDrawTarget::stderr() }
     }
 
     fn replace(&self, bar: ProgressBar) {

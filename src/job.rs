@@ -11,8 +11,7 @@ use crate::progress::Progress;
 use crate::report::metrics::{TrajectoryMetrics, trajectory_metrics};
 use crate::robot::{Chain, RobotError};
 use crate::solve::{
-    self, DenseOracle, Direct, LinearSolver, LmReport, LmSettings, Pcg, PcgSettings, RasterLayout,
-    SolveError, Spike,
+    self, DenseOracle, Direct, LinearSolver, LmReport, LmSettings, Pcg, PcgSettings, RasterLayout, SolveError, Spike,
 };
 use crate::toolpath::FrameKind;
 
@@ -39,9 +38,7 @@ impl std::str::FromStr for Backend {
             "perframe" => Backend::Perframe,
             "dense" => Backend::Dense,
             _ => {
-                return Err(format!(
-                    "unknown backend '{s}' (direct, spike, pcg, perframe, dense)"
-                ));
+                return Err(format!("unknown backend '{s}' (direct, spike, pcg, perframe, dense)"));
             }
         })
     }
@@ -112,11 +109,7 @@ pub struct Solution {
 }
 
 /// Solves a plan's program.
-pub fn solve_plan(
-    plan: &Plan,
-    settings: &SolveSettings,
-    progress: &dyn Progress,
-) -> Result<Solution, JobError> {
+pub fn solve_plan(plan: &Plan, settings: &SolveSettings, progress: &dyn Progress) -> Result<Solution, JobError> {
     macro_rules! dispatch {
         ($($n:literal),*) => {
             match plan.chain.dofs() {
@@ -172,17 +165,13 @@ fn solve_fixed<const N: usize>(
             Backend::Pcg => Box::new(Pcg::new(settings.pcg)),
             Backend::Dense => {
                 if problem.frames() * N > 4000 {
-                    return Err(JobError::DenseTooLarge {
-                        frames: problem.frames(),
-                        dofs: N,
-                    });
+                    return Err(JobError::DenseTooLarge { frames: problem.frames(), dofs: N });
                 }
                 Box::new(DenseOracle)
             }
             Backend::Perframe => unreachable!("handled above"),
         };
-        let report =
-            solve::levenberg_marquardt(&problem, &mut q, solver.as_mut(), &settings.lm, progress)?;
+        let report = solve::levenberg_marquardt(&problem, &mut q, solver.as_mut(), &settings.lm, progress)?;
         let cost = report.final_cost()[0];
         (q, report, time_init, cost)
     };
@@ -211,9 +200,7 @@ pub fn evaluate<const N: usize>(
     let t = problem.frames();
     let (mut pos, mut axis) = (vec![0.0; t], vec![0.0; t]);
     for f in 0..t {
-        let pose = problem
-            .kin
-            .tip_pose(&SVector::from_column_slice(&q[f * N..(f + 1) * N]));
+        let pose = problem.kin.tip_pose(&SVector::from_column_slice(&q[f * N..(f + 1) * N]));
         let p = Point3::from(pose.translation.vector);
         let z = pose.rotation * Vector3::z();
         pos[f] = (p - problem.targets.position[f]).norm();

@@ -8,9 +8,7 @@ use crate::part::{Footprint, Mesh, MeshError, Pose, Surface};
 use crate::progress::Progress;
 use crate::report::{self, OutputError, OutputSet};
 use crate::robot::{Chain, Reach, RobotError, load_chain};
-use crate::toolpath::{
-    PowerRange, ProcessImage, ProcessImageError, Raster, Toolpath, ToolpathError, ToolpathSpec,
-};
+use crate::toolpath::{PowerRange, ProcessImage, ProcessImageError, Raster, Toolpath, ToolpathError, ToolpathSpec};
 
 /// Everything that defines a plan.
 #[derive(Debug, Clone, serde::Serialize)]
@@ -34,13 +32,7 @@ pub struct PlanSettings {
 /// binary was built from.
 pub fn sample_path(relative: &str) -> PathBuf {
     let local = Path::new("parts").join(relative);
-    if local.exists() {
-        local
-    } else {
-        Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("parts")
-            .join(relative)
-    }
+    if local.exists() { local } else { Path::new(env!("CARGO_MANIFEST_DIR")).join("parts").join(relative) }
 }
 
 impl PlanSettings {
@@ -67,14 +59,8 @@ impl PlanSettings {
     }
 }
 
-pub const SAMPLE_POSE: Pose = Pose {
-    x: 0.50,
-    y: 0.0,
-    z: 0.25,
-    roll: 0.2,
-    pitch: 0.0,
-    yaw: std::f64::consts::FRAC_PI_2,
-};
+pub const SAMPLE_POSE: Pose =
+    Pose { x: 0.50, y: 0.0, z: 0.25, roll: 0.2, pitch: 0.0, yaw: std::f64::consts::FRAC_PI_2 };
 
 #[derive(Debug, thiserror::Error)]
 pub enum PlanError {
@@ -89,25 +75,11 @@ pub enum PlanError {
     #[error(
         "{count} of {total} targets are out of the arm's reach (first: frame {frame}, row {row}, column {col}, {distance:.3} m from the shoulder, reach {reach:.3} m); move the part closer with --pose"
     )]
-    Unreachable {
-        count: usize,
-        total: usize,
-        frame: usize,
-        row: u32,
-        col: i64,
-        distance: f64,
-        reach: f64,
-    },
+    Unreachable { count: usize, total: usize, frame: usize, row: u32, col: i64, distance: f64, reach: f64 },
     #[error(
         "a {raster} raster with overscan {overscan} is {frames} frames and needs about {need_mib} MiB to plan, but only {available_mib} MiB of memory is available; use a smaller --raster"
     )]
-    TooLarge {
-        raster: Raster,
-        overscan: u32,
-        frames: usize,
-        need_mib: u64,
-        available_mib: u64,
-    },
+    TooLarge { raster: Raster, overscan: u32, frames: usize, need_mib: u64, available_mib: u64 },
     #[error(transparent)]
     Output(#[from] OutputError),
 }
@@ -128,9 +100,7 @@ impl PlanError {
         match self {
             Self::Robot(_) | Self::Mesh(_) | Self::Image(_) => FailureKind::Input,
             Self::Toolpath(ToolpathError::BadPeriod(_)) => FailureKind::Input,
-            Self::Toolpath(_) | Self::Unreachable { .. } | Self::TooLarge { .. } => {
-                FailureKind::Infeasible
-            }
+            Self::Toolpath(_) | Self::Unreachable { .. } | Self::TooLarge { .. } => FailureKind::Infeasible,
             Self::Output(_) => FailureKind::Output,
         }
     }
@@ -144,8 +114,7 @@ impl Timings {
     fn time<T>(&mut self, step: &str, f: impl FnOnce() -> T) -> T {
         let start = Instant::now();
         let out = f();
-        self.0
-            .push((step.to_string(), start.elapsed().as_secs_f64()));
+        self.0.push((step.to_string(), start.elapsed().as_secs_f64()));
         out
     }
 }
@@ -166,12 +135,10 @@ const BYTES_PER_FRAME: u64 = 260;
 impl Plan {
     pub fn new(settings: PlanSettings, progress: &dyn Progress) -> Result<Self, PlanError> {
         let mut timings = Timings::default();
-        let chain = timings.time("load_robot", || {
-            load_chain(&settings.robot, settings.base.as_deref(), &settings.tip)
-        })?;
+        let chain =
+            timings.time("load_robot", || load_chain(&settings.robot, settings.base.as_deref(), &settings.tip))?;
         let surface = timings.time("load_part", || {
-            Mesh::load(&settings.part)
-                .and_then(|mesh| Surface::new(mesh, &settings.pose, &settings.part))
+            Mesh::load(&settings.part).and_then(|mesh| Surface::new(mesh, &settings.pose, &settings.part))
         })?;
         let raster = match settings.raster {
             Some(raster) => raster,
@@ -179,29 +146,12 @@ impl Plan {
         };
         check_memory(raster, settings.overscan)?;
         let image = timings.time("load_image", || {
-            ProcessImage::load(
-                &settings.image,
-                settings.raster,
-                settings.power,
-                settings.invert,
-            )
+            ProcessImage::load(&settings.image, settings.raster, settings.power, settings.invert)
         })?;
-        let spec = ToolpathSpec {
-            overscan: settings.overscan,
-            dt: settings.dt,
-        };
-        let toolpath = timings.time("ray_cast", || {
-            Toolpath::plan(&image, &surface, spec, progress)
-        })?;
+        let spec = ToolpathSpec { overscan: settings.overscan, dt: settings.dt };
+        let toolpath = timings.time("ray_cast", || Toolpath::plan(&image, &surface, spec, progress))?;
         timings.time("reach_check", || check_reach(&chain, &toolpath))?;
-        Ok(Self {
-            raster: image.raster,
-            footprint: surface.footprint(),
-            settings,
-            chain,
-            toolpath,
-            timings,
-        })
+        Ok(Self { raster: image.raster, footprint: surface.footprint(), settings, chain, toolpath, timings })
     }
 
     pub fn frames(&self) -> usize {
@@ -213,20 +163,12 @@ impl Plan {
         let rows = report::target_rows(&self.toolpath);
         let columns = report::TARGET_COLUMNS.len();
         let mut timings = std::mem::take(&mut self.timings);
-        timings.time("write_npy", || {
-            out.stage("targets.npy", |w| report::write_npy(w, &rows, columns))
-        })?;
-        timings.time("write_csv", || {
-            out.stage("targets.csv", |w| report::write_csv(w, &rows))
-        })?;
+        timings.time("write_npy", || out.stage("targets.npy", |w| report::write_npy(w, &rows, columns)))?;
+        timings.time("write_csv", || out.stage("targets.csv", |w| report::write_csv(w, &rows)))?;
         drop(rows);
         timings.time("write_png", || {
-            let picture = report::toolpath_picture(
-                &self.toolpath,
-                self.raster.width,
-                self.raster.height,
-                self.settings.overscan,
-            );
+            let picture =
+                report::toolpath_picture(&self.toolpath, self.raster.width, self.raster.height, self.settings.overscan);
             out.stage("toolpath.png", |w| report::write_png(&picture, w))
         })?;
         self.timings = timings;
@@ -256,12 +198,7 @@ impl Plan {
             robot: self.settings.robot.display().to_string(),
             base: self.chain.base.clone(),
             tip: self.chain.tip.clone(),
-            joints: self
-                .chain
-                .joint_names()
-                .into_iter()
-                .map(String::from)
-                .collect(),
+            joints: self.chain.joint_names().into_iter().map(String::from).collect(),
             part: self.settings.part.display().to_string(),
             image: self.settings.image.display().to_string(),
             power: self.settings.power,
@@ -301,13 +238,9 @@ fn check_memory(raster: Raster, overscan: u32) -> Result<(), PlanError> {
     let frames = raster.height as usize * (raster.width as usize + 2 * overscan as usize);
     let need = frames as u64 * BYTES_PER_FRAME;
     match available_memory() {
-        Some(available) if need > available => Err(PlanError::TooLarge {
-            raster,
-            overscan,
-            frames,
-            need_mib: need >> 20,
-            available_mib: available >> 20,
-        }),
+        Some(available) if need > available => {
+            Err(PlanError::TooLarge { raster, overscan, frames, need_mib: need >> 20, available_mib: available >> 20 })
+        }
         _ => Ok(()),
     }
 }

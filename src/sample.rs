@@ -13,22 +13,20 @@ use crate::report::canvas;
 fn render(width: u32, height: u32, shade: impl Fn(f64, f64) -> f64 + Sync) -> RgbImage {
     let mut img = RgbImage::new(width, height);
     let (w, h) = (width as f64, height as f64);
-    img.par_chunks_mut(3 * width as usize)
-        .enumerate()
-        .for_each(|(row, pixels)| {
-            for (col, px) in pixels.chunks_exact_mut(3).enumerate() {
-                let mut sum = 0.0;
-                for sy in 0..3 {
-                    for sx in 0..3 {
-                        let x = (col as f64 + (sx as f64 + 0.5) / 3.0) / w;
-                        let y = (row as f64 + (sy as f64 + 0.5) / 3.0) / h;
-                        sum += shade(x, y);
-                    }
+    img.par_chunks_mut(3 * width as usize).enumerate().for_each(|(row, pixels)| {
+        for (col, px) in pixels.chunks_exact_mut(3).enumerate() {
+            let mut sum = 0.0;
+            for sy in 0..3 {
+                for sx in 0..3 {
+                    let x = (col as f64 + (sx as f64 + 0.5) / 3.0) / w;
+                    let y = (row as f64 + (sy as f64 + 0.5) / 3.0) / h;
+                    sum += shade(x, y);
                 }
-                let v = (255.0 * sum / 9.0).round().clamp(0.0, 255.0) as u8;
-                px.copy_from_slice(&[v, v, v]);
             }
-        });
+            let v = (255.0 * sum / 9.0).round().clamp(0.0, 255.0) as u8;
+            px.copy_from_slice(&[v, v, v]);
+        }
+    });
     img
 }
 
@@ -38,14 +36,7 @@ fn centered_text(img: &mut RgbImage, y: f64, scale: u32, text: &str) {
     let fit = (0.9 * img.width() as f64 / canvas::text_width(text, 1) as f64) as u32;
     let scale = scale.min(fit).max(1);
     let x = (img.width() as i64 - canvas::text_width(text, scale)) / 2;
-    canvas::text(
-        img,
-        x,
-        (y * img.height() as f64) as i64,
-        scale,
-        text,
-        canvas::BLACK,
-    );
+    canvas::text(img, x, (y * img.height() as f64) as i64, scale, text, canvas::BLACK);
 }
 
 fn gray(img: RgbImage) -> GrayImage {
@@ -106,18 +97,8 @@ pub fn engraving_sample(width: u32, height: u32) -> GrayImage {
     });
     let unit = (height / 114).max(1);
     centered_text(&mut img, 0.045, 2 * unit, "ENGRAVE");
-    centered_text(
-        &mut img,
-        0.19,
-        unit.div_ceil(2).max(1),
-        "FR3 ON A DOMED PANEL - ONE FRAME PER PIXEL",
-    );
-    centered_text(
-        &mut img,
-        0.935,
-        unit.div_ceil(2).max(1),
-        "POWER 0%  ..  100%",
-    );
+    centered_text(&mut img, 0.19, unit.div_ceil(2).max(1), "FR3 ON A DOMED PANEL - ONE FRAME PER PIXEL");
+    centered_text(&mut img, 0.935, unit.div_ceil(2).max(1), "POWER 0%  ..  100%");
     gray(img)
 }
 
@@ -134,11 +115,7 @@ pub fn calibration_chart(width: u32, height: u32) -> GrayImage {
             let (fx, fy) = (gx * 4.0 - i, gy * 4.0 - j);
             if (0.08..0.92).contains(&fx) && (0.08..0.72).contains(&fy) {
                 let outline = !(0.09..0.91).contains(&fx) || !(0.095..0.705).contains(&fy);
-                return if outline {
-                    0.0
-                } else {
-                    1.0 - (j * 4.0 + i) / 15.0
-                };
+                return if outline { 0.0 } else { 1.0 - (j * 4.0 + i) / 15.0 };
             }
         }
         1.0

@@ -4,19 +4,11 @@ use std::path::Path;
 use std::process::{Command, Output};
 
 fn engrave(args: &[&str], dir: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_engrave"))
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .expect("engrave runs")
+    Command::new(env!("CARGO_BIN_EXE_engrave")).args(args).current_dir(dir).output().expect("engrave runs")
 }
 
 fn sample(relative: &str) -> String {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("parts")
-        .join(relative)
-        .display()
-        .to_string()
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("parts").join(relative).display().to_string()
 }
 
 fn stderr(out: &Output) -> String {
@@ -33,19 +25,7 @@ fn read_npy(path: &Path) -> (Vec<u64>, Vec<f64>) {
 #[test]
 fn plan_writes_consistent_targets() {
     let dir = tempfile::tempdir().unwrap();
-    let out = engrave(
-        &[
-            "plan",
-            "--raster",
-            "16x12",
-            "--overscan",
-            "3",
-            "--out",
-            "job",
-            "--quiet",
-        ],
-        dir.path(),
-    );
+    let out = engrave(&["plan", "--raster", "16x12", "--overscan", "3", "--out", "job", "--quiet"], dir.path());
     assert!(out.status.success(), "{}", stderr(&out));
     let job = dir.path().join("job");
     let (frames, per_row) = (12 * (16 + 6), 16 + 6);
@@ -54,20 +34,11 @@ fn plan_writes_consistent_targets() {
     assert_eq!(shape, [frames as u64, 11]);
     let csv = std::fs::read_to_string(job.join("targets.csv")).unwrap();
     let mut lines = csv.lines();
-    assert_eq!(
-        lines.next(),
-        Some("px,py,pz,ax,ay,az,power,in_image,row,col,t")
-    );
-    let rows: Vec<Vec<f64>> = lines
-        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
-        .collect();
+    assert_eq!(lines.next(), Some("px,py,pz,ax,ay,az,power,in_image,row,col,t"));
+    let rows: Vec<Vec<f64>> = lines.map(|l| l.split(',').map(|v| v.parse().unwrap()).collect()).collect();
     assert_eq!(rows.len(), frames);
     for (i, row) in rows.iter().enumerate() {
-        assert_eq!(
-            row.as_slice(),
-            &data[i * 11..(i + 1) * 11],
-            "CSV and NPY agree exactly at frame {i}"
-        );
+        assert_eq!(row.as_slice(), &data[i * 11..(i + 1) * 11], "CSV and NPY agree exactly at frame {i}");
         let axis = (row[3] * row[3] + row[4] * row[4] + row[5] * row[5]).sqrt();
         assert!((axis - 1.0).abs() < 1e-12, "unit tool axis");
         assert!(row[5] < -0.75, "the tool points down into the dome");
@@ -80,9 +51,7 @@ fn plan_writes_consistent_targets() {
         // along x, 0.40 m wide along y, tilted by 0.2 rad.
         if in_image {
             assert!(
-                (0.3..=0.7).contains(&row[0])
-                    && row[1].abs() <= 0.205
-                    && (0.15..=0.3).contains(&row[2]),
+                (0.3..=0.7).contains(&row[0]) && row[1].abs() <= 0.205 && (0.15..=0.3).contains(&row[2]),
                 "{row:?}"
             );
         }
@@ -141,27 +110,15 @@ fn other_parts_images_and_poses() {
 fn bad_input_gets_a_clear_error_and_its_exit_code() {
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("broken.png"), b"not a png").unwrap();
-    std::fs::write(
-        dir.path().join("robot.urdf"),
-        b"<robot name='r'><link name='a'>",
-    )
-    .unwrap();
+    std::fs::write(dir.path().join("robot.urdf"), b"<robot name='r'><link name='a'>").unwrap();
     let cases: [(&[&str], i32, &str); 8] = [
         (&["plan", "--raster", "100000x100000"], 4, "MiB of memory"),
         (&["plan", "--image", "missing.png"], 3, "missing.png"),
         (&["plan", "--image", "broken.png"], 3, "broken.png"),
         (&["plan", "--part", "missing.obj"], 3, "missing.obj"),
         (&["plan", "--robot", "robot.urdf"], 3, "robot.urdf"),
-        (
-            &["plan", "--tip", "gripper", "--raster", "8x6"],
-            3,
-            "gripper",
-        ),
-        (
-            &["plan", "--pose", "2.0,0,0.25,0,0,0", "--raster", "8x6"],
-            4,
-            "out of the arm's reach",
-        ),
+        (&["plan", "--tip", "gripper", "--raster", "8x6"], 3, "gripper"),
+        (&["plan", "--pose", "2.0,0,0.25,0,0,0", "--raster", "8x6"], 4, "out of the arm's reach"),
         (&["plan", "--raster", "12by9"], 2, "WIDTHxHEIGHT"),
     ];
     for (args, code, needle) in cases {
@@ -171,10 +128,7 @@ fn bad_input_gets_a_clear_error_and_its_exit_code() {
         assert_eq!(out.status.code(), Some(code), "{args:?}: {}", stderr(&out));
         assert!(stderr(&out).contains(needle), "{args:?}: {}", stderr(&out));
         assert!(!stderr(&out).contains("panicked"), "{args:?}");
-        assert!(
-            !dir.path().join("never/targets.npy").exists(),
-            "{args:?} wrote output"
-        );
+        assert!(!dir.path().join("never/targets.npy").exists(), "{args:?} wrote output");
     }
 }
 
@@ -184,17 +138,7 @@ fn help_explains_every_flag_with_units() {
     let out = engrave(&["plan", "--help"], dir.path());
     assert!(out.status.success());
     let help = String::from_utf8_lossy(&out.stdout);
-    for flag in [
-        "--image",
-        "--part",
-        "--pose",
-        "--robot",
-        "--tip",
-        "--raster",
-        "--overscan",
-        "--out",
-        "--power",
-    ] {
+    for flag in ["--image", "--part", "--pose", "--robot", "--tip", "--raster", "--overscan", "--out", "--power"] {
         assert!(help.contains(flag), "{flag} missing from help");
     }
     assert!(help.contains("metres") && help.contains("radians"));
@@ -203,16 +147,8 @@ fn help_explains_every_flag_with_units() {
 #[test]
 fn make_dome_and_make_images_reproduce_the_committed_samples() {
     let dir = tempfile::tempdir().unwrap();
-    assert!(
-        engrave(&["make-dome", "--out", "parts"], dir.path())
-            .status
-            .success()
-    );
-    assert!(
-        engrave(&["make-images", "--out", "images"], dir.path())
-            .status
-            .success()
-    );
+    assert!(engrave(&["make-dome", "--out", "parts"], dir.path()).status.success());
+    assert!(engrave(&["make-images", "--out", "images"], dir.path()).status.success());
     for (made, committed) in [
         ("parts/dome.obj", "workpieces/dome.obj"),
         ("parts/dome.stl", "workpieces/dome.stl"),
@@ -221,10 +157,7 @@ fn make_dome_and_make_images_reproduce_the_committed_samples() {
     ] {
         let a = std::fs::read(dir.path().join(made)).unwrap();
         let b = std::fs::read(sample(committed)).unwrap();
-        assert!(
-            a == b,
-            "{made} differs from the committed parts/{committed}"
-        );
+        assert!(a == b, "{made} differs from the committed parts/{committed}");
     }
     let sample_image = image::open(dir.path().join("images/engrave-sample.png")).unwrap();
     assert_eq!((sample_image.width(), sample_image.height()), (1152, 912));

@@ -38,19 +38,13 @@ const PLANAR: &str = r#"<robot name="planar">
 fn planar_arm_matches_hand_computed_poses() {
     let chain = from_str(PLANAR, "tip").unwrap();
     assert_eq!(chain.joint_names(), ["shoulder", "elbow"]);
-    assert!(
-        chain.joints[1].limits.upper.is_infinite(),
-        "continuous joints have no position limit"
-    );
+    assert!(chain.joints[1].limits.upper.is_infinite(), "continuous joints have no position limit");
     let kin = Kinematics::<2>::new(&chain).unwrap();
     for (q1, q2) in [(0.0, 0.0), (0.5, 0.0), (0.3, -1.2), (-2.0, 2.5)] {
         let pose = kin.tip_pose(&SVector::from([q1, q2]));
         let x = 0.5 * f64::cos(q1) + 0.3 * f64::cos(q1 + q2);
         let y = 0.5 * f64::sin(q1) + 0.3 * f64::sin(q1 + q2);
-        assert!(
-            (pose.translation.vector - Vector3::new(x, y, 0.1)).norm() < 1e-12,
-            "q = ({q1}, {q2})"
-        );
+        assert!((pose.translation.vector - Vector3::new(x, y, 0.1)).norm() < 1e-12, "q = ({q1}, {q2})");
         let yaw = pose.rotation.euler_angles().2;
         assert!((yaw - (q1 + q2)).sin().abs() < 1e-12);
     }
@@ -71,15 +65,9 @@ fn prismatic_joints_translate_along_their_axis() {
     let (q1, d) = (0.4, 0.25);
     let state = kin.tool_state(&SVector::from([q1, d]));
     let reach = 0.5 + d + 0.3;
-    assert!(
-        (state.position.coords - Vector3::new(reach * q1.cos(), reach * q1.sin(), 0.1)).norm()
-            < 1e-12
-    );
+    assert!((state.position.coords - Vector3::new(reach * q1.cos(), reach * q1.sin(), 0.1)).norm() < 1e-12);
     assert!((state.jac_position.column(1) - Vector3::new(q1.cos(), q1.sin(), 0.0)).norm() < 1e-12);
-    assert!(
-        state.jac_axis.column(1).norm() < 1e-15,
-        "sliding does not turn the tool"
-    );
+    assert!(state.jac_axis.column(1).norm() < 1e-15, "sliding does not turn the tool");
 }
 
 #[test]
@@ -116,10 +104,7 @@ fn fr3_dh(q: &SVector<f64, 7>) -> Isometry3<f64> {
             * Isometry3::from_parts(Translation3::identity(), rot_z(q[i]))
             * Isometry3::from_parts(Translation3::new(0.0, 0.0, d), UnitQuaternion::identity());
     }
-    t * Isometry3::from_parts(
-        Translation3::new(0.0, 0.0, 0.107 + 0.1),
-        UnitQuaternion::identity(),
-    )
+    t * Isometry3::from_parts(Translation3::new(0.0, 0.0, 0.107 + 0.1), UnitQuaternion::identity())
 }
 
 fn random_q(rng: &mut StdRng, chain: &Chain) -> SVector<f64, 7> {
@@ -161,24 +146,12 @@ fn jacobians_match_central_finite_differences() {
             let (sp, sm) = (kin.tool_state(&qp), kin.tool_state(&qm));
             let dp = (sp.position - sm.position) / (2.0 * h);
             let da = (sp.axis - sm.axis) / (2.0 * h);
-            assert!(
-                (state.jac_position.column(j) - dp).norm() < 1e-8,
-                "position column {j}"
-            );
-            assert!(
-                (state.jac_axis.column(j) - da).norm() < 1e-8,
-                "axis column {j}"
-            );
+            assert!((state.jac_position.column(j) - dp).norm() < 1e-8, "position column {j}");
+            assert!((state.jac_axis.column(j) - da).norm() < 1e-8, "axis column {j}");
             // Angular rows: the rotation's rate, from R(q+h) R(q-h)^T.
             let delta = (sp.pose.rotation * sm.pose.rotation.inverse()).scaled_axis() / (2.0 * h);
-            assert!(
-                (geometric.fixed_view::<3, 1>(3, j) - delta).norm() < 1e-8,
-                "angular column {j}"
-            );
-            assert!(
-                (geometric.fixed_view::<3, 1>(0, j) - dp).norm() < 1e-8,
-                "linear column {j}"
-            );
+            assert!((geometric.fixed_view::<3, 1>(3, j) - delta).norm() < 1e-8, "angular column {j}");
+            assert!((geometric.fixed_view::<3, 1>(0, j) - dp).norm() < 1e-8, "linear column {j}");
         }
     }
 }
@@ -194,20 +167,14 @@ fn urdf_rpy_is_rz_ry_rx() {
     </robot>"#;
     let chain = from_str(urdf, "c").unwrap();
     let kin = Kinematics::<1>::new(&chain).unwrap();
-    let r = kin
-        .tip_pose(&SVector::zeros())
-        .rotation
-        .to_rotation_matrix();
+    let r = kin.tip_pose(&SVector::zeros()).rotation.to_rotation_matrix();
     let rx = Rotation3::from_axis_angle(&Vector3::x_axis(), 0.3);
     let ry = Rotation3::from_axis_angle(&Vector3::y_axis(), 0.5);
     let rz = Rotation3::from_axis_angle(&Vector3::z_axis(), 0.7);
     let expected: Matrix3<f64> = (rz * ry * rx).into_inner();
     let wrong: Matrix3<f64> = (rx * ry * rz).into_inner();
     assert!((r.matrix() - expected).norm() < 1e-12);
-    assert!(
-        (r.matrix() - wrong).norm() > 0.1,
-        "the test must tell the two orders apart"
-    );
+    assert!((r.matrix() - wrong).norm() > 0.1, "the test must tell the two orders apart");
 }
 
 #[test]
@@ -216,28 +183,15 @@ fn fr3_limits_and_reach() {
     assert_eq!(chain.dofs(), 7);
     assert_eq!(chain.base, "fr3_link0");
     let l4 = chain.joints[3].limits;
-    assert_eq!(
-        (l4.lower, l4.upper, l4.velocity, l4.acceleration, l4.jerk),
-        (-3.0421, -0.1518, 2.62, 10.0, 5000.0)
-    );
+    assert_eq!((l4.lower, l4.upper, l4.velocity, l4.acceleration, l4.jerk), (-3.0421, -0.1518, 2.62, 10.0, 5000.0));
     let reach = Reach::of(&chain);
     assert!((reach.shoulder.coords - Vector3::new(0.0, 0.0, 0.333)).norm() < 1e-12);
-    let (offset, wrist_radius) = reach
-        .wrist
-        .expect("the tool offset runs along the tool axis");
+    let (offset, wrist_radius) = reach.wrist.expect("the tool offset runs along the tool axis");
     assert!((offset - 0.207).abs() < 1e-12);
     assert!(wrist_radius < reach.tip_radius);
     let down = Vector3::new(0.0, 0.0, -1.0);
-    assert!(
-        reach
-            .violation(&nalgebra::Point3::new(0.45, 0.0, 0.25), &down)
-            .is_none()
-    );
-    assert!(
-        reach
-            .violation(&nalgebra::Point3::new(1.5, 0.0, 0.25), &down)
-            .is_some()
-    );
+    assert!(reach.violation(&nalgebra::Point3::new(0.45, 0.0, 0.25), &down).is_none());
+    assert!(reach.violation(&nalgebra::Point3::new(1.5, 0.0, 0.25), &down).is_some());
     // Every configuration's tool point satisfies the bound.
     let kin = Kinematics::<7>::new(&chain).unwrap();
     let mut rng = StdRng::seed_from_u64(3);
@@ -253,14 +207,8 @@ fn malformed_urdfs_are_named_errors() {
     assert!(matches!(err, RobotError::Parse { .. }), "{err}");
 
     let err = from_str(PLANAR, "gripper").unwrap_err();
-    assert!(
-        matches!(err, RobotError::MissingLink { ref link, .. } if link == "gripper"),
-        "{err}"
-    );
-    assert!(
-        err.to_string().contains("upper"),
-        "lists available links: {err}"
-    );
+    assert!(matches!(err, RobotError::MissingLink { ref link, .. } if link == "gripper"), "{err}");
+    assert!(err.to_string().contains("upper"), "lists available links: {err}");
 
     let looped = PLANAR.replace(
         "</robot>",
@@ -270,38 +218,19 @@ fn malformed_urdfs_are_named_errors() {
     assert!(matches!(err, RobotError::Loop { .. }), "{err}");
     assert!(err.to_string().contains("back"), "{err}");
 
-    let floating = PLANAR.replace(
-        r#"name="elbow" type="continuous""#,
-        r#"name="elbow" type="floating""#,
-    );
+    let floating = PLANAR.replace(r#"name="elbow" type="continuous""#, r#"name="elbow" type="floating""#);
     let err = from_str(&floating, "tip").unwrap_err();
-    assert!(
-        matches!(err, RobotError::UnsupportedJoint { ref joint, .. } if joint == "elbow"),
-        "{err}"
-    );
+    assert!(matches!(err, RobotError::UnsupportedJoint { ref joint, .. } if joint == "elbow"), "{err}");
 
     let inverted = PLANAR.replace(r#"lower="-3" upper="3""#, r#"lower="3" upper="-3""#);
     let err = from_str(&inverted, "tip").unwrap_err();
     assert!(err.to_string().contains("shoulder"), "{err}");
 
     let err = Kinematics::<7>::new(&from_str(PLANAR, "tip").unwrap()).unwrap_err();
-    assert!(
-        matches!(
-            err,
-            RobotError::DofMismatch {
-                found: 2,
-                expected: 7,
-                ..
-            }
-        ),
-        "{err}"
-    );
+    assert!(matches!(err, RobotError::DofMismatch { found: 2, expected: 7, .. }), "{err}");
 
     let err = load_chain(Path::new("no/such/robot.urdf"), None, "tool").unwrap_err();
-    assert!(
-        matches!(err, RobotError::Io { .. }) && err.to_string().contains("no/such/robot.urdf"),
-        "{err}"
-    );
+    assert!(matches!(err, RobotError::Io { .. }) && err.to_string().contains("no/such/robot.urdf"), "{err}");
 
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("r.urdf");

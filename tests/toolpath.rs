@@ -4,9 +4,7 @@ use std::path::Path;
 
 use engrave::part::{Mesh, Pose, Surface};
 use engrave::progress::Silent;
-use engrave::toolpath::{
-    FrameKind, PowerRange, ProcessImage, Raster, Toolpath, ToolpathError, ToolpathSpec,
-};
+use engrave::toolpath::{FrameKind, PowerRange, ProcessImage, Raster, Toolpath, ToolpathError, ToolpathSpec};
 use nalgebra::{Point3, Vector3};
 
 /// A flat 0.4 m x 0.3 m plate at z = 0, as two triangles (or one, half the plate).
@@ -33,19 +31,12 @@ fn image(power: PowerRange) -> ProcessImage {
 
 #[test]
 fn serpentine_order_and_overscan_layout() {
-    let spec = ToolpathSpec {
-        overscan: 2,
-        dt: 0.01,
-    };
+    let spec = ToolpathSpec { overscan: 2, dt: 0.01 };
     let path = Toolpath::plan(&image(PowerRange::default()), &plate(true), spec, &Silent).unwrap();
     assert_eq!(path.len(), 3 * (4 + 2 * 2));
     assert_eq!(path.frames_per_row, 8);
-    let expected_cols: Vec<i64> = [
-        vec![-2, -1, 0, 1, 2, 3, 4, 5],
-        vec![5, 4, 3, 2, 1, 0, -1, -2],
-        vec![-2, -1, 0, 1, 2, 3, 4, 5],
-    ]
-    .concat();
+    let expected_cols: Vec<i64> =
+        [vec![-2, -1, 0, 1, 2, 3, 4, 5], vec![5, 4, 3, 2, 1, 0, -1, -2], vec![-2, -1, 0, 1, 2, 3, 4, 5]].concat();
     assert_eq!(path.col, expected_cols);
     assert_eq!(path.row, [[0u32; 8], [1; 8], [2; 8]].concat());
     for i in 0..path.len() {
@@ -53,10 +44,7 @@ fn serpentine_order_and_overscan_layout() {
         // Pixel centres, and overscan continuing each row at the pixel pitch.
         let expected = Point3::new(-0.2 + (col + 0.5) * 0.1, 0.15 - (row + 0.5) * 0.1, 0.0);
         assert!((path.position[i] - expected).norm() < 1e-12, "frame {i}");
-        assert!(
-            (path.axis[i] - Vector3::new(0.0, 0.0, -1.0)).norm() < 1e-12,
-            "inward normal"
-        );
+        assert!((path.axis[i] - Vector3::new(0.0, 0.0, -1.0)).norm() < 1e-12, "inward normal");
         assert!((path.time(i) - i as f64 * 0.01).abs() < 1e-15);
         let inside = (0.0..4.0).contains(&col);
         assert_eq!(path.kind[i] == FrameKind::Pixel, inside, "frame {i}");
@@ -73,14 +61,8 @@ fn serpentine_order_and_overscan_layout() {
 fn power_range_and_inversion() {
     let power: PowerRange = "0.2,0.8".parse().unwrap();
     let img = image(power);
-    assert!(
-        (img.value(0, 0) - 0.8).abs() < 1e-6,
-        "black pixel gets max power"
-    );
-    assert!(
-        (img.value(2, 3) - 0.2).abs() < 1e-6,
-        "white pixel gets min power"
-    );
+    assert!((img.value(0, 0) - 0.8).abs() < 1e-6, "black pixel gets max power");
+    assert!((img.value(2, 3) - 0.2).abs() < 1e-6, "white pixel gets min power");
     let luma = image::ImageBuffer::from_pixel(2, 2, image::Luma([0.25f32]));
     let inverted = ProcessImage::from_luma(&luma, PowerRange::default(), true);
     assert!((inverted.value(1, 1) - 0.25).abs() < 1e-6);
@@ -88,32 +70,14 @@ fn power_range_and_inversion() {
     assert!("2,3".parse::<PowerRange>().is_err());
     assert!("12x0".parse::<Raster>().is_err());
     assert!("12 by 3".parse::<Raster>().is_err());
-    assert_eq!(
-        "64x48".parse::<Raster>().unwrap(),
-        Raster {
-            width: 64,
-            height: 48
-        }
-    );
+    assert_eq!("64x48".parse::<Raster>().unwrap(), Raster { width: 64, height: 48 });
 }
 
 #[test]
 fn rays_that_miss_the_part_are_counted_and_named() {
-    let err = Toolpath::plan(
-        &image(PowerRange::default()),
-        &plate(false),
-        ToolpathSpec::default(),
-        &Silent,
-    )
-    .unwrap_err();
-    let ToolpathError::RaysMiss {
-        count,
-        total,
-        row,
-        col,
-        ..
-    } = err
-    else {
+    let err =
+        Toolpath::plan(&image(PowerRange::default()), &plate(false), ToolpathSpec::default(), &Silent).unwrap_err();
+    let ToolpathError::RaysMiss { count, total, row, col, .. } = err else {
         panic!("expected a ray-miss error, got {err}");
     };
     assert_eq!(total, 12);
@@ -134,20 +98,7 @@ fn rays_that_miss_the_part_are_counted_and_named() {
 fn single_column_rows_still_get_overscan_along_the_row() {
     let luma = image::ImageBuffer::from_pixel(1, 2, image::Luma([0.0f32]));
     let img = ProcessImage::from_luma(&luma, PowerRange::default(), false);
-    let path = Toolpath::plan(
-        &img,
-        &plate(true),
-        ToolpathSpec {
-            overscan: 1,
-            dt: 0.01,
-        },
-        &Silent,
-    )
-    .unwrap();
+    let path = Toolpath::plan(&img, &plate(true), ToolpathSpec { overscan: 1, dt: 0.01 }, &Silent).unwrap();
     assert_eq!(path.col, [-1, 0, 1, 1, 0, -1]);
-    assert!(
-        (path.position[0].x - (-0.4 - 0.0)).abs() < 1e-12,
-        "{}",
-        path.position[0]
-    );
+    assert!((path.position[0].x - (-0.4 - 0.0)).abs() < 1e-12, "{}", path.position[0]);
 }

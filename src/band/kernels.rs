@@ -16,10 +16,7 @@ pub fn cholesky(m: usize, a: &mut [f64]) -> Result<(), NonPositivePivot> {
     for j in 0..m {
         let pivot = a[j * m + j];
         if !(pivot > 0.0 && pivot.is_finite()) {
-            return Err(NonPositivePivot {
-                row: j,
-                value: pivot,
-            });
+            return Err(NonPositivePivot { row: j, value: pivot });
         }
         let d = pivot.sqrt();
         a[j * m + j] = d;
@@ -158,11 +155,7 @@ pub fn gemv_sub(m: usize, a: &[f64], x: &[f64], y: &mut [f64]) {
 #[inline(always)]
 pub fn gemv_t_add(m: usize, a: &[f64], x: &[f64], y: &mut [f64]) {
     for (c, yc) in y.iter_mut().enumerate().take(m) {
-        *yc += a[c * m..(c + 1) * m]
-            .iter()
-            .zip(&x[..m])
-            .map(|(p, q)| p * q)
-            .sum::<f64>();
+        *yc += a[c * m..(c + 1) * m].iter().zip(&x[..m]).map(|(p, q)| p * q).sum::<f64>();
     }
 }
 
@@ -170,10 +163,6 @@ pub fn gemv_t_add(m: usize, a: &[f64], x: &[f64], y: &mut [f64]) {
 #[inline(always)]
 pub fn gemv_t_sub(m: usize, a: &[f64], x: &[f64], y: &mut [f64]) {
     for (c, yc) in y.iter_mut().enumerate().take(m) {
-        *yc -= a[c * m..(c + 1) * m]
-            .iter()
-            .zip(&x[..m])
-            .map(|(p, q)| p * q)
-            .sum::<f64>();
+        *yc -= a[c * m..(c + 1) * m].iter().zip(&x[..m]).map(|(p, q)| p * q).sum::<f64>();
     }
 }

@@ -23,14 +23,7 @@ impl BlockTridiagonal {
     pub fn zeros(batch: usize, blocks: usize, dofs: usize, frames_per_block: usize) -> Self {
         let m = dofs * frames_per_block;
         let len = batch * blocks * m * m;
-        Self {
-            batch,
-            blocks,
-            dofs,
-            m,
-            diag: vec![0.0; len],
-            lower: vec![0.0; len],
-        }
+        Self { batch, blocks, dofs, m, diag: vec![0.0; len], lower: vec![0.0; len] }
     }
 
     /// Unknowns per trajectory.

@@ -18,24 +18,14 @@ pub struct Dome {
 #[derive(Debug, thiserror::Error)]
 pub enum DomeError {
     #[error("dome {what} is {value}, expected {expected}")]
-    Parameter {
-        what: &'static str,
-        value: f64,
-        expected: &'static str,
-    },
+    Parameter { what: &'static str, value: f64, expected: &'static str },
     #[error("dome mesh is invalid: {0}")]
     Mesh(#[from] MeshProblem),
 }
 
 impl Default for Dome {
     fn default() -> Self {
-        Self {
-            radius: 0.6,
-            width: 0.40,
-            depth: 0.32,
-            cells_x: 80,
-            cells_y: 64,
-        }
+        Self { radius: 0.6, width: 0.40, depth: 0.32, cells_x: 80, cells_y: 64 }
     }
 }
 
@@ -43,44 +33,20 @@ impl Dome {
     fn check(&self) -> Result<(), DomeError> {
         let half_diagonal = 0.5 * self.width.hypot(self.depth);
         let checks = [
-            (
-                "width",
-                self.width,
-                self.width > 0.0 && self.width.is_finite(),
-                "a positive length",
-            ),
-            (
-                "depth",
-                self.depth,
-                self.depth > 0.0 && self.depth.is_finite(),
-                "a positive length",
-            ),
+            ("width", self.width, self.width > 0.0 && self.width.is_finite(), "a positive length"),
+            ("depth", self.depth, self.depth > 0.0 && self.depth.is_finite(), "a positive length"),
             (
                 "radius",
                 self.radius,
                 self.radius > half_diagonal && self.radius.is_finite(),
                 "larger than half the footprint diagonal",
             ),
-            (
-                "cells_x",
-                self.cells_x as f64,
-                self.cells_x >= 1 && self.cells_x <= 4096,
-                "1..=4096",
-            ),
-            (
-                "cells_y",
-                self.cells_y as f64,
-                self.cells_y >= 1 && self.cells_y <= 4096,
-                "1..=4096",
-            ),
+            ("cells_x", self.cells_x as f64, self.cells_x >= 1 && self.cells_x <= 4096, "1..=4096"),
+            ("cells_y", self.cells_y as f64, self.cells_y >= 1 && self.cells_y <= 4096, "1..=4096"),
         ];
         for (what, value, ok, expected) in checks {
             if !ok {
-                return Err(DomeError::Parameter {
-                    what,
-                    value,
-                    expected,
-                });
+                return Err(DomeError::Parameter { what, value, expected });
             }
         }
         Ok(())

@@ -18,10 +18,7 @@ pub struct Mesh {
 #[derive(Debug, thiserror::Error)]
 pub enum MeshError {
     #[error("cannot read mesh file {path}: {source}")]
-    Io {
-        path: PathBuf,
-        source: std::io::Error,
-    },
+    Io { path: PathBuf, source: std::io::Error },
     #[error("mesh file {path} has extension '{extension}'; engrave reads .obj and .stl")]
     UnsupportedFormat { path: PathBuf, extension: String },
     #[error("mesh file {path} could not be parsed: {message}")]
@@ -35,26 +32,16 @@ pub enum MeshError {
 pub enum MeshProblem {
     #[error("it has no triangles")]
     Empty,
-    #[error(
-        "face {face} has {vertices} vertices; engrave needs a triangle mesh (export it triangulated)"
-    )]
+    #[error("face {face} has {vertices} vertices; engrave needs a triangle mesh (export it triangulated)")]
     NonTriangular { face: usize, vertices: u32 },
     #[error("vertex {vertex} has a non-finite coordinate ({value})")]
     NonFinite { vertex: usize, value: f64 },
     #[error("triangle {triangle} refers to vertex {index}, but the mesh has {vertices} vertices")]
-    BadIndex {
-        triangle: usize,
-        index: u32,
-        vertices: usize,
-    },
+    BadIndex { triangle: usize, index: u32, vertices: usize },
     #[error(
         "{count} degenerate triangle(s) (zero area or repeated vertex), first: triangle {triangle} with vertices {corners:?}"
     )]
-    Degenerate {
-        count: usize,
-        triangle: usize,
-        corners: [u32; 3],
-    },
+    Degenerate { count: usize, triangle: usize, corners: [u32; 3] },
     #[error("vertex {vertex} has an unusable normal ({normal:?})")]
     BadNormal { vertex: usize, normal: [f64; 3] },
     #[error("the file has {normals} normals for {vertices} vertices")]
@@ -64,25 +51,16 @@ pub enum MeshProblem {
 impl Mesh {
     /// Loads an OBJ or STL file, chosen by extension.
     pub fn load(path: &Path) -> Result<Self, MeshError> {
-        let extension = path
-            .extension()
-            .and_then(|e| e.to_str())
-            .unwrap_or("")
-            .to_ascii_lowercase();
+        let extension = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
         let (vertices, triangles, normals) = match extension.as_str() {
             "obj" => read_obj(path)?,
             "stl" => read_stl(path)?,
             _ => {
-                return Err(MeshError::UnsupportedFormat {
-                    path: path.to_path_buf(),
-                    extension,
-                });
+                return Err(MeshError::UnsupportedFormat { path: path.to_path_buf(), extension });
             }
         };
-        Self::new(vertices, triangles, normals).map_err(|problem| MeshError::Invalid {
-            path: path.to_path_buf(),
-            problem,
-        })
+        Self::new(vertices, triangles, normals)
+            .map_err(|problem| MeshError::Invalid { path: path.to_path_buf(), problem })
     }
 
     /// Validates a mesh; computes vertex normals when `normals` is `None`.
@@ -101,35 +79,21 @@ impl Mesh {
         }
         for (triangle, corners) in triangles.iter().enumerate() {
             if let Some(&index) = corners.iter().find(|&&i| i as usize >= vertices.len()) {
-                return Err(MeshProblem::BadIndex {
-                    triangle,
-                    index,
-                    vertices: vertices.len(),
-                });
+                return Err(MeshProblem::BadIndex { triangle, index, vertices: vertices.len() });
             }
         }
         let scale = bounding_diagonal(&vertices);
         let min_double_area = 1e-12 * scale * scale;
         let mut degenerate = triangles.iter().enumerate().filter(|(_, t)| {
             let [a, b, c] = t.map(|i| vertices[i as usize]);
-            t[0] == t[1]
-                || t[1] == t[2]
-                || t[0] == t[2]
-                || (b - a).cross(&(c - a)).norm() <= min_double_area
+            t[0] == t[1] || t[1] == t[2] || t[0] == t[2] || (b - a).cross(&(c - a)).norm() <= min_double_area
         });
         if let Some((triangle, &corners)) = degenerate.next() {
-            return Err(MeshProblem::Degenerate {
-                count: 1 + degenerate.count(),
-                triangle,
-                corners,
-            });
+            return Err(MeshProblem::Degenerate { count: 1 + degenerate.count(), triangle, corners });
         }
         let normals = match normals {
             Some(normals) if normals.len() != vertices.len() => {
-                return Err(MeshProblem::NormalCount {
-                    normals: normals.len(),
-                    vertices: vertices.len(),
-                });
+                return Err(MeshProblem::NormalCount { normals: normals.len(), vertices: vertices.len() });
             }
             Some(normals) => normals,
             None => area_weighted_normals(&vertices, &triangles),
@@ -151,28 +115,16 @@ impl Mesh {
                 } else if norm.is_finite() && norm > 1e-12 {
                     Ok(n / norm)
                 } else {
-                    Err(MeshProblem::BadNormal {
-                        vertex,
-                        normal: [n.x, n.y, n.z],
-                    })
+                    Err(MeshProblem::BadNormal { vertex, normal: [n.x, n.y, n.z] })
                 }
             })
             .collect::<Result<_, _>>()?;
-        Ok(Self {
-            vertices,
-            triangles,
-            normals,
-        })
+        Ok(Self { vertices, triangles, normals })
     }
 
     /// Writes `mesh` as Wavefront OBJ with vertex normals.
     pub fn write_obj(&self, out: &mut dyn Write) -> std::io::Result<()> {
-        writeln!(
-            out,
-            "# engrave mesh: {} vertices, {} triangles, metres",
-            self.vertices.len(),
-            self.triangles.len()
-        )?;
+        writeln!(out, "# engrave mesh: {} vertices, {} triangles, metres", self.vertices.len(), self.triangles.len())?;
         let mut buf = ryu::Buffer::new();
         let mut triple = |out: &mut dyn Write, tag: &str, v: [f64; 3]| -> std::io::Result<()> {
             write!(out, "{tag}")?;
@@ -247,25 +199,12 @@ fn area_weighted_normals(vertices: &[Point3<f64>], triangles: &[[u32; 3]]) -> Ve
 type RawMesh = (Vec<Point3<f64>>, Vec<[u32; 3]>, Option<Vec<Vector3<f64>>>);
 
 fn read_obj(path: &Path) -> Result<RawMesh, MeshError> {
-    let options = tobj::LoadOptions {
-        single_index: true,
-        triangulate: false,
-        ignore_points: true,
-        ignore_lines: true,
-    };
-    let file = std::fs::File::open(path).map_err(|source| MeshError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
+    let options = tobj::LoadOptions { single_index: true, triangulate: false, ignore_points: true, ignore_lines: true };
+    let file = std::fs::File::open(path).map_err(|source| MeshError::Io { path: path.to_path_buf(), source })?;
     // Materials do not matter for machining; a missing .mtl is no error.
     let (models, _materials) =
-        tobj::load_obj_buf(&mut std::io::BufReader::new(file), &options, |_| {
-            Err(tobj::LoadError::OpenFileFailed)
-        })
-        .map_err(|e| MeshError::Parse {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })?;
+        tobj::load_obj_buf(&mut std::io::BufReader::new(file), &options, |_| Err(tobj::LoadError::OpenFileFailed))
+            .map_err(|e| MeshError::Parse { path: path.to_path_buf(), message: e.to_string() })?;
     let mut vertices = Vec::new();
     let mut triangles = Vec::new();
     let mut normals = Vec::new();
@@ -276,53 +215,25 @@ fn read_obj(path: &Path) -> Result<RawMesh, MeshError> {
         if let Some((face, &vertices)) = m.face_arities.iter().enumerate().find(|(_, a)| **a != 3) {
             return Err(MeshError::Invalid {
                 path: path.to_path_buf(),
-                problem: MeshProblem::NonTriangular {
-                    face: face_offset + face,
-                    vertices,
-                },
+                problem: MeshProblem::NonTriangular { face: face_offset + face, vertices },
             });
         }
         let base = vertices.len() as u32;
-        vertices.extend(
-            m.positions
-                .chunks_exact(3)
-                .map(|p| Point3::new(p[0], p[1], p[2])),
-        );
-        triangles.extend(
-            m.indices
-                .chunks_exact(3)
-                .map(|t| [base + t[0], base + t[1], base + t[2]]),
-        );
+        vertices.extend(m.positions.chunks_exact(3).map(|p| Point3::new(p[0], p[1], p[2])));
+        triangles.extend(m.indices.chunks_exact(3).map(|t| [base + t[0], base + t[1], base + t[2]]));
         all_have_normals &= m.normals.len() == m.positions.len();
-        normals.extend(
-            m.normals
-                .chunks_exact(3)
-                .map(|n| Vector3::new(n[0], n[1], n[2])),
-        );
+        normals.extend(m.normals.chunks_exact(3).map(|n| Vector3::new(n[0], n[1], n[2])));
         face_offset += m.indices.len() / 3;
     }
     Ok((vertices, triangles, all_have_normals.then_some(normals)))
 }
 
 fn read_stl(path: &Path) -> Result<RawMesh, MeshError> {
-    let io = |source| MeshError::Io {
-        path: path.to_path_buf(),
-        source,
-    };
+    let io = |source| MeshError::Io { path: path.to_path_buf(), source };
     let mut file = std::io::BufReader::new(std::fs::File::open(path).map_err(io)?);
-    let mesh = stl_io::read_stl(&mut file).map_err(|e| MeshError::Parse {
-        path: path.to_path_buf(),
-        message: e.to_string(),
-    })?;
-    let vertices = mesh
-        .vertices
-        .iter()
-        .map(|v| Point3::new(v[0] as f64, v[1] as f64, v[2] as f64))
-        .collect();
-    let triangles = mesh
-        .faces
-        .iter()
-        .map(|f| f.vertices.map(|i| i as u32))
-        .collect();
+    let mesh = stl_io::read_stl(&mut file)
+        .map_err(|e| MeshError::Parse { path: path.to_path_buf(), message: e.to_string() })?;
+    let vertices = mesh.vertices.iter().map(|v| Point3::new(v[0] as f64, v[1] as f64, v[2] as f64)).collect();
+    let triangles = mesh.faces.iter().map(|f| f.vertices.map(|i| i as u32)).collect();
     Ok((vertices, triangles, None))
 }

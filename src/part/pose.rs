@@ -15,9 +15,7 @@ pub struct Pose {
 
 #[derive(Debug, thiserror::Error)]
 pub enum PoseError {
-    #[error(
-        "a pose needs 6 comma-separated numbers x,y,z,roll,pitch,yaw (m, m, m, rad, rad, rad); got {0} in '{1}'"
-    )]
+    #[error("a pose needs 6 comma-separated numbers x,y,z,roll,pitch,yaw (m, m, m, rad, rad, rad); got {0} in '{1}'")]
     Count(usize, String),
     #[error("pose {field} is '{text}', expected a finite number")]
     Value { field: &'static str, text: String },
@@ -27,14 +25,7 @@ const FIELDS: [&str; 6] = ["x", "y", "z", "roll", "pitch", "yaw"];
 
 impl Pose {
     /// The part frame coincides with the robot base frame.
-    pub const IDENTITY: Pose = Pose {
-        x: 0.0,
-        y: 0.0,
-        z: 0.0,
-        roll: 0.0,
-        pitch: 0.0,
-        yaw: 0.0,
-    };
+    pub const IDENTITY: Pose = Pose { x: 0.0, y: 0.0, z: 0.0, roll: 0.0, pitch: 0.0, yaw: 0.0 };
 
     pub fn isometry(&self) -> Isometry3<f64> {
         Isometry3::from_parts(
@@ -62,20 +53,10 @@ impl std::str::FromStr for Pose {
                 .parse::<f64>()
                 .ok()
                 .filter(|x| x.is_finite())
-                .ok_or_else(|| PoseError::Value {
-                    field: FIELDS[i],
-                    text: part.to_string(),
-                })?;
+                .ok_or_else(|| PoseError::Value { field: FIELDS[i], text: part.to_string() })?;
         }
         let [x, y, z, roll, pitch, yaw] = v;
-        Ok(Self {
-            x,
-            y,
-            z,
-            roll,
-            pitch,
-            yaw,
-        })
+        Ok(Self { x, y, z, roll, pitch, yaw })
     }
 }
 

@@ -48,30 +48,12 @@ pub struct Surface {
 
 impl Surface {
     pub fn new(mesh: Mesh, pose: &Pose, source: &std::path::Path) -> Result<Self, MeshError> {
-        let vertices = mesh
-            .vertices
-            .iter()
-            .map(|p| PVector::new(p.x, p.y, p.z))
-            .collect();
-        let shape =
-            TriMesh::new(vertices, mesh.triangles.clone()).map_err(|_| MeshError::Invalid {
-                path: source.to_path_buf(),
-                problem: MeshProblem::Empty,
-            })?;
+        let vertices = mesh.vertices.iter().map(|p| PVector::new(p.x, p.y, p.z)).collect();
+        let shape = TriMesh::new(vertices, mesh.triangles.clone())
+            .map_err(|_| MeshError::Invalid { path: source.to_path_buf(), problem: MeshProblem::Empty })?;
         let (lo, hi) = mesh.bounds();
-        let footprint = Footprint {
-            x_min: lo.x,
-            x_max: hi.x,
-            y_min: lo.y,
-            y_max: hi.y,
-            z_top: hi.z,
-        };
-        Ok(Self {
-            mesh,
-            shape,
-            placement: pose.isometry(),
-            footprint,
-        })
+        let footprint = Footprint { x_min: lo.x, x_max: hi.x, y_min: lo.y, y_max: hi.y, z_top: hi.z };
+        Ok(Self { mesh, shape, placement: pose.isometry(), footprint })
     }
 
     pub fn footprint(&self) -> Footprint {
@@ -92,18 +74,13 @@ impl Surface {
         let clearance = 1.0 + f.width() + f.depth();
         let origin = PVector::new(x, y, f.z_top + clearance);
         let ray = Ray::new(origin, PVector::new(0.0, 0.0, -1.0));
-        let (triangle, hit) =
-            CompositeShapeRef(&self.shape).cast_local_ray_and_get_normal(&ray, f64::MAX, false)?;
+        let (triangle, hit) = CompositeShapeRef(&self.shape).cast_local_ray_and_get_normal(&ray, f64::MAX, false)?;
         let point = Point3::new(x, y, origin.z - hit.time_of_impact);
         let mut normal = self.interpolated_normal(triangle, &point);
         if normal.z < 0.0 {
             normal = -normal;
         }
-        Some(SurfaceHit {
-            point: self.placement * point,
-            normal: self.placement.rotation * normal,
-            triangle,
-        })
+        Some(SurfaceHit { point: self.placement * point, normal: self.placement.rotation * normal, triangle })
     }
 
     /// Vertex normals of `triangle` blended by the barycentric coordinates of

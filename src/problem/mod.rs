@@ -120,11 +120,7 @@ impl<const N: usize> Problem<N> {
             velocity_max[j] = l.velocity * weights.velocity_limit_fraction;
         }
         let mut stencils = Vec::new();
-        for (order, w) in [
-            (1, weights.velocity),
-            (2, weights.acceleration),
-            (3, weights.jerk),
-        ] {
+        for (order, w) in [(1, weights.velocity), (2, weights.acceleration), (3, weights.jerk)] {
             if w > 0.0 {
                 let scale = dt.powi(order as i32);
                 stencils.push(Stencil {
@@ -133,12 +129,7 @@ impl<const N: usize> Problem<N> {
                 });
             }
         }
-        let k = stencils
-            .iter()
-            .map(Stencil::order)
-            .max()
-            .unwrap_or(1)
-            .max(1);
+        let k = stencils.iter().map(Stencil::order).max().unwrap_or(1).max(1);
         let frames = targets.frames;
         Ok(Self {
             kin,
@@ -223,12 +214,7 @@ impl<const N: usize> Problem<N> {
                 continue;
             }
             for j in 0..N {
-                let r: f64 = st
-                    .coeffs
-                    .iter()
-                    .enumerate()
-                    .map(|(a, c)| c * q[(base + s + a) * N + j])
-                    .sum();
+                let r: f64 = st.coeffs.iter().enumerate().map(|(a, c)| c * q[(base + s + a) * N + j]).sum();
                 cost += st.weight[j] * st.weight[j] * r * r;
             }
         }
@@ -254,8 +240,7 @@ impl<const N: usize> Problem<N> {
                     (chunk * CHUNK..((chunk + 1) * CHUNK).min(t))
                         .map(|s| {
                             let index = b * t + s;
-                            self.frame_cost(index, &Self::q_at(q, index))
-                                + self.temporal_cost(q, b, s)
+                            self.frame_cost(index, &Self::q_at(q, index)) + self.temporal_cost(q, b, s)
                         })
                         .sum::<f64>()
                 })
@@ -286,12 +271,7 @@ impl<const N: usize> Problem<N> {
             for st in &self.stencils {
                 for s in 0..t.saturating_sub(st.order()) {
                     for j in 0..N {
-                        let r: f64 = st
-                            .coeffs
-                            .iter()
-                            .enumerate()
-                            .map(|(a, c)| c * q[(base + s + a) * N + j])
-                            .sum();
+                        let r: f64 = st.coeffs.iter().enumerate().map(|(a, c)| c * q[(base + s + a) * N + j]).sum();
                         out.push(st.weight[j] * r);
                     }
                 }
@@ -309,39 +289,26 @@ impl<const N: usize> Problem<N> {
 
     /// Assembles H = J^T J (band) and g = J^T r at `q`; returns the cost per
     /// trajectory in `cost`. `g` uses the band's unknown layout (B * dim).
-    pub fn assemble(
-        &self,
-        q: &[f64],
-        band: &mut BlockTridiagonal,
-        g: &mut [f64],
-        cost: &mut [f64],
-    ) {
+    pub fn assemble(&self, q: &[f64], band: &mut BlockTridiagonal, g: &mut [f64], cost: &mut [f64]) {
         let (m, len, blocks) = (band.m, band.block_len(), band.blocks);
         band.diag
             .par_chunks_mut(len)
             .zip(band.lower.par_chunks_mut(len))
             .zip(g.par_chunks_mut(m))
             .enumerate()
-            .for_each(|(index, ((d, l), gi))| {
-                self.assemble_block(q, index / blocks, index % blocks, d, l, gi)
-            });
+            .for_each(|(index, ((d, l), gi))| self.assemble_block(q, index / blocks, index % blocks, d, l, gi));
         self.cost(q, cost);
     }
 
     /// Gauss-Newton block and gradient of the per-frame terms of frame `index`.
-    pub fn frame_system(
-        &self,
-        index: usize,
-        qt: &SVector<f64, N>,
-    ) -> (SMatrix<f64, N, N>, SVector<f64, N>) {
+    pub fn frame_system(&self, index: usize, qt: &SVector<f64, N>) -> (SMatrix<f64, N, N>, SVector<f64, N>) {
         let s = self.kin.tool_state(qt);
         let (wp, wa) = (self.targets.w_position[index], self.targets.w_axis[index]);
         let ep = (s.position - self.targets.position[index]) * (wp * wp);
         let ea = (s.axis - self.targets.axis[index]) * (wa * wa);
-        let mut h: SMatrix<f64, N, N> = s.jac_position.transpose() * s.jac_position * (wp * wp)
-            + s.jac_axis.transpose() * s.jac_axis * (wa * wa);
-        let mut grad: SVector<f64, N> =
-            s.jac_position.transpose() * ep + s.jac_axis.transpose() * ea;
+        let mut h: SMatrix<f64, N, N> =
+            s.jac_position.transpose() * s.jac_position * (wp * wp) + s.jac_axis.transpose() * s.jac_axis * (wa * wa);
+        let mut grad: SVector<f64, N> = s.jac_position.transpose() * ep + s.jac_axis.transpose() * ea;
         let (wl2, wr2) = (self.w_limit * self.w_limit, self.w_rest * self.w_rest);
         for j in 0..N {
             let excess = self.limit_excess(j, qt[j]);
@@ -355,15 +322,7 @@ impl<const N: usize> Problem<N> {
         (h, grad)
     }
 
-    fn assemble_block(
-        &self,
-        q: &[f64],
-        b: usize,
-        i: usize,
-        d: &mut [f64],
-        l: &mut [f64],
-        g: &mut [f64],
-    ) {
+    fn assemble_block(&self, q: &[f64], b: usize, i: usize, d: &mut [f64], l: &mut [f64], g: &mut [f64]) {
         let (k, t) = (self.k, self.frames());
         let m = k * N;
         d.fill(0.0);
@@ -408,12 +367,7 @@ impl<const N: usize> Problem<N> {
                 }
                 for j in 0..N {
                     let w2 = st.weight[j] * st.weight[j];
-                    let r: f64 = st
-                        .coeffs
-                        .iter()
-                        .enumerate()
-                        .map(|(a, c)| c * q[(base + s + a) * N + j])
-                        .sum();
+                    let r: f64 = st.coeffs.iter().enumerate().map(|(a, c)| c * q[(base + s + a) * N + j]).sum();
                     for (a, ca) in st.coeffs.iter().enumerate() {
                         let fa = s + a;
                         if (t0..t0 + k).contains(&fa) {

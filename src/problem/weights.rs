@@ -53,18 +53,11 @@ impl Default for Weights {
 #[derive(Debug, thiserror::Error)]
 pub enum WeightError {
     #[error("cannot read weights file {path}: {message}")]
-    File {
-        path: std::path::PathBuf,
-        message: String,
-    },
+    File { path: std::path::PathBuf, message: String },
     #[error("unknown weight '{0}' (known: {1})")]
     Unknown(String, String),
     #[error("weight {name} = {value} is out of range: {range}")]
-    Range {
-        name: String,
-        value: f64,
-        range: &'static str,
-    },
+    Range { name: String, value: f64, range: &'static str },
     #[error("weight override '{0}' is not NAME=VALUE")]
     Syntax(String),
 }
@@ -86,13 +79,9 @@ const SCALARS: [&str; 12] = [
 
 impl Weights {
     pub fn from_file(path: &std::path::Path) -> Result<Self, WeightError> {
-        let file_error = |message: String| WeightError::File {
-            path: path.to_path_buf(),
-            message,
-        };
+        let file_error = |message: String| WeightError::File { path: path.to_path_buf(), message };
         let text = std::fs::read_to_string(path).map_err(|e| file_error(e.to_string()))?;
-        let weights: Weights =
-            serde_json::from_str(&text).map_err(|e| file_error(e.to_string()))?;
+        let weights: Weights = serde_json::from_str(&text).map_err(|e| file_error(e.to_string()))?;
         weights.validate()?;
         Ok(weights)
     }
@@ -117,16 +106,10 @@ impl Weights {
 
     /// Applies `NAME=VALUE`.
     pub fn set(&mut self, assignment: &str) -> Result<(), WeightError> {
-        let (name, value) = assignment
-            .split_once('=')
-            .ok_or_else(|| WeightError::Syntax(assignment.to_string()))?;
+        let (name, value) = assignment.split_once('=').ok_or_else(|| WeightError::Syntax(assignment.to_string()))?;
         let (name, value) = (name.trim(), value.trim());
-        let value: f64 = value
-            .parse()
-            .map_err(|_| WeightError::Syntax(assignment.to_string()))?;
-        let slot = self
-            .slot(name)
-            .ok_or_else(|| WeightError::Unknown(name.to_string(), SCALARS.join(", ")))?;
+        let value: f64 = value.parse().map_err(|_| WeightError::Syntax(assignment.to_string()))?;
+        let slot = self.slot(name).ok_or_else(|| WeightError::Unknown(name.to_string(), SCALARS.join(", ")))?;
         *slot = value;
         self.validate()
     }
@@ -137,21 +120,14 @@ impl Weights {
         let mut copy = self.clone();
         for name in SCALARS {
             let value = *copy.slot(name).expect("every listed name has a slot");
-            let positive = matches!(
-                name,
-                "position" | "axis" | "rest" | "overscan_position" | "overscan_axis"
-            );
+            let positive = matches!(name, "position" | "axis" | "rest" | "overscan_position" | "overscan_axis");
             let (ok, range) = match name {
                 "velocity_limit_fraction" => (value > 0.0 && value <= 1.0, "0 < value <= 1"),
                 _ if positive => (value > 0.0 && value.is_finite(), "a positive finite number"),
                 _ => (value >= 0.0 && value.is_finite(), "a finite number >= 0"),
             };
             if !ok {
-                return Err(WeightError::Range {
-                    name: name.to_string(),
-                    value,
-                    range,
-                });
+                return Err(WeightError::Range { name: name.to_string(), value, range });
             }
         }
         for (j, &s) in self.dof_scale.iter().enumerate() {

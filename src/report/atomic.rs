@@ -23,14 +23,8 @@ pub struct OutputSet {
 impl OutputSet {
     /// Creates `dir` (and parents) if needed.
     pub fn new(dir: &Path) -> Result<Self, OutputError> {
-        std::fs::create_dir_all(dir).map_err(|source| OutputError {
-            path: dir.to_path_buf(),
-            source,
-        })?;
-        Ok(Self {
-            dir: dir.to_path_buf(),
-            staged: Vec::new(),
-        })
+        std::fs::create_dir_all(dir).map_err(|source| OutputError { path: dir.to_path_buf(), source })?;
+        Ok(Self { dir: dir.to_path_buf(), staged: Vec::new() })
     }
 
     pub fn path_of(&self, name: &str) -> PathBuf {
@@ -44,10 +38,7 @@ impl OutputSet {
         write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
     ) -> Result<(), OutputError> {
         let path = self.path_of(name);
-        let fail = |source| OutputError {
-            path: path.clone(),
-            source,
-        };
+        let fail = |source| OutputError { path: path.clone(), source };
         let mut builder = tempfile::Builder::new();
         builder.prefix(".engrave-").suffix(".partial");
         // Temporary files are private by default; outputs are ordinary files.
@@ -65,10 +56,7 @@ impl OutputSet {
     pub fn commit(self) -> Result<Vec<PathBuf>, OutputError> {
         let mut written = Vec::with_capacity(self.staged.len());
         for (temp, path) in self.staged {
-            temp.persist(&path).map_err(|e| OutputError {
-                path: path.clone(),
-                source: e.error,
-            })?;
+            temp.persist(&path).map_err(|e| OutputError { path: path.clone(), source: e.error })?;
             written.push(path);
         }
         Ok(written)

@@ -22,13 +22,7 @@ fn plot(img: &mut RgbImage, x: i64, y: i64, thickness: i64, color: Rgb<u8>) {
 }
 
 /// A straight line of `thickness` pixels (Bresenham).
-pub fn line(
-    img: &mut RgbImage,
-    (x0, y0): (i64, i64),
-    (x1, y1): (i64, i64),
-    thickness: i64,
-    color: Rgb<u8>,
-) {
+pub fn line(img: &mut RgbImage, (x0, y0): (i64, i64), (x1, y1): (i64, i64), thickness: i64, color: Rgb<u8>) {
     let (dx, dy) = ((x1 - x0).abs(), -(y1 - y0).abs());
     let (sx, sy) = (if x0 < x1 { 1 } else { -1 }, if y0 < y1 { 1 } else { -1 });
     let (mut x, mut y, mut err) = (x0, y0, dx + dy);
@@ -50,30 +44,14 @@ pub fn line(
 }
 
 /// A line from `from` to `to` with an arrowhead at `to`.
-pub fn arrow(
-    img: &mut RgbImage,
-    from: (i64, i64),
-    to: (i64, i64),
-    head: f64,
-    thickness: i64,
-    color: Rgb<u8>,
-) {
+pub fn arrow(img: &mut RgbImage, from: (i64, i64), to: (i64, i64), head: f64, thickness: i64, color: Rgb<u8>) {
     line(img, from, to, thickness, color);
     let (dx, dy) = ((to.0 - from.0) as f64, (to.1 - from.1) as f64);
     let len = dx.hypot(dy).max(1e-9);
     let (ux, uy) = (dx / len, dy / len);
     for side in [-1.0, 1.0] {
-        let (bx, by) = (
-            -ux * head - side * uy * head * 0.6,
-            -uy * head + side * ux * head * 0.6,
-        );
-        line(
-            img,
-            to,
-            (to.0 + bx.round() as i64, to.1 + by.round() as i64),
-            thickness,
-            color,
-        );
+        let (bx, by) = (-ux * head - side * uy * head * 0.6, -uy * head + side * ux * head * 0.6);
+        line(img, to, (to.0 + bx.round() as i64, to.1 + by.round() as i64), thickness, color);
     }
 }
 
@@ -90,14 +68,7 @@ pub fn text(img: &mut RgbImage, x: i64, y: i64, scale: u32, text: &str, color: R
         for (gy, bits) in glyph.iter().enumerate() {
             for gx in 0..8 {
                 if bits & (1 << gx) != 0 {
-                    fill_rect(
-                        img,
-                        x + (i as i64 * 8 + gx) * s,
-                        y + gy as i64 * s,
-                        s,
-                        s,
-                        color,
-                    );
+                    fill_rect(img, x + (i as i64 * 8 + gx) * s, y + gy as i64 * s, s, s, color);
                 }
             }
         }

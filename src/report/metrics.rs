@@ -18,10 +18,7 @@ impl Stat {
             max = max.max(v);
             n += 1;
         }
-        Self {
-            mean: if n > 0 { sum / n as f64 } else { 0.0 },
-            max,
-        }
+        Self { mean: if n > 0 { sum / n as f64 } else { 0.0 }, max }
     }
 }
 
@@ -64,10 +61,7 @@ impl Derivatives {
         for f in 0..t {
             for j in 0..n {
                 if f >= 1 && f + 1 < t {
-                    qdd[f] = f64::max(
-                        qdd[f],
-                        ((at(f + 1, j) - 2.0 * at(f, j) + at(f - 1, j)) / (dt * dt)).abs(),
-                    );
+                    qdd[f] = f64::max(qdd[f], ((at(f + 1, j) - 2.0 * at(f, j) + at(f - 1, j)) / (dt * dt)).abs());
                 }
                 if f >= 1 && f + 2 < t {
                     let d3 = at(f + 2, j) - 3.0 * at(f + 1, j) + 3.0 * at(f, j) - at(f - 1, j);
@@ -106,9 +100,7 @@ pub fn trajectory_metrics(
             return 0.0;
         }
         (0..n)
-            .map(|j| {
-                ((q[(f + 1) * n + j] - q[f * n + j]) / dt).abs() / chain.joints[j].limits.velocity
-            })
+            .map(|j| ((q[(f + 1) * n + j] - q[f * n + j]) / dt).abs() / chain.joints[j].limits.velocity)
             .fold(0.0, f64::max)
     };
     let over = |select: &dyn Fn(usize) -> bool| {
@@ -121,15 +113,9 @@ pub fn trajectory_metrics(
             qdd_peak: frames.iter().map(|&f| d.qdd[f]).fold(0.0, f64::max),
             qddd_mean: qddd.mean,
             qddd_max: qddd.max,
-            limit_margin_rad: frames
-                .iter()
-                .map(|&f| margin_at(f))
-                .fold(f64::INFINITY, f64::min),
+            limit_margin_rad: frames.iter().map(|&f| margin_at(f)).fold(f64::INFINITY, f64::min),
             vel_limit_use: frames.iter().map(|&f| vel_use_at(f)).fold(0.0, f64::max),
         }
     };
-    TrajectoryMetrics {
-        image: over(&|f| in_image[f]),
-        all: over(&|_| true),
-    }
+    TrajectoryMetrics { image: over(&|f| in_image[f]), all: over(&|_| true) }
 }

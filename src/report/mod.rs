@@ -11,19 +11,14 @@ pub use targets::{TARGET_COLUMNS, target_rows, write_csv, write_joints_csv, writ
 pub use toolpath_png::toolpath_picture;
 
 /// Encodes an image as PNG into `w`.
-pub fn write_png<P, C>(
-    picture: &image::ImageBuffer<P, C>,
-    w: &mut dyn std::io::Write,
-) -> std::io::Result<()>
+pub fn write_png<P, C>(picture: &image::ImageBuffer<P, C>, w: &mut dyn std::io::Write) -> std::io::Result<()>
 where
     P: image::PixelWithColorType,
     [P::Subpixel]: image::EncodableLayout,
     C: std::ops::Deref<Target = [P::Subpixel]>,
 {
     let mut buffer = std::io::Cursor::new(Vec::new());
-    picture
-        .write_to(&mut buffer, image::ImageFormat::Png)
-        .map_err(std::io::Error::other)?;
+    picture.write_to(&mut buffer, image::ImageFormat::Png).map_err(std::io::Error::other)?;
     w.write_all(buffer.get_ref())
 }
 

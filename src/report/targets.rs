@@ -7,14 +7,10 @@ use rayon::prelude::*;
 
 use crate::toolpath::{FrameKind, Toolpath};
 
-pub const TARGET_COLUMNS: [&str; 11] = [
-    "px", "py", "pz", "ax", "ay", "az", "power", "in_image", "row", "col", "t",
-];
+pub const TARGET_COLUMNS: [&str; 11] = ["px", "py", "pz", "ax", "ay", "az", "power", "in_image", "row", "col", "t"];
 
 /// Integer-valued columns, written without a decimal point in CSV.
-const INTEGER_COLUMNS: [bool; 11] = [
-    false, false, false, false, false, false, false, true, true, true, false,
-];
+const INTEGER_COLUMNS: [bool; 11] = [false, false, false, false, false, false, false, true, true, true, false];
 
 fn row_of(path: &Toolpath, i: usize) -> [f64; 11] {
     let (p, a) = (path.position[i], path.axis[i]);
@@ -36,9 +32,7 @@ fn row_of(path: &Toolpath, i: usize) -> [f64; 11] {
 /// The table, row-major.
 pub fn target_rows(path: &Toolpath) -> Vec<f64> {
     let mut rows = vec![0.0; path.len() * 11];
-    rows.par_chunks_mut(11)
-        .enumerate()
-        .for_each(|(i, row)| row.copy_from_slice(&row_of(path, i)));
+    rows.par_chunks_mut(11).enumerate().for_each(|(i, row)| row.copy_from_slice(&row_of(path, i)));
     rows
 }
 
@@ -88,12 +82,7 @@ fn format_rows(rows: &[f64]) -> String {
 
 /// Writes a joint trajectory (T x n, frame-major) as CSV: frame, t, one
 /// column per joint (rad).
-pub fn write_joints_csv(
-    out: &mut dyn Write,
-    names: &[&str],
-    q: &[f64],
-    dt: f64,
-) -> std::io::Result<()> {
+pub fn write_joints_csv(out: &mut dyn Write, names: &[&str], q: &[f64], dt: f64) -> std::io::Result<()> {
     let n = names.len();
     writeln!(out, "frame,t,{}", names.join(","))?;
     const CHUNK: usize = 1 << 14;

@@ -19,17 +19,11 @@ pub fn toolpath_picture(path: &Toolpath, width: u32, height: u32, overscan: u32)
     let header = 48;
     let footer = 28;
     let (w, h) = (cols * scale + 2 * margin, rows * scale + header + footer);
-    let footer_text =
-        "red: travel direction on sample rows (even rows left to right, odd rows right to left)";
+    let footer_text = "red: travel direction on sample rows (even rows left to right, odd rows right to left)";
     let w = w.max(canvas::text_width(footer_text, 1) + 2 * margin);
     let mut img = RgbImage::from_pixel(w as u32, h as u32, WHITE);
     let origin_x = (w - cols * scale) / 2;
-    let cell = |col: i64, row: i64| {
-        (
-            origin_x + (col + overscan as i64) * scale,
-            header + row * scale,
-        )
-    };
+    let cell = |col: i64, row: i64| (origin_x + (col + overscan as i64) * scale, header + row * scale);
 
     for i in 0..path.len() {
         let (x, y) = cell(path.col[i], path.row[i] as i64);
@@ -42,13 +36,7 @@ pub fn toolpath_picture(path: &Toolpath, width: u32, height: u32, overscan: u32)
         };
         canvas::fill_rect(&mut img, x, y, scale, scale, color);
     }
-    canvas::line(
-        &mut img,
-        (origin_x - 1, header - 1),
-        (origin_x + cols * scale, header - 1),
-        1,
-        BLACK,
-    );
+    canvas::line(&mut img, (origin_x - 1, header - 1), (origin_x + cols * scale, header - 1), 1, BLACK);
     canvas::line(
         &mut img,
         (origin_x - 1, header + rows * scale),
@@ -67,41 +55,21 @@ pub fn toolpath_picture(path: &Toolpath, width: u32, height: u32, overscan: u32)
             r += 1;
         }
         let y = cell(0, r).1 + scale / 2;
-        let (left, right) = (
-            cell(-(overscan as i64), r).0,
-            cell(width as i64 + overscan as i64, r).0,
-        );
+        let (left, right) = (cell(-(overscan as i64), r).0, cell(width as i64 + overscan as i64, r).0);
         canvas::line(&mut img, (left, y), (right, y), thickness, TRAVEL);
         let dir = if r % 2 == 0 { 1 } else { -1 };
         let spacing = 64;
         let mut x = left + spacing / 2;
         while x + 6 < right {
-            canvas::arrow(
-                &mut img,
-                (x - 6 * dir, y),
-                (x + 6 * dir, y),
-                6.0,
-                thickness,
-                TRAVEL,
-            );
+            canvas::arrow(&mut img, (x - 6 * dir, y), (x + 6 * dir, y), 6.0, thickness, TRAVEL);
             x += spacing;
         }
     }
 
-    let title = format!(
-        "toolpath {width}x{height}, overscan {overscan}, {} frames at {:.0} Hz",
-        path.len(),
-        1.0 / path.dt
-    );
+    let title =
+        format!("toolpath {width}x{height}, overscan {overscan}, {} frames at {:.0} Hz", path.len(), 1.0 / path.dt);
     canvas::text(&mut img, margin, 8, 1, &title, BLACK);
-    canvas::text(
-        &mut img,
-        margin,
-        24,
-        1,
-        "gray: power 0 (white) .. 1 (black)",
-        BLACK,
-    );
+    canvas::text(&mut img, margin, 24, 1, "gray: power 0 (white) .. 1 (black)", BLACK);
     let legend_x = margin + canvas::text_width("gray: power 0 (white) .. 1 (black)  ", 1);
     canvas::fill_rect(&mut img, legend_x, 24, 8, 8, OVERSCAN);
     canvas::text(&mut img, legend_x + 12, 24, 1, "overscan", BLACK);

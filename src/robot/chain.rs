@@ -74,11 +74,7 @@ impl Chain {
             .iter()
             .map(|j| {
                 let l = j.limits;
-                if l.lower.is_finite() && l.upper.is_finite() {
-                    0.5 * (l.lower + l.upper)
-                } else {
-                    0.0
-                }
+                if l.lower.is_finite() && l.upper.is_finite() { 0.5 * (l.lower + l.upper) } else { 0.0 }
             })
             .collect()
     }

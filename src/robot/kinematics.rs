@@ -34,15 +34,8 @@ struct JointStep {
 impl<const N: usize> Kinematics<N> {
     pub fn new(chain: &Chain) -> Result<Self, RobotError> {
         chain.expect_dofs(N)?;
-        let step = |j: &ChainJoint| JointStep {
-            kind: j.kind,
-            origin: j.origin,
-            axis: j.axis,
-        };
-        Ok(Self {
-            joints: std::array::from_fn(|i| step(&chain.joints[i])),
-            tip_offset: chain.tip_offset,
-        })
+        let step = |j: &ChainJoint| JointStep { kind: j.kind, origin: j.origin, axis: j.axis };
+        Ok(Self { joints: std::array::from_fn(|i| step(&chain.joints[i])), tip_offset: chain.tip_offset })
     }
 
     /// Pose of the tip frame in the base frame.
@@ -71,13 +64,7 @@ impl<const N: usize> Kinematics<N> {
                 JointKind::Prismatic => jac_position.set_column(i, &omega),
             }
         }
-        ToolState {
-            pose,
-            position,
-            axis,
-            jac_position,
-            jac_axis,
-        }
+        ToolState { pose, position, axis, jac_position, jac_axis }
     }
 
     /// The full 6 x N geometric Jacobian of the tip (linear rows, then angular rows).
@@ -98,10 +85,7 @@ impl<const N: usize> Kinematics<N> {
     }
 
     /// Tip pose plus each joint's world axis and origin.
-    fn joint_frames(
-        &self,
-        q: &SVector<f64, N>,
-    ) -> (Isometry3<f64>, [Vector3<f64>; N], [Point3<f64>; N]) {
+    fn joint_frames(&self, q: &SVector<f64, N>) -> (Isometry3<f64>, [Vector3<f64>; N], [Point3<f64>; N]) {
         let mut pose = Isometry3::identity();
         let mut axes = [Vector3::zeros(); N];
         let mut origins = [Point3::origin(); N];
@@ -118,14 +102,12 @@ impl<const N: usize> Kinematics<N> {
 impl JointStep {
     fn motion(&self, q: f64) -> Isometry3<f64> {
         match self.kind {
-            JointKind::Revolute => Isometry3::from_parts(
-                Translation3::identity(),
-                UnitQuaternion::from_axis_angle(&self.axis, q),
-            ),
-            JointKind::Prismatic => Isometry3::from_parts(
-                Translation3::from(self.axis.into_inner() * q),
-                UnitQuaternion::identity(),
-            ),
+            JointKind::Revolute => {
+                Isometry3::from_parts(Translation3::identity(), UnitQuaternion::from_axis_angle(&self.axis, q))
+            }
+            JointKind::Prismatic => {
+                Isometry3::from_parts(Translation3::from(self.axis.into_inner() * q), UnitQuaternion::identity())
+            }
         }
     }
 }

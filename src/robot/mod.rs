@@ -17,28 +17,17 @@ use std::path::PathBuf;
 #[derive(Debug, thiserror::Error)]
 pub enum RobotError {
     #[error("cannot read robot file {path}: {source}")]
-    Io {
-        path: PathBuf,
-        source: std::io::Error,
-    },
+    Io { path: PathBuf, source: std::io::Error },
     #[error("{path} is not a valid URDF: {message}")]
     Parse { path: PathBuf, message: String },
     #[error("link '{link}' does not exist in {path} (links: {available})")]
-    MissingLink {
-        path: PathBuf,
-        link: String,
-        available: String,
-    },
+    MissingLink { path: PathBuf, link: String, available: String },
     #[error("joint '{joint}' names link '{link}', which does not exist")]
     DanglingJoint { joint: String, link: String },
     #[error(
         "link '{link}' has two parent joints ('{first}' and '{second}'): URDF models must be trees, loops are not supported"
     )]
-    Loop {
-        link: String,
-        first: String,
-        second: String,
-    },
+    Loop { link: String, first: String, second: String },
     #[error("no chain from base link '{base}' to tip link '{tip}': '{tip}' is not below '{base}'")]
     NoPath { base: String, tip: String },
     #[error(
@@ -46,21 +35,9 @@ pub enum RobotError {
     )]
     UnsupportedJoint { joint: String, kind: String },
     #[error("joint '{joint}': {what} is {value}, {expected}")]
-    BadJointValue {
-        joint: String,
-        what: &'static str,
-        value: f64,
-        expected: &'static str,
-    },
-    #[error(
-        "the chain from '{base}' to '{tip}' has {found} moving joints, this build needs {expected}"
-    )]
-    DofMismatch {
-        base: String,
-        tip: String,
-        expected: usize,
-        found: usize,
-    },
+    BadJointValue { joint: String, what: &'static str, value: f64, expected: &'static str },
+    #[error("the chain from '{base}' to '{tip}' has {found} moving joints, this build needs {expected}")]
+    DofMismatch { base: String, tip: String, expected: usize, found: usize },
     #[error("the chain from '{base}' to '{tip}' has no moving joint")]
     NoMovingJoint { base: String, tip: String },
 }

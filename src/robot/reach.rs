@@ -25,31 +25,20 @@ impl Reach {
         let mut frames = Vec::with_capacity(chain.dofs());
         for joint in &chain.joints {
             frame *= joint.origin;
-            frames.push((
-                Point3::from(frame.translation.vector),
-                frame.rotation * joint.axis.into_inner(),
-            ));
+            frames.push((Point3::from(frame.translation.vector), frame.rotation * joint.axis.into_inner()));
         }
         // The shoulder advances while the next origin lies on every earlier
         // (revolute) axis: rotations about axes through a point leave it fixed.
-        let on_axis =
-            |p: &Point3<f64>, (o, w): &(Point3<f64>, Vector3<f64>)| (p - o).cross(w).norm() < 1e-9;
+        let on_axis = |p: &Point3<f64>, (o, w): &(Point3<f64>, Vector3<f64>)| (p - o).cross(w).norm() < 1e-9;
         let mut shoulder = 0;
         while shoulder + 1 < frames.len()
-            && chain.joints[..=shoulder]
-                .iter()
-                .all(|j| j.kind == JointKind::Revolute)
-            && frames[..=shoulder]
-                .iter()
-                .all(|f| on_axis(&frames[shoulder + 1].0, f))
+            && chain.joints[..=shoulder].iter().all(|j| j.kind == JointKind::Revolute)
+            && frames[..=shoulder].iter().all(|f| on_axis(&frames[shoulder + 1].0, f))
         {
             shoulder += 1;
         }
         let last = chain.dofs() - 1;
-        let links: f64 = chain.joints[shoulder + 1..]
-            .iter()
-            .map(|j| j.origin.translation.vector.norm())
-            .sum();
+        let links: f64 = chain.joints[shoulder + 1..].iter().map(|j| j.origin.translation.vector.norm()).sum();
         let travel: f64 = chain.joints[shoulder..]
             .iter()
             .filter(|j| j.kind == JointKind::Prismatic)
@@ -59,14 +48,9 @@ impl Reach {
         let offset = chain.tip_offset.translation.vector;
         let tool_axis = chain.tip_offset.rotation * Vector3::z();
         let last_is_revolute = chain.joints[last].kind == JointKind::Revolute;
-        let wrist = (last_is_revolute
-            && offset.cross(&tool_axis).norm() <= 1e-9 * offset.norm().max(1.0))
-        .then(|| (offset.dot(&tool_axis), beyond_shoulder));
-        Self {
-            shoulder: frames[shoulder].0,
-            tip_radius: beyond_shoulder + offset.norm(),
-            wrist,
-        }
+        let wrist = (last_is_revolute && offset.cross(&tool_axis).norm() <= 1e-9 * offset.norm().max(1.0))
+            .then(|| (offset.dot(&tool_axis), beyond_shoulder));
+        Self { shoulder: frames[shoulder].0, tip_radius: beyond_shoulder + offset.norm(), wrist }
     }
 
     /// How far a target lies beyond reach: `Some((distance, limit))` if it

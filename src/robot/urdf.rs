@@ -9,24 +9,14 @@ use super::{Chain, ChainJoint, JointKind, JointLimits, RobotError};
 
 /// Loads the serial chain from `base` (default: the URDF's root link) to `tip`.
 pub fn load_chain(path: &Path, base: Option<&str>, tip: &str) -> Result<Chain, RobotError> {
-    let text = std::fs::read_to_string(path).map_err(|source| RobotError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
+    let text = std::fs::read_to_string(path).map_err(|source| RobotError::Io { path: path.to_path_buf(), source })?;
     chain_from_str(&text, path, base, tip)
 }
 
 /// As [`load_chain`], from URDF text; `path` only names the source in errors.
-pub fn chain_from_str(
-    text: &str,
-    path: &Path,
-    base: Option<&str>,
-    tip: &str,
-) -> Result<Chain, RobotError> {
-    let robot = urdf_rs::read_from_string(text).map_err(|e| RobotError::Parse {
-        path: path.to_path_buf(),
-        message: e.to_string(),
-    })?;
+pub fn chain_from_str(text: &str, path: &Path, base: Option<&str>, tip: &str) -> Result<Chain, RobotError> {
+    let robot = urdf_rs::read_from_string(text)
+        .map_err(|e| RobotError::Parse { path: path.to_path_buf(), message: e.to_string() })?;
     let links: HashSet<&str> = robot.links.iter().map(|l| l.name.as_str()).collect();
     let missing = |link: &str| RobotError::MissingLink {
         path: path.to_path_buf(),
@@ -38,10 +28,7 @@ pub fn chain_from_str(
     for joint in &robot.joints {
         for link in [&joint.parent.link, &joint.child.link] {
             if !links.contains(link.as_str()) {
-                return Err(RobotError::DanglingJoint {
-                    joint: joint.name.clone(),
-                    link: link.clone(),
-                });
+                return Err(RobotError::DanglingJoint { joint: joint.name.clone(), link: link.clone() });
             }
         }
         if let Some(first) = parent_joint.insert(&joint.child.link, joint) {
@@ -74,10 +61,7 @@ pub fn chain_from_str(
             return Err(RobotError::Loop {
                 link: link.to_string(),
                 first: joint.name.clone(),
-                second: path_joints
-                    .last()
-                    .map(|j: &&urdf_rs::Joint| j.name.clone())
-                    .unwrap_or_default(),
+                second: path_joints.last().map(|j: &&urdf_rs::Joint| j.name.clone()).unwrap_or_default(),
             });
         }
         match parent_joint.get(link) {
@@ -87,10 +71,7 @@ pub fn chain_from_str(
             }
             None if base.is_none() => break,
             None => {
-                return Err(RobotError::NoPath {
-                    base: base.unwrap_or_default().to_string(),
-                    tip: tip.to_string(),
-                });
+                return Err(RobotError::NoPath { base: base.unwrap_or_default().to_string(), tip: tip.to_string() });
             }
         }
     }
@@ -125,17 +106,9 @@ pub fn chain_from_str(
         pending = Isometry3::identity();
     }
     if joints.is_empty() {
-        return Err(RobotError::NoMovingJoint {
-            base,
-            tip: tip.to_string(),
-        });
+        return Err(RobotError::NoMovingJoint { base, tip: tip.to_string() });
     }
-    Ok(Chain {
-        base,
-        tip: tip.to_string(),
-        joints,
-        tip_offset: pending,
-    })
+    Ok(Chain { base, tip: tip.to_string(), joints, tip_offset: pending })
 }
 
 fn sorted_names(links: &HashSet<&str>) -> String {
@@ -144,18 +117,8 @@ fn sorted_names(links: &HashSet<&str>) -> String {
     names.join(", ")
 }
 
-fn bad(
-    joint: &urdf_rs::Joint,
-    what: &'static str,
-    value: f64,
-    expected: &'static str,
-) -> RobotError {
-    RobotError::BadJointValue {
-        joint: joint.name.clone(),
-        what,
-        value,
-        expected,
-    }
+fn bad(joint: &urdf_rs::Joint, what: &'static str, value: f64, expected: &'static str) -> RobotError {
+    RobotError::BadJointValue { joint: joint.name.clone(), what, value, expected }
 }
 
 /// URDF origin: translation `xyz`, then rotation `rpy` = Rz(yaw) Ry(pitch) Rx(roll).
@@ -174,22 +137,14 @@ fn origin_of(joint: &urdf_rs::Joint) -> Result<Isometry3<f64>, RobotError> {
             return Err(bad(joint, what, v, "expected a finite number"));
         }
     }
-    Ok(Isometry3::from_parts(
-        Translation3::new(x, y, z),
-        UnitQuaternion::from_euler_angles(roll, pitch, yaw),
-    ))
+    Ok(Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_euler_angles(roll, pitch, yaw)))
 }
 
 fn axis_of(joint: &urdf_rs::Joint) -> Result<Unit<Vector3<f64>>, RobotError> {
     let axis = Vector3::from(joint.axis.xyz.0);
     let norm = axis.norm();
     if !norm.is_finite() || norm < 1e-12 {
-        return Err(bad(
-            joint,
-            "axis length",
-            norm,
-            "expected a nonzero finite axis",
-        ));
+        return Err(bad(joint, "axis length", norm, "expected a nonzero finite axis"));
     }
     Ok(Unit::new_normalize(axis))
 }
@@ -200,20 +155,10 @@ fn limits_of(joint: &urdf_rs::Joint) -> Result<JointLimits, RobotError> {
         (f64::NEG_INFINITY, f64::INFINITY)
     } else {
         if !l.lower.is_finite() {
-            return Err(bad(
-                joint,
-                "lower limit",
-                l.lower,
-                "expected a finite number",
-            ));
+            return Err(bad(joint, "lower limit", l.lower, "expected a finite number"));
         }
         if !(l.upper.is_finite() && l.upper > l.lower) {
-            return Err(bad(
-                joint,
-                "upper limit",
-                l.upper,
-                "expected a finite number above the lower limit",
-            ));
+            return Err(bad(joint, "upper limit", l.upper, "expected a finite number above the lower limit"));
         }
         (l.lower, l.upper)
     };
@@ -223,20 +168,10 @@ fn limits_of(joint: &urdf_rs::Joint) -> Result<JointLimits, RobotError> {
     } else {
         l.velocity
     };
-    for (what, v) in [
-        ("velocity limit", velocity),
-        ("acceleration limit", l.acceleration),
-        ("jerk limit", l.jerk),
-    ] {
+    for (what, v) in [("velocity limit", velocity), ("acceleration limit", l.acceleration), ("jerk limit", l.jerk)] {
         if v.is_nan() || v <= 0.0 {
             return Err(bad(joint, what, v, "expected a positive number"));
         }
     }
-    Ok(JointLimits {
-        lower,
-        upper,
-        velocity,
-        acceleration: l.acceleration,
-        jerk: l.jerk,
-    })
+    Ok(JointLimits { lower, upper, velocity, acceleration: l.acceleration, jerk: l.jerk })
 }

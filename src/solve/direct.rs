@@ -1,140 +1,117 @@
 //! direct: block Thomas / block Cholesky, sequential over superblocks,
-//! parallel over trajectories.
+//! parallel over trajectories. Factors in place: the band's diagonal blocks
+//! become C_i (lower triangles), its coupling blocks W_i = L_i C_i^-T.
 
 use rayon::prelude::*;
 
-use super::{LinearSolver, SolveError, damped_copy};
+use super::{LinearSolver, SolveError};
 use crate::band::{BlockTridiagonal, kernels};
 
-/// Factorization workspace, sized once and reused across LM iterations.
+/// Column extents of the W blocks, sized once and reused across LM iterations.
 #[derive(Default)]
 pub struct Direct {
-    factor: Factor,
+    extents: Vec<usize>,
 }
 
-/// Block Cholesky factors C_i (lower triangles of `c`) and W_i = L_i C_i^-T.
-#[derive(Default)]
-pub(crate) struct Factor {
-    pub c: Vec<f64>,
-    pub w: Vec<f64>,
-    pub extents: Vec<usize>,
+/// Names a failing pivot: which trajectory and where its blocks start.
+#[derive(Clone, Copy)]
+pub(crate) struct Origin {
+    pub trajectory: usize,
+    pub first_block: usize,
+    pub dofs: usize,
 }
 
-impl Factor {
-    pub fn resize(&mut self, a: &BlockTridiagonal) {
-        let len = a.diag.len();
-        if self.c.len() != len {
-            self.c = vec![0.0; len];
-            self.w = vec![0.0; len];
-            self.extents = vec![0; a.batch * a.blocks * a.m];
+impl Origin {
+    fn error(&self, m: usize, block: usize, pivot: kernels::NonPositivePivot) -> SolveError {
+        let frames_per_block = m / self.dofs;
+        SolveError::NotPositiveDefinite {
+            trajectory: self.trajectory,
+            frame: (self.first_block + block) * frames_per_block + pivot.row / self.dofs,
+            joint: pivot.row % self.dofs,
+            pivot: pivot.value,
         }
     }
 }
 
-/// Factors superblocks `first..=last` of trajectory `b` on their own (as if
-/// cut out of the chain). `c`, `w` and `extents` hold exactly those blocks.
-/// Common block sizes get code specialized for them (constant loop bounds).
-pub(crate) fn factor_range(
-    a: &BlockTridiagonal,
-    b: usize,
+/// Factors a chain of `blocks` superblocks on its own (as if cut out of the
+/// whole), damping each diagonal block by (1 + lambda), and runs the forward
+/// substitution of `x` (when given) in the same sweep. `diag`, `lower` and
+/// `extents` hold exactly those blocks; the last coupling block is left as L.
+pub(crate) fn factor(
+    m: usize,
+    blocks: usize,
     lambda: f64,
-    first: usize,
-    last: usize,
-    c: &mut [f64],
-    w: &mut [f64],
+    diag: &mut [f64],
+    lower: &mut [f64],
     extents: &mut [usize],
+    x: Option<&mut [f64]>,
+    origin: Origin,
 ) -> Result<(), SolveError> {
-    match a.m {
-        7 => factor_range_m::<7>(a, b, lambda, first, last, c, w, extents),
-        14 => factor_range_m::<14>(a, b, lambda, first, last, c, w, extents),
-        21 => factor_range_m::<21>(a, b, lambda, first, last, c, w, extents),
-        _ => factor_range_m::<0>(a, b, lambda, first, last, c, w, extents),
+    match m {
+        7 => factor_m::<7>(7, blocks, lambda, diag, lower, extents, x, origin),
+        14 => factor_m::<14>(14, blocks, lambda, diag, lower, extents, x, origin),
+        21 => factor_m::<21>(21, blocks, lambda, diag, lower, extents, x, origin),
+        _ => factor_m::<0>(m, blocks, lambda, diag, lower, extents, x, origin),
     }
 }
 
-/// [`factor_range`] with block size `M` known at compile time (0: use `a.m`).
+/// [`factor`] specialized for block size `M` (constant loop bounds; 0: any).
 #[allow(clippy::too_many_arguments)]
-fn factor_range_m<const M: usize>(
-    a: &BlockTridiagonal,
-    b: usize,
+#[inline(always)]
+fn factor_m<const M: usize>(
+    m: usize,
+    blocks: usize,
     lambda: f64,
-    first: usize,
-    last: usize,
-    c: &mut [f64],
-    w: &mut [f64],
+    diag: &mut [f64],
+    lower: &mut [f64],
     extents: &mut [usize],
+    mut x: Option<&mut [f64]>,
+    origin: Origin,
 ) -> Result<(), SolveError> {
-    let m = if M == 0 { a.m } else { M };
+    let m = if M == 0 { m } else { M };
     let len = m * m;
-    for i in first..=last {
-        let k = i - first;
-        damped_copy(
-            &a.diag[a.block_range(b, i)],
-            m,
-            lambda,
-            true,
-            &mut c[k * len..(k + 1) * len],
-        );
-        if k > 0 {
-            let (wc, cc) = (&w[(k - 1) * len..k * len], &mut c[k * len..(k + 1) * len]);
-            kernels::sub_outer(m, wc, &extents[(k - 1) * m..k * m], cc);
+    for i in 0..blocks {
+        let d = &mut diag[i * len..(i + 1) * len];
+        for j in 0..m {
+            d[j * m + j] *= 1.0 + lambda;
         }
-        kernels::cholesky(m, &mut c[k * len..(k + 1) * len])
-            .map_err(|p| SolveError::pivot(a, b, i, p.row, p.value))?;
-        if i < last {
-            let wk = &mut w[k * len..(k + 1) * len];
-            wk.copy_from_slice(&a.lower[a.block_range(b, i)]);
-            kernels::solve_right_lower_t(
-                m,
-                &c[k * len..(k + 1) * len],
-                wk,
-                &mut extents[k * m..(k + 1) * m],
-            );
+        if i > 0 {
+            kernels::sub_outer(m, &lower[(i - 1) * len..i * len], &extents[(i - 1) * m..i * m], d);
+        }
+        kernels::cholesky(m, d).map_err(|p| origin.error(m, i, p))?;
+        if let Some(x) = x.as_deref_mut() {
+            if i > 0 {
+                let (done, rest) = x.split_at_mut(i * m);
+                kernels::gemv_sub(m, &lower[(i - 1) * len..i * len], &done[(i - 1) * m..], &mut rest[..m]);
+            }
+            kernels::solve_lower(m, d, &mut x[i * m..(i + 1) * m]);
+        }
+        if i + 1 < blocks {
+            kernels::solve_right_lower_t(m, d, &mut lower[i * len..(i + 1) * len], &mut extents[i * m..(i + 1) * m]);
         }
     }
     Ok(())
 }
 
-/// Solves with the factors of [`factor_range`] (`blocks` of them); `x`
-/// holds the right-hand side of those blocks on entry.
-pub(crate) fn substitute(m: usize, blocks: usize, c: &[f64], w: &[f64], x: &mut [f64]) {
-    match m {
-        7 => substitute_m::<7>(blocks, c, w, x),
-        14 => substitute_m::<14>(blocks, c, w, x),
-        21 => substitute_m::<21>(blocks, c, w, x),
-        _ => substitute_general(m, blocks, c, w, x),
-    }
-}
-
-fn substitute_m<const M: usize>(blocks: usize, c: &[f64], w: &[f64], x: &mut [f64]) {
-    substitute_general(M, blocks, c, w, x)
-}
-
-#[inline(always)]
-fn substitute_general(m: usize, blocks: usize, c: &[f64], w: &[f64], x: &mut [f64]) {
-    let (first, last) = (0, blocks - 1);
+/// Forward substitution with factors from [`factor`].
+pub(crate) fn forward(m: usize, blocks: usize, c: &[f64], w: &[f64], x: &mut [f64]) {
     let len = m * m;
-    for i in first..=last {
-        if i > first {
+    for i in 0..blocks {
+        if i > 0 {
             let (done, rest) = x.split_at_mut(i * m);
-            kernels::gemv_sub(
-                m,
-                &w[(i - 1) * len..i * len],
-                &done[(i - 1) * m..],
-                &mut rest[..m],
-            );
+            kernels::gemv_sub(m, &w[(i - 1) * len..i * len], &done[(i - 1) * m..], &mut rest[..m]);
         }
         kernels::solve_lower(m, &c[i * len..(i + 1) * len], &mut x[i * m..(i + 1) * m]);
     }
-    for i in (first..=last).rev() {
-        if i < last {
+}
+
+/// Backward substitution with factors from [`factor`].
+pub(crate) fn backward(m: usize, blocks: usize, c: &[f64], w: &[f64], x: &mut [f64]) {
+    let len = m * m;
+    for i in (0..blocks).rev() {
+        if i + 1 < blocks {
             let (head, tail) = x.split_at_mut((i + 1) * m);
-            kernels::gemv_t_sub(
-                m,
-                &w[i * len..(i + 1) * len],
-                &tail[..m],
-                &mut head[i * m..],
-            );
+            kernels::gemv_t_sub(m, &w[i * len..(i + 1) * len], &tail[..m], &mut head[i * m..]);
         }
         kernels::solve_lower_t(m, &c[i * len..(i + 1) * len], &mut x[i * m..(i + 1) * m]);
     }
@@ -147,23 +124,24 @@ impl LinearSolver for Direct {
 
     fn solve(
         &mut self,
-        a: &BlockTridiagonal,
+        a: &mut BlockTridiagonal,
         lambda: &[f64],
         rhs: &[f64],
         x: &mut [f64],
     ) -> Result<(), SolveError> {
-        self.factor.resize(a);
-        let (dim, traj_len) = (a.dim(), a.blocks * a.block_len());
+        let (m, blocks, dofs, dim, traj_len) = (a.m, a.blocks, a.dofs, a.dim(), a.blocks * a.block_len());
+        self.extents.resize(a.batch * dim, 0);
         x.copy_from_slice(rhs);
-        let f = &mut self.factor;
-        f.c.par_chunks_mut(traj_len)
-            .zip(f.w.par_chunks_mut(traj_len))
-            .zip(f.extents.par_chunks_mut(dim))
+        a.diag
+            .par_chunks_mut(traj_len)
+            .zip(a.lower.par_chunks_mut(traj_len))
+            .zip(self.extents.par_chunks_mut(dim))
             .zip(x.par_chunks_mut(dim))
             .enumerate()
-            .try_for_each(|(b, (((c, w), e), xb))| {
-                factor_range(a, b, lambda[b], 0, a.blocks - 1, c, w, e)?;
-                substitute(a.m, a.blocks, c, w, xb);
+            .try_for_each(|(b, (((d, l), e), xb))| {
+                let origin = Origin { trajectory: b, first_block: 0, dofs };
+                factor(m, blocks, lambda[b], d, l, e, Some(&mut *xb), origin)?;
+                backward(m, blocks, d, l, xb);
                 Ok(())
             })
     }

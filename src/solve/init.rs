@@ -24,11 +24,7 @@ impl RasterLayout {
 
     /// Frame of image pixel (row, col) in serpentine order.
     pub fn frame(&self, row: usize, col: usize) -> usize {
-        let along = if row % 2 == 0 {
-            col
-        } else {
-            self.width - 1 - col
-        };
+        let along = if row % 2 == 0 { col } else { self.width - 1 - col };
         row * self.frames_per_row() + self.overscan + along
     }
 }
@@ -45,16 +41,10 @@ fn grid(len: usize) -> Vec<usize> {
 }
 
 /// Initial joint values for every trajectory of `problem` (B*T*N).
-pub fn initialize<const N: usize>(
-    problem: &Problem<N>,
-    layout: RasterLayout,
-    seed: &SVector<f64, N>,
-) -> Vec<f64> {
+pub fn initialize<const N: usize>(problem: &Problem<N>, layout: RasterLayout, seed: &SVector<f64, N>) -> Vec<f64> {
     let t = problem.frames();
     let mut q = vec![0.0; problem.batch() * t * N];
-    q.par_chunks_mut(t * N)
-        .enumerate()
-        .for_each(|(b, qb)| initialize_one(problem, b, layout, seed, qb));
+    q.par_chunks_mut(t * N).enumerate().for_each(|(b, qb)| initialize_one(problem, b, layout, seed, qb));
     q
 }
 
@@ -74,10 +64,7 @@ fn initialize_one<const N: usize>(
     let mut centre = *seed;
     solve_frame(problem, index(rows[rc], cols[cc]), &mut centre, 200, true);
     key[rc * cols.len() + cc] = centre;
-    for order in [
-        (rc + 1..rows.len()).collect::<Vec<_>>(),
-        (0..rc).rev().collect(),
-    ] {
+    for order in [(rc + 1..rows.len()).collect::<Vec<_>>(), (0..rc).rev().collect()] {
         let mut current = centre;
         for r in order {
             solve_frame(problem, index(rows[r], cols[cc]), &mut current, 40, true);
@@ -85,33 +72,21 @@ fn initialize_one<const N: usize>(
         }
     }
     // Each keyframe row outward from its centre column, rows in parallel.
-    key.par_chunks_mut(cols.len())
-        .enumerate()
-        .for_each(|(r, row_keys)| {
-            let start = row_keys[cc];
-            for order in [
-                (cc + 1..cols.len()).collect::<Vec<_>>(),
-                (0..cc).rev().collect(),
-            ] {
-                let mut current = start;
-                for c in order {
-                    solve_frame(problem, index(rows[r], cols[c]), &mut current, 40, true);
-                    row_keys[c] = current;
-                }
+    key.par_chunks_mut(cols.len()).enumerate().for_each(|(r, row_keys)| {
+        let start = row_keys[cc];
+        for order in [(cc + 1..cols.len()).collect::<Vec<_>>(), (0..cc).rev().collect()] {
+            let mut current = start;
+            for c in order {
+                solve_frame(problem, index(rows[r], cols[c]), &mut current, 40, true);
+                row_keys[c] = current;
             }
-        });
+        }
+    });
     // Bilinear interpolation between keyframes.
     let span = |grid: &[usize], v: usize| {
-        let hi = grid
-            .partition_point(|&g| g < v)
-            .clamp(1, grid.len().max(2) - 1)
-            .min(grid.len() - 1);
+        let hi = grid.partition_point(|&g| g < v).clamp(1, grid.len().max(2) - 1).min(grid.len() - 1);
         let lo = hi.saturating_sub(1);
-        let f = if grid[hi] == grid[lo] {
-            0.0
-        } else {
-            (v - grid[lo]) as f64 / (grid[hi] - grid[lo]) as f64
-        };
+        let f = if grid[hi] == grid[lo] { 0.0 } else { (v - grid[lo]) as f64 / (grid[hi] - grid[lo]) as f64 };
         (lo, hi, f)
     };
     for row in 0..layout.height {
@@ -127,16 +102,10 @@ fn initialize_one<const N: usize>(
         }
         // Overscan: continue each row end linearly in joint space.
         let per_row = layout.frames_per_row();
-        let (first, last) = (
-            row * per_row + layout.overscan,
-            row * per_row + layout.overscan + layout.width - 1,
-        );
+        let (first, last) = (row * per_row + layout.overscan, row * per_row + layout.overscan + layout.width - 1);
         let at = frame_q::<N>;
         let (lead, trail) = if layout.width > 1 {
-            (
-                at(q, first) - at(q, first + 1),
-                at(q, last) - at(q, last - 1),
-            )
+            (at(q, first) - at(q, first + 1), at(q, last) - at(q, last - 1))
         } else {
             (SVector::zeros(), SVector::zeros())
         };

@@ -19,11 +19,7 @@ pub struct LmSettings {
 
 impl Default for LmSettings {
     fn default() -> Self {
-        Self {
-            iterations: 32,
-            tolerance: None,
-            initial_damping: 1e-4,
-        }
+        Self { iterations: 32, tolerance: None, initial_damping: 1e-4 }
     }
 }
 
@@ -60,11 +56,8 @@ pub fn levenberg_marquardt<const N: usize>(
     let mut band = problem.band();
     let dim = band.dim();
     let frame_len = problem.frames() * N;
-    let (mut g, mut rhs, mut delta) = (
-        vec![0.0; batch * dim],
-        vec![0.0; batch * dim],
-        vec![0.0; batch * dim],
-    );
+    let (mut g, mut rhs, mut delta) = (vec![0.0; batch * dim], vec![0.0; batch * dim], vec![0.0; batch * dim]);
+    let mut h_diag = vec![0.0; batch * dim];
     let mut trial = q.to_vec();
     let (mut cost, mut trial_cost) = (vec![0.0; batch], vec![0.0; batch]);
     let mut lambda = vec![settings.initial_damping; batch];
@@ -81,7 +74,16 @@ pub fn levenberg_marquardt<const N: usize>(
     for iteration in 0..settings.iterations {
         let start = Instant::now();
         rhs.iter_mut().zip(&g).for_each(|(r, &gi)| *r = -gi);
-        solver.solve(&band, &lambda, &rhs, &mut delta)?;
+        // The backend may factor in place: keep diag(H) for the predicted reduction.
+        for b in 0..batch {
+            for i in 0..band.blocks {
+                let d = &band.diag[band.block_range(b, i)];
+                for j in 0..band.m {
+                    h_diag[b * dim + i * band.m + j] = d[j * band.m + j];
+                }
+            }
+        }
+        solver.solve(&mut band, &lambda, &rhs, &mut delta)?;
         report.time_solve_s += start.elapsed().as_secs_f64();
 
         let start = Instant::now();
@@ -98,29 +100,18 @@ pub fn levenberg_marquardt<const N: usize>(
         problem.cost(&trial, &mut trial_cost);
         report.damping.push(lambda.clone());
         let mut accepted = vec![false; batch];
-        let mut any = false;
         for b in 0..batch {
-            let (gb, db) = (&g[b * dim..(b + 1) * dim], &delta[b * dim..(b + 1) * dim]);
+            let range = b * dim..(b + 1) * dim;
+            let (gb, db, hb) = (&g[range.clone()], &delta[range.clone()], &h_diag[range]);
             let g_dot: f64 = gb.iter().zip(db).map(|(x, y)| x * y).sum();
-            let damped: f64 = (0..band.blocks)
-                .map(|i| {
-                    let d = &band.diag[band.block_range(b, i)];
-                    (0..band.m)
-                        .map(|j| d[j * band.m + j] * db[i * band.m + j] * db[i * band.m + j])
-                        .sum::<f64>()
-                })
-                .sum();
+            let damped: f64 = hb.iter().zip(db).map(|(h, d)| h * d * d).sum();
             let predicted = 0.5 * (-g_dot + lambda[b] * damped);
             let actual = cost[b] - trial_cost[b];
             let rho = actual / predicted;
             if trial_cost[b].is_finite() && predicted > 0.0 && rho > 1e-4 {
                 accepted[b] = true;
-                any = true;
-                converged[b] = settings
-                    .tolerance
-                    .is_some_and(|tol| actual <= tol * cost[b]);
-                q[b * frame_len..(b + 1) * frame_len]
-                    .copy_from_slice(&trial[b * frame_len..(b + 1) * frame_len]);
+                converged[b] = settings.tolerance.is_some_and(|tol| actual <= tol * cost[b]);
+                q[b * frame_len..(b + 1) * frame_len].copy_from_slice(&trial[b * frame_len..(b + 1) * frame_len]);
                 lambda[b] *= (1.0 - (2.0 * rho - 1.0).powi(3)).max(1.0 / 3.0);
                 growth[b] = 2.0;
             } else {
@@ -132,11 +123,10 @@ pub fn levenberg_marquardt<const N: usize>(
         }
         report.time_evaluate_s += start.elapsed().as_secs_f64();
         report.accepted.push(accepted);
-        if any {
-            let start = Instant::now();
-            problem.assemble(q, &mut band, &mut g, &mut cost);
-            report.time_assemble_s += start.elapsed().as_secs_f64();
-        }
+        // The band was consumed by the factorization: assemble at the (new) q.
+        let start = Instant::now();
+        problem.assemble(q, &mut band, &mut g, &mut cost);
+        report.time_assemble_s += start.elapsed().as_secs_f64();
         report.cost_trace.push(cost.clone());
         report.iterations = iteration + 1;
         progress.advance(iteration as u64 + 1);

@@ -28,22 +28,11 @@ pub enum SolveError {
     #[error(
         "the damped Gauss-Newton matrix is not positive definite: trajectory {trajectory}, frame {frame}, joint {joint} (pivot {pivot:e})"
     )]
-    NotPositiveDefinite {
-        trajectory: usize,
-        frame: usize,
-        joint: usize,
-        pivot: f64,
-    },
+    NotPositiveDefinite { trajectory: usize, frame: usize, joint: usize, pivot: f64 },
 }
 
 impl SolveError {
-    pub(crate) fn pivot(
-        a: &BlockTridiagonal,
-        trajectory: usize,
-        block: usize,
-        row: usize,
-        pivot: f64,
-    ) -> Self {
+    pub(crate) fn pivot(a: &BlockTridiagonal, trajectory: usize, block: usize, row: usize, pivot: f64) -> Self {
         let frames_per_block = a.m / a.dofs;
         SolveError::NotPositiveDefinite {
             trajectory,
@@ -54,24 +43,11 @@ impl SolveError {
     }
 }
 
-/// A linear backend. `lambda[b]` damps trajectory b by lambda_b diag(A).
+/// A linear backend: solves (A + lambda_b diag(A)) x = rhs for every
+/// trajectory b. Direct backends factor in place, so `a` may be
+/// overwritten (the LM driver assembles it anew each iteration).
 pub trait LinearSolver: Send {
     fn name(&self) -> &'static str;
-    fn solve(
-        &mut self,
-        a: &BlockTridiagonal,
-        lambda: &[f64],
-        rhs: &[f64],
-        x: &mut [f64],
-    ) -> Result<(), SolveError>;
-}
-
-/// Copies block `range` of `a` into `out`, adding lambda * diag to diagonal blocks.
-pub(crate) fn damped_copy(src: &[f64], m: usize, lambda: f64, diagonal: bool, out: &mut [f64]) {
-    out.copy_from_slice(src);
-    if diagonal {
-        for j in 0..m {
-            out[j * m + j] *= 1.0 + lambda;
-        }
-    }
+    fn solve(&mut self, a: &mut BlockTridiagonal, lambda: &[f64], rhs: &[f64], x: &mut [f64])
+    -> Result<(), SolveError>;
 }

@@ -13,7 +13,7 @@ impl LinearSolver for DenseOracle {
 
     fn solve(
         &mut self,
-        a: &BlockTridiagonal,
+        a: &mut BlockTridiagonal,
         lambda: &[f64],
         rhs: &[f64],
         x: &mut [f64],
@@ -25,10 +25,7 @@ impl LinearSolver for DenseOracle {
             for j in 0..dim {
                 dense[j * dim + j] *= 1.0 + lambda[b];
             }
-            kernels::cholesky(dim, &mut dense).map_err(|p| {
-                let m = a.m;
-                SolveError::pivot(a, b, p.row / m, p.row % m, p.value)
-            })?;
+            kernels::cholesky(dim, &mut dense).map_err(|p| SolveError::pivot(a, b, 0, p.row, p.value))?;
             let xb = &mut x[b * dim..(b + 1) * dim];
             xb.copy_from_slice(&rhs[b * dim..(b + 1) * dim]);
             kernels::solve_lower(dim, &dense, xb);

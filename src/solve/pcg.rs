@@ -17,10 +17,7 @@ pub struct PcgSettings {
 
 impl Default for PcgSettings {
     fn default() -> Self {
-        Self {
-            tolerance: 1e-8,
-            max_iterations: 500,
-        }
+        Self { tolerance: 1e-8, max_iterations: 500 }
     }
 }
 
@@ -62,68 +59,45 @@ fn damped_matvec(a: &BlockTridiagonal, b: usize, lambda: f64, x: &[f64], y: &mut
             yi[j] += lambda * d[j * m + j] * x[i * m + j];
         }
         if i + 1 < a.blocks {
-            kernels::gemv_t_add(
-                m,
-                &a.lower[a.block_range(b, i)],
-                &x[(i + 1) * m..(i + 2) * m],
-                yi,
-            );
+            kernels::gemv_t_add(m, &a.lower[a.block_range(b, i)], &x[(i + 1) * m..(i + 2) * m], yi);
         }
         if i > 0 {
-            kernels::gemv_add(
-                m,
-                &a.lower[a.block_range(b, i - 1)],
-                &x[(i - 1) * m..i * m],
-                yi,
-            );
+            kernels::gemv_add(m, &a.lower[a.block_range(b, i - 1)], &x[(i - 1) * m..i * m], yi);
         }
     });
 }
 
 fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.par_chunks(4096)
-        .zip(b.par_chunks(4096))
-        .map(|(x, y)| x.iter().zip(y).map(|(p, q)| p * q).sum::<f64>())
-        .sum()
+    a.par_chunks(4096).zip(b.par_chunks(4096)).map(|(x, y)| x.iter().zip(y).map(|(p, q)| p * q).sum::<f64>()).sum()
 }
 
 impl Pcg {
-    fn factor_preconditioner(
-        &mut self,
-        a: &BlockTridiagonal,
-        b: usize,
-        lambda: f64,
-    ) -> Result<(), SolveError> {
+    fn factor_preconditioner(&mut self, a: &BlockTridiagonal, b: usize, lambda: f64) -> Result<(), SolveError> {
         let (m, n) = (a.m, a.dofs);
         let per_block = m / n;
         let frames = a.blocks * per_block;
         self.preconditioner.resize(frames * n * n, 0.0);
-        self.preconditioner
-            .par_chunks_mut(n * n)
-            .enumerate()
-            .try_for_each(|(f, pc)| {
-                let (i, k) = (f / per_block, f % per_block);
-                let d = &a.diag[a.block_range(b, i)];
-                for c in 0..n {
-                    for r in 0..n {
-                        pc[c * n + r] = d[(k * n + c) * m + k * n + r];
-                    }
-                    pc[c * n + c] *= 1.0 + lambda;
+        self.preconditioner.par_chunks_mut(n * n).enumerate().try_for_each(|(f, pc)| {
+            let (i, k) = (f / per_block, f % per_block);
+            let d = &a.diag[a.block_range(b, i)];
+            for c in 0..n {
+                for r in 0..n {
+                    pc[c * n + r] = d[(k * n + c) * m + k * n + r];
                 }
-                kernels::cholesky(n, pc)
-                    .map_err(|p| SolveError::pivot(a, b, i, k * n + p.row, p.value))
-            })
+                pc[c * n + c] *= 1.0 + lambda;
+            }
+            kernels::cholesky(n, pc).map_err(|p| SolveError::pivot(a, b, i, k * n + p.row, p.value))
+        })
     }
 
     fn precondition(&self, n: usize, r: &[f64], z: &mut [f64]) {
-        z.par_chunks_mut(n)
-            .zip(r.par_chunks(n))
-            .zip(self.preconditioner.par_chunks(n * n))
-            .for_each(|((zf, rf), pc)| {
+        z.par_chunks_mut(n).zip(r.par_chunks(n)).zip(self.preconditioner.par_chunks(n * n)).for_each(
+            |((zf, rf), pc)| {
                 zf.copy_from_slice(rf);
                 kernels::solve_lower(n, pc, zf);
                 kernels::solve_lower_t(n, pc, zf);
-            });
+            },
+        );
     }
 }
 
@@ -134,7 +108,7 @@ impl LinearSolver for Pcg {
 
     fn solve(
         &mut self,
-        a: &BlockTridiagonal,
+        a: &mut BlockTridiagonal,
         lambda: &[f64],
         rhs: &[f64],
         x: &mut [f64],
@@ -153,11 +127,7 @@ impl LinearSolver for Pcg {
             xb.copy_from_slice(&self.previous[b * dim..(b + 1) * dim]);
             let mut ax = std::mem::take(&mut self.ap);
             damped_matvec(a, b, lambda[b], xb, &mut ax);
-            self.r
-                .iter_mut()
-                .zip(rb)
-                .zip(&ax)
-                .for_each(|((r, &bb), &q)| *r = bb - q);
+            self.r.iter_mut().zip(rb).zip(&ax).for_each(|((r, &bb), &q)| *r = bb - q);
             self.ap = ax;
             let target = self.settings.tolerance * dot(rb, rb).sqrt();
             let mut z = std::mem::take(&mut self.z);
@@ -165,29 +135,20 @@ impl LinearSolver for Pcg {
             self.p.copy_from_slice(&z);
             let mut rz = dot(&self.r, &z);
             let mut iterations = 0;
-            while dot(&self.r, &self.r).sqrt() > target && iterations < self.settings.max_iterations
-            {
+            while dot(&self.r, &self.r).sqrt() > target && iterations < self.settings.max_iterations {
                 damped_matvec(a, b, lambda[b], &self.p, &mut self.ap);
                 let pap = dot(&self.p, &self.ap);
                 if !(pap > 0.0) {
                     break;
                 }
                 let alpha = rz / pap;
-                xb.par_iter_mut()
-                    .zip(&self.p)
-                    .for_each(|(x, &p)| *x += alpha * p);
-                self.r
-                    .par_iter_mut()
-                    .zip(&self.ap)
-                    .for_each(|(r, &q)| *r -= alpha * q);
+                xb.par_iter_mut().zip(&self.p).for_each(|(x, &p)| *x += alpha * p);
+                self.r.par_iter_mut().zip(&self.ap).for_each(|(r, &q)| *r -= alpha * q);
                 self.precondition(a.dofs, &self.r, &mut z);
                 let rz_next = dot(&self.r, &z);
                 let beta = rz_next / rz;
                 rz = rz_next;
-                self.p
-                    .par_iter_mut()
-                    .zip(&z)
-                    .for_each(|(p, &zz)| *p = zz + beta * *p);
+                self.p.par_iter_mut().zip(&z).for_each(|(p, &zz)| *p = zz + beta * *p);
                 iterations += 1;
             }
             self.z = z;

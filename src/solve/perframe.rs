@@ -24,29 +24,18 @@ pub fn per_frame_baseline<const N: usize>(
     let mut costs = vec![0.0; problem.batch()];
     progress.start("per-frame IK", (problem.batch() * t) as u64);
     let done = std::sync::atomic::AtomicU64::new(0);
-    q.par_chunks_mut(t * N)
-        .zip(costs.par_iter_mut())
-        .enumerate()
-        .for_each(|(b, (qb, cost))| {
-            let mut current = *seed;
-            *cost = solve_frame(problem, b * t, &mut current, 500, true);
-            set_frame_q(qb, 0, &current);
-            for f in 1..t {
-                *cost += solve_frame(
-                    problem,
-                    b * t + f,
-                    &mut current,
-                    ITERATIONS_PER_FRAME,
-                    false,
-                );
-                set_frame_q(qb, f, &current);
-                if f % 65536 == 0 {
-                    progress.advance(
-                        done.fetch_add(65536, std::sync::atomic::Ordering::Relaxed) + 65536,
-                    );
-                }
+    q.par_chunks_mut(t * N).zip(costs.par_iter_mut()).enumerate().for_each(|(b, (qb, cost))| {
+        let mut current = *seed;
+        *cost = solve_frame(problem, b * t, &mut current, 500, true);
+        set_frame_q(qb, 0, &current);
+        for f in 1..t {
+            *cost += solve_frame(problem, b * t + f, &mut current, ITERATIONS_PER_FRAME, false);
+            set_frame_q(qb, f, &current);
+            if f % 65536 == 0 {
+                progress.advance(done.fetch_add(65536, std::sync::atomic::Ordering::Relaxed) + 65536);
             }
-        });
+        }
+    });
     progress.finish();
     (q, costs)
 }

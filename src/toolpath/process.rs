@@ -71,11 +71,7 @@ pub enum ProcessImageError {
     #[error("cannot read image {path}: {message}")]
     Read { path: PathBuf, message: String },
     #[error("image {path} is empty ({width}x{height} pixels)")]
-    Empty {
-        path: PathBuf,
-        width: u32,
-        height: u32,
-    },
+    Empty { path: PathBuf, width: u32, height: u32 },
     #[error("raster '{0}' is not WIDTHxHEIGHT with both at least 1 (e.g. 1152x912)")]
     RasterSyntax(String),
     #[error("power range '{0}' is not MIN,MAX with 0 <= MIN <= MAX <= 1 (e.g. 0,1)")]
@@ -92,17 +88,10 @@ pub struct ProcessImage {
 impl ProcessImage {
     /// The pixel size of an image file, read from its header.
     pub fn dimensions(path: &Path) -> Result<Raster, ProcessImageError> {
-        let (width, height) =
-            image::image_dimensions(path).map_err(|e| ProcessImageError::Read {
-                path: path.to_path_buf(),
-                message: e.to_string(),
-            })?;
+        let (width, height) = image::image_dimensions(path)
+            .map_err(|e| ProcessImageError::Read { path: path.to_path_buf(), message: e.to_string() })?;
         if width == 0 || height == 0 {
-            return Err(ProcessImageError::Empty {
-                path: path.to_path_buf(),
-                width,
-                height,
-            });
+            return Err(ProcessImageError::Empty { path: path.to_path_buf(), width, height });
         }
         Ok(Raster { width, height })
     }
@@ -115,10 +104,7 @@ impl ProcessImage {
         power: PowerRange,
         invert: bool,
     ) -> Result<Self, ProcessImageError> {
-        let read_error = |message: String| ProcessImageError::Read {
-            path: path.to_path_buf(),
-            message,
-        };
+        let read_error = |message: String| ProcessImageError::Read { path: path.to_path_buf(), message };
         let decoded = image::ImageReader::open(path)
             .map_err(|e| read_error(e.to_string()))?
             .with_guessed_format()
@@ -142,11 +128,7 @@ impl ProcessImage {
     }
 
     /// Maps a luminance image (0 black .. 1 white) to process values.
-    pub fn from_luma(
-        luma: &image::ImageBuffer<image::Luma<f32>, Vec<f32>>,
-        power: PowerRange,
-        invert: bool,
-    ) -> Self {
+    pub fn from_luma(luma: &image::ImageBuffer<image::Luma<f32>, Vec<f32>>, power: PowerRange, invert: bool) -> Self {
         let span = power.max - power.min;
         let values = luma
             .pixels()
@@ -156,13 +138,7 @@ impl ProcessImage {
                 power.min + span * v
             })
             .collect();
-        Self {
-            raster: Raster {
-                width: luma.width(),
-                height: luma.height(),
-            },
-            values,
-        }
+        Self { raster: Raster { width: luma.width(), height: luma.height() }, values }
     }
 
     pub fn value(&self, row: u32, col: u32) -> f64 {

@@ -29,10 +29,7 @@ pub struct ToolpathSpec {
 
 impl Default for ToolpathSpec {
     fn default() -> Self {
-        Self {
-            overscan: 0,
-            dt: 1.0 / 120.0,
-        }
+        Self { overscan: 0, dt: 1.0 / 120.0 }
     }
 }
 
@@ -56,14 +53,7 @@ pub enum ToolpathError {
     #[error(
         "{count} of {total} pixel rays miss the part (first: row {row}, column {col}, part-local x = {x:.4} m, y = {y:.4} m); the image footprint must lie on the mesh"
     )]
-    RaysMiss {
-        count: usize,
-        total: usize,
-        row: u32,
-        col: u32,
-        x: f64,
-        y: f64,
-    },
+    RaysMiss { count: usize, total: usize, row: u32, col: u32, x: f64, y: f64 },
     #[error("frame period dt = {0} s must be positive and finite")]
     BadPeriod(f64),
 }
@@ -104,12 +94,8 @@ impl Toolpath {
         let (w, h) = (image.raster.width, image.raster.height);
         let f = surface.footprint();
         let (pitch_x, pitch_y) = (f.width() / w as f64, f.depth() / h as f64);
-        let local = |row: u32, col: u32| {
-            (
-                f.x_min + (col as f64 + 0.5) * pitch_x,
-                f.y_max - (row as f64 + 0.5) * pitch_y,
-            )
-        };
+        let local =
+            |row: u32, col: u32| (f.x_min + (col as f64 + 0.5) * pitch_x, f.y_max - (row as f64 + 0.5) * pitch_y);
         let row_step = surface.placement().rotation * Vector3::new(pitch_x, 0.0, 0.0);
         let n = spec.overscan as usize;
         let frames_per_row = w as usize + 2 * n;
@@ -120,10 +106,7 @@ impl Toolpath {
             .into_par_iter()
             .map(|row| {
                 let mut hits = Vec::with_capacity(w as usize);
-                let mut miss = Miss {
-                    count: 0,
-                    first: None,
-                };
+                let mut miss = Miss { count: 0, first: None };
                 for col in 0..w {
                     let (x, y) = local(row, col);
                     match surface.cast_down(x, y) {
@@ -142,14 +125,7 @@ impl Toolpath {
 
         let count: usize = rows.iter().map(|(_, m)| m.count).sum();
         if let Some(&(row, col, x, y)) = rows.iter().find_map(|(_, m)| m.first.as_ref()) {
-            return Err(ToolpathError::RaysMiss {
-                count,
-                total: image.raster.pixels(),
-                row,
-                col,
-                x,
-                y,
-            });
+            return Err(ToolpathError::RaysMiss { count, total: image.raster.pixels(), row, col, x, y });
         }
 
         let total = frames_per_row * h as usize;
@@ -167,47 +143,24 @@ impl Toolpath {
             let row = row as u32;
             let forward = row % 2 == 0;
             // Columns in travel order, then the leading and trailing row ends.
-            let order: Vec<u32> = if forward {
-                (0..w).collect()
-            } else {
-                (0..w).rev().collect()
-            };
+            let order: Vec<u32> = if forward { (0..w).collect() } else { (0..w).rev().collect() };
             let step_of = |end: usize, inner: usize, sign: f64| {
-                if w > 1 {
-                    hits[end].0 - hits[inner].0
-                } else {
-                    row_step * sign
-                }
+                if w > 1 { hits[end].0 - hits[inner].0 } else { row_step * sign }
             };
             let travel = if forward { 1.0 } else { -1.0 };
             let (first, last) = (order[0] as usize, order[order.len() - 1] as usize);
             let second = order.get(1).map_or(first, |&c| c as usize);
-            let before_last = order
-                .len()
-                .checked_sub(2)
-                .map_or(last, |i| order[i] as usize);
+            let before_last = order.len().checked_sub(2).map_or(last, |i| order[i] as usize);
             let lead_step = step_of(first, second, -travel);
             let trail_step = step_of(last, before_last, travel);
             let col_sign = if forward { 1i64 } else { -1 };
             for k in (1..=n).rev() {
                 let col = first as i64 - col_sign * k as i64;
-                path.push_overscan(
-                    hits[first].0 + lead_step * k as f64,
-                    hits[first].1,
-                    row,
-                    col,
-                );
+                path.push_overscan(hits[first].0 + lead_step * k as f64, hits[first].1, row, col);
             }
             for &col in &order {
                 let (p, a) = hits[col as usize];
-                path.push(
-                    p,
-                    a,
-                    image.value(row, col),
-                    FrameKind::Pixel,
-                    row,
-                    col as i64,
-                );
+                path.push(p, a, image.value(row, col), FrameKind::Pixel, row, col as i64);
             }
             for k in 1..=n {
                 let col = last as i64 + col_sign * k as i64;
@@ -217,15 +170,7 @@ impl Toolpath {
         Ok(path)
     }
 
-    fn push(
-        &mut self,
-        p: Point3<f64>,
-        a: Vector3<f64>,
-        power: f64,
-        kind: FrameKind,
-        row: u32,
-        col: i64,
-    ) {
+    fn push(&mut self, p: Point3<f64>, a: Vector3<f64>, power: f64, kind: FrameKind, row: u32, col: i64) {
         self.position.push(p);
         self.axis.push(a);
         self.power.push(power);

@@ -1,0 +1,226 @@
+//! The whole-trajectory problem and its LM driver: objective blocks against
+//! finite differences, backends giving the same LM traces, monotone cost,
+//! NaN-safe steps, and the per-frame baseline.
+
+use engrave::band::BlockTridiagonal;
+use engrave::job::{Backend, SolveSettings, build_problem, layout, solve_plan};
+use engrave::plan::{Plan, PlanSettings};
+use engrave::problem::{Problem, Weights};
+use engrave::progress::Silent;
+use engrave::solve::{self, DenseOracle, Direct, LinearSolver, LmSettings, SolveError, Spike};
+use nalgebra::SVector;
+use rand::{Rng, SeedableRng, rngs::StdRng};
+
+fn plan(raster: &str, overscan: u32) -> Plan {
+    let settings = PlanSettings { raster: Some(raster.parse().unwrap()), overscan, ..PlanSettings::sample() };
+    Plan::new(settings, &Silent).unwrap()
+}
+
+/// A problem over a tiny raster, with a random configuration near the
+/// initialization (so that limit and velocity-limit terms are active).
+fn tiny(weights: &Weights, seed: u64) -> (Problem<7>, Vec<f64>) {
+    let plan = plan("3x2", 1);
+    let (problem, rest) = build_problem::<7>(&plan, weights).unwrap();
+    let mut q = solve::initialize(&problem, layout(&plan), &rest);
+    let mut rng = StdRng::seed_from_u64(seed);
+    for v in &mut q {
+        *v += rng.random_range(-0.3..0.3);
+    }
+    (problem, q)
+}
+
+fn check_blocks_against_finite_differences(weights: &Weights) {
+    let (mut problem, mut q) = tiny(weights, 1);
+    // Push one joint beyond its limit, away from the penalty's kink.
+    q[3 * 7 + 3] = problem.limit_hi[3] + 0.2;
+    problem.pinned[6] = false;
+    let r0 = problem.residuals(&q);
+    let (t, n) = (problem.frames(), 7);
+    let h = 1e-6;
+    let mut jac = vec![0.0; r0.len() * t * n];
+    for v in 0..t * n {
+        let (mut qp, mut qm) = (q.clone(), q.clone());
+        qp[v] += h;
+        qm[v] -= h;
+        let (rp, rm) = (problem.residuals(&qp), problem.residuals(&qm));
+        for i in 0..r0.len() {
+            jac[i * t * n + v] = (rp[i] - rm[i]) / (2.0 * h);
+        }
+    }
+    let mut band = problem.band();
+    let (mut g, mut cost) = (vec![0.0; band.dim()], vec![0.0; 1]);
+    problem.assemble(&q, &mut band, &mut g, &mut cost);
+    assert!((cost[0] - 0.5 * r0.iter().map(|r| r * r).sum::<f64>()).abs() <= 1e-9 * cost[0]);
+    let dense = band.to_dense(0);
+    let dim = band.dim();
+    let scale = dense.iter().fold(0.0f64, |s, v| s.max(v.abs()));
+    for a in 0..t * n {
+        let ga: f64 = (0..r0.len()).map(|i| jac[i * t * n + a] * r0[i]).sum();
+        assert!((g[a] - ga).abs() <= 1e-6 * (1.0 + ga.abs()), "gradient {a}: {} vs {ga}", g[a]);
+        for b in 0..t * n {
+            let hab: f64 = (0..r0.len()).map(|i| jac[i * t * n + a] * jac[i * t * n + b]).sum();
+            assert!((dense[a * dim + b] - hab).abs() <= 1e-6 * scale, "H({a},{b}): {} vs {hab}", dense[a * dim + b]);
+        }
+    }
+}
+
+#[test]
+fn objective_blocks_match_finite_differences_for_every_stencil_order() {
+    let base = Weights { velocity_limit: 3.0, velocity_limit_fraction: 0.01, ..Weights::default() };
+    check_blocks_against_finite_differences(&Weights { acceleration: 0.0, ..base.clone() });
+    check_blocks_against_finite_differences(&base);
+    check_blocks_against_finite_differences(&Weights { jerk: 1e-5, ..base });
+}
+
+#[test]
+fn pinned_frames_are_identity_rows_and_stay_put() {
+    let (mut problem, mut q) = tiny(&Weights::default(), 2);
+    problem.pinned[0] = true;
+    let mut band = problem.band();
+    let (mut g, mut cost) = (vec![0.0; band.dim()], vec![0.0; 1]);
+    problem.assemble(&q, &mut band, &mut g, &mut cost);
+    let (dense, dim) = (band.to_dense(0), band.dim());
+    for j in 0..7 {
+        assert_eq!(g[j], 0.0);
+        for c in 0..dim {
+            assert_eq!(dense[j * dim + c], if c == j { 1.0 } else { 0.0 });
+        }
+    }
+    let before: Vec<f64> = q[..7].to_vec();
+    solve::levenberg_marquardt(&problem, &mut q, &mut Direct::default(), &LmSettings::default(), &Silent).unwrap();
+    assert_eq!(&q[..7], before.as_slice());
+}
+
+fn lm_trace(solver: &mut dyn LinearSolver, raster: &str) -> (Vec<f64>, Vec<f64>) {
+    let plan = plan(raster, 4);
+    let (problem, rest) = build_problem::<7>(&plan, &Weights::default()).unwrap();
+    let mut q = solve::initialize(&problem, layout(&plan), &rest);
+    let report = solve::levenberg_marquardt(
+        &problem,
+        &mut q,
+        solver,
+        &LmSettings { iterations: 12, ..LmSettings::default() },
+        &Silent,
+    )
+    .unwrap();
+    (report.cost_trace.iter().map(|c| c[0]).collect(), q)
+}
+
+#[test]
+fn spike_direct_and_dense_give_the_same_lm_trace() {
+    let (direct, q_direct) = lm_trace(&mut Direct::default(), "24x16");
+    for parts in [Some(2), Some(7), None] {
+        let (spike, q_spike) = lm_trace(&mut Spike::new(parts), "24x16");
+        for (a, b) in direct.iter().zip(&spike) {
+            assert!((a - b).abs() <= 1e-10 * a.abs(), "spike {parts:?}: {a} vs {b}");
+        }
+        assert!(q_direct.iter().zip(&q_spike).all(|(a, b)| (a - b).abs() < 1e-8));
+    }
+    let (dense, _) = lm_trace(&mut DenseOracle, "6x4");
+    let (direct_small, _) = lm_trace(&mut Direct::default(), "6x4");
+    for (a, b) in direct_small.iter().zip(&dense) {
+        assert!((a - b).abs() <= 1e-10 * a.abs(), "dense: {a} vs {b}");
+    }
+}
+
+#[test]
+fn accepted_steps_never_raise_the_cost_and_the_sample_converges() {
+    // 96x76 is the smallest raster whose pace stays inside the FR3 velocity limits.
+    let plan = plan("96x76", 8);
+    let settings =
+        SolveSettings { lm: LmSettings { iterations: 24, ..LmSettings::default() }, ..SolveSettings::default() };
+    let solution = solve_plan(&plan, &settings, &Silent).unwrap();
+    let trace: Vec<f64> = solution.lm.cost_trace.iter().map(|c| c[0]).collect();
+    for (i, pair) in trace.windows(2).enumerate() {
+        assert!(pair[1] <= pair[0], "iteration {i}: {} -> {}", pair[0], pair[1]);
+        if !solution.lm.accepted[i][0] {
+            assert_eq!(pair[1], pair[0], "a rejected step leaves the cost unchanged");
+        }
+    }
+    assert!(trace.last().unwrap() < &(1e-3 * trace[0]));
+    let m = &solution.metrics.image;
+    assert!(m.pos_err_mm.max < 0.2 && m.axis_err_deg.max < 0.5, "{m:?}");
+    assert!(solution.metrics.all.limit_margin_rad > 0.05);
+}
+
+/// Returns NaN once, then solves properly.
+struct NanOnce {
+    fired: bool,
+    inner: Direct,
+}
+
+impl LinearSolver for NanOnce {
+    fn name(&self) -> &'static str {
+        "nan-once"
+    }
+    fn solve(
+        &mut self,
+        a: &mut BlockTridiagonal,
+        lambda: &[f64],
+        rhs: &[f64],
+        x: &mut [f64],
+    ) -> Result<(), SolveError> {
+        if !self.fired {
+            self.fired = true;
+            x.fill(f64::NAN);
+            return Ok(());
+        }
+        self.inner.solve(a, lambda, rhs, x)
+    }
+}
+
+#[test]
+fn a_nan_step_is_rejected_and_damping_raised() {
+    let plan = plan("8x6", 2);
+    let (problem, rest) = build_problem::<7>(&plan, &Weights::default()).unwrap();
+    let mut q = solve::initialize(&problem, layout(&plan), &rest);
+    let mut solver = NanOnce { fired: false, inner: Direct::default() };
+    let report = solve::levenberg_marquardt(
+        &problem,
+        &mut q,
+        &mut solver,
+        &LmSettings { iterations: 6, ..LmSettings::default() },
+        &Silent,
+    )
+    .unwrap();
+    assert!(!report.accepted[0][0]);
+    assert!(report.damping[1][0] > report.damping[0][0]);
+    assert!(q.iter().all(|v| v.is_finite()));
+    assert!(report.accepted[1..].iter().any(|a| a[0]));
+}
+
+#[test]
+fn per_frame_baseline_reaches_the_per_frame_optimum() {
+    // Every frame targets one reachable pose: FK of a known configuration.
+    let chain = engrave::robot::load_chain(std::path::Path::new("parts/robots/fr3.urdf"), None, "tool").unwrap();
+    let kin = engrave::robot::Kinematics::<7>::new(&chain).unwrap();
+    let reference = SVector::<f64, 7>::from([0.1, 0.3, -0.1, -2.0, 0.2, 2.2, 0.4]);
+    let tool = kin.tool_state(&reference);
+    let frames = 40;
+    let weights = Weights::default();
+    let targets = engrave::problem::Targets {
+        batch: 1,
+        frames,
+        position: vec![tool.position; frames],
+        axis: vec![tool.axis; frames],
+        w_position: vec![weights.position; frames],
+        w_axis: vec![weights.axis; frames],
+    };
+    let rest = SVector::<f64, 7>::from(chain.mid_configuration().try_into().unwrap_or([0.0; 7]));
+    let problem = Problem::<7>::new(&chain, targets, &weights, rest, 1.0 / 120.0).unwrap();
+    let (q, _) = solve::per_frame_baseline(&problem, &rest, &Silent);
+    let last = SVector::<f64, 7>::from_column_slice(&q[(frames - 1) * 7..]);
+    let mut optimum = last;
+    let optimum_cost = solve::solve_frame(&problem, frames - 1, &mut optimum, 1000, true);
+    assert!(problem.frame_cost(frames - 1, &last) <= optimum_cost * (1.0 + 1e-9) + 1e-15);
+    assert!((kin.tool_state(&last).position - tool.position).norm() < 1e-6);
+    assert!(kin.tool_state(&last).axis.angle(&tool.axis) < 1e-5);
+}
+
+#[test]
+fn the_baseline_runs_through_the_job_interface() {
+    let plan = plan("12x8", 2);
+    let settings = SolveSettings { backend: Backend::Perframe, ..SolveSettings::default() };
+    let solution = solve_plan(&plan, &settings, &Silent).unwrap();
+    assert!(solution.metrics.image.pos_err_mm.max < 1e-2, "{:?}", solution.metrics.image.pos_err_mm);
+}
