@@ -287,17 +287,44 @@ impl<const N: usize> Problem<N> {
         out
     }
 
-    /// Assembles H = J^T J (band) and g = J^T r at `q`; returns the cost per
-    /// trajectory in `cost`. `g` uses the band's unknown layout (B * dim).
-    pub fn assemble(&self, q: &[f64], band: &mut BlockTridiagonal, g: &mut [f64], cost: &mut [f64]) {
+    /// Assembles H = J^T J (band) and g = J^T r at `q`. `g` uses the band's
+    /// unknown layout (B * dim).
+    pub fn assemble(&self, q: &[f64], band: &mut BlockTridiagonal, g: &mut [f64]) {
         let (m, len, blocks) = (band.m, band.block_len(), band.blocks);
+        // Smoothing stencils are constant in q: their share of an interior
+        // superblock is the same everywhere, computed once here.
+        let mut template = (vec![0.0; len], vec![0.0; len]);
+        let order = self.stencils.iter().map(Stencil::order).max().unwrap_or(0);
+        self.stencil_hessian(order, order + 3 * self.k + order, &mut template.0, &mut template.1);
         band.diag
             .par_chunks_mut(len)
             .zip(band.lower.par_chunks_mut(len))
             .zip(g.par_chunks_mut(m))
             .enumerate()
-            .for_each(|(index, ((d, l), gi))| self.assemble_block(q, index / blocks, index % blocks, d, l, gi));
-        self.cost(q, cost);
+            .for_each(|(index, ((d, l), gi))| {
+                self.assemble_block(q, index / blocks, index % blocks, &template, d, l, gi)
+            });
+    }
+
+    /// Adds the smoothing stencils' (constant) Hessian entries of the
+    /// superblock starting at frame `t0`, in a trajectory of `t` frames.
+    fn stencil_hessian(&self, t0: usize, t: usize, d: &mut [f64], l: &mut [f64]) {
+        let k = self.k;
+        for s in t0.saturating_sub(k)..(t0 + k).min(t) {
+            for st in &self.stencils {
+                if s + st.order() >= t {
+                    continue;
+                }
+                for j in 0..N {
+                    let w2 = st.weight[j] * st.weight[j];
+                    for (a, ca) in st.coeffs.iter().enumerate() {
+                        for (bb, cb) in st.coeffs.iter().enumerate() {
+                            add_entry(d, l, k, t0, s + a, s + bb, j, N, w2 * ca * cb);
+                        }
+                    }
+                }
+            }
+        }
     }
 
     /// Gauss-Newton block and gradient of the per-frame terms of frame `index`.
@@ -322,13 +349,30 @@ impl<const N: usize> Problem<N> {
         (h, grad)
     }
 
-    fn assemble_block(&self, q: &[f64], b: usize, i: usize, d: &mut [f64], l: &mut [f64], g: &mut [f64]) {
+    #[allow(clippy::too_many_arguments)]
+    fn assemble_block(
+        &self,
+        q: &[f64],
+        b: usize,
+        i: usize,
+        template: &(Vec<f64>, Vec<f64>),
+        d: &mut [f64],
+        l: &mut [f64],
+        g: &mut [f64],
+    ) {
         let (k, t) = (self.k, self.frames());
         let m = k * N;
-        d.fill(0.0);
-        l.fill(0.0);
-        g.fill(0.0);
         let t0 = i * k;
+        let order = self.stencils.iter().map(Stencil::order).max().unwrap_or(0);
+        if t0 >= order && t0 + 2 * k + order <= t {
+            d.copy_from_slice(&template.0);
+            l.copy_from_slice(&template.1);
+        } else {
+            d.fill(0.0);
+            l.fill(0.0);
+            self.stencil_hessian(t0, t, d, l);
+        }
+        g.fill(0.0);
         for a in 0..k {
             let frame = t0 + a;
             if frame >= t {
@@ -344,37 +388,22 @@ impl<const N: usize> Problem<N> {
                 g[o + c] += grad[c];
             }
         }
-        // Temporal stencils touching this superblock: entries inside it go
-        // to D_i, entries between it and the next one to L_i.
-        let max_order = self.k.max(1);
-        let first = t0.saturating_sub(max_order);
+        // Temporal terms touching this superblock: gradients for its frames,
+        // velocity-limit Hessian entries into D_i and L_i.
+        let first = t0.saturating_sub(self.k);
         let last = (t0 + k).min(t);
         let base = b * t;
-        let mut add = |fa: usize, fb: usize, j: usize, h: f64| {
-            let (la, lb) = (fa as isize - t0 as isize, fb as isize - t0 as isize);
-            let k = k as isize;
-            if (0..k).contains(&la) && (0..k).contains(&lb) {
-                d[(lb as usize * N + j) * m + la as usize * N + j] += h;
-            } else if (k..2 * k).contains(&la) && (0..k).contains(&lb) {
-                l[(lb as usize * N + j) * m + (la - k) as usize * N + j] += h;
-            }
-        };
         for s in first..last {
             for st in &self.stencils {
-                let order = st.order();
-                if s + order >= t {
+                if s + st.order() >= t {
                     continue;
                 }
                 for j in 0..N {
                     let w2 = st.weight[j] * st.weight[j];
                     let r: f64 = st.coeffs.iter().enumerate().map(|(a, c)| c * q[(base + s + a) * N + j]).sum();
                     for (a, ca) in st.coeffs.iter().enumerate() {
-                        let fa = s + a;
-                        if (t0..t0 + k).contains(&fa) {
-                            g[(fa - t0) * N + j] += w2 * ca * r;
-                        }
-                        for (bb, cb) in st.coeffs.iter().enumerate() {
-                            add(fa, s + bb, j, w2 * ca * cb);
+                        if (t0..t0 + k).contains(&(s + a)) {
+                            g[(s + a - t0) * N + j] += w2 * ca * r;
                         }
                     }
                 }
@@ -383,15 +412,14 @@ impl<const N: usize> Problem<N> {
                 for j in 0..N {
                     let v = (q[(base + s + 1) * N + j] - q[(base + s) * N + j]) / self.dt;
                     if let Some((excess, sign)) = self.velocity_excess(j, v) {
-                        let w = self.w_velocity_limit;
+                        let w2 = self.w_velocity_limit * self.w_velocity_limit;
                         let c = [-sign / self.dt, sign / self.dt];
                         for (a, ca) in c.iter().enumerate() {
-                            let fa = s + a;
-                            if (t0..t0 + k).contains(&fa) {
-                                g[(fa - t0) * N + j] += w * w * ca * excess;
+                            if (t0..t0 + k).contains(&(s + a)) {
+                                g[(s + a - t0) * N + j] += w2 * ca * excess;
                             }
                             for (bb, cb) in c.iter().enumerate() {
-                                add(fa, s + bb, j, w * w * ca * cb);
+                                add_entry(d, l, k, t0, s + a, s + bb, j, N, w2 * ca * cb);
                             }
                         }
                     }
@@ -424,5 +452,22 @@ impl<const N: usize> Problem<N> {
                 }
             }
         }
+    }
+}
+
+/// Adds h to H(frame fa, frame fb) at joint j when that entry belongs to
+/// superblock `t0` (both frames in it: D) or couples it to the next (L).
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn add_entry(d: &mut [f64], l: &mut [f64], k: usize, t0: usize, fa: usize, fb: usize, j: usize, n: usize, h: f64) {
+    let m = k * n;
+    if fb < t0 || fb >= t0 + k {
+        return;
+    }
+    let lb = fb - t0;
+    if fa >= t0 && fa < t0 + k {
+        d[(lb * n + j) * m + (fa - t0) * n + j] += h;
+    } else if fa >= t0 + k && fa < t0 + 2 * k {
+        l[(lb * n + j) * m + (fa - t0 - k) * n + j] += h;
     }
 }

@@ -66,7 +66,8 @@ pub fn levenberg_marquardt<const N: usize>(
     let mut report = LmReport::default();
 
     let start = Instant::now();
-    problem.assemble(q, &mut band, &mut g, &mut cost);
+    problem.assemble(q, &mut band, &mut g);
+    problem.cost(q, &mut cost);
     report.time_assemble_s += start.elapsed().as_secs_f64();
     report.cost_trace.push(cost.clone());
     progress.start("LM iterations", settings.iterations as u64);
@@ -110,6 +111,7 @@ pub fn levenberg_marquardt<const N: usize>(
             let rho = actual / predicted;
             if trial_cost[b].is_finite() && predicted > 0.0 && rho > 1e-4 {
                 accepted[b] = true;
+                cost[b] = trial_cost[b];
                 converged[b] = settings.tolerance.is_some_and(|tol| actual <= tol * cost[b]);
                 q[b * frame_len..(b + 1) * frame_len].copy_from_slice(&trial[b * frame_len..(b + 1) * frame_len]);
                 lambda[b] *= (1.0 - (2.0 * rho - 1.0).powi(3)).max(1.0 / 3.0);
@@ -125,7 +127,7 @@ pub fn levenberg_marquardt<const N: usize>(
         report.accepted.push(accepted);
         // The band was consumed by the factorization: assemble at the (new) q.
         let start = Instant::now();
-        problem.assemble(q, &mut band, &mut g, &mut cost);
+        problem.assemble(q, &mut band, &mut g);
         report.time_assemble_s += start.elapsed().as_secs_f64();
         report.cost_trace.push(cost.clone());
         report.iterations = iteration + 1;

@@ -138,7 +138,7 @@ impl LinearSolver for Pcg {
             while dot(&self.r, &self.r).sqrt() > target && iterations < self.settings.max_iterations {
                 damped_matvec(a, b, lambda[b], &self.p, &mut self.ap);
                 let pap = dot(&self.p, &self.ap);
-                if !(pap > 0.0) {
+                if pap.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
                     break;
                 }
                 let alpha = rz / pap;
