@@ -17,7 +17,7 @@ pub struct PcgSettings {
 
 impl Default for PcgSettings {
     fn default() -> Self {
-        Self { tolerance: 1e-8, max_iterations: 500 }
+        Self { tolerance: 1e-6, max_iterations: 100 }
     }
 }
 
