@@ -117,6 +117,39 @@ pub(crate) fn backward(m: usize, blocks: usize, c: &[f64], w: &[f64], x: &mut [f
     }
 }
 
+/// [`forward`] for m right-hand sides at once: `x` holds one m x m
+/// (column-major) block per superblock; each factor block is read once.
+pub(crate) fn forward_multi(m: usize, blocks: usize, c: &[f64], w: &[f64], x: &mut [f64]) {
+    let len = m * m;
+    for i in 0..blocks {
+        let (done, rest) = x.split_at_mut(i * len);
+        let xi = &mut rest[..len];
+        for col in 0..m {
+            let xc = &mut xi[col * m..(col + 1) * m];
+            if i > 0 {
+                kernels::gemv_sub(m, &w[(i - 1) * len..i * len], &done[(i - 1) * len + col * m..], xc);
+            }
+            kernels::solve_lower(m, &c[i * len..(i + 1) * len], xc);
+        }
+    }
+}
+
+/// [`backward`] for m right-hand sides at once (layout as [`forward_multi`]).
+pub(crate) fn backward_multi(m: usize, blocks: usize, c: &[f64], w: &[f64], x: &mut [f64]) {
+    let len = m * m;
+    for i in (0..blocks).rev() {
+        let (head, tail) = x.split_at_mut((i + 1) * len);
+        let xi = &mut head[i * len..];
+        for col in 0..m {
+            let xc = &mut xi[col * m..(col + 1) * m];
+            if i + 1 < blocks {
+                kernels::gemv_t_sub(m, &w[i * len..(i + 1) * len], &tail[col * m..(col + 1) * m], xc);
+            }
+            kernels::solve_lower_t(m, &c[i * len..(i + 1) * len], xc);
+        }
+    }
+}
+
 impl LinearSolver for Direct {
     fn name(&self) -> &'static str {
         "direct"

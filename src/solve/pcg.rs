@@ -51,7 +51,7 @@ impl Pcg {
 /// y = (A + lambda diag(A)) x for one trajectory.
 fn damped_matvec(a: &BlockTridiagonal, b: usize, lambda: f64, x: &[f64], y: &mut [f64]) {
     let m = a.m;
-    y.par_chunks_mut(m).enumerate().for_each(|(i, yi)| {
+    y.par_chunks_mut(m).with_min_len(1024).enumerate().for_each(|(i, yi)| {
         yi.fill(0.0);
         let d = &a.diag[a.block_range(b, i)];
         kernels::gemv_add(m, d, &x[i * m..(i + 1) * m], yi);
@@ -77,7 +77,7 @@ impl Pcg {
         let per_block = m / n;
         let frames = a.blocks * per_block;
         self.preconditioner.resize(frames * n * n, 0.0);
-        self.preconditioner.par_chunks_mut(n * n).enumerate().try_for_each(|(f, pc)| {
+        self.preconditioner.par_chunks_mut(n * n).with_min_len(2048).enumerate().try_for_each(|(f, pc)| {
             let (i, k) = (f / per_block, f % per_block);
             let d = &a.diag[a.block_range(b, i)];
             for c in 0..n {
@@ -91,13 +91,15 @@ impl Pcg {
     }
 
     fn precondition(&self, n: usize, r: &[f64], z: &mut [f64]) {
-        z.par_chunks_mut(n).zip(r.par_chunks(n)).zip(self.preconditioner.par_chunks(n * n)).for_each(
-            |((zf, rf), pc)| {
+        z.par_chunks_mut(n)
+            .zip(r.par_chunks(n))
+            .zip(self.preconditioner.par_chunks(n * n))
+            .with_min_len(2048)
+            .for_each(|((zf, rf), pc)| {
                 zf.copy_from_slice(rf);
                 kernels::solve_lower(n, pc, zf);
                 kernels::solve_lower_t(n, pc, zf);
-            },
-        );
+            });
     }
 }
 

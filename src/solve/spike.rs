@@ -7,7 +7,7 @@
 
 use rayon::prelude::*;
 
-use super::direct::{Origin, backward, factor, forward};
+use super::direct::{Origin, backward, backward_multi, factor, forward, forward_multi};
 use super::{Direct, LinearSolver, SolveError};
 use crate::band::{BlockTridiagonal, kernels};
 
@@ -59,11 +59,12 @@ impl Spike {
         }
     }
 
-    /// Default partition count: 4 interiors per worker thread so that the
-    /// load balances, each at least 8 superblocks long so that the reduced
-    /// system stays small next to the interiors.
+    /// Default partition count: at least 16 interiors, and 4 per worker
+    /// thread, so that the load balances (the first interior needs no spike
+    /// columns and is cheaper); each at least 8 superblocks long so that the
+    /// reduced system stays small next to the interiors.
     pub fn partitions_for(blocks: usize, threads: usize) -> usize {
-        (4 * threads).min(blocks / 8).max(1)
+        (4 * threads).max(16).min(blocks / 8).max(1)
     }
 
     fn parts(&self, blocks: usize) -> usize {
@@ -176,15 +177,13 @@ impl LinearSolver for Spike {
                 }
                 let (mut u_first, mut u_last) = (vec![0.0; len], vec![0.0; len]);
                 if let Some(l_left) = left {
-                    let mut column = vec![0.0; count * m];
-                    for col in 0..m {
-                        column.fill(0.0);
-                        column[..m].copy_from_slice(&l_left[col * m..(col + 1) * m]);
-                        forward(m, count, diag, lower, &mut column);
-                        backward(m, count, diag, lower, &mut column);
-                        u_first[col * m..(col + 1) * m].copy_from_slice(&column[..m]);
-                        u_last[col * m..(col + 1) * m].copy_from_slice(&column[(count - 1) * m..]);
-                    }
+                    // All m spike columns in one forward and one backward sweep.
+                    let mut spikes = vec![0.0; count * len];
+                    spikes[..len].copy_from_slice(l_left);
+                    forward_multi(m, count, diag, lower, &mut spikes);
+                    backward_multi(m, count, diag, lower, &mut spikes);
+                    u_first.copy_from_slice(&spikes[..len]);
+                    u_last.copy_from_slice(&spikes[(count - 1) * len..]);
                 }
                 Ok(Corners { v_last, u_first, u_last, y_first: y[..m].to_vec(), y_last: y[(count - 1) * m..].to_vec() })
             })
@@ -218,30 +217,40 @@ impl LinearSolver for Spike {
         let mut seps_x = vec![0.0; reduced_rhs.len()];
         self.reduced_solver.solve(&mut self.reduced, &vec![0.0; a.batch], &reduced_rhs, &mut seps_x)?;
 
-        // 3. Recover the interiors: move the separator values to the right-hand side.
+        // 3. Recover the interiors in parallel: move the separator values to
+        //    the right-hand side and re-solve with the interior factors.
         let (diag, lower) = (&a.diag, &a.lower);
-        x.par_chunks_mut(dim).enumerate().for_each(|(b, xb)| {
-            let at = |i: usize| b * traj_len + i * len..b * traj_len + (i + 1) * len;
-            for j in 0..seps {
-                let (_, end_j) = interior(blocks, parts, j);
-                xb[(end_j + 1) * m..(end_j + 2) * m]
-                    .copy_from_slice(&seps_x[(b * seps + j) * m..(b * seps + j + 1) * m]);
-            }
+        let mut pieces = Vec::with_capacity(a.batch * parts);
+        for (b, xb) in x.chunks_mut(dim).enumerate() {
+            let mut rest = xb;
+            let mut taken = 0;
             for p in 0..parts {
                 let (start, end) = interior(blocks, parts, p);
+                let (sep, tail) = std::mem::take(&mut rest).split_at_mut((start - taken) * m);
                 if p > 0 {
-                    let (head, tail) = xb.split_at_mut(start * m);
-                    kernels::gemv_sub(m, &lower[at(start - 1)], &head[(start - 1) * m..], &mut tail[..m]);
+                    sep.copy_from_slice(&seps_x[(b * seps + p - 1) * m..(b * seps + p) * m]);
                 }
-                if p + 1 < parts {
-                    let (head, tail) = xb.split_at_mut((end + 1) * m);
-                    kernels::gemv_t_sub(m, &lower[at(end)], &tail[..m], &mut head[end * m..]);
-                }
-                let range = b * traj_len + start * len..b * traj_len + (end + 1) * len;
-                let xs = &mut xb[start * m..(end + 1) * m];
-                forward(m, end - start + 1, &diag[range.clone()], &lower[range.clone()], xs);
-                backward(m, end - start + 1, &diag[range.clone()], &lower[range], xs);
+                let (piece, next) = tail.split_at_mut((end - start + 1) * m);
+                pieces.push((b, p, piece));
+                rest = next;
+                taken = end + 1;
             }
+        }
+        pieces.into_par_iter().for_each(|(b, p, xs)| {
+            let (start, end) = interior(blocks, parts, p);
+            let at = |i: usize| b * traj_len + i * len..b * traj_len + (i + 1) * len;
+            if p > 0 {
+                let left = &seps_x[(b * seps + p - 1) * m..(b * seps + p) * m];
+                kernels::gemv_sub(m, &lower[at(start - 1)], left, &mut xs[..m]);
+            }
+            if p + 1 < parts {
+                let right = &seps_x[(b * seps + p) * m..(b * seps + p + 1) * m];
+                let count = end - start + 1;
+                kernels::gemv_t_sub(m, &lower[at(end)], right, &mut xs[(count - 1) * m..]);
+            }
+            let range = at(start).start..at(end).end;
+            forward(m, end - start + 1, &diag[range.clone()], &lower[range.clone()], xs);
+            backward(m, end - start + 1, &diag[range.clone()], &lower[range], xs);
         });
         Ok(())
     }
