@@ -226,3 +226,38 @@ fn the_baseline_runs_through_the_job_interface() {
     let solution = solve_plan(&plan, &settings, &Silent).unwrap();
     assert!(solution.metrics.image.pos_err_mm.max < 1e-2, "{:?}", solution.metrics.image.pos_err_mm);
 }
+
+#[test]
+fn a_batch_solves_each_trajectory_as_if_alone() {
+    let a = plan("16x12", 4);
+    let shifted = PlanSettings {
+        raster: Some("16x12".parse().unwrap()),
+        overscan: 4,
+        pose: "0.52,0.02,0.24,0.2,0,1.5707963267948966".parse().unwrap(),
+        ..PlanSettings::sample()
+    };
+    let b = Plan::new(shifted, &Silent).unwrap();
+    let weights = Weights::default();
+    let (single_a, rest) = build_problem::<7>(&a, &weights).unwrap();
+    let settings = LmSettings { iterations: 10, ..LmSettings::default() };
+    let solve_alone = |plan: &Plan| {
+        let targets = engrave::problem::Targets::from_toolpaths(&[&plan.toolpath], &weights);
+        let problem = Problem::<7>::new(&plan.chain, targets, &weights, rest, plan.settings.dt).unwrap();
+        let mut q = solve::initialize(&problem, layout(plan), &rest);
+        let report = solve::levenberg_marquardt(&problem, &mut q, &mut Direct::default(), &settings, &Silent).unwrap();
+        (report.cost_trace.iter().map(|c| c[0]).collect::<Vec<_>>(), q)
+    };
+    let (trace_a, q_a) = solve_alone(&a);
+    let (trace_b, q_b) = solve_alone(&b);
+    let targets = engrave::problem::Targets::from_toolpaths(&[&a.toolpath, &b.toolpath], &weights);
+    let batch = Problem::<7>::new(&a.chain, targets, &weights, rest, a.settings.dt).unwrap();
+    let mut q = solve::initialize(&batch, layout(&a), &rest);
+    let report = solve::levenberg_marquardt(&batch, &mut q, &mut Spike::new(Some(3)), &settings, &Silent).unwrap();
+    for (i, costs) in report.cost_trace.iter().enumerate() {
+        assert!((costs[0] - trace_a[i]).abs() <= 1e-9 * trace_a[i], "trajectory 0, iteration {i}");
+        assert!((costs[1] - trace_b[i]).abs() <= 1e-9 * trace_b[i], "trajectory 1, iteration {i}");
+    }
+    let frame_len = single_a.frames() * 7;
+    assert!(q[..frame_len].iter().zip(&q_a).all(|(x, y)| (x - y).abs() < 1e-8));
+    assert!(q[frame_len..].iter().zip(&q_b).all(|(x, y)| (x - y).abs() < 1e-8));
+}

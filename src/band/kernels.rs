@@ -166,3 +166,39 @@ pub fn gemv_t_sub(m: usize, a: &[f64], x: &[f64], y: &mut [f64]) {
         *yc -= a[c * m..(c + 1) * m].iter().zip(&x[..m]).map(|(p, q)| p * q).sum::<f64>();
     }
 }
+
+/// Solves W C^T = L for W in place of `l`, with full-length column
+/// operations of a compile-time size `M` (vectorizes; ignores zeros).
+#[inline(always)]
+pub fn solve_right_lower_t_fixed<const M: usize>(c: &[f64], l: &mut [f64]) {
+    for j in 0..M {
+        let (done, rest) = l.split_at_mut(j * M);
+        let col: &mut [f64; M] = (&mut rest[..M]).try_into().expect("block column of length M");
+        for p in 0..j {
+            let f = c[p * M + j];
+            let wp: &[f64; M] = (&done[p * M..(p + 1) * M]).try_into().expect("block column of length M");
+            for r in 0..M {
+                col[r] -= f * wp[r];
+            }
+        }
+        let inv = 1.0 / c[j * M + j];
+        for v in col.iter_mut() {
+            *v *= inv;
+        }
+    }
+}
+
+/// S -= W W^T (whole block) with full-length column operations of size `M`.
+#[inline(always)]
+pub fn sub_outer_fixed<const M: usize>(w: &[f64], s: &mut [f64]) {
+    for p in 0..M {
+        let wp: &[f64; M] = (&w[p * M..(p + 1) * M]).try_into().expect("block column of length M");
+        for c in 0..M {
+            let f = wp[c];
+            let sc: &mut [f64; M] = (&mut s[c * M..(c + 1) * M]).try_into().expect("block column of length M");
+            for r in 0..M {
+                sc[r] -= f * wp[r];
+            }
+        }
+    }
+}

@@ -76,7 +76,12 @@ fn factor_m<const M: usize>(
             d[j * m + j] *= 1.0 + lambda;
         }
         if i > 0 {
-            kernels::sub_outer(m, &lower[(i - 1) * len..i * len], &extents[(i - 1) * m..i * m], d);
+            let w = &lower[(i - 1) * len..i * len];
+            if M == 0 {
+                kernels::sub_outer(m, w, &extents[(i - 1) * m..i * m], d);
+            } else {
+                kernels::sub_outer_fixed::<M>(w, d);
+            }
         }
         kernels::cholesky(m, d).map_err(|p| origin.error(m, i, p))?;
         if let Some(x) = x.as_deref_mut() {
@@ -87,7 +92,12 @@ fn factor_m<const M: usize>(
             kernels::solve_lower(m, d, &mut x[i * m..(i + 1) * m]);
         }
         if i + 1 < blocks {
-            kernels::solve_right_lower_t(m, d, &mut lower[i * len..(i + 1) * len], &mut extents[i * m..(i + 1) * m]);
+            let l = &mut lower[i * len..(i + 1) * len];
+            if M == 0 {
+                kernels::solve_right_lower_t(m, d, l, &mut extents[i * m..(i + 1) * m]);
+            } else {
+                kernels::solve_right_lower_t_fixed::<M>(d, l);
+            }
         }
     }
     Ok(())
