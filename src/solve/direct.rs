@@ -145,17 +145,50 @@ pub(crate) fn forward_multi(m: usize, blocks: usize, c: &[f64], w: &[f64], x: &m
 }
 
 /// [`backward`] for m right-hand sides at once (layout as [`forward_multi`]).
+/// W_i and C_i are transposed once per block so that every update is a
+/// contiguous column operation instead of a dot product.
 pub(crate) fn backward_multi(m: usize, blocks: usize, c: &[f64], w: &[f64], x: &mut [f64]) {
     let len = m * m;
+    let (mut wt, mut ct) = (vec![0.0; len], vec![0.0; len]);
     for i in (0..blocks).rev() {
+        transpose(m, &c[i * len..(i + 1) * len], &mut ct);
         let (head, tail) = x.split_at_mut((i + 1) * len);
         let xi = &mut head[i * len..];
+        if i + 1 < blocks {
+            transpose(m, &w[i * len..(i + 1) * len], &mut wt);
+            // X_i -= W_i^T X_{i+1}, column by column as axpys over W_i^T's columns.
+            for col in 0..m {
+                let (xc, next) = (&mut xi[col * m..(col + 1) * m], &tail[col * m..(col + 1) * m]);
+                for (p, &f) in next.iter().enumerate() {
+                    if f != 0.0 {
+                        for (v, &t) in xc.iter_mut().zip(&wt[p * m..(p + 1) * m]) {
+                            *v -= f * t;
+                        }
+                    }
+                }
+            }
+        }
+        // X_i = C_i^-T X_i: back substitution with columns of C^T (rows of C).
         for col in 0..m {
             let xc = &mut xi[col * m..(col + 1) * m];
-            if i + 1 < blocks {
-                kernels::gemv_t_sub(m, &w[i * len..(i + 1) * len], &tail[col * m..(col + 1) * m], xc);
+            for j in (0..m).rev() {
+                let v = xc[j] / ct[j * m + j];
+                xc[j] = v;
+                if v != 0.0 {
+                    for (xr, &t) in xc[..j].iter_mut().zip(&ct[j * m..j * m + j]) {
+                        *xr -= v * t;
+                    }
+                }
             }
-            kernels::solve_lower_t(m, &c[i * len..(i + 1) * len], xc);
+        }
+    }
+}
+
+/// out = a^T for m x m column-major blocks.
+fn transpose(m: usize, a: &[f64], out: &mut [f64]) {
+    for col in 0..m {
+        for row in 0..m {
+            out[row * m + col] = a[col * m + row];
         }
     }
 }
