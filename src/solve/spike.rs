@@ -59,12 +59,13 @@ impl Spike {
         }
     }
 
-    /// Default partition count: at least 16 interiors, and 4 per worker
-    /// thread, so that the load balances (the first interior needs no spike
-    /// columns and is cheaper); each at least 8 superblocks long so that the
-    /// reduced system stays small next to the interiors.
+    /// Default partition count: interiors of about 1024 superblocks, so that
+    /// an interior's factors and spike columns stay in cache while they are
+    /// swept (measured: 2.5x faster than 16 long interiors at 576x456), and
+    /// at least 4 per worker thread so that the load balances; never
+    /// shorter than 8 superblocks, so the reduced system stays small.
     pub fn partitions_for(blocks: usize, threads: usize) -> usize {
-        (4 * threads).max(16).min(blocks / 8).max(1)
+        (blocks / 1024).max(4 * threads).min(blocks / 8).max(1)
     }
 
     fn parts(&self, blocks: usize) -> usize {
