@@ -3,7 +3,7 @@
 
 use std::time::Instant;
 
-use nalgebra::{Point3, SVector, Vector3};
+use nalgebra::SVector;
 
 use crate::plan::Plan;
 use crate::problem::{Problem, Targets, Weights};
@@ -200,9 +200,7 @@ pub fn evaluate<const N: usize>(
     let t = problem.frames();
     let (mut pos, mut axis) = (vec![0.0; t], vec![0.0; t]);
     for f in 0..t {
-        let pose = problem.kin.tip_pose(&SVector::from_column_slice(&q[f * N..(f + 1) * N]));
-        let p = Point3::from(pose.translation.vector);
-        let z = pose.rotation * Vector3::z();
+        let (p, z) = problem.kin.tool_point_axis(&SVector::from_column_slice(&q[f * N..(f + 1) * N]));
         pos[f] = (p - problem.targets.position[f]).norm();
         axis[f] = z.angle(&problem.targets.axis[f]);
     }

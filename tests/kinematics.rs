@@ -149,7 +149,8 @@ fn jacobians_match_central_finite_differences() {
             assert!((state.jac_position.column(j) - dp).norm() < 1e-8, "position column {j}");
             assert!((state.jac_axis.column(j) - da).norm() < 1e-8, "axis column {j}");
             // Angular rows: the rotation's rate, from R(q+h) R(q-h)^T.
-            let delta = (sp.pose.rotation * sm.pose.rotation.inverse()).scaled_axis() / (2.0 * h);
+            let delta =
+                UnitQuaternion::from_rotation_matrix(&(sp.rotation * sm.rotation.inverse())).scaled_axis() / (2.0 * h);
             assert!((geometric.fixed_view::<3, 1>(3, j) - delta).norm() < 1e-8, "angular column {j}");
             assert!((geometric.fixed_view::<3, 1>(0, j) - dp).norm() < 1e-8, "linear column {j}");
         }

@@ -172,9 +172,7 @@ impl<const N: usize> Problem<N> {
 
     /// Per-frame cost of frame `index` (trajectory-major) at configuration `qt`.
     pub fn frame_cost(&self, index: usize, qt: &SVector<f64, N>) -> f64 {
-        let pose = self.kin.tip_pose(qt);
-        let p = Point3::from(pose.translation.vector);
-        let z = pose.rotation * Vector3::z();
+        let (p, z) = self.kin.tool_point_axis(qt);
         let (wp, wa) = (self.targets.w_position[index], self.targets.w_axis[index]);
         let mut cost = wp * wp * (p - self.targets.position[index]).norm_squared()
             + wa * wa * (z - self.targets.axis[index]).norm_squared();
@@ -255,9 +253,7 @@ impl<const N: usize> Problem<N> {
         let mut out = Vec::new();
         for index in 0..self.batch() * t {
             let qt = Self::q_at(q, index);
-            let pose = self.kin.tip_pose(&qt);
-            let p = Point3::from(pose.translation.vector);
-            let z = pose.rotation * Vector3::z();
+            let (p, z) = self.kin.tool_point_axis(&qt);
             let (wp, wa) = (self.targets.w_position[index], self.targets.w_axis[index]);
             out.extend((p - self.targets.position[index]).iter().map(|e| wp * e));
             out.extend((z - self.targets.axis[index]).iter().map(|e| wa * e));

@@ -1,14 +1,16 @@
 //! Forward kinematics and the analytic geometric Jacobian, allocation-free,
-//! with the number of joints `N` fixed at compile time.
+//! with the number of joints `N` fixed at compile time. Frames are chained
+//! as rotation matrices: a joint about its local z axis (every FR3 joint)
+//! turns two columns, no general matrix product.
 
-use nalgebra::{Isometry3, Point3, SMatrix, SVector, Translation3, Unit, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, SMatrix, SVector, Translation3, Unit, UnitQuaternion, Vector3};
 
 use super::{Chain, ChainJoint, JointKind, RobotError};
 
 /// Tool position and axis (the tip frame's z axis) with their Jacobians.
 #[derive(Debug, Clone, Copy)]
 pub struct ToolState<const N: usize> {
-    pub pose: Isometry3<f64>,
+    pub rotation: Rotation3<f64>,
     pub position: Point3<f64>,
     pub axis: Vector3<f64>,
     /// d position / d q (3 x N).
@@ -21,61 +23,91 @@ pub struct ToolState<const N: usize> {
 #[derive(Debug, Clone)]
 pub struct Kinematics<const N: usize> {
     joints: [JointStep; N],
-    tip_offset: Isometry3<f64>,
+    tip_rotation: Matrix3<f64>,
+    tip_translation: Vector3<f64>,
 }
 
 #[derive(Debug, Clone, Copy)]
 struct JointStep {
     kind: JointKind,
-    origin: Isometry3<f64>,
+    rotation: Matrix3<f64>,
+    translation: Vector3<f64>,
     axis: Unit<Vector3<f64>>,
+    /// The axis is exactly local +z.
+    along_z: bool,
+}
+
+/// The chained frames of one configuration.
+struct Frames<const N: usize> {
+    rotation: Matrix3<f64>,
+    position: Vector3<f64>,
+    axes: [Vector3<f64>; N],
+    origins: [Vector3<f64>; N],
 }
 
 impl<const N: usize> Kinematics<N> {
     pub fn new(chain: &Chain) -> Result<Self, RobotError> {
         chain.expect_dofs(N)?;
-        let step = |j: &ChainJoint| JointStep { kind: j.kind, origin: j.origin, axis: j.axis };
-        Ok(Self { joints: std::array::from_fn(|i| step(&chain.joints[i])), tip_offset: chain.tip_offset })
+        let step = |j: &ChainJoint| JointStep {
+            kind: j.kind,
+            rotation: *j.origin.rotation.to_rotation_matrix().matrix(),
+            translation: j.origin.translation.vector,
+            axis: j.axis,
+            along_z: j.axis.into_inner() == Vector3::z(),
+        };
+        Ok(Self {
+            joints: std::array::from_fn(|i| step(&chain.joints[i])),
+            tip_rotation: *chain.tip_offset.rotation.to_rotation_matrix().matrix(),
+            tip_translation: chain.tip_offset.translation.vector,
+        })
     }
 
     /// Pose of the tip frame in the base frame.
     pub fn tip_pose(&self, q: &SVector<f64, N>) -> Isometry3<f64> {
-        let mut pose = Isometry3::identity();
-        for (joint, &qj) in self.joints.iter().zip(q.iter()) {
-            pose *= joint.origin * joint.motion(qj);
-        }
-        pose * self.tip_offset
+        let f = self.frames(q);
+        let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(f.rotation));
+        Isometry3::from_parts(Translation3::from(f.position), rotation)
     }
 
-    /// Tip pose, tool position/axis and their Jacobians in one pass.
+    /// Tool point and tool axis (tip z axis) only: the cheapest evaluation.
+    pub fn tool_point_axis(&self, q: &SVector<f64, N>) -> (Point3<f64>, Vector3<f64>) {
+        let f = self.frames(q);
+        (Point3::from(f.position), f.rotation.column(2).into_owned())
+    }
+
+    /// Tip rotation, tool position/axis and their Jacobians in one pass.
     pub fn tool_state(&self, q: &SVector<f64, N>) -> ToolState<N> {
-        let (pose, axes, origins) = self.joint_frames(q);
-        let position = Point3::from(pose.translation.vector);
-        let axis = pose.rotation * Vector3::z();
+        let f = self.frames(q);
+        let axis: Vector3<f64> = f.rotation.column(2).into_owned();
         let mut jac_position = SMatrix::<f64, 3, N>::zeros();
         let mut jac_axis = SMatrix::<f64, 3, N>::zeros();
         for i in 0..N {
-            let omega = axes[i];
+            let omega = f.axes[i];
             match self.joints[i].kind {
                 JointKind::Revolute => {
-                    jac_position.set_column(i, &omega.cross(&(position - origins[i])));
+                    jac_position.set_column(i, &omega.cross(&(f.position - f.origins[i])));
                     jac_axis.set_column(i, &omega.cross(&axis));
                 }
                 JointKind::Prismatic => jac_position.set_column(i, &omega),
             }
         }
-        ToolState { pose, position, axis, jac_position, jac_axis }
+        ToolState {
+            rotation: Rotation3::from_matrix_unchecked(f.rotation),
+            position: Point3::from(f.position),
+            axis,
+            jac_position,
+            jac_axis,
+        }
     }
 
     /// The full 6 x N geometric Jacobian of the tip (linear rows, then angular rows).
     pub fn geometric_jacobian(&self, q: &SVector<f64, N>) -> SMatrix<f64, 6, N> {
-        let (pose, axes, origins) = self.joint_frames(q);
-        let tip = Point3::from(pose.translation.vector);
+        let f = self.frames(q);
         let mut jac = SMatrix::<f64, 6, N>::zeros();
         for i in 0..N {
-            let omega = axes[i];
+            let omega = f.axes[i];
             let (linear, angular) = match self.joints[i].kind {
-                JointKind::Revolute => (omega.cross(&(tip - origins[i])), omega),
+                JointKind::Revolute => (omega.cross(&(f.position - f.origins[i])), omega),
                 JointKind::Prismatic => (omega, Vector3::zeros()),
             };
             jac.fixed_view_mut::<3, 1>(0, i).copy_from(&linear);
@@ -84,30 +116,29 @@ impl<const N: usize> Kinematics<N> {
         jac
     }
 
-    /// Tip pose plus each joint's world axis and origin.
-    fn joint_frames(&self, q: &SVector<f64, N>) -> (Isometry3<f64>, [Vector3<f64>; N], [Point3<f64>; N]) {
-        let mut pose = Isometry3::identity();
+    fn frames(&self, q: &SVector<f64, N>) -> Frames<N> {
+        let mut r = Matrix3::identity();
+        let mut p = Vector3::zeros();
         let mut axes = [Vector3::zeros(); N];
-        let mut origins = [Point3::origin(); N];
+        let mut origins = [Vector3::zeros(); N];
         for (i, (joint, &qj)) in self.joints.iter().zip(q.iter()).enumerate() {
-            pose *= joint.origin;
-            axes[i] = pose.rotation * joint.axis.into_inner();
-            origins[i] = Point3::from(pose.translation.vector);
-            pose *= joint.motion(qj);
-        }
-        (pose * self.tip_offset, axes, origins)
-    }
-}
-
-impl JointStep {
-    fn motion(&self, q: f64) -> Isometry3<f64> {
-        match self.kind {
-            JointKind::Revolute => {
-                Isometry3::from_parts(Translation3::identity(), UnitQuaternion::from_axis_angle(&self.axis, q))
-            }
-            JointKind::Prismatic => {
-                Isometry3::from_parts(Translation3::from(self.axis.into_inner() * q), UnitQuaternion::identity())
+            p += r * joint.translation;
+            r *= joint.rotation;
+            origins[i] = p;
+            axes[i] = if joint.along_z { r.column(2).into_owned() } else { r * joint.axis.into_inner() };
+            match joint.kind {
+                JointKind::Revolute if joint.along_z => {
+                    let (s, c) = qj.sin_cos();
+                    let (c0, c1) = (r.column(0).into_owned(), r.column(1).into_owned());
+                    r.set_column(0, &(c0 * c + c1 * s));
+                    r.set_column(1, &(c1 * c - c0 * s));
+                }
+                JointKind::Revolute => r *= Rotation3::from_axis_angle(&joint.axis, qj).matrix(),
+                JointKind::Prismatic => p += r * (joint.axis.into_inner() * qj),
             }
         }
+        p += r * self.tip_translation;
+        r *= self.tip_rotation;
+        Frames { rotation: r, position: p, axes, origins }
     }
 }

@@ -4,6 +4,8 @@
 
 use std::time::Instant;
 
+use rayon::prelude::*;
+
 use super::{LinearSolver, SolveError};
 use crate::problem::Problem;
 use crate::progress::Progress;
@@ -74,16 +76,14 @@ pub fn levenberg_marquardt<const N: usize>(
 
     for iteration in 0..settings.iterations {
         let start = Instant::now();
-        rhs.iter_mut().zip(&g).for_each(|(r, &gi)| *r = -gi);
+        rhs.par_iter_mut().zip(&g).for_each(|(r, &gi)| *r = -gi);
         // The backend may factor in place: keep diag(H) for the predicted reduction.
-        for b in 0..batch {
-            for i in 0..band.blocks {
-                let d = &band.diag[band.block_range(b, i)];
-                for j in 0..band.m {
-                    h_diag[b * dim + i * band.m + j] = d[j * band.m + j];
-                }
+        let m = band.m;
+        h_diag.par_chunks_mut(m).zip(band.diag.par_chunks(m * m)).for_each(|(h, d)| {
+            for (j, hj) in h.iter_mut().enumerate() {
+                *hj = d[j * m + j];
             }
-        }
+        });
         solver.solve(&mut band, &lambda, &rhs, &mut delta)?;
         report.time_solve_s += start.elapsed().as_secs_f64();
 
@@ -94,9 +94,7 @@ pub fn levenberg_marquardt<const N: usize>(
                 &mut trial[b * frame_len..(b + 1) * frame_len],
                 &delta[b * dim..b * dim + frame_len],
             );
-            for ((t, &x), &d) in tb.iter_mut().zip(qb).zip(db) {
-                *t = x + d;
-            }
+            tb.par_iter_mut().zip(qb).zip(db).for_each(|((t, &x), &d)| *t = x + d);
         }
         problem.cost(&trial, &mut trial_cost);
         report.damping.push(lambda.clone());
@@ -104,8 +102,8 @@ pub fn levenberg_marquardt<const N: usize>(
         for b in 0..batch {
             let range = b * dim..(b + 1) * dim;
             let (gb, db, hb) = (&g[range.clone()], &delta[range.clone()], &h_diag[range]);
-            let g_dot: f64 = gb.iter().zip(db).map(|(x, y)| x * y).sum();
-            let damped: f64 = hb.iter().zip(db).map(|(h, d)| h * d * d).sum();
+            let g_dot: f64 = gb.par_iter().zip(db).map(|(x, y)| x * y).sum();
+            let damped: f64 = hb.par_iter().zip(db).map(|(h, d)| h * d * d).sum();
             let predicted = 0.5 * (-g_dot + lambda[b] * damped);
             let actual = cost[b] - trial_cost[b];
             let rho = actual / predicted;
@@ -113,7 +111,8 @@ pub fn levenberg_marquardt<const N: usize>(
                 accepted[b] = true;
                 cost[b] = trial_cost[b];
                 converged[b] = settings.tolerance.is_some_and(|tol| actual <= tol * cost[b]);
-                q[b * frame_len..(b + 1) * frame_len].copy_from_slice(&trial[b * frame_len..(b + 1) * frame_len]);
+                let (qb, tb) = (&mut q[b * frame_len..(b + 1) * frame_len], &trial[b * frame_len..(b + 1) * frame_len]);
+                qb.par_chunks_mut(1 << 16).zip(tb.par_chunks(1 << 16)).for_each(|(x, t)| x.copy_from_slice(t));
                 lambda[b] *= (1.0 - (2.0 * rho - 1.0).powi(3)).max(1.0 / 3.0);
                 growth[b] = 2.0;
             } else {
