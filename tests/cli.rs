@@ -162,3 +162,48 @@ fn make_dome_and_make_images_reproduce_the_committed_samples() {
     let sample_image = image::open(dir.path().join("images/engrave-sample.png")).unwrap();
     assert_eq!((sample_image.width(), sample_image.height()), (1152, 912));
 }
+
+#[test]
+fn solve_writes_joints_and_a_report() {
+    let dir = tempfile::tempdir().unwrap();
+    let args = ["solve", "--raster", "12x8", "--overscan", "2", "--iters", "6", "--out", "job", "-q"];
+    let out = engrave(&args, dir.path());
+    assert!(out.status.success(), "{}", stderr(&out));
+    let job = dir.path().join("job");
+    let frames = 8 * (12 + 4);
+    let (shape, q) = read_npy(&job.join("joints.npy"));
+    assert_eq!(shape, [frames as u64, 7]);
+    assert!(q.iter().all(|v| v.is_finite()));
+    let csv = std::fs::read_to_string(job.join("joints.csv")).unwrap();
+    assert!(csv.starts_with("frame,t,fr3_joint1,"));
+    assert_eq!(csv.lines().count(), frames + 1);
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(job.join("report.json")).unwrap()).unwrap();
+    for key in
+        ["frames", "dofs", "backend", "device", "iterations", "cost_trace", "time_s", "peak_rss_bytes", "metrics"]
+    {
+        assert!(!report[key].is_null(), "report.json lacks {key}");
+    }
+    assert_eq!(report["frames"], frames);
+    assert_eq!(report["cost_trace"].as_array().unwrap().len(), 7);
+    for set in ["image", "all"] {
+        for key in
+            ["pos_err_mm", "axis_err_deg", "qdd_peak", "qddd_mean", "qddd_max", "limit_margin_rad", "vel_limit_use"]
+        {
+            assert!(!report["metrics"][set][key].is_null(), "metrics.{set}.{key}");
+        }
+    }
+    for key in ["plan", "solve", "total"] {
+        assert!(report["time_s"][key].as_f64().unwrap() >= 0.0);
+    }
+    assert!(job.join("targets.npy").exists() && job.join("toolpath.png").exists(), "plan outputs too");
+
+    let bad = engrave(&["solve", "--raster", "8x6", "--weight", "axis=-1", "--out", "bad"], dir.path());
+    assert_eq!(bad.status.code(), Some(3), "{}", stderr(&bad));
+    assert!(stderr(&bad).contains("axis"));
+    let unknown = engrave(&["solve", "--raster", "8x6", "--weight", "stiffness=1", "--out", "bad"], dir.path());
+    assert_eq!(unknown.status.code(), Some(3));
+    assert!(stderr(&unknown).contains("stiffness"));
+    let gpu = engrave(&["solve", "--raster", "8x6", "--device", "gpu", "--out", "bad"], dir.path());
+    assert!(!gpu.status.success() && stderr(&gpu).contains("GPU"));
+}
