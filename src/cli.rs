@@ -267,7 +267,7 @@ pub fn exit_code(error: &anyhow::Error) -> ExitCode {
     if error.downcast_ref::<engrave::problem::WeightError>().is_some() {
         return ExitCode::from(EXIT_INPUT);
     }
-    if let Some(JobError::Solve(_)) = error.downcast_ref::<JobError>() {
+    if let Some(JobError::Solve(_) | JobError::TooLarge { .. }) = error.downcast_ref::<JobError>() {
         return ExitCode::from(EXIT_INFEASIBLE);
     }
     let code = match error.downcast_ref::<PlanError>().map(PlanError::kind) {

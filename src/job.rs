@@ -90,6 +90,10 @@ pub enum JobError {
         "the dense oracle backend is for small problems; {frames} frames x {dofs} joints is too large (at most 4000 unknowns)"
     )]
     DenseTooLarge { frames: usize, dofs: usize },
+    #[error(
+        "solving {frames} frames x {dofs} joints needs about {need_mib} MiB, but only {available_mib} MiB of memory is available; use a smaller --raster"
+    )]
+    TooLarge { frames: usize, dofs: usize, need_mib: u64, available_mib: u64 },
 }
 
 /// A solved trajectory.
@@ -151,6 +155,7 @@ fn solve_fixed<const N: usize>(
     settings: &SolveSettings,
     progress: &dyn Progress,
 ) -> Result<Solution, JobError> {
+    check_memory::<N>(plan, &settings.weights)?;
     let (problem, rest) = build_problem::<N>(plan, &settings.weights)?;
     let start = Instant::now();
     let (q, lm, time_init_s, final_cost) = if settings.backend == Backend::Perframe {
@@ -188,6 +193,21 @@ fn solve_fixed<const N: usize>(
         metrics,
         final_cost,
     })
+}
+
+/// Refuses problems whose band and work vectors would not fit in memory.
+fn check_memory<const N: usize>(plan: &Plan, weights: &Weights) -> Result<(), JobError> {
+    let frames = plan.toolpath.len();
+    let k = [weights.velocity, weights.acceleration, weights.jerk].iter().rposition(|&w| w > 0.0).map_or(1, |i| i + 1);
+    // Band: two m x m blocks per k frames; q, trial, g, rhs, delta, diag(H): 6 n-vectors.
+    let per_frame = (2 * k * N * N + 6 * N) * 8 + 128;
+    let need = (frames * per_frame) as u64;
+    match crate::plan::available_memory() {
+        Some(available) if need > available => {
+            Err(JobError::TooLarge { frames, dofs: N, need_mib: need >> 20, available_mib: available >> 20 })
+        }
+        _ => Ok(()),
+    }
 }
 
 /// Tracking errors per frame and the trajectory metrics.

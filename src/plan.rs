@@ -246,7 +246,7 @@ fn check_memory(raster: Raster, overscan: u32) -> Result<(), PlanError> {
 }
 
 /// MemAvailable from /proc/meminfo, where there is one.
-fn available_memory() -> Option<u64> {
+pub(crate) fn available_memory() -> Option<u64> {
     let info = std::fs::read_to_string("/proc/meminfo").ok()?;
     let line = info.lines().find(|l| l.starts_with("MemAvailable:"))?;
     let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;

@@ -37,6 +37,7 @@ impl Origin {
 /// whole), damping each diagonal block by (1 + lambda), and runs the forward
 /// substitution of `x` (when given) in the same sweep. `diag`, `lower` and
 /// `extents` hold exactly those blocks; the last coupling block is left as L.
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn factor(
     m: usize,
     blocks: usize,

@@ -75,6 +75,7 @@ impl Spike {
 }
 
 /// Splits one trajectory's blocks into interiors (mutable) and separators' coupling blocks.
+#[allow(clippy::too_many_arguments)]
 fn split_interiors<'a>(
     b: usize,
     blocks: usize,
@@ -134,14 +135,14 @@ impl LinearSolver for Spike {
         if self.reduced.batch != a.batch || self.reduced.blocks != seps || self.reduced.m != m {
             self.reduced = BlockTridiagonal::zeros(a.batch, seps, dofs, m / dofs);
         }
-        for b in 0..a.batch {
+        for (b, &damping) in lambda.iter().enumerate().take(a.batch) {
             for j in 0..seps {
                 let s = interior(blocks, parts, j).1 + 1;
                 let range = self.reduced.block_range(b, j);
                 let sjj = &mut self.reduced.diag[range];
                 sjj.copy_from_slice(&a.diag[a.block_range(b, s)]);
                 for r in 0..m {
-                    sjj[r * m + r] *= 1.0 + lambda[b];
+                    sjj[r * m + r] *= 1.0 + damping;
                 }
             }
         }
