@@ -261,3 +261,23 @@ fn a_batch_solves_each_trajectory_as_if_alone() {
     assert!(q[..frame_len].iter().zip(&q_a).all(|(x, y)| (x - y).abs() < 1e-8));
     assert!(q[frame_len..].iter().zip(&q_b).all(|(x, y)| (x - y).abs() < 1e-8));
 }
+
+#[test]
+fn the_pipelined_direct_solve_matches_spike_across_chunks() {
+    // 40 rows x 72 frames = 2880 frames: 1440 superblocks, two pipeline chunks.
+    let plan = plan("64x40", 4);
+    let (problem, rest) = build_problem::<7>(&plan, &Weights::default()).unwrap();
+    assert!(problem.blocks() > 1024);
+    let settings = LmSettings { iterations: 4, ..LmSettings::default() };
+    let run = |solver: &mut dyn LinearSolver| {
+        let mut q = solve::initialize(&problem, layout(&plan), &rest);
+        let report = solve::levenberg_marquardt(&problem, &mut q, solver, &settings, &Silent).unwrap();
+        (report.cost_trace.iter().map(|c| c[0]).collect::<Vec<_>>(), q)
+    };
+    let (direct, q_direct) = run(&mut Direct::default());
+    let (spike, q_spike) = run(&mut Spike::new(Some(5)));
+    for (a, b) in direct.iter().zip(&spike) {
+        assert!((a - b).abs() <= 1e-10 * a.abs(), "{a} vs {b}");
+    }
+    assert!(q_direct.iter().zip(&q_spike).all(|(a, b)| (a - b).abs() < 1e-8));
+}

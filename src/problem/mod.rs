@@ -287,11 +287,7 @@ impl<const N: usize> Problem<N> {
     /// unknown layout (B * dim).
     pub fn assemble(&self, q: &[f64], band: &mut BlockTridiagonal, g: &mut [f64]) {
         let (m, len, blocks) = (band.m, band.block_len(), band.blocks);
-        // Smoothing stencils are constant in q: their share of an interior
-        // superblock is the same everywhere, computed once here.
-        let mut template = (vec![0.0; len], vec![0.0; len]);
-        let order = self.stencils.iter().map(Stencil::order).max().unwrap_or(0);
-        self.stencil_hessian(order, order + 3 * self.k + order, &mut template.0, &mut template.1);
+        let template = self.stencil_template(len);
         band.diag
             .par_chunks_mut(len)
             .zip(band.lower.par_chunks_mut(len))
@@ -300,6 +296,45 @@ impl<const N: usize> Problem<N> {
             .for_each(|(index, ((d, l), gi))| {
                 self.assemble_block(q, index / blocks, index % blocks, &template, d, l, gi)
             });
+    }
+
+    /// Assembles superblocks `range` of trajectory `b` into chunks that hold
+    /// exactly those blocks (and their gradient), and copies diag(H) into
+    /// `h_diag`: the unit of work when assembly is pipelined with a
+    /// factorization.
+    pub fn assemble_blocks(
+        &self,
+        q: &[f64],
+        b: usize,
+        range: std::ops::Range<usize>,
+        diag: &mut [f64],
+        lower: &mut [f64],
+        g: &mut [f64],
+        h_diag: &mut [f64],
+    ) {
+        let m = self.k * N;
+        let len = m * m;
+        let template = self.stencil_template(len);
+        diag.par_chunks_mut(len)
+            .zip(lower.par_chunks_mut(len))
+            .zip(g.par_chunks_mut(m))
+            .zip(h_diag.par_chunks_mut(m))
+            .enumerate()
+            .for_each(|(offset, (((d, l), gi), h))| {
+                self.assemble_block(q, b, range.start + offset, &template, d, l, gi);
+                for (j, hj) in h.iter_mut().enumerate() {
+                    *hj = d[j * m + j];
+                }
+            });
+    }
+
+    /// Smoothing stencils are constant in q: their share of an interior
+    /// superblock is the same everywhere, computed once per assembly.
+    fn stencil_template(&self, len: usize) -> (Vec<f64>, Vec<f64>) {
+        let mut template = (vec![0.0; len], vec![0.0; len]);
+        let order = self.stencils.iter().map(Stencil::order).max().unwrap_or(0);
+        self.stencil_hessian(order, order + 3 * self.k + order, &mut template.0, &mut template.1);
+        template
     }
 
     /// Adds the smoothing stencils' (constant) Hessian entries of the

@@ -48,11 +48,29 @@ pub(crate) fn factor(
     x: Option<&mut [f64]>,
     origin: Origin,
 ) -> Result<(), SolveError> {
+    factor_from(m, 0, blocks, lambda, diag, lower, extents, x, origin)
+}
+
+/// Continues a factorization: blocks `..start` are factored except the
+/// last coupling block (left as L), blocks `start..end` are factored now.
+/// The slices cover blocks `0..end`.
+#[allow(clippy::too_many_arguments)]
+fn factor_from(
+    m: usize,
+    start: usize,
+    end: usize,
+    lambda: f64,
+    diag: &mut [f64],
+    lower: &mut [f64],
+    extents: &mut [usize],
+    x: Option<&mut [f64]>,
+    origin: Origin,
+) -> Result<(), SolveError> {
     match m {
-        7 => factor_m::<7>(7, blocks, lambda, diag, lower, extents, x, origin),
-        14 => factor_m::<14>(14, blocks, lambda, diag, lower, extents, x, origin),
-        21 => factor_m::<21>(21, blocks, lambda, diag, lower, extents, x, origin),
-        _ => factor_m::<0>(m, blocks, lambda, diag, lower, extents, x, origin),
+        7 => factor_m::<7>(7, start, end, lambda, diag, lower, extents, x, origin),
+        14 => factor_m::<14>(14, start, end, lambda, diag, lower, extents, x, origin),
+        21 => factor_m::<21>(21, start, end, lambda, diag, lower, extents, x, origin),
+        _ => factor_m::<0>(m, start, end, lambda, diag, lower, extents, x, origin),
     }
 }
 
@@ -61,7 +79,8 @@ pub(crate) fn factor(
 #[inline(always)]
 fn factor_m<const M: usize>(
     m: usize,
-    blocks: usize,
+    start: usize,
+    end: usize,
     lambda: f64,
     diag: &mut [f64],
     lower: &mut [f64],
@@ -71,7 +90,16 @@ fn factor_m<const M: usize>(
 ) -> Result<(), SolveError> {
     let m = if M == 0 { m } else { M };
     let len = m * m;
-    for i in 0..blocks {
+    if start > 0 {
+        // The previous sweep left its last coupling block as L: make it W.
+        let (c, l) = (&diag[(start - 1) * len..start * len], &mut lower[(start - 1) * len..start * len]);
+        if M == 0 {
+            kernels::solve_right_lower_t(m, c, l, &mut extents[(start - 1) * m..start * m]);
+        } else {
+            kernels::solve_right_lower_t_fixed::<M>(c, l);
+        }
+    }
+    for i in start..end {
         let d = &mut diag[i * len..(i + 1) * len];
         for j in 0..m {
             d[j * m + j] *= 1.0 + lambda;
@@ -92,7 +120,7 @@ fn factor_m<const M: usize>(
             }
             kernels::solve_lower(m, d, &mut x[i * m..(i + 1) * m]);
         }
-        if i + 1 < blocks {
+        if i + 1 < end {
             let l = &mut lower[i * len..(i + 1) * len];
             if M == 0 {
                 kernels::solve_right_lower_t(m, d, l, &mut extents[i * m..(i + 1) * m]);
@@ -194,9 +222,85 @@ fn transpose(m: usize, a: &[f64], out: &mut [f64]) {
     }
 }
 
+/// Assembles superblocks `range` into chunks holding exactly those blocks:
+/// (range, diag, lower, gradient, diag(H)).
+pub type AssembleBlocks<'a> =
+    dyn Fn(std::ops::Range<usize>, &mut [f64], &mut [f64], &mut [f64], &mut [f64]) + Sync + 'a;
+
+/// Superblocks per pipeline stage: small enough to stay in cache between
+/// being assembled and being factored.
+const PIPELINE_CHUNK: usize = 1024;
+
+impl Direct {
+    /// Assembles and factors one trajectory in a pipeline: while one worker
+    /// factors chunk j (with the forward sweep), the others assemble chunk
+    /// j + 1, so that every block is factored while still in cache; then the
+    /// backward sweep. Fills `g` and `h_diag` and solves (A + lambda diag A) x = -g.
+    pub fn assemble_and_solve(
+        &mut self,
+        a: &mut BlockTridiagonal,
+        lambda: f64,
+        assemble: &AssembleBlocks,
+        g: &mut [f64],
+        h_diag: &mut [f64],
+        x: &mut [f64],
+    ) -> Result<(), SolveError> {
+        let (m, blocks, dofs, len) = (a.m, a.blocks, a.dofs, a.block_len());
+        self.extents.resize(a.dim(), 0);
+        let origin = Origin { trajectory: 0, first_block: 0, dofs };
+        let first = PIPELINE_CHUNK.min(blocks);
+        assemble(
+            0..first,
+            &mut a.diag[..first * len],
+            &mut a.lower[..first * len],
+            &mut g[..first * m],
+            &mut h_diag[..first * m],
+        );
+        let mut start = 0;
+        while start < blocks {
+            let end = (start + PIPELINE_CHUNK).min(blocks);
+            let next = (end + PIPELINE_CHUNK).min(blocks);
+            let (diag_done, diag_next) = a.diag.split_at_mut(end * len);
+            let (lower_done, lower_next) = a.lower.split_at_mut(end * len);
+            let (g_done, g_next) = g.split_at_mut(end * m);
+            let h_next = &mut h_diag[end * m..];
+            let x_done = &mut x[..end * m];
+            let extents = &mut self.extents;
+            let (factored, ()) = rayon::join(
+                || {
+                    for (xi, gi) in x_done[start * m..].iter_mut().zip(&g_done[start * m..]) {
+                        *xi = -gi;
+                    }
+                    factor_from(m, start, end, lambda, diag_done, lower_done, extents, Some(x_done), origin)
+                },
+                || {
+                    if end < blocks {
+                        let count = next - end;
+                        assemble(
+                            end..next,
+                            &mut diag_next[..count * len],
+                            &mut lower_next[..count * len],
+                            &mut g_next[..count * m],
+                            &mut h_next[..count * m],
+                        );
+                    }
+                },
+            );
+            factored?;
+            start = end;
+        }
+        backward(m, blocks, &a.diag, &a.lower, x);
+        Ok(())
+    }
+}
+
 impl LinearSolver for Direct {
     fn name(&self) -> &'static str {
         "direct"
+    }
+
+    fn as_pipelined(&mut self) -> Option<&mut Direct> {
+        Some(self)
     }
 
     fn solve(

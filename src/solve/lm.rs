@@ -68,24 +68,40 @@ pub fn levenberg_marquardt<const N: usize>(
     let mut report = LmReport::default();
 
     let start = Instant::now();
-    problem.assemble(q, &mut band, &mut g);
     problem.cost(q, &mut cost);
-    report.time_assemble_s += start.elapsed().as_secs_f64();
+    report.time_evaluate_s += start.elapsed().as_secs_f64();
     report.cost_trace.push(cost.clone());
     progress.start("LM iterations", settings.iterations as u64);
 
     for iteration in 0..settings.iterations {
+        // Assemble at q and solve; a single trajectory on the direct backend
+        // pipelines the two (its assembly time is then inside the solve time).
         let start = Instant::now();
-        rhs.par_iter_mut().zip(&g).for_each(|(r, &gi)| *r = -gi);
-        // The backend may factor in place: keep diag(H) for the predicted reduction.
-        let m = band.m;
-        h_diag.par_chunks_mut(m).zip(band.diag.par_chunks(m * m)).for_each(|(h, d)| {
-            for (j, hj) in h.iter_mut().enumerate() {
-                *hj = d[j * m + j];
+        match solver.as_pipelined().filter(|_| batch == 1) {
+            Some(direct) => {
+                let assemble =
+                    |range: std::ops::Range<usize>, d: &mut [f64], l: &mut [f64], gc: &mut [f64], hc: &mut [f64]| {
+                        problem.assemble_blocks(q, 0, range, d, l, gc, hc)
+                    };
+                direct.assemble_and_solve(&mut band, lambda[0], &assemble, &mut g, &mut h_diag, &mut delta)?;
+                report.time_solve_s += start.elapsed().as_secs_f64();
             }
-        });
-        solver.solve(&mut band, &lambda, &rhs, &mut delta)?;
-        report.time_solve_s += start.elapsed().as_secs_f64();
+            None => {
+                problem.assemble(q, &mut band, &mut g);
+                report.time_assemble_s += start.elapsed().as_secs_f64();
+                let start = Instant::now();
+                rhs.par_iter_mut().zip(&g).for_each(|(r, &gi)| *r = -gi);
+                // The backend may factor in place: keep diag(H) for the predicted reduction.
+                let m = band.m;
+                h_diag.par_chunks_mut(m).zip(band.diag.par_chunks(m * m)).for_each(|(h, d)| {
+                    for (j, hj) in h.iter_mut().enumerate() {
+                        *hj = d[j * m + j];
+                    }
+                });
+                solver.solve(&mut band, &lambda, &rhs, &mut delta)?;
+                report.time_solve_s += start.elapsed().as_secs_f64();
+            }
+        }
 
         let start = Instant::now();
         for b in 0..batch {
@@ -124,10 +140,6 @@ pub fn levenberg_marquardt<const N: usize>(
         }
         report.time_evaluate_s += start.elapsed().as_secs_f64();
         report.accepted.push(accepted);
-        // The band was consumed by the factorization: assemble at the (new) q.
-        let start = Instant::now();
-        problem.assemble(q, &mut band, &mut g);
-        report.time_assemble_s += start.elapsed().as_secs_f64();
         report.cost_trace.push(cost.clone());
         report.iterations = iteration + 1;
         progress.advance(iteration as u64 + 1);

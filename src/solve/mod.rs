@@ -50,4 +50,9 @@ pub trait LinearSolver: Send {
     fn name(&self) -> &'static str;
     fn solve(&mut self, a: &mut BlockTridiagonal, lambda: &[f64], rhs: &[f64], x: &mut [f64])
     -> Result<(), SolveError>;
+
+    /// The direct backend, which can also assemble while it factors.
+    fn as_pipelined(&mut self) -> Option<&mut Direct> {
+        None
+    }
 }
