@@ -302,6 +302,7 @@ impl<const N: usize> Problem<N> {
     /// exactly those blocks (and their gradient), and copies diag(H) into
     /// `h_diag`: the unit of work when assembly is pipelined with a
     /// factorization.
+    #[allow(clippy::too_many_arguments)]
     pub fn assemble_blocks(
         &self,
         q: &[f64],
