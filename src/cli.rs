@@ -335,7 +335,7 @@ fn solve(args: SolveArgs) -> Result<ExitCode> {
     if !args.quiet {
         let m = &solution.metrics;
         println!(
-            "solved {} frames x {} joints with {} on cpu in {:.2} s ({} LM iterations); image: pos err mean {:.4} mm max {:.4} mm, axis err mean {:.4} deg max {:.4} deg; all: qdd peak {:.3} rad/s^2, qddd max {:.1} rad/s^3, limit margin {:.3} rad",
+            "solved {} frames x {} joints with {} on cpu in {:.2} s ({} LM iterations); image: pos err mean {:.3e} mm max {:.3e} mm, axis err mean {:.3e} deg max {:.3e} deg; all: qdd peak {:.3} rad/s^2, qddd max {:.1} rad/s^3, limit margin {:.3} rad",
             solution.frames,
             solution.dofs,
             solution.backend,
