@@ -94,10 +94,9 @@ fn split_interiors<'a>(
         let count = end - start + 1;
         // The separator before this interior (if any) is skipped, its L kept for reading.
         let skip = start - taken;
-        let (sep_d, rest_d) = std::mem::take(&mut diag).split_at_mut(skip * len);
+        let (_, rest_d) = std::mem::take(&mut diag).split_at_mut(skip * len);
         let (sep_l, rest_l) = std::mem::take(&mut lower).split_at_mut(skip * len);
         let (_, rest_e) = std::mem::take(&mut extents).split_at_mut(skip * m);
-        let _ = sep_d;
         if skip > 0 {
             left = Some(&*sep_l);
         }
