@@ -7,7 +7,7 @@ use engrave::job::{Backend, SolveSettings, build_problem, layout, solve_plan};
 use engrave::plan::{Plan, PlanSettings};
 use engrave::problem::{Problem, Weights};
 use engrave::progress::Silent;
-use engrave::solve::{self, DenseOracle, Direct, LinearSolver, LmSettings, SolveError, Spike};
+use engrave::solve::{self, DenseOracle, Direct, LinearSolver, LmSettings, Solved, Spike};
 use nalgebra::SVector;
 use rand::{Rng, SeedableRng, rngs::StdRng};
 
@@ -155,13 +155,7 @@ impl LinearSolver for NanOnce {
     fn name(&self) -> &'static str {
         "nan-once"
     }
-    fn solve(
-        &mut self,
-        a: &mut BlockTridiagonal,
-        lambda: &[f64],
-        rhs: &[f64],
-        x: &mut [f64],
-    ) -> Result<(), SolveError> {
+    fn solve(&mut self, a: &mut BlockTridiagonal, lambda: &[f64], rhs: &[f64], x: &mut [f64]) -> Solved {
         if !self.fired {
             self.fired = true;
             x.fill(f64::NAN);

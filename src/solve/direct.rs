@@ -4,7 +4,7 @@
 
 use rayon::prelude::*;
 
-use super::{LinearSolver, SolveError};
+use super::{LinearSolver, SolveError, Solved};
 use crate::band::{BlockTridiagonal, kernels};
 
 /// Column extents of the W blocks, sized once and reused across LM iterations.
@@ -33,29 +33,14 @@ impl Origin {
     }
 }
 
-/// Factors a chain of `blocks` superblocks on its own (as if cut out of the
-/// whole), damping each diagonal block by (1 + lambda), and runs the forward
-/// substitution of `x` (when given) in the same sweep. `diag`, `lower` and
-/// `extents` hold exactly those blocks; the last coupling block is left as L.
+/// Factors superblocks `start..end` of a chain cut out of the whole (the
+/// slices cover blocks `0..end`), damping each diagonal block by
+/// (1 + lambda) and running the forward substitution of `x` (when given) in
+/// the same sweep. Blocks `..start` must be factored already, all but their
+/// last coupling block, which a sweep leaves as L (and the next one turns
+/// into W): so a chain can be factored in pieces.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn factor(
-    m: usize,
-    blocks: usize,
-    lambda: f64,
-    diag: &mut [f64],
-    lower: &mut [f64],
-    extents: &mut [usize],
-    x: Option<&mut [f64]>,
-    origin: Origin,
-) -> Result<(), SolveError> {
-    factor_from(m, 0, blocks, lambda, diag, lower, extents, x, origin)
-}
-
-/// Continues a factorization: blocks `..start` are factored except the
-/// last coupling block (left as L), blocks `start..end` are factored now.
-/// The slices cover blocks `0..end`.
-#[allow(clippy::too_many_arguments)]
-fn factor_from(
     m: usize,
     start: usize,
     end: usize,
@@ -271,7 +256,7 @@ impl Direct {
                     for (xi, gi) in x_done[start * m..].iter_mut().zip(&g_done[start * m..]) {
                         *xi = -gi;
                     }
-                    factor_from(m, start, end, lambda, diag_done, lower_done, extents, Some(x_done), origin)
+                    factor(m, start, end, lambda, diag_done, lower_done, extents, Some(x_done), origin)
                 },
                 || {
                     if end < blocks {
@@ -303,13 +288,7 @@ impl LinearSolver for Direct {
         Some(self)
     }
 
-    fn solve(
-        &mut self,
-        a: &mut BlockTridiagonal,
-        lambda: &[f64],
-        rhs: &[f64],
-        x: &mut [f64],
-    ) -> Result<(), SolveError> {
+    fn solve(&mut self, a: &mut BlockTridiagonal, lambda: &[f64], rhs: &[f64], x: &mut [f64]) -> Solved {
         let (m, blocks, dofs, dim, traj_len) = (a.m, a.blocks, a.dofs, a.dim(), a.blocks * a.block_len());
         self.extents.resize(a.batch * dim, 0);
         x.copy_from_slice(rhs);
@@ -321,7 +300,7 @@ impl LinearSolver for Direct {
             .enumerate()
             .try_for_each(|(b, (((d, l), e), xb))| {
                 let origin = Origin { trajectory: b, first_block: 0, dofs };
-                factor(m, blocks, lambda[b], d, l, e, Some(&mut *xb), origin)?;
+                factor(m, 0, blocks, lambda[b], d, l, e, Some(&mut *xb), origin)?;
                 backward(m, blocks, d, l, xb);
                 Ok(())
             })

@@ -43,13 +43,15 @@ impl SolveError {
     }
 }
 
+/// What a backend's solve returns.
+pub type Solved = Result<(), SolveError>;
+
 /// A linear backend: solves (A + lambda_b diag(A)) x = rhs for every
 /// trajectory b. Direct backends factor in place, so `a` may be
 /// overwritten (the LM driver assembles it anew each iteration).
 pub trait LinearSolver: Send {
     fn name(&self) -> &'static str;
-    fn solve(&mut self, a: &mut BlockTridiagonal, lambda: &[f64], rhs: &[f64], x: &mut [f64])
-    -> Result<(), SolveError>;
+    fn solve(&mut self, a: &mut BlockTridiagonal, lambda: &[f64], rhs: &[f64], x: &mut [f64]) -> Solved;
 
     /// The direct backend, which can also assemble while it factors.
     fn as_pipelined(&mut self) -> Option<&mut Direct> {

@@ -1,6 +1,6 @@
 //! The test oracle: a dense Cholesky of the whole damped matrix (small T only).
 
-use super::{LinearSolver, SolveError};
+use super::{LinearSolver, SolveError, Solved};
 use crate::band::{BlockTridiagonal, kernels};
 
 #[derive(Default)]
@@ -11,13 +11,7 @@ impl LinearSolver for DenseOracle {
         "dense"
     }
 
-    fn solve(
-        &mut self,
-        a: &mut BlockTridiagonal,
-        lambda: &[f64],
-        rhs: &[f64],
-        x: &mut [f64],
-    ) -> Result<(), SolveError> {
+    fn solve(&mut self, a: &mut BlockTridiagonal, lambda: &[f64], rhs: &[f64], x: &mut [f64]) -> Solved {
         let dim = a.dim();
         for b in 0..a.batch {
             // Symmetric, so the row-major dense form is also column-major.

@@ -5,7 +5,7 @@
 
 use rayon::prelude::*;
 
-use super::{LinearSolver, SolveError};
+use super::{LinearSolver, SolveError, Solved};
 use crate::band::{BlockTridiagonal, kernels};
 
 #[derive(Debug, Clone, Copy)]
@@ -108,13 +108,7 @@ impl LinearSolver for Pcg {
         "pcg"
     }
 
-    fn solve(
-        &mut self,
-        a: &mut BlockTridiagonal,
-        lambda: &[f64],
-        rhs: &[f64],
-        x: &mut [f64],
-    ) -> Result<(), SolveError> {
+    fn solve(&mut self, a: &mut BlockTridiagonal, lambda: &[f64], rhs: &[f64], x: &mut [f64]) -> Solved {
         let dim = a.dim();
         if self.previous.len() != rhs.len() {
             self.previous = vec![0.0; rhs.len()];

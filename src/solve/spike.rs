@@ -8,7 +8,7 @@
 use rayon::prelude::*;
 
 use super::direct::{Origin, backward, backward_multi, factor, forward, forward_multi};
-use super::{Direct, LinearSolver, SolveError};
+use super::{Direct, LinearSolver, SolveError, Solved};
 use crate::band::{BlockTridiagonal, kernels};
 
 pub struct Spike {
@@ -114,13 +114,7 @@ impl LinearSolver for Spike {
         "spike"
     }
 
-    fn solve(
-        &mut self,
-        a: &mut BlockTridiagonal,
-        lambda: &[f64],
-        rhs: &[f64],
-        x: &mut [f64],
-    ) -> Result<(), SolveError> {
+    fn solve(&mut self, a: &mut BlockTridiagonal, lambda: &[f64], rhs: &[f64], x: &mut [f64]) -> Solved {
         let parts = self.parts(a.blocks);
         if parts == 1 {
             return self.reduced_solver.solve(a, lambda, rhs, x);
@@ -161,7 +155,7 @@ impl LinearSolver for Spike {
                 let count = end - start + 1;
                 let origin = Origin { trajectory: b, first_block: start, dofs };
                 let mut y = rhs_all[b * dim + start * m..b * dim + (end + 1) * m].to_vec();
-                factor(m, count, lambda[b], diag, lower, extents, Some(&mut y), origin)?;
+                factor(m, 0, count, lambda[b], diag, lower, extents, Some(&mut y), origin)?;
                 backward(m, count, diag, lower, &mut y);
                 let mut v_last = vec![0.0; len];
                 if p + 1 < parts {
