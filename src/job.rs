@@ -198,7 +198,7 @@ fn solve_fixed<const N: usize>(
 /// Refuses problems whose band and work vectors would not fit in memory.
 fn check_memory<const N: usize>(plan: &Plan, weights: &Weights) -> Result<(), JobError> {
     let frames = plan.toolpath.len();
-    let k = [weights.velocity, weights.acceleration, weights.jerk].iter().rposition(|&w| w > 0.0).map_or(1, |i| i + 1);
+    let k = weights.frames_per_block();
     // Band: two m x m blocks per k frames; q, trial, g, rhs, delta, diag(H): 6 n-vectors.
     let per_frame = (2 * k * N * N + 6 * N) * 8 + 128;
     let need = (frames * per_frame) as u64;

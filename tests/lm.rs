@@ -49,7 +49,8 @@ fn check_blocks_against_finite_differences(weights: &Weights) {
     }
     let mut band = problem.band();
     let (mut g, mut cost) = (vec![0.0; band.dim()], vec![0.0; 1]);
-    problem.assemble(&q, &mut band, &mut g);
+    let mut h_diag = vec![0.0; band.dim()];
+    problem.assemble(&q, &mut band, &mut g, &mut h_diag);
     problem.cost(&q, &mut cost);
     assert!((cost[0] - 0.5 * r0.iter().map(|r| r * r).sum::<f64>()).abs() <= 1e-9 * cost[0]);
     let dense = band.to_dense(0);
@@ -79,7 +80,8 @@ fn pinned_frames_are_identity_rows_and_stay_put() {
     problem.pinned[0] = true;
     let mut band = problem.band();
     let (mut g, mut cost) = (vec![0.0; band.dim()], vec![0.0; 1]);
-    problem.assemble(&q, &mut band, &mut g);
+    let mut h_diag = vec![0.0; band.dim()];
+    problem.assemble(&q, &mut band, &mut g, &mut h_diag);
     problem.cost(&q, &mut cost);
     let (dense, dim) = (band.to_dense(0), band.dim());
     for j in 0..7 {

@@ -129,7 +129,7 @@ impl<const N: usize> Problem<N> {
                 });
             }
         }
-        let k = stencils.iter().map(Stencil::order).max().unwrap_or(1).max(1);
+        let k = weights.frames_per_block();
         let frames = targets.frames;
         Ok(Self {
             kin,
@@ -283,19 +283,20 @@ impl<const N: usize> Problem<N> {
         out
     }
 
-    /// Assembles H = J^T J (band) and g = J^T r at `q`. `g` uses the band's
-    /// unknown layout (B * dim).
-    pub fn assemble(&self, q: &[f64], band: &mut BlockTridiagonal, g: &mut [f64]) {
-        let (m, len, blocks) = (band.m, band.block_len(), band.blocks);
-        let template = self.stencil_template(len);
-        band.diag
-            .par_chunks_mut(len)
-            .zip(band.lower.par_chunks_mut(len))
-            .zip(g.par_chunks_mut(m))
+    /// Assembles H = J^T J (band), g = J^T r and diag(H) at `q`; `g` and
+    /// `h_diag` use the band's unknown layout (B * dim).
+    pub fn assemble(&self, q: &[f64], band: &mut BlockTridiagonal, g: &mut [f64], h_diag: &mut [f64]) {
+        let (dim, traj_len) = (band.dim(), band.blocks * band.block_len());
+        for (b, (((d, l), gb), hb)) in band
+            .diag
+            .chunks_mut(traj_len)
+            .zip(band.lower.chunks_mut(traj_len))
+            .zip(g.chunks_mut(dim))
+            .zip(h_diag.chunks_mut(dim))
             .enumerate()
-            .for_each(|(index, ((d, l), gi))| {
-                self.assemble_block(q, index / blocks, index % blocks, &template, d, l, gi)
-            });
+        {
+            self.assemble_blocks(q, b, 0..band.blocks, d, l, gb, hb);
+        }
     }
 
     /// Assembles superblocks `range` of trajectory `b` into chunks that hold

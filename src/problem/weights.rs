@@ -142,6 +142,12 @@ impl Weights {
         Ok(())
     }
 
+    /// Frames per superblock of the band these weights give: the highest
+    /// smoothness order with a positive weight (at least 1).
+    pub fn frames_per_block(&self) -> usize {
+        [self.velocity, self.acceleration, self.jerk].iter().rposition(|&w| w > 0.0).map_or(1, |i| i + 1)
+    }
+
     /// Per-joint smoothness factor.
     pub fn dof_scale(&self, joint: usize) -> f64 {
         self.dof_scale.get(joint).copied().unwrap_or(1.0)

@@ -87,17 +87,11 @@ pub fn levenberg_marquardt<const N: usize>(
                 report.time_solve_s += start.elapsed().as_secs_f64();
             }
             None => {
-                problem.assemble(q, &mut band, &mut g);
+                // The backend may factor in place: diag(H) is kept for the predicted reduction.
+                problem.assemble(q, &mut band, &mut g, &mut h_diag);
                 report.time_assemble_s += start.elapsed().as_secs_f64();
                 let start = Instant::now();
                 rhs.par_iter_mut().zip(&g).for_each(|(r, &gi)| *r = -gi);
-                // The backend may factor in place: keep diag(H) for the predicted reduction.
-                let m = band.m;
-                h_diag.par_chunks_mut(m).zip(band.diag.par_chunks(m * m)).for_each(|(h, d)| {
-                    for (j, hj) in h.iter_mut().enumerate() {
-                        *hj = d[j * m + j];
-                    }
-                });
                 solver.solve(&mut band, &lambda, &rhs, &mut delta)?;
                 report.time_solve_s += start.elapsed().as_secs_f64();
             }
