@@ -9,7 +9,7 @@ use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
-use engrave::job::{Backend, JobError, Solution, SolveSettings, solve_plan};
+use engrave::job::{self, Backend, DeviceChoice, JobError, Solution, SolveSettings, solve_plan};
 use engrave::part::{Dome, Pose};
 use engrave::plan::{FailureKind, Plan, PlanError, PlanSettings, SAMPLE_POSE};
 use engrave::problem::Weights;
@@ -148,9 +148,21 @@ struct SolverArgs {
     /// Override one weight, e.g. --weight acceleration=1e-3 (repeatable)
     #[arg(long = "weight", value_name = "NAME=VALUE")]
     weight: Vec<String>,
-    /// spike: number of partitions [default: 4 per thread, interiors of at least 8 superblocks]
+    /// spike on the CPU: number of partitions [default: 4 per thread, interiors of at least 8 superblocks]
     #[arg(long, value_name = "P")]
     partitions: Option<usize>,
+    /// spike on the GPU: superblocks per segment at every level of the recursion
+    #[arg(long, value_name = "N", default_value_t = 16)]
+    segment_length: usize,
+    /// GPU: arithmetic of the band and its factors (f64, or f32 to measure what f64 buys)
+    #[arg(long, value_name = "P", default_value = "f64")]
+    gpu_precision: Precision,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum Precision {
+    F32,
+    F64,
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -162,8 +174,8 @@ enum Device {
 
 impl SolverArgs {
     fn settings(&self) -> Result<SolveSettings> {
-        if self.device == Device::Gpu {
-            anyhow::bail!("--device gpu: this build has no GPU solver yet; use --device cpu");
+        if self.segment_length < 2 {
+            anyhow::bail!("--segment-length {} is too short: a segment holds an interior and a separator (at least 2)", self.segment_length);
         }
         let mut weights = match &self.weights {
             Some(path) => Weights::from_file(path)?,
@@ -174,10 +186,19 @@ impl SolverArgs {
         }
         Ok(SolveSettings {
             backend: self.backend,
+            device: match self.device {
+                Device::Cpu => DeviceChoice::Cpu,
+                Device::Gpu => DeviceChoice::Gpu,
+                Device::Auto => DeviceChoice::Auto,
+            },
             lm: LmSettings { iterations: self.iters, tolerance: self.tol, ..LmSettings::default() },
             weights,
             spike_partitions: self.partitions,
             pcg: PcgSettings::default(),
+            segment_length: self.segment_length,
+            steady_repeats: 1,
+            steady_warmups: 0,
+            single: self.gpu_precision == Precision::F32,
         })
     }
 
@@ -219,6 +240,19 @@ struct BenchArgs {
     /// Write the results as JSON here
     #[arg(long, value_name = "FILE", default_value = "bench.json")]
     json: PathBuf,
+    /// GPU: warm graph replays timed per case (the median is reported)
+    #[arg(long, value_name = "N", default_value_t = 10)]
+    repeats: usize,
+    /// GPU: untimed replays before the timed ones
+    #[arg(long, value_name = "N", default_value_t = 3)]
+    warmups: usize,
+    /// Sweep: trajectory lengths T (frames) cut from the first raster's program, solved as batches of
+    /// every --batches size
+    #[arg(long, value_name = "T,...", value_delimiter = ',')]
+    horizons: Vec<usize>,
+    /// Sweep: batch sizes B
+    #[arg(long, value_name = "B,...", value_delimiter = ',', default_value = "4")]
+    batches: Vec<usize>,
 }
 
 #[derive(Args)]
@@ -316,8 +350,15 @@ fn solve(args: SolveArgs) -> Result<ExitCode> {
         let t = Instant::now();
         (Plan::new(args.job.settings(), &progress)?, t.elapsed().as_secs_f64())
     };
+    let on_gpu = job::use_gpu(&settings)?;
     if !args.quiet {
-        eprintln!("device: cpu ({} threads)", pool.current_num_threads());
+        match job::gpu() {
+            Ok(gpu) if on_gpu => eprintln!("device: gpu, {} ({})", gpu.name(), gpu.arch()),
+            Err(why) if settings.device == DeviceChoice::Auto => {
+                eprintln!("device: cpu ({} threads); {why}", pool.current_num_threads())
+            }
+            _ => eprintln!("device: cpu ({} threads)", pool.current_num_threads()),
+        }
     }
     let solution = pool.install(|| solve_plan(&plan, &settings, &progress))?;
     let mut out = OutputSet::new(&args.out).map_err(PlanError::from)?;
@@ -335,10 +376,11 @@ fn solve(args: SolveArgs) -> Result<ExitCode> {
     if !args.quiet {
         let m = &solution.metrics;
         println!(
-            "solved {} frames x {} joints with {} on cpu in {:.2} s ({} LM iterations); image: pos err mean {:.3e} mm max {:.3e} mm, axis err mean {:.3e} deg max {:.3e} deg; all: qdd peak {:.3} rad/s^2, qddd max {:.1} rad/s^3, limit margin {:.3} rad",
+            "solved {} frames x {} joints with {} on {} in {:.2} s ({} LM iterations); image: pos err mean {:.3e} mm max {:.3e} mm, axis err mean {:.3e} deg max {:.3e} deg; all: qdd peak {:.3} rad/s^2, qddd max {:.1} rad/s^3, limit margin {:.3} rad",
             solution.frames,
             solution.dofs,
             solution.backend,
+            solution.device_name(),
             solution.time_solve_s,
             solution.lm.iterations,
             m.image.pos_err_mm.mean,
@@ -377,7 +419,10 @@ fn solve_report(
         "image_frames": plan.raster.pixels(),
         "dofs": s.dofs,
         "backend": s.backend,
-        "device": "cpu",
+        "device": if s.gpu.is_some() { "gpu" } else { "cpu" },
+        "device_name": s.device_name(),
+        "device_bytes_peak": s.gpu.as_ref().map(|g| g.device_bytes_peak),
+        "gpu": s.gpu,
         "threads": threads,
         "iterations": s.lm.iterations,
         "cost_trace": s.lm.cost_trace.iter().map(|c| c[0]).collect::<Vec<_>>(),
@@ -391,6 +436,9 @@ fn solve_report(
             "assemble": s.lm.time_assemble_s,
             "factor_solve": s.lm.time_solve_s,
             "evaluate": s.lm.time_evaluate_s,
+            "compile": s.gpu.as_ref().map(|g| g.compile_s),
+            "cold": s.gpu.as_ref().map(|g| g.cold_s),
+            "steady": s.gpu.as_ref().and_then(|g| g.steady_s),
             "total": total_s,
         },
         "peak_rss_bytes": engrave::report::peak_rss_bytes(),
@@ -402,11 +450,41 @@ fn solve_report(
 }
 
 fn bench(args: BenchArgs) -> Result<ExitCode> {
-    let settings = args.solver.settings()?;
+    let mut settings = args.solver.settings()?;
+    settings.steady_repeats = args.repeats;
+    settings.steady_warmups = args.warmups;
     let pool = args.solver.thread_pool()?;
+    match job::gpu() {
+        Ok(gpu) if settings.device != DeviceChoice::Cpu => println!("device: gpu, {} ({})", gpu.name(), gpu.arch()),
+        Err(why) if settings.device == DeviceChoice::Auto => {
+            println!("device: cpu ({} threads); {why}", pool.current_num_threads())
+        }
+        _ => println!("device: cpu ({} threads)", pool.current_num_threads()),
+    }
+    let rows = if args.horizons.is_empty() {
+        pool.install(|| bench_rasters(&args, &settings))?
+    } else {
+        pool.install(|| bench_sweep(&args, &settings))?
+    };
+    let mut out =
+        OutputSet::new(args.json.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(std::path::Path::new(".")))?;
+    let name = args.json.file_name().and_then(|n| n.to_str()).unwrap_or("bench.json").to_string();
+    out.stage(&name, |w| {
+        serde_json::to_writer_pretty(&mut *w, &rows)?;
+        writeln!(w)
+    })?;
+    out.commit()?;
+    Ok(ExitCode::SUCCESS)
+}
+
+fn ms(seconds: Option<f64>) -> String {
+    seconds.map_or("-".into(), |s| format!("{:.2}", 1e3 * s))
+}
+
+fn bench_rasters(args: &BenchArgs, settings: &SolveSettings) -> Result<Vec<serde_json::Value>> {
     let mut rows = Vec::new();
     println!(
-        "{:>10} {:>9} {:>9} {:>9} {:>8} {:>9} {:>10} {:>10} {:>9} {:>10} {:>10}",
+        "{:>10} {:>9} {:>9} {:>9} {:>8} {:>9} {:>10} {:>10} {:>9} {:>10} {:>10} {:>9} {:>8} {:>10} {:>8}",
         "raster",
         "frames",
         "backend",
@@ -417,7 +495,11 @@ fn bench(args: BenchArgs) -> Result<ExitCode> {
         "pos_max",
         "axis_max",
         "qdd_peak",
-        "qddd_max"
+        "qddd_max",
+        "compile_s",
+        "cold_s",
+        "steady_ms",
+        "dev_MiB"
     );
     for size in &args.sizes {
         let mut job = args.job.clone();
@@ -425,12 +507,13 @@ fn bench(args: BenchArgs) -> Result<ExitCode> {
         let plan = Plan::new(job.settings(), &engrave::progress::Silent)?;
         for &backend in &args.backends {
             let s = SolveSettings { backend, ..settings.clone() };
-            let solution = pool.install(|| solve_plan(&plan, &s, &engrave::progress::Silent))?;
+            let solution = solve_plan(&plan, &s, &engrave::progress::Silent)?;
             let m = &solution.metrics;
             let per_iter = 1e3 * solution.time_solve_s / solution.lm.iterations.max(1) as f64;
             let rss = engrave::report::peak_rss_bytes().unwrap_or(0) as f64 / (1 << 20) as f64;
+            let g = solution.gpu.as_ref();
             println!(
-                "{:>10} {:>9} {:>9} {:>9.3} {:>8.1} {:>9.0} {:>10.5} {:>10.5} {:>9.4} {:>10.3} {:>10.1}",
+                "{:>10} {:>9} {:>9} {:>9.3} {:>8.1} {:>9.0} {:>10.5} {:>10.5} {:>9.4} {:>10.3} {:>10.1} {:>9} {:>8} {:>10} {:>8}",
                 size.to_string(),
                 solution.frames,
                 backend.to_string(),
@@ -441,24 +524,139 @@ fn bench(args: BenchArgs) -> Result<ExitCode> {
                 m.image.pos_err_mm.max,
                 m.image.axis_err_deg.max,
                 m.all.qdd_peak,
-                m.all.qddd_max
+                m.all.qddd_max,
+                g.map_or("-".into(), |g| format!("{:.3}", g.compile_s)),
+                g.map_or("-".into(), |g| format!("{:.3}", g.cold_s)),
+                ms(g.and_then(|g| g.steady_s)),
+                g.map_or("-".into(), |g| format!("{:.0}", g.device_bytes_peak as f64 / (1 << 20) as f64)),
             );
             rows.push(serde_json::json!({
-                "raster": size, "frames": solution.frames, "backend": backend, "threads": pool.current_num_threads(),
-                "time_s": solution.time_solve_s, "ms_per_iteration": per_iter, "iterations": solution.lm.iterations,
-                "peak_rss_bytes": engrave::report::peak_rss_bytes(), "metrics": m,
+                "raster": size, "frames": solution.frames, "backend": backend, "device": solution.device_name(),
+                "threads": rayon::current_num_threads(), "time_s": solution.time_solve_s,
+                "ms_per_iteration": per_iter, "iterations": solution.lm.iterations,
+                "final_cost": solution.final_cost, "cost_trace": solution.lm.cost_trace.iter().map(|c| c[0]).collect::<Vec<_>>(),
+                "peak_rss_bytes": engrave::report::peak_rss_bytes(), "metrics": m, "gpu": solution.gpu,
             }));
         }
     }
-    let mut out =
-        OutputSet::new(args.json.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(std::path::Path::new(".")))?;
-    let name = args.json.file_name().and_then(|n| n.to_str()).unwrap_or("bench.json").to_string();
-    out.stage(&name, |w| {
-        serde_json::to_writer_pretty(&mut *w, &rows)?;
-        writeln!(w)
-    })?;
-    out.commit()?;
-    Ok(ExitCode::SUCCESS)
+    Ok(rows)
+}
+
+/// Horizon x batch sweep on windows of one program.
+fn bench_sweep(args: &BenchArgs, settings: &SolveSettings) -> Result<Vec<serde_json::Value>> {
+    let size = *args.sizes.first().context("--horizons needs a raster (--sizes)")?;
+    let mut job = args.job.clone();
+    job.raster = Some(size);
+    let plan = Plan::new(job.settings(), &engrave::progress::Silent)?;
+    macro_rules! dispatch {
+        ($($n:literal),*) => {
+            match plan.chain.dofs() {
+                $($n => sweep_fixed::<$n>(args, settings, &plan),)*
+                n => Err(JobError::Dofs(n).into()),
+            }
+        };
+    }
+    dispatch!(1, 2, 3, 4, 5, 6, 7, 8)
+}
+
+fn sweep_fixed<const N: usize>(
+    args: &BenchArgs,
+    settings: &SolveSettings,
+    plan: &Plan,
+) -> Result<Vec<serde_json::Value>> {
+    let (problem, rest) = job::build_problem::<N>(plan, &settings.weights)?;
+    let q = engrave::solve::initialize(&problem, job::layout(plan), &rest);
+    println!(
+        "{:>7} {:>5} {:>9} {:>9} {:>11} {:>10} {:>12} {:>8}",
+        "T", "B", "backend", "device", "steady_ms", "ms/iter", "final_cost", "dev_MiB"
+    );
+    let mut rows = Vec::new();
+    for &horizon in &args.horizons {
+        for &batch in &args.batches {
+            let (windows, q0) = job::windows(&problem, &q, horizon, batch)
+                .with_context(|| format!("T = {horizon} does not fit the {} frames of the program", problem.frames()))?;
+            for &backend in &args.backends {
+                let s = SolveSettings { backend, ..settings.clone() };
+                let row = sweep_case(&s, &windows, &q0, &rest)?;
+                println!(
+                    "{:>7} {:>5} {:>9} {:>9} {:>11} {:>10} {:>12.5e} {:>8}",
+                    horizon,
+                    batch,
+                    backend.to_string(),
+                    row.device,
+                    ms(Some(row.seconds)),
+                    ms(Some(row.seconds / row.iterations.max(1) as f64)),
+                    row.final_cost,
+                    row.device_bytes.map_or("-".into(), |b| format!("{:.0}", b as f64 / (1 << 20) as f64)),
+                );
+                rows.push(serde_json::json!({
+                    "horizon": horizon, "batch": batch, "backend": backend, "device": row.device,
+                    "steady_s": row.seconds, "iterations": row.iterations, "final_cost": row.final_cost,
+                    "device_bytes_peak": row.device_bytes, "samples_s": row.samples,
+                }));
+            }
+        }
+    }
+    Ok(rows)
+}
+
+struct SweepRow {
+    device: String,
+    seconds: f64,
+    iterations: usize,
+    final_cost: f64,
+    device_bytes: Option<usize>,
+    samples: Vec<f64>,
+}
+
+fn sweep_case<const N: usize>(
+    settings: &SolveSettings,
+    problem: &engrave::problem::Problem<N>,
+    q0: &[f64],
+    rest: &nalgebra::SVector<f64, N>,
+) -> Result<SweepRow> {
+    let total = |costs: &[f64]| costs.iter().sum::<f64>();
+    if job::use_gpu(settings)? {
+        let gpu = job::gpu()?;
+        if settings.backend == Backend::Perframe {
+            let (_, costs, seconds) = engrave::solve::gpu::per_frame_baseline(gpu, problem, rest, 16)?;
+            return Ok(SweepRow {
+                device: "gpu".into(),
+                seconds,
+                iterations: 1,
+                final_cost: total(&costs),
+                device_bytes: None,
+                samples: vec![seconds],
+            });
+        }
+        let (_, report, run) = job::run_gpu(problem, q0, settings)?;
+        return Ok(SweepRow {
+            device: "gpu".into(),
+            seconds: run.steady_s.unwrap_or(run.cold_s),
+            iterations: report.iterations,
+            final_cost: total(report.final_cost()),
+            device_bytes: Some(run.device_bytes_peak),
+            samples: run.steady_samples_s,
+        });
+    }
+    let start = Instant::now();
+    let (iterations, final_cost) = if settings.backend == Backend::Perframe {
+        let (_, costs) = engrave::solve::per_frame_baseline(problem, rest, &engrave::progress::Silent);
+        (1, total(&costs))
+    } else {
+        let mut q = q0.to_vec();
+        let mut solver = job::cpu_solver(settings, problem)?;
+        let report = engrave::solve::levenberg_marquardt(
+            problem,
+            &mut q,
+            solver.as_mut(),
+            &settings.lm,
+            &engrave::progress::Silent,
+        )?;
+        (report.iterations, total(report.final_cost()))
+    };
+    let seconds = start.elapsed().as_secs_f64();
+    Ok(SweepRow { device: "cpu".into(), seconds, iterations, final_cost, device_bytes: None, samples: vec![seconds] })
 }
 
 fn make_dome(args: DomeArgs) -> Result<ExitCode> {

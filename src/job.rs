@@ -10,6 +10,7 @@ use crate::problem::{Problem, Targets, Weights};
 use crate::progress::Progress;
 use crate::report::metrics::{TrajectoryMetrics, trajectory_metrics};
 use crate::robot::{Chain, RobotError};
+use crate::solve::gpu::{DeviceSolve, Gpu, GpuBackend, GpuError, GpuSettings, Spec};
 use crate::solve::{
     self, DenseOracle, Direct, LinearSolver, LmReport, LmSettings, Pcg, PcgSettings, RasterLayout, SolveError, Spike,
 };
@@ -57,25 +58,66 @@ impl std::fmt::Display for Backend {
     }
 }
 
+/// Where a solve runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum DeviceChoice {
+    Cpu,
+    Gpu,
+    /// The GPU when one can be opened, else the CPU.
+    Auto,
+}
+
 #[derive(Debug, Clone)]
 pub struct SolveSettings {
     pub backend: Backend,
+    pub device: DeviceChoice,
     pub lm: LmSettings,
     pub weights: Weights,
     pub spike_partitions: Option<usize>,
     pub pcg: PcgSettings,
+    /// GPU: blocks per spike segment.
+    pub segment_length: usize,
+    /// GPU: warm replays to time after the first solve (median reported).
+    pub steady_repeats: usize,
+    pub steady_warmups: usize,
+    /// GPU: band and factors in f32 (a measurement option).
+    pub single: bool,
 }
 
 impl Default for SolveSettings {
     fn default() -> Self {
         Self {
             backend: Backend::Direct,
+            device: DeviceChoice::Cpu,
             lm: LmSettings::default(),
             weights: Weights::default(),
             spike_partitions: None,
             pcg: PcgSettings::default(),
+            segment_length: 16,
+            steady_repeats: 1,
+            steady_warmups: 0,
+            single: false,
         }
     }
+}
+
+/// Device timings and sizes of a GPU solve.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct GpuRun {
+    pub device_name: String,
+    pub arch: String,
+    /// NVRTC compile or cache load of the kernels' module.
+    pub compile_s: f64,
+    pub compile_from_cache: bool,
+    /// First solve after the compile: allocation, upload, graph capture, run, download.
+    pub cold_s: f64,
+    /// Median device time of a warm graph replay of the whole solve.
+    pub steady_s: Option<f64>,
+    pub steady_samples_s: Vec<f64>,
+    pub device_bytes_peak: usize,
+    /// pcg: CG iterations over the solve, per trajectory.
+    pub cg_iterations: Option<Vec<i32>>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -94,6 +136,12 @@ pub enum JobError {
         "solving {frames} frames x {dofs} joints needs about {need_mib} MiB, but only {available_mib} MiB of memory is available; use a smaller --raster"
     )]
     TooLarge { frames: usize, dofs: usize, need_mib: u64, available_mib: u64 },
+    #[error("the per-frame baseline is not a linear backend of the whole-trajectory LM")]
+    NotLm,
+    #[error("the {0} backend runs on the CPU only; use --device cpu or auto")]
+    CpuOnly(Backend),
+    #[error(transparent)]
+    Gpu(#[from] GpuError),
 }
 
 /// A solved trajectory.
@@ -110,6 +158,39 @@ pub struct Solution {
     pub time_solve_s: f64,
     pub metrics: TrajectoryMetrics,
     pub final_cost: f64,
+    /// Present when the solve ran on a GPU.
+    pub gpu: Option<GpuRun>,
+}
+
+impl Solution {
+    /// "cpu" or the GPU's name.
+    pub fn device_name(&self) -> &str {
+        self.gpu.as_ref().map_or("cpu", |g| g.device_name.as_str())
+    }
+}
+
+/// The GPU of this process, opened once; the reason when there is none.
+pub fn gpu() -> Result<&'static Gpu, GpuError> {
+    static GPU: std::sync::OnceLock<Result<Gpu, String>> = std::sync::OnceLock::new();
+    GPU.get_or_init(|| {
+        Gpu::open().map_err(|e| match e {
+            GpuError::NoDevice(why) => why,
+            other => other.to_string(),
+        })
+    })
+    .as_ref()
+    .map_err(|why| GpuError::NoDevice(why.clone()))
+}
+
+/// Resolves `auto`: the GPU when the backend runs there and a device opens.
+pub fn use_gpu(settings: &SolveSettings) -> Result<bool, JobError> {
+    let on_gpu = matches!(settings.backend, Backend::Direct | Backend::Spike | Backend::Pcg | Backend::Perframe);
+    match settings.device {
+        DeviceChoice::Cpu => Ok(false),
+        DeviceChoice::Gpu if !on_gpu => Err(JobError::CpuOnly(settings.backend)),
+        DeviceChoice::Gpu => gpu().map(|_| true).map_err(JobError::from),
+        DeviceChoice::Auto => Ok(on_gpu && gpu().is_ok()),
+    }
 }
 
 /// Solves a plan's program.
@@ -155,8 +236,14 @@ fn solve_fixed<const N: usize>(
     settings: &SolveSettings,
     progress: &dyn Progress,
 ) -> Result<Solution, JobError> {
-    check_memory::<N>(plan, &settings.weights)?;
+    let on_gpu = use_gpu(settings)?;
+    if !on_gpu {
+        check_memory::<N>(plan, &settings.weights)?;
+    }
     let (problem, rest) = build_problem::<N>(plan, &settings.weights)?;
+    if on_gpu {
+        return solve_on_gpu(plan, &problem, &rest, settings);
+    }
     let start = Instant::now();
     let (q, lm, time_init_s, final_cost) = if settings.backend == Backend::Perframe {
         let (q, costs) = solve::per_frame_baseline(&problem, &rest, progress);
@@ -164,18 +251,7 @@ fn solve_fixed<const N: usize>(
     } else {
         let mut q = solve::initialize(&problem, layout(plan), &rest);
         let time_init = start.elapsed().as_secs_f64();
-        let mut solver: Box<dyn LinearSolver> = match settings.backend {
-            Backend::Direct => Box::new(Direct::default()),
-            Backend::Spike => Box::new(Spike::new(settings.spike_partitions)),
-            Backend::Pcg => Box::new(Pcg::new(settings.pcg)),
-            Backend::Dense => {
-                if problem.frames() * N > 4000 {
-                    return Err(JobError::DenseTooLarge { frames: problem.frames(), dofs: N });
-                }
-                Box::new(DenseOracle)
-            }
-            Backend::Perframe => unreachable!("handled above"),
-        };
+        let mut solver = cpu_solver(settings, &problem)?;
         let report = solve::levenberg_marquardt(&problem, &mut q, solver.as_mut(), &settings.lm, progress)?;
         let cost = report.final_cost()[0];
         (q, report, time_init, cost)
@@ -192,6 +268,136 @@ fn solve_fixed<const N: usize>(
         time_solve_s,
         metrics,
         final_cost,
+        gpu: None,
+    })
+}
+
+/// The CPU linear backend for these settings (not the per-frame baseline).
+pub fn cpu_solver<const N: usize>(
+    settings: &SolveSettings,
+    problem: &Problem<N>,
+) -> Result<Box<dyn LinearSolver>, JobError> {
+    Ok(match settings.backend {
+        Backend::Direct => Box::new(Direct::default()),
+        Backend::Spike => Box::new(Spike::new(settings.spike_partitions)),
+        Backend::Pcg => Box::new(Pcg::new(settings.pcg)),
+        Backend::Dense => {
+            if problem.frames() * problem.batch() * N > 4000 {
+                return Err(JobError::DenseTooLarge { frames: problem.frames(), dofs: N });
+            }
+            Box::new(DenseOracle)
+        }
+        Backend::Perframe => return Err(JobError::NotLm),
+    })
+}
+
+fn gpu_backend(backend: Backend) -> GpuBackend {
+    match backend {
+        Backend::Spike => GpuBackend::Spike,
+        Backend::Pcg => GpuBackend::Pcg,
+        _ => GpuBackend::Direct,
+    }
+}
+
+/// Settings of the device solve for these job settings.
+pub fn gpu_settings(settings: &SolveSettings) -> GpuSettings {
+    GpuSettings {
+        backend: gpu_backend(settings.backend),
+        lm: settings.lm,
+        pcg: settings.pcg,
+        segment_length: settings.segment_length,
+        single: settings.single,
+    }
+}
+
+/// Runs `problem` from `q0` on the GPU: compile (or cache load), cold
+/// solve, then warm replays; returns q, the LM record and the timings.
+pub fn run_gpu<const N: usize>(
+    problem: &Problem<N>,
+    q0: &[f64],
+    settings: &SolveSettings,
+) -> Result<(Vec<f64>, LmReport, GpuRun), JobError> {
+    let device = gpu()?;
+    let spec = Spec { dofs: N, frames_per_block: problem.k, stencils: problem.stencils.len(), single: settings.single };
+    let cold = Instant::now();
+    let solve = DeviceSolve::new(device, problem, q0, gpu_settings(settings))?;
+    let compile = device.compile_stats(spec).unwrap_or_default();
+    solve.run()?;
+    let mut q = vec![0.0; q0.len()];
+    let report = solve.read(&mut q)?;
+    let cold_s = cold.elapsed().as_secs_f64() - compile.seconds;
+    let mut samples = if settings.steady_repeats > 0 {
+        solve.time_replays(settings.steady_warmups, settings.steady_repeats)?
+    } else {
+        Vec::new()
+    };
+    let steady_s = median(&mut samples);
+    let run = GpuRun {
+        device_name: device.name().to_string(),
+        arch: device.arch().to_string(),
+        compile_s: compile.seconds,
+        compile_from_cache: compile.from_cache,
+        cold_s,
+        steady_s,
+        steady_samples_s: samples,
+        device_bytes_peak: solve.device_bytes(),
+        cg_iterations: solve.pcg_iterations()?,
+    };
+    Ok((q, report, run))
+}
+
+fn median(samples: &mut [f64]) -> Option<f64> {
+    if samples.is_empty() {
+        return None;
+    }
+    let mut sorted = samples.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    Some(sorted[sorted.len() / 2])
+}
+
+fn solve_on_gpu<const N: usize>(
+    plan: &Plan,
+    problem: &Problem<N>,
+    rest: &SVector<f64, N>,
+    settings: &SolveSettings,
+) -> Result<Solution, JobError> {
+    let start = Instant::now();
+    let (q, lm, time_init_s, final_cost, run) = if settings.backend == Backend::Perframe {
+        let device = gpu()?;
+        let (q, costs, seconds) =
+            solve::gpu::per_frame_baseline(device, problem, rest, solve::ITERATIONS_PER_FRAME)?;
+        let run = GpuRun {
+            device_name: device.name().to_string(),
+            arch: device.arch().to_string(),
+            compile_s: 0.0,
+            compile_from_cache: true,
+            cold_s: start.elapsed().as_secs_f64(),
+            steady_s: Some(seconds),
+            steady_samples_s: vec![seconds],
+            device_bytes_peak: q.len() * 8,
+            cg_iterations: None,
+        };
+        (q, LmReport::default(), 0.0, costs[0], run)
+    } else {
+        let q0 = solve::initialize(problem, layout(plan), rest);
+        let time_init = start.elapsed().as_secs_f64();
+        let (q, report, run) = run_gpu(problem, &q0, settings)?;
+        let cost = report.final_cost()[0];
+        (q, report, time_init, cost, run)
+    };
+    let time_solve_s = start.elapsed().as_secs_f64();
+    let metrics = evaluate(problem, &plan.chain, &q, &plan.toolpath.kind);
+    Ok(Solution {
+        q,
+        dofs: N,
+        frames: problem.frames(),
+        backend: settings.backend,
+        lm,
+        time_init_s,
+        time_solve_s,
+        metrics,
+        final_cost,
+        gpu: Some(run),
     })
 }
 
@@ -226,4 +432,22 @@ pub fn evaluate<const N: usize>(
     }
     let in_image: Vec<bool> = kind.iter().map(|k| *k == FrameKind::Pixel).collect();
     trajectory_metrics(&q[..t * N], chain, problem.dt, &pos, &axis, &in_image)
+}
+
+/// `batch` windows of `horizon` frames spread evenly over trajectory 0 of
+/// `problem`, with their slices of `q`: the batch and horizon sweeps.
+pub fn windows<const N: usize>(
+    problem: &Problem<N>,
+    q: &[f64],
+    horizon: usize,
+    batch: usize,
+) -> Option<(Problem<N>, Vec<f64>)> {
+    let frames = problem.frames();
+    if horizon == 0 || batch == 0 || horizon > frames {
+        return None;
+    }
+    let span = frames - horizon;
+    let starts: Vec<usize> = (0..batch).map(|b| if batch == 1 { 0 } else { b * span / (batch - 1) }).collect();
+    let q0 = starts.iter().flat_map(|&s| q[s * N..(s + horizon) * N].iter().copied()).collect();
+    Some((problem.with_targets(problem.targets.windows(&starts, horizon)), q0))
 }

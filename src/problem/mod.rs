@@ -67,6 +67,22 @@ impl Targets {
     }
 }
 
+impl Targets {
+    /// B windows of `horizon` frames of trajectory 0 starting at `starts`
+    /// (a batch of shorter problems cut from one program).
+    pub fn windows(&self, starts: &[usize], horizon: usize) -> Self {
+        let cut = |v: &[f64]| starts.iter().flat_map(|&s| v[s..s + horizon].iter().copied()).collect();
+        Targets {
+            batch: starts.len(),
+            frames: horizon,
+            position: starts.iter().flat_map(|&s| self.position[s..s + horizon].iter().copied()).collect(),
+            axis: starts.iter().flat_map(|&s| self.axis[s..s + horizon].iter().copied()).collect(),
+            w_position: cut(&self.w_position),
+            w_axis: cut(&self.w_axis),
+        }
+    }
+}
+
 /// The problem for a chain of N joints.
 pub struct Problem<const N: usize> {
     pub kin: Kinematics<N>,
@@ -146,6 +162,26 @@ impl<const N: usize> Problem<N> {
             pinned: vec![false; frames],
             k,
         })
+    }
+
+    /// The same objective on other targets (no frames pinned).
+    pub fn with_targets(&self, targets: Targets) -> Self {
+        let frames = targets.frames;
+        Self {
+            kin: self.kin.clone(),
+            targets,
+            dt: self.dt,
+            limit_lo: self.limit_lo,
+            limit_hi: self.limit_hi,
+            w_limit: self.w_limit,
+            rest: self.rest,
+            w_rest: self.w_rest,
+            stencils: self.stencils.clone(),
+            velocity_max: self.velocity_max,
+            w_velocity_limit: self.w_velocity_limit,
+            pinned: vec![false; frames],
+            k: self.k,
+        }
     }
 
     pub fn batch(&self) -> usize {

@@ -19,6 +19,15 @@ pub struct ToolState<const N: usize> {
     pub jac_axis: SMatrix<f64, 3, N>,
 }
 
+/// One joint's fixed transform and motion, as [`Kinematics::describe`] gives it.
+#[derive(Debug, Clone, Copy)]
+pub struct JointDescription {
+    pub rotation: Matrix3<f64>,
+    pub translation: Vector3<f64>,
+    pub axis: Vector3<f64>,
+    pub revolute: bool,
+}
+
 /// A chain of exactly `N` moving joints, in a stack-only form for hot loops.
 #[derive(Debug, Clone)]
 pub struct Kinematics<const N: usize> {
@@ -60,6 +69,18 @@ impl<const N: usize> Kinematics<N> {
             tip_rotation: *chain.tip_offset.rotation.to_rotation_matrix().matrix(),
             tip_translation: chain.tip_offset.translation.vector,
         })
+    }
+
+    /// The chain as plain numbers, for a device-side copy of this FK: per
+    /// joint (rotation, translation, axis, is-revolute), then the tip offset.
+    pub fn describe(&self) -> ([JointDescription; N], Matrix3<f64>, Vector3<f64>) {
+        let joints = self.joints.map(|j| JointDescription {
+            rotation: j.rotation,
+            translation: j.translation,
+            axis: j.axis.into_inner(),
+            revolute: j.kind == JointKind::Revolute,
+        });
+        (joints, self.tip_rotation, self.tip_translation)
     }
 
     /// Pose of the tip frame in the base frame.

@@ -7,7 +7,7 @@ mod reach;
 mod urdf;
 
 pub use chain::{Chain, ChainJoint, JointKind, JointLimits};
-pub use kinematics::{Kinematics, ToolState};
+pub use kinematics::{JointDescription, Kinematics, ToolState};
 pub use reach::Reach;
 pub use urdf::load_chain;
 

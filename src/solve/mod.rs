@@ -4,6 +4,7 @@
 
 mod direct;
 mod frame_ik;
+pub mod gpu;
 mod init;
 mod lm;
 mod oracle;

@@ -1,0 +1,223 @@
+// Shared definitions of the engrave device kernels. The host prepends the
+// specialization: NDOF (joints), KFR (frames per superblock), TEAM (threads
+// per segment team, a power of two > NDOF * KFR), REAL (the band's type),
+// NSTENCIL (smoothing stencils, 0..3).
+
+#define M (NDOF * KFR)
+#define MP (M * (M + 1) / 2)
+#define NP (NDOF * (NDOF + 1) / 2)
+typedef REAL real;
+
+struct Joint {
+    double rot[9];  // row-major fixed rotation from the previous frame
+    double trans[3];
+    double axis[3];
+    int revolute;
+    int along_z;
+};
+
+// Everything that defines the objective, passed by value to every kernel.
+struct Params {
+    int batch, frames, blocks, dim;  // B, T, superblocks and unknowns per trajectory
+    double dt;
+    Joint joint[NDOF];
+    double tip_rot[9], tip_trans[3];
+    double limit_lo[NDOF], limit_hi[NDOF], rest[NDOF], vmax[NDOF];
+    double w_limit, w_rest, w_vlim;
+    int order[3];
+    int pad;
+    double coeff[3][4];     // stencil coefficients, already / dt^order
+    double sw2[3][NDOF];    // stencil weight squared per joint
+    const double* target_pos;   // B*T*3
+    const double* target_axis;  // B*T*3
+    const double* w_pos;        // B*T
+    const double* w_axis;       // B*T
+    const unsigned char* pinned;  // T
+};
+
+// Per-iteration LM state on the device, one slot per trajectory.
+struct LmState {
+    double* cost;
+    double* lambda;
+    double* growth;
+    int* converged;
+    int* done;  // iteration count at which every trajectory converged (0: not yet)
+    double* cost_trace;  // (iterations + 1) * B
+    double* damping;     // iterations * B
+    int* accepted;       // iterations * B
+    int* error;          // [set, trajectory, frame, joint]
+    double* error_pivot;
+};
+
+struct Tool {
+    double pos[3], axis[3];
+    double jp[3][NDOF], ja[3][NDOF];
+};
+
+__device__ inline void mat3_vec(const double* r, const double* v, double* out) {
+    for (int i = 0; i < 3; ++i) out[i] = r[3 * i] * v[0] + r[3 * i + 1] * v[1] + r[3 * i + 2] * v[2];
+}
+
+__device__ inline void mat3_mul(double* r, const double* b) {
+    double o[9];
+    for (int i = 0; i < 3; ++i)
+        for (int j = 0; j < 3; ++j) o[3 * i + j] = r[3 * i] * b[j] + r[3 * i + 1] * b[3 + j] + r[3 * i + 2] * b[6 + j];
+    for (int i = 0; i < 9; ++i) r[i] = o[i];
+}
+
+__device__ inline void cross(const double* a, const double* b, double* o) {
+    o[0] = a[1] * b[2] - a[2] * b[1];
+    o[1] = a[2] * b[0] - a[0] * b[2];
+    o[2] = a[0] * b[1] - a[1] * b[0];
+}
+
+// The same chain walk as the CPU's Kinematics::frames: translation, fixed
+// rotation, then the joint motion. With `jac`, the Jacobians too.
+__device__ void forward(const Params& p, const double* q, Tool& tool, bool jac) {
+    double r[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+    double pos[3] = {0, 0, 0};
+    double axes[NDOF][3], origins[NDOF][3];
+    for (int i = 0; i < NDOF; ++i) {
+        const Joint& j = p.joint[i];
+        double d[3];
+        mat3_vec(r, j.trans, d);
+        for (int c = 0; c < 3; ++c) pos[c] += d[c];
+        mat3_mul(r, j.rot);
+        for (int c = 0; c < 3; ++c) origins[i][c] = pos[c];
+        mat3_vec(r, j.axis, axes[i]);
+        if (j.revolute) {
+            double s, co;
+            sincos(q[i], &s, &co);
+            if (j.along_z) {
+                for (int c = 0; c < 3; ++c) {
+                    double c0 = r[3 * c], c1 = r[3 * c + 1];
+                    r[3 * c] = c0 * co + c1 * s;
+                    r[3 * c + 1] = c1 * co - c0 * s;
+                }
+            } else {
+                // Rodrigues: R(a, q) = I + sin q [a]x + (1 - cos q) [a]x^2
+                const double* a = j.axis;
+                double k[9] = {0, -a[2], a[1], a[2], 0, -a[0], -a[1], a[0], 0};
+                double rot[9];
+                for (int x = 0; x < 3; ++x)
+                    for (int y = 0; y < 3; ++y) {
+                        double k2 = k[3 * x] * k[y] + k[3 * x + 1] * k[3 + y] + k[3 * x + 2] * k[6 + y];
+                        rot[3 * x + y] = (x == y ? 1.0 : 0.0) + s * k[3 * x + y] + (1.0 - co) * k2;
+                    }
+                mat3_mul(r, rot);
+            }
+        } else {
+            for (int c = 0; c < 3; ++c) pos[c] += axes[i][c] * q[i];
+        }
+    }
+    double d[3];
+    mat3_vec(r, p.tip_trans, d);
+    for (int c = 0; c < 3; ++c) pos[c] += d[c];
+    mat3_mul(r, p.tip_rot);
+    for (int c = 0; c < 3; ++c) {
+        tool.pos[c] = pos[c];
+        tool.axis[c] = r[3 * c + 2];
+    }
+    if (!jac) return;
+    for (int i = 0; i < NDOF; ++i) {
+        double lin[3], ang[3];
+        if (p.joint[i].revolute) {
+            double arm[3] = {pos[0] - origins[i][0], pos[1] - origins[i][1], pos[2] - origins[i][2]};
+            cross(axes[i], arm, lin);
+            cross(axes[i], tool.axis, ang);
+        } else {
+            for (int c = 0; c < 3; ++c) {
+                lin[c] = axes[i][c];
+                ang[c] = 0.0;
+            }
+        }
+        for (int c = 0; c < 3; ++c) {
+            tool.jp[c][i] = lin[c];
+            tool.ja[c][i] = ang[c];
+        }
+    }
+}
+
+__device__ inline double limit_excess(const Params& p, int j, double v) {
+    if (v > p.limit_hi[j]) return v - p.limit_hi[j];
+    if (v < p.limit_lo[j]) return v - p.limit_lo[j];
+    return 0.0;
+}
+
+// Per-frame cost (position, axis, limits, rest) of frame `index` at qt.
+__device__ double frame_cost(const Params& p, long index, const double* qt) {
+    Tool tool;
+    forward(p, qt, tool, false);
+    double wp = p.w_pos[index], wa = p.w_axis[index];
+    double cost = 0.0;
+    for (int c = 0; c < 3; ++c) {
+        double ep = tool.pos[c] - p.target_pos[3 * index + c];
+        double ea = tool.axis[c] - p.target_axis[3 * index + c];
+        cost += wp * wp * ep * ep + wa * wa * ea * ea;
+    }
+    for (int j = 0; j < NDOF; ++j) {
+        double e = limit_excess(p, j, qt[j]);
+        cost += p.w_limit * p.w_limit * e * e;
+        double d = qt[j] - p.rest[j];
+        cost += p.w_rest * p.w_rest * d * d;
+    }
+    return 0.5 * cost;
+}
+
+// Per-frame Gauss-Newton block (lower-packed, NP) and gradient at qt.
+__device__ void frame_system(const Params& p, long index, const double* qt, double* h, double* g) {
+    Tool tool;
+    forward(p, qt, tool, true);
+    double wp2 = p.w_pos[index] * p.w_pos[index], wa2 = p.w_axis[index] * p.w_axis[index];
+    double ep[3], ea[3];
+    for (int c = 0; c < 3; ++c) {
+        ep[c] = (tool.pos[c] - p.target_pos[3 * index + c]) * wp2;
+        ea[c] = (tool.axis[c] - p.target_axis[3 * index + c]) * wa2;
+    }
+    for (int r = 0; r < NDOF; ++r) {
+        for (int c = 0; c <= r; ++c) {
+            double v = 0.0;
+            for (int x = 0; x < 3; ++x) v += wp2 * tool.jp[x][r] * tool.jp[x][c] + wa2 * tool.ja[x][r] * tool.ja[x][c];
+            h[r * (r + 1) / 2 + c] = v;
+        }
+        double v = 0.0;
+        for (int x = 0; x < 3; ++x) v += tool.jp[x][r] * ep[x] + tool.ja[x][r] * ea[x];
+        g[r] = v;
+    }
+    double wl2 = p.w_limit * p.w_limit, wr2 = p.w_rest * p.w_rest;
+    for (int j = 0; j < NDOF; ++j) {
+        double e = limit_excess(p, j, qt[j]);
+        double* hjj = &h[j * (j + 1) / 2 + j];
+        if (e != 0.0) {
+            *hjj += wl2;
+            g[j] += wl2 * e;
+        }
+        *hjj += wr2;
+        g[j] += wr2 * (qt[j] - p.rest[j]);
+    }
+}
+
+// Smoothing stencils' (constant) Hessian entry between frames fa and fb at joint j.
+__device__ inline double stencil_h(const Params& p, int fa, int fb, int j) {
+    double v = 0.0;
+    for (int st = 0; st < NSTENCIL; ++st) {
+        int o = p.order[st];
+        int lo = max(max(fa, fb) - o, 0), hi = min(fa, fb);
+        for (int s = lo; s <= hi; ++s)
+            if (s + o < p.frames) v += p.sw2[st][j] * p.coeff[st][fa - s] * p.coeff[st][fb - s];
+    }
+    return v;
+}
+
+// Velocity-limit penalty residual of step s -> s+1 at joint j (0 when inside).
+__device__ inline double velocity_excess(const Params& p, double v, int j, double* sign) {
+    double e = fabs(v) - p.vmax[j];
+    *sign = v >= 0.0 ? 1.0 : -1.0;
+    return (e > 0.0 && p.w_vlim > 0.0) ? e : 0.0;
+}
+
+__device__ inline unsigned team_mask() {
+    if (TEAM == 32) return 0xffffffffu;
+    unsigned lane = threadIdx.x % 32;
+    return ((1u << TEAM) - 1u) << (lane / TEAM * TEAM);
+}

@@ -1,0 +1,298 @@
+// Whole-trajectory LM on the device: per-frame systems, trial evaluation,
+// per-trajectory acceptance. Vectors use the band layout: trajectory b,
+// frame f, joint j at b * dim + f * NDOF + j (dim = blocks * M, padded).
+
+// Starts a solve: LM state per trajectory, no error, nothing converged.
+extern "C" __global__ void lm_reset(LmState s, int batch, double initial_damping) {
+    int b = blockIdx.x * blockDim.x + threadIdx.x;
+    if (b == 0) {
+        *s.done = 0;
+        for (int i = 0; i < 4; ++i) s.error[i] = 0;
+        *s.error_pivot = 0.0;
+    }
+    if (b >= batch) return;
+    s.lambda[b] = initial_damping;
+    s.growth[b] = 2.0;
+    s.converged[b] = 0;
+}
+
+// Skips every kernel of iterations after the one where all trajectories converged.
+__device__ inline bool finished(const LmState& s, int iteration) {
+    int d = *s.done;
+    return d != 0 && d <= iteration;
+}
+
+// One thread per padded frame: per-frame block, full gradient (frame and
+// temporal terms), diag(H) and the active velocity-limit steps.
+extern "C" __global__ void frame_systems(Params p, LmState s, int iteration, const double* q, double* hf,
+                                         double* vstep, double* g, double* hdiag) {
+    if (finished(s, iteration)) return;
+    long tid = (long)blockIdx.x * blockDim.x + threadIdx.x;
+    int padded = p.blocks * KFR;
+    if (tid >= (long)p.batch * padded) return;
+    int b = (int)(tid / padded), f = (int)(tid % padded);
+    double* gf = g + (long)b * p.dim + (long)f * NDOF;
+    double* hd = hdiag + (long)b * p.dim + (long)f * NDOF;
+    if (f >= p.frames || p.pinned[f]) {
+        for (int j = 0; j < NDOF; ++j) {
+            gf[j] = 0.0;
+            hd[j] = 1.0;
+        }
+        if (f < p.frames) {
+            long index = (long)b * p.frames + f;
+            for (int j = 0; j < NDOF; ++j) vstep[index * NDOF + j] = 0.0;
+            for (int e = 0; e < NP; ++e) hf[index * NP + e] = 0.0;
+        }
+        return;
+    }
+    long index = (long)b * p.frames + f;
+    const double* qb = q + (long)b * p.frames * NDOF;
+    double qt[NDOF], h[NP], grad[NDOF];
+    for (int j = 0; j < NDOF; ++j) qt[j] = qb[f * NDOF + j];
+    frame_system(p, index, qt, h, grad);
+    for (int e = 0; e < NP; ++e) hf[index * NP + e] = h[e];
+    double w2 = p.w_vlim * p.w_vlim;
+    for (int j = 0; j < NDOF; ++j) {
+        double gj = grad[j];
+        for (int st = 0; st < NSTENCIL; ++st) {
+            int o = p.order[st];
+            for (int s0 = max(f - o, 0); s0 <= f; ++s0) {
+                if (s0 + o >= p.frames) continue;
+                double r = 0.0;
+                for (int a = 0; a <= o; ++a) r += p.coeff[st][a] * qb[(s0 + a) * NDOF + j];
+                gj += p.sw2[st][j] * p.coeff[st][f - s0] * r;
+            }
+        }
+        double hv = 0.0, step = 0.0;
+        for (int s0 = max(f - 1, 0); s0 <= f; ++s0) {
+            if (s0 + 1 >= p.frames) continue;
+            double v = (qb[(s0 + 1) * NDOF + j] - qb[s0 * NDOF + j]) / p.dt, sign;
+            double e = velocity_excess(p, v, j, &sign);
+            if (e > 0.0) {
+                double c = (f == s0 + 1 ? sign : -sign) / p.dt;
+                gj += w2 * c * e;
+                hv += w2 / (p.dt * p.dt);
+                if (s0 == f) step = w2 / (p.dt * p.dt);
+            }
+        }
+        vstep[index * NDOF + j] = step;
+        gf[j] = gj;
+        hd[j] = h[j * (j + 1) / 2 + j] + stencil_h(p, f, f, j) + hv;
+    }
+}
+
+// Trial cost of q + delta (or q when delta is null), with g.delta and
+// sum diag(H) delta^2, reduced per block into `partial` (3 per block).
+// Grid: x over frames of one trajectory, y over trajectories.
+extern "C" __global__ void evaluate(Params p, LmState s, int iteration, const double* q, const double* delta,
+                                    const double* g, const double* hdiag, double* partial) {
+    if (finished(s, iteration)) return;
+    int b = blockIdx.y;
+    int f = blockIdx.x * blockDim.x + threadIdx.x;
+    double cost = 0.0, gd = 0.0, hdd = 0.0;
+    if (f < p.frames) {
+        const double* qb = q + (long)b * p.frames * NDOF;
+        const double* db = delta ? delta + (long)b * p.dim : nullptr;
+        int span = 1;
+        for (int st = 0; st < NSTENCIL; ++st) span = max(span, p.order[st]);
+        double qt[4][NDOF];  // frames f .. f + span of the trial point
+        for (int a = 0; a <= span && a < 4; ++a)
+            for (int j = 0; j < NDOF; ++j) {
+                int fa = min(f + a, p.frames - 1);
+                qt[a][j] = qb[fa * NDOF + j] + (db ? db[fa * NDOF + j] : 0.0);
+            }
+        long index = (long)b * p.frames + f;
+        cost = frame_cost(p, index, qt[0]);
+        double temporal = 0.0;
+        for (int st = 0; st < NSTENCIL; ++st) {
+            int o = p.order[st];
+            if (f + o >= p.frames) continue;
+            for (int j = 0; j < NDOF; ++j) {
+                double r = 0.0;
+                for (int a = 0; a <= o; ++a) r += p.coeff[st][a] * qt[a][j];
+                temporal += p.sw2[st][j] * r * r;
+            }
+        }
+        if (f + 1 < p.frames) {
+            for (int j = 0; j < NDOF; ++j) {
+                double sign, e = velocity_excess(p, (qt[1][j] - qt[0][j]) / p.dt, j, &sign);
+                temporal += p.w_vlim * p.w_vlim * e * e;
+            }
+        }
+        cost += 0.5 * temporal;
+        if (db) {
+            for (int j = 0; j < NDOF; ++j) {
+                long i = (long)b * p.dim + (long)f * NDOF + j;
+                gd += g[i] * delta[i];
+                hdd += hdiag[i] * delta[i] * delta[i];
+            }
+        }
+    }
+    __shared__ double red[3][256];
+    red[0][threadIdx.x] = cost;
+    red[1][threadIdx.x] = gd;
+    red[2][threadIdx.x] = hdd;
+    __syncthreads();
+    for (int w = blockDim.x / 2; w > 0; w /= 2) {
+        if (threadIdx.x < w)
+            for (int c = 0; c < 3; ++c) red[c][threadIdx.x] += red[c][threadIdx.x + w];
+        __syncthreads();
+    }
+    if (threadIdx.x == 0) {
+        long slot = ((long)b * gridDim.x + blockIdx.x) * 3;
+        for (int c = 0; c < 3; ++c) partial[slot + c] = red[c][0];
+    }
+}
+
+// One block per trajectory: sums the partials in a fixed order, then
+// either records the initial cost (iteration < 0) or makes the LM decision
+// exactly as the CPU driver does.
+extern "C" __global__ void accept(Params p, LmState s, int iteration, int iterations, double tolerance,
+                                  const double* partial, int blocks_per_trajectory) {
+    if (iteration >= 0 && finished(s, iteration)) return;
+    int b = blockIdx.x;
+    __shared__ double red[3][256];
+    double acc[3] = {0, 0, 0};
+    for (int i = threadIdx.x; i < blocks_per_trajectory; i += blockDim.x)
+        for (int c = 0; c < 3; ++c) acc[c] += partial[((long)b * blocks_per_trajectory + i) * 3 + c];
+    for (int c = 0; c < 3; ++c) red[c][threadIdx.x] = acc[c];
+    __syncthreads();
+    for (int w = blockDim.x / 2; w > 0; w /= 2) {
+        if (threadIdx.x < w)
+            for (int c = 0; c < 3; ++c) red[c][threadIdx.x] += red[c][threadIdx.x + w];
+        __syncthreads();
+    }
+    if (threadIdx.x != 0) return;
+    double trial = red[0][0];
+    if (iteration < 0) {
+        s.cost[b] = trial;
+        s.cost_trace[b] = trial;
+        return;
+    }
+    double lambda = s.lambda[b];
+    s.damping[(long)iteration * p.batch + b] = lambda;
+    double predicted = 0.5 * (-red[1][0] + lambda * red[2][0]);
+    double actual = s.cost[b] - trial;
+    double rho = actual / predicted;
+    int ok = isfinite(trial) && predicted > 0.0 && rho > 1e-4;
+    if (ok) {
+        s.cost[b] = trial;
+        s.converged[b] = tolerance > 0.0 && actual <= tolerance * trial;
+        double t = 2.0 * rho - 1.0;
+        lambda *= fmax(1.0 - t * t * t, 1.0 / 3.0);
+        s.growth[b] = 2.0;
+    } else {
+        lambda *= s.growth[b];
+        s.growth[b] *= 2.0;
+    }
+    s.lambda[b] = fmin(fmax(lambda, 1e-12), 1e12);
+    s.accepted[(long)iteration * p.batch + b] = ok;
+    s.cost_trace[(long)(iteration + 1) * p.batch + b] = s.cost[b];
+}
+
+// Marks the solve done when every trajectory converged in this iteration.
+extern "C" __global__ void converge_check(Params p, LmState s, int iteration, double tolerance) {
+    if (finished(s, iteration) || tolerance <= 0.0) return;
+    __shared__ int all;
+    if (threadIdx.x == 0) all = 1;
+    __syncthreads();
+    for (int b = threadIdx.x; b < p.batch; b += blockDim.x)
+        if (!s.converged[b]) atomicAnd(&all, 0);
+    __syncthreads();
+    if (threadIdx.x == 0 && all) *s.done = iteration + 1;
+}
+
+// q += delta for trajectories whose step was accepted.
+extern "C" __global__ void apply_step(Params p, LmState s, int iteration, double* q, const double* delta) {
+    int d = *s.done;
+    if (d != 0 && d <= iteration) return;
+    long tid = (long)blockIdx.x * blockDim.x + threadIdx.x;
+    long per = (long)p.frames * NDOF;
+    if (tid >= (long)p.batch * per) return;
+    int b = (int)(tid / per);
+    if (!s.accepted[(long)iteration * p.batch + b]) return;
+    q[tid] += delta[(long)b * p.dim + tid % per];
+}
+
+// The per-frame baseline: one thread per trajectory walks its frames in
+// order, warm-started, exactly like the CPU's solve_frame.
+__device__ bool chol_solve_small(double* a, const double* rhs, double* x) {
+    // a: NDOF x NDOF row-major SPD (overwritten by its factor)
+    for (int c = 0; c < NDOF; ++c) {
+        double d = a[c * NDOF + c];
+        for (int k = 0; k < c; ++k) d -= a[c * NDOF + k] * a[c * NDOF + k];
+        if (!(d > 0.0)) return false;
+        d = sqrt(d);
+        a[c * NDOF + c] = d;
+        for (int r = c + 1; r < NDOF; ++r) {
+            double v = a[r * NDOF + c];
+            for (int k = 0; k < c; ++k) v -= a[r * NDOF + k] * a[c * NDOF + k];
+            a[r * NDOF + c] = v / d;
+        }
+    }
+    double y[NDOF];
+    for (int r = 0; r < NDOF; ++r) {
+        double v = rhs[r];
+        for (int k = 0; k < r; ++k) v -= a[r * NDOF + k] * y[k];
+        y[r] = v / a[r * NDOF + r];
+    }
+    for (int r = NDOF - 1; r >= 0; --r) {
+        double v = y[r];
+        for (int k = r + 1; k < NDOF; ++k) v -= a[k * NDOF + r] * x[k];
+        x[r] = v / a[r * NDOF + r];
+    }
+    return true;
+}
+
+__device__ double solve_frame_device(const Params& p, long index, double* q, int iterations, bool converge) {
+    double lambda = 1e-3;
+    double cost = frame_cost(p, index, q);
+    for (int it = 0; it < iterations; ++it) {
+        double h[NP], g[NDOF], a[NDOF * NDOF], step[NDOF], trial[NDOF], rhs[NDOF];
+        frame_system(p, index, q, h, g);
+        for (int r = 0; r < NDOF; ++r) {
+            for (int c = 0; c <= r; ++c) {
+                double v = h[r * (r + 1) / 2 + c];
+                a[r * NDOF + c] = v;
+                a[c * NDOF + r] = v;
+            }
+            a[r * NDOF + r] *= 1.0 + lambda;
+            rhs[r] = -g[r];
+        }
+        if (!chol_solve_small(a, rhs, step)) {
+            lambda *= 10.0;
+            continue;
+        }
+        double norm = 0.0;
+        for (int j = 0; j < NDOF; ++j) {
+            trial[j] = q[j] + step[j];
+            norm += step[j] * step[j];
+        }
+        double trial_cost = frame_cost(p, index, trial);
+        if (isfinite(trial_cost) && trial_cost < cost) {
+            double decrease = cost - trial_cost;
+            for (int j = 0; j < NDOF; ++j) q[j] = trial[j];
+            cost = trial_cost;
+            lambda = fmax(lambda / 10.0, 1e-15);
+            if (converge && (decrease <= 1e-14 * fmax(cost, 1e-300) || sqrt(norm) < 1e-12)) break;
+        } else {
+            lambda = fmin(lambda * 4.0, 1e9);
+        }
+    }
+    return cost;
+}
+
+extern "C" __global__ void per_frame(Params p, const double* seed, int iterations_per_frame, double* q, double* cost) {
+    int b = blockIdx.x * blockDim.x + threadIdx.x;
+    if (b >= p.batch) return;
+    double current[NDOF];
+    for (int j = 0; j < NDOF; ++j) current[j] = seed[j];
+    long base = (long)b * p.frames;
+    double total = solve_frame_device(p, base, current, 500, true);
+    for (int j = 0; j < NDOF; ++j) q[base * NDOF + j] = current[j];
+    for (int f = 1; f < p.frames; ++f) {
+        total += solve_frame_device(p, base + f, current, iterations_per_frame, false);
+        for (int j = 0; j < NDOF; ++j) q[(base + f) * NDOF + j] = current[j];
+    }
+    cost[b] = total;
+}

@@ -1,0 +1,672 @@
+//! Device-resident LM: every iteration (per-frame systems, the linear
+//! solve, trial evaluation, per-trajectory acceptance) is a kernel on one
+//! stream, the whole fixed-iteration solve is captured once as a CUDA
+//! graph and replayed; the host only reads the result.
+
+use std::time::Instant;
+
+use cudarc::driver::sys::{CUgraphInstantiate_flags, CUstreamCaptureMode};
+use cudarc::driver::{CudaGraph, CudaSlice, DevicePtr, DeviceRepr, LaunchConfig, PushKernelArg, ValidAsZeroBits};
+
+use super::abi::{Band, Cg, LmState, Params, ProblemPointers, Segments};
+use super::registry::Spec;
+use super::{Gpu, GpuError};
+use crate::band::BlockTridiagonal;
+use crate::problem::Problem;
+use crate::solve::{LmReport, LmSettings, PcgSettings, SolveError};
+
+/// Which linear backend runs on the device.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GpuBackend {
+    /// Block Thomas, one team per trajectory.
+    Direct,
+    /// Parallel in time: segments, SPD reduced system solved recursively.
+    Spike,
+    /// Block-Jacobi preconditioned CG, device-side termination.
+    Pcg,
+}
+
+#[derive(Debug, Clone, Copy)]
+pub struct GpuSettings {
+    pub backend: GpuBackend,
+    pub lm: LmSettings,
+    pub pcg: PcgSettings,
+    /// spike: blocks per segment at every level of the recursion.
+    pub segment_length: usize,
+    /// Band and factors in f32 (for measuring what f64 buys).
+    pub single: bool,
+}
+
+impl GpuSettings {
+    pub fn new(backend: GpuBackend) -> Self {
+        Self { backend, lm: LmSettings::default(), pcg: PcgSettings::default(), segment_length: 16, single: false }
+    }
+}
+
+const VECTOR_THREADS: u32 = 256;
+
+macro_rules! launch {
+    ($gpu:expr, $spec:expr, $name:literal, $grid:expr, $block:expr $(, $arg:expr)*) => {{
+        let f = $gpu.registry.function($spec, $name)?;
+        let mut builder = $gpu.stream.launch_builder(&f);
+        $( builder.arg($arg); )*
+        let config = LaunchConfig { grid_dim: $grid, block_dim: ($block as u32, 1, 1), shared_mem_bytes: 0 };
+        unsafe { builder.launch(config) }.map_err(GpuError::driver($name))?;
+    }};
+}
+
+const KERNELS: [&str; 18] = [
+    "lm_reset",
+    "frame_systems",
+    "evaluate",
+    "accept",
+    "converge_check",
+    "apply_step",
+    "per_frame",
+    "factor_segments",
+    "combine",
+    "solve_segments",
+    "cg_start",
+    "cg_norm",
+    "cg_init",
+    "cg_matvec",
+    "cg_alpha",
+    "cg_update",
+    "cg_beta",
+    "cg_direction",
+];
+
+/// Allocations with a running total (the report's device bytes).
+struct Arena<'g> {
+    gpu: &'g Gpu,
+    bytes: usize,
+}
+
+impl<'g> Arena<'g> {
+    fn zeros<T: DeviceRepr + ValidAsZeroBits>(&mut self, len: usize) -> Result<CudaSlice<T>, GpuError> {
+        let len = len.max(1);
+        self.bytes += len * std::mem::size_of::<T>();
+        self.gpu.stream.alloc_zeros::<T>(len).map_err(GpuError::driver("device allocation"))
+    }
+
+    fn upload<T: DeviceRepr>(&mut self, data: &[T]) -> Result<CudaSlice<T>, GpuError> {
+        self.bytes += std::mem::size_of_val(data);
+        self.gpu.stream.clone_htod(data).map_err(GpuError::driver("upload"))
+    }
+}
+
+fn ptr<T>(gpu: &Gpu, s: &CudaSlice<T>) -> u64 {
+    s.device_ptr(&gpu.stream).0
+}
+
+fn grid(n: usize, per: usize) -> (u32, u32, u32) {
+    (n.div_ceil(per).max(1) as u32, 1, 1)
+}
+
+/// One level of the segment recursion (level 0 is the LM's band).
+struct Level {
+    blocks: usize,
+    segments: Segments,
+    /// This level's explicit band and right-hand side (none at level 0).
+    explicit: Option<(CudaSlice<u8>, CudaSlice<u8>, CudaSlice<f64>)>,
+    x: Option<CudaSlice<f64>>,
+    _storage: Vec<CudaSlice<u8>>,
+    _reduced: Vec<CudaSlice<f64>>,
+}
+
+struct CgBuffers {
+    cg: Cg,
+    _f64: Vec<CudaSlice<f64>>,
+    _i32: Vec<CudaSlice<i32>>,
+    _pc: CudaSlice<u8>,
+}
+
+/// A linear backend's device buffers for B trajectories of `blocks` blocks.
+struct Linear {
+    spec: Spec,
+    batch: usize,
+    levels: Vec<Level>,
+    cg: Option<CgBuffers>,
+    pcg_iterations: usize,
+}
+
+impl Linear {
+    fn new(arena: &mut Arena, spec: Spec, batch: usize, blocks: usize, settings: &GpuSettings) -> Result<Self, GpuError> {
+        let (m, rb) = (spec.m(), spec.real_bytes());
+        let mut levels = Vec::new();
+        let mut cg = None;
+        if settings.backend == GpuBackend::Pcg {
+            let frames = blocks * spec.frames_per_block;
+            let n = batch * blocks * m;
+            let blocks_x = frames.div_ceil(VECTOR_THREADS as usize);
+            let vectors: Vec<CudaSlice<f64>> = (0..4).map(|_| arena.zeros::<f64>(n)).collect::<Result<_, _>>()?;
+            let partial = arena.zeros::<f64>(4 * batch * blocks_x)?;
+            let scalars: Vec<CudaSlice<f64>> = (0..3).map(|_| arena.zeros::<f64>(batch)).collect::<Result<_, _>>()?;
+            let counters: Vec<CudaSlice<i32>> = (0..2).map(|_| arena.zeros::<i32>(batch)).collect::<Result<_, _>>()?;
+            let pc = arena.zeros::<u8>(batch * frames * spec.dofs * (spec.dofs + 1) / 2 * rb)?;
+            let g = arena.gpu;
+            cg = Some(CgBuffers {
+                cg: Cg {
+                    pc: ptr(g, &pc),
+                    r: ptr(g, &vectors[0]),
+                    z: ptr(g, &vectors[1]),
+                    dir: ptr(g, &vectors[2]),
+                    ad: ptr(g, &vectors[3]),
+                    partial: ptr(g, &partial),
+                    rz: ptr(g, &scalars[0]),
+                    alpha: ptr(g, &scalars[1]),
+                    target: ptr(g, &scalars[2]),
+                    active: ptr(g, &counters[0]),
+                    iterations: ptr(g, &counters[1]),
+                    max_iterations: settings.pcg.max_iterations as i32,
+                    tolerance: settings.pcg.tolerance,
+                    blocks_x: blocks_x as i32,
+                },
+                _f64: vectors.into_iter().chain([partial]).chain(scalars).collect(),
+                _i32: counters,
+                _pc: pc,
+            });
+        } else {
+            let length = match settings.backend {
+                GpuBackend::Direct => blocks.max(1),
+                _ => settings.segment_length.max(2),
+            };
+            let (mut level_blocks, mut scale) = (blocks, 1i64);
+            loop {
+                let count = level_blocks.div_ceil(length).max(1);
+                let c = arena.zeros::<u8>(batch * level_blocks * spec.m() * (m + 1) / 2 * rb)?;
+                let g = arena.gpu;
+                let mut storage = vec![];
+                let mut reduced = vec![];
+                let mut segments = Segments {
+                    length: length as i32,
+                    count: count as i32,
+                    origin_scale: scale,
+                    c: ptr(g, &c),
+                    sr: 0,
+                    sl: 0,
+                    sc: 0,
+                    rr: 0,
+                    rl: 0,
+                };
+                if count > 1 {
+                    let mats: Vec<CudaSlice<u8>> =
+                        (0..3).map(|_| arena.zeros::<u8>(batch * count * m * m * rb)).collect::<Result<_, _>>()?;
+                    let vecs: Vec<CudaSlice<f64>> =
+                        (0..2).map(|_| arena.zeros::<f64>(batch * count * m)).collect::<Result<_, _>>()?;
+                    let g = arena.gpu;
+                    segments.sr = ptr(g, &mats[0]);
+                    segments.sl = ptr(g, &mats[1]);
+                    segments.sc = ptr(g, &mats[2]);
+                    segments.rr = ptr(g, &vecs[0]);
+                    segments.rl = ptr(g, &vecs[1]);
+                    storage = mats;
+                    reduced = vecs;
+                }
+                storage.push(c);
+                let explicit = if levels.is_empty() {
+                    None
+                } else {
+                    Some((
+                        arena.zeros::<u8>(batch * level_blocks * m * m * rb)?,
+                        arena.zeros::<u8>(batch * level_blocks * m * m * rb)?,
+                        arena.zeros::<f64>(batch * level_blocks * m)?,
+                    ))
+                };
+                let x = if levels.is_empty() { None } else { Some(arena.zeros::<f64>(batch * level_blocks * m)?) };
+                levels.push(Level { blocks: level_blocks, segments, explicit, x, _storage: storage, _reduced: reduced });
+                if count == 1 {
+                    break;
+                }
+                level_blocks = count - 1;
+                scale *= length as i64;
+            }
+        }
+        Ok(Self { spec, batch, levels, cg, pcg_iterations: settings.pcg.max_iterations })
+    }
+
+    /// Records (or runs) one solve of the damped band `band0` with
+    /// right-hand side `rhs_scale * rhs`, leaving the solution in `x`.
+    #[allow(clippy::too_many_arguments)]
+    fn record<const N: usize>(
+        &self,
+        gpu: &Gpu,
+        params: &Params<N>,
+        state: &LmState,
+        iteration: i32,
+        band0: Band,
+        rhs: u64,
+        rhs_scale: f64,
+        x: u64,
+    ) -> Result<(), GpuError> {
+        let spec = self.spec;
+        if let Some(c) = &self.cg {
+            let cg = c.cg;
+            let frames = band0.blocks as usize * spec.frames_per_block;
+            let vgrid = (frames.div_ceil(VECTOR_THREADS as usize) as u32, self.batch as u32, 1);
+            let bgrid = (self.batch as u32, 1, 1);
+            launch!(gpu, spec, "cg_start", vgrid, VECTOR_THREADS, params, state, &iteration, &band0, &cg, &rhs, &rhs_scale, &x);
+            launch!(gpu, spec, "cg_norm", vgrid, VECTOR_THREADS, state, &iteration, &band0, &cg, &rhs);
+            let batch = self.batch as i32;
+            launch!(gpu, spec, "cg_init", bgrid, VECTOR_THREADS, state, &iteration, &cg, &batch);
+            for k in 0..self.pcg_iterations as i32 {
+                launch!(gpu, spec, "cg_matvec", vgrid, VECTOR_THREADS, params, state, &iteration, &band0, &cg);
+                launch!(gpu, spec, "cg_alpha", bgrid, VECTOR_THREADS, state, &iteration, &cg);
+                launch!(gpu, spec, "cg_update", vgrid, VECTOR_THREADS, state, &iteration, &band0, &cg, &x);
+                launch!(gpu, spec, "cg_beta", bgrid, VECTOR_THREADS, state, &iteration, &cg);
+                launch!(gpu, spec, "cg_direction", vgrid, VECTOR_THREADS, state, &iteration, &band0, &cg);
+                launch!(gpu, spec, "cg_close", grid(self.batch, 64), 64, state, &iteration, &cg, &batch, &k);
+            }
+            return Ok(());
+        }
+        let tpb = spec.threads_per_block();
+        let teams_per_block = tpb / spec.team();
+        let mut bands = vec![band0];
+        let mut rhss = vec![(rhs, rhs_scale)];
+        for (l, level) in self.levels.iter().enumerate() {
+            let band = bands[l];
+            let (r, scale) = rhss[l];
+            let teams = self.batch * level.segments.count as usize;
+            let sg = level.segments;
+            launch!(gpu, spec, "factor_segments", grid(teams, teams_per_block), tpb, params, state, &iteration, &band, &sg, &r, &scale);
+            if let Some(next) = self.levels.get(l + 1) {
+                let (ed, el, rhs_next) = next.explicit.as_ref().expect("deeper levels are explicit");
+                let entries = self.batch * next.blocks * spec.m() * spec.m();
+                let batch = self.batch as i32;
+                let (ped, pel, prhs) = (ptr(gpu, ed), ptr(gpu, el), ptr(gpu, rhs_next));
+                launch!(gpu, spec, "combine", grid(entries, 256), 256, state, &iteration, &batch, &sg, &ped, &pel, &prhs);
+                bands.push(Band { ed: ped, el: pel, hf: 0, vstep: 0, lambda: 0, batch, blocks: next.blocks as i32 });
+                rhss.push((prhs, 1.0));
+            }
+        }
+        for l in (0..self.levels.len()).rev() {
+            let level = &self.levels[l];
+            let teams = self.batch * level.segments.count as usize;
+            let xs = self.levels.get(l + 1).map_or(0, |n| ptr(gpu, n.x.as_ref().expect("deeper levels own x")));
+            let xl = level.x.as_ref().map_or(x, |b| ptr(gpu, b));
+            let (band, sg, (r, scale)) = (bands[l], level.segments, rhss[l]);
+            launch!(gpu, spec, "solve_segments", grid(teams, teams_per_block), tpb, params, state, &iteration, &band, &sg, &r, &scale, &xs, &xl);
+        }
+        Ok(())
+    }
+
+    fn pcg_iterations(&self, gpu: &Gpu) -> Result<Option<Vec<i32>>, GpuError> {
+        let Some(c) = &self.cg else { return Ok(None) };
+        let counters = &c._i32[1];
+        Ok(Some(gpu.stream.clone_dtoh(counters).map_err(GpuError::driver("download"))?))
+    }
+}
+
+/// LM state buffers on the device.
+struct StateBuffers {
+    f64s: Vec<CudaSlice<f64>>,
+    i32s: Vec<CudaSlice<i32>>,
+    state: LmState,
+}
+
+impl StateBuffers {
+    fn new(arena: &mut Arena, batch: usize, iterations: usize) -> Result<Self, GpuError> {
+        let f64s = vec![
+            arena.zeros::<f64>(batch)?,
+            arena.zeros::<f64>(batch)?,
+            arena.zeros::<f64>(batch)?,
+            arena.zeros::<f64>((iterations + 1) * batch)?,
+            arena.zeros::<f64>(iterations * batch)?,
+            arena.zeros::<f64>(1)?,
+        ];
+        let i32s = vec![
+            arena.zeros::<i32>(batch)?,
+            arena.zeros::<i32>(1)?,
+            arena.zeros::<i32>(iterations * batch)?,
+            arena.zeros::<i32>(4)?,
+        ];
+        let g = arena.gpu;
+        let state = LmState {
+            cost: ptr(g, &f64s[0]),
+            lambda: ptr(g, &f64s[1]),
+            growth: ptr(g, &f64s[2]),
+            cost_trace: ptr(g, &f64s[3]),
+            damping: ptr(g, &f64s[4]),
+            error_pivot: ptr(g, &f64s[5]),
+            converged: ptr(g, &i32s[0]),
+            done: ptr(g, &i32s[1]),
+            accepted: ptr(g, &i32s[2]),
+            error: ptr(g, &i32s[3]),
+        };
+        Ok(Self { f64s, i32s, state })
+    }
+
+    fn error(&self, gpu: &Gpu) -> Result<Option<SolveError>, GpuError> {
+        let e = gpu.stream.clone_dtoh(&self.i32s[3]).map_err(GpuError::driver("download"))?;
+        if e[0] == 0 {
+            return Ok(None);
+        }
+        let pivot = gpu.stream.clone_dtoh(&self.f64s[5]).map_err(GpuError::driver("download"))?[0];
+        Ok(Some(SolveError::NotPositiveDefinite {
+            trajectory: e[1] as usize,
+            frame: e[2] as usize,
+            joint: e[3] as usize,
+            pivot,
+        }))
+    }
+}
+
+fn spec_of<const N: usize>(problem: &Problem<N>, single: bool) -> Result<Spec, GpuError> {
+    let spec = Spec { dofs: N, frames_per_block: problem.k, stencils: problem.stencils.len(), single };
+    if spec.m() > 31 {
+        return Err(GpuError::BlockTooLarge(spec.m()));
+    }
+    Ok(spec)
+}
+
+fn preload(gpu: &Gpu, spec: Spec) -> Result<(), GpuError> {
+    for name in KERNELS.iter().chain(&["cg_close"]) {
+        gpu.registry.function(spec, name)?;
+    }
+    Ok(())
+}
+
+/// A solve set up on the device: buffers allocated, targets uploaded, the
+/// whole LM captured as one graph. `run` replays it from the initial q.
+pub struct DeviceSolve<'g, const N: usize> {
+    gpu: &'g Gpu,
+    spec: Spec,
+    settings: GpuSettings,
+    batch: usize,
+    frames: usize,
+    dim: usize,
+    q: CudaSlice<f64>,
+    state: StateBuffers,
+    linear: Linear,
+    graph: CudaGraph,
+    device_bytes: usize,
+    _keep: Vec<CudaSlice<f64>>,
+    _pinned: CudaSlice<u8>,
+}
+
+impl<'g, const N: usize> DeviceSolve<'g, N> {
+    /// Prepares the solve of `problem` from `q0` (B*T*N, frame-major).
+    pub fn new(gpu: &'g Gpu, problem: &Problem<N>, q0: &[f64], settings: GpuSettings) -> Result<Self, GpuError> {
+        let spec = spec_of(problem, settings.single)?;
+        preload(gpu, spec)?;
+        let (batch, frames, k) = (problem.batch(), problem.frames(), problem.k);
+        let blocks = frames.div_ceil(k);
+        let m = spec.m();
+        let dim = blocks * m;
+        let need = estimate_bytes(spec, batch, frames, &settings);
+        let free = gpu.free_memory()?;
+        if need > free {
+            return Err(GpuError::OutOfMemory { need_mib: (need >> 20) as u64, free_mib: (free >> 20) as u64 });
+        }
+        let mut arena = Arena { gpu, bytes: 0 };
+        let t = &problem.targets;
+        let flat = |v: &[nalgebra::Point3<f64>]| v.iter().flat_map(|p| p.coords.iter().copied()).collect::<Vec<_>>();
+        let target_pos = arena.upload(&flat(&t.position))?;
+        let target_axis = arena.upload(&t.axis.iter().flat_map(|a| a.iter().copied()).collect::<Vec<_>>())?;
+        let w_pos = arena.upload(&t.w_position)?;
+        let w_axis = arena.upload(&t.w_axis)?;
+        let pinned = arena.upload(&problem.pinned.iter().map(|&p| p as u8).collect::<Vec<_>>())?;
+        let q0d = arena.upload(q0)?;
+        let q = arena.zeros::<f64>(q0.len())?;
+        let delta = arena.zeros::<f64>(batch * dim)?;
+        let g = arena.zeros::<f64>(batch * dim)?;
+        let hdiag = arena.zeros::<f64>(batch * dim)?;
+        let np = N * (N + 1) / 2;
+        let hf = arena.zeros::<f64>(batch * frames * np)?;
+        let vstep = arena.zeros::<f64>(batch * frames * N)?;
+        let eval_blocks = frames.div_ceil(VECTOR_THREADS as usize);
+        let partial = arena.zeros::<f64>(3 * batch * eval_blocks)?;
+        let state = StateBuffers::new(&mut arena, batch, settings.lm.iterations)?;
+        let linear = Linear::new(&mut arena, spec, batch, blocks, &settings)?;
+        let params = Params::<N>::new(
+            problem,
+            blocks,
+            m,
+            ProblemPointers {
+                target_pos: ptr(gpu, &target_pos),
+                target_axis: ptr(gpu, &target_axis),
+                w_pos: ptr(gpu, &w_pos),
+                w_axis: ptr(gpu, &w_axis),
+                pinned: ptr(gpu, &pinned),
+            },
+        );
+        let p = |s: &CudaSlice<f64>| ptr(gpu, s);
+        let (pq, pdelta, pg, phd, phf, pvs, ppart) = (p(&q), p(&delta), p(&g), p(&hdiag), p(&hf), p(&vstep), p(&partial));
+        let st = state.state;
+        let band0 = Band { ed: 0, el: 0, hf: phf, vstep: pvs, lambda: st.lambda, batch: batch as i32, blocks: blocks as i32 };
+        let lm = settings.lm;
+        let tolerance = lm.tolerance.unwrap_or(0.0);
+        let iterations = lm.iterations as i32;
+        let padded = batch * blocks * k;
+        let egrid = (eval_blocks as u32, batch as u32, 1);
+        let eval_per = eval_blocks as i32;
+
+        gpu.stream.synchronize().map_err(GpuError::driver("upload"))?;
+        gpu.stream
+            .begin_capture(CUstreamCaptureMode::CU_STREAM_CAPTURE_MODE_RELAXED)
+            .map_err(GpuError::driver("graph capture"))?;
+        let mut q = q;
+        let mut delta = delta;
+        let captured = (|| -> Result<(), GpuError> {
+            gpu.stream.memcpy_dtod(&q0d, &mut q).map_err(GpuError::driver("copy"))?;
+            // Warm starts (pcg) begin from zero in every solve, as on the CPU.
+            gpu.stream.memset_zeros(&mut delta).map_err(GpuError::driver("memset"))?;
+            if let Some(c) = &linear.cg {
+                let mut counters = c._i32[1].clone();
+                gpu.stream.memset_zeros(&mut counters).map_err(GpuError::driver("memset"))?;
+            }
+            let (b32, damping) = (batch as i32, lm.initial_damping);
+            launch!(gpu, spec, "lm_reset", grid(batch, 64), 64, &st, &b32, &damping);
+            let (start, null) = (-1i32, 0u64);
+            launch!(gpu, spec, "evaluate", egrid, VECTOR_THREADS, &params, &st, &start, &pq, &null, &null, &null, &ppart);
+            launch!(gpu, spec, "accept", (batch as u32, 1, 1), VECTOR_THREADS, &params, &st, &start, &iterations, &tolerance, &ppart, &eval_per);
+            for it in 0..iterations {
+                launch!(gpu, spec, "frame_systems", grid(padded, 128), 128, &params, &st, &it, &pq, &phf, &pvs, &pg, &phd);
+                linear.record(gpu, &params, &st, it, band0, pg, -1.0, pdelta)?;
+                launch!(gpu, spec, "evaluate", egrid, VECTOR_THREADS, &params, &st, &it, &pq, &pdelta, &pg, &phd, &ppart);
+                launch!(gpu, spec, "accept", (batch as u32, 1, 1), VECTOR_THREADS, &params, &st, &it, &iterations, &tolerance, &ppart, &eval_per);
+                if tolerance > 0.0 {
+                    launch!(gpu, spec, "converge_check", (1, 1, 1), 256, &params, &st, &it, &tolerance);
+                }
+                launch!(gpu, spec, "apply_step", grid(batch * frames * N, 256), 256, &params, &st, &it, &pq, &pdelta);
+            }
+            Ok(())
+        })();
+        // End the capture even after a failed launch, so the stream stays usable.
+        let graph = gpu.stream.end_capture(CUgraphInstantiate_flags(0)).map_err(GpuError::driver("graph instantiation"));
+        captured?;
+        let graph = graph?.ok_or(GpuError::Driver { what: "graph capture", error: "empty graph".into() })?;
+        Ok(Self {
+            gpu,
+            spec,
+            settings,
+            batch,
+            frames,
+            dim,
+            q,
+            state,
+            linear,
+            graph,
+            device_bytes: arena.bytes,
+            _keep: vec![target_pos, target_axis, w_pos, w_axis, q0d, delta, g, hdiag, hf, vstep, partial],
+            _pinned: pinned,
+        })
+    }
+
+    /// Runs the whole solve (one graph launch) and waits for it.
+    pub fn run(&self) -> Result<(), GpuError> {
+        self.graph.launch().map_err(GpuError::driver("graph launch"))?;
+        self.gpu.stream.synchronize().map_err(GpuError::driver("solve"))
+    }
+
+    /// Device time of `repeats` replays after `warmups`, in seconds each.
+    pub fn time_replays(&self, warmups: usize, repeats: usize) -> Result<Vec<f64>, GpuError> {
+        for _ in 0..warmups {
+            self.run()?;
+        }
+        let mut times = Vec::with_capacity(repeats);
+        for _ in 0..repeats {
+            let start = self.gpu.stream.record_event(None).map_err(GpuError::driver("event"))?;
+            self.graph.launch().map_err(GpuError::driver("graph launch"))?;
+            let end = self.gpu.stream.record_event(None).map_err(GpuError::driver("event"))?;
+            let ms = start.elapsed_ms(&end).map_err(GpuError::driver("event timing"))?;
+            times.push(ms as f64 / 1e3);
+        }
+        Ok(times)
+    }
+
+    /// Bytes this solve allocated on the device.
+    pub fn device_bytes(&self) -> usize {
+        self.device_bytes
+    }
+
+    pub fn spec(&self) -> Spec {
+        self.spec
+    }
+
+    /// Copies the solution into `q` and returns the LM record, or the
+    /// pivot error the factorization reported.
+    pub fn read(&self, q: &mut [f64]) -> Result<LmReport, GpuError> {
+        if let Some(e) = self.state.error(self.gpu)? {
+            return Err(e.into());
+        }
+        let stream = &self.gpu.stream;
+        let dl = |e| GpuError::driver("download")(e);
+        stream.memcpy_dtoh(&self.q, q).map_err(dl)?;
+        let trace = stream.clone_dtoh(&self.state.f64s[3]).map_err(dl)?;
+        let damping = stream.clone_dtoh(&self.state.f64s[4]).map_err(dl)?;
+        let accepted = stream.clone_dtoh(&self.state.i32s[2]).map_err(dl)?;
+        let done = stream.clone_dtoh(&self.state.i32s[1]).map_err(dl)?[0];
+        let iterations = if done > 0 { done as usize } else { self.settings.lm.iterations };
+        let b = self.batch;
+        let mut report = LmReport { iterations, ..Default::default() };
+        report.cost_trace = (0..=iterations).map(|i| trace[i * b..(i + 1) * b].to_vec()).collect();
+        report.damping = (0..iterations).map(|i| damping[i * b..(i + 1) * b].to_vec()).collect();
+        report.accepted = (0..iterations).map(|i| accepted[i * b..(i + 1) * b].iter().map(|&a| a != 0).collect()).collect();
+        let _ = (self.frames, self.dim);
+        Ok(report)
+    }
+
+    /// CG iterations per trajectory over the whole solve (pcg only).
+    pub fn pcg_iterations(&self) -> Result<Option<Vec<i32>>, GpuError> {
+        self.linear.pcg_iterations(self.gpu)
+    }
+}
+
+/// The per-frame baseline on the device: one thread walks each
+/// trajectory's frames in order. Returns q and the summed per-frame cost
+/// per trajectory, and the device time in seconds.
+pub fn per_frame_baseline<const N: usize>(
+    gpu: &Gpu,
+    problem: &Problem<N>,
+    seed: &nalgebra::SVector<f64, N>,
+    iterations_per_frame: usize,
+) -> Result<(Vec<f64>, Vec<f64>, f64), GpuError> {
+    let spec = spec_of(problem, false)?;
+    let mut arena = Arena { gpu, bytes: 0 };
+    let t = &problem.targets;
+    let target_pos = arena.upload(&t.position.iter().flat_map(|p| p.coords.iter().copied()).collect::<Vec<_>>())?;
+    let target_axis = arena.upload(&t.axis.iter().flat_map(|a| a.iter().copied()).collect::<Vec<_>>())?;
+    let w_pos = arena.upload(&t.w_position)?;
+    let w_axis = arena.upload(&t.w_axis)?;
+    let pinned = arena.upload(&problem.pinned.iter().map(|&p| p as u8).collect::<Vec<_>>())?;
+    let blocks = problem.frames().div_ceil(problem.k);
+    let params = Params::<N>::new(
+        problem,
+        blocks,
+        spec.m(),
+        ProblemPointers {
+            target_pos: ptr(gpu, &target_pos),
+            target_axis: ptr(gpu, &target_axis),
+            w_pos: ptr(gpu, &w_pos),
+            w_axis: ptr(gpu, &w_axis),
+            pinned: ptr(gpu, &pinned),
+        },
+    );
+    let seed_d = arena.upload(seed.as_slice())?;
+    let q = arena.zeros::<f64>(problem.batch() * problem.frames() * N)?;
+    let cost = arena.zeros::<f64>(problem.batch())?;
+    let (pseed, pq, pcost, iters) = (ptr(gpu, &seed_d), ptr(gpu, &q), ptr(gpu, &cost), iterations_per_frame as i32);
+    gpu.registry.function(spec, "per_frame")?;
+    let start = Instant::now();
+    launch!(gpu, spec, "per_frame", grid(problem.batch(), 32), 32, &params, &pseed, &iters, &pq, &pcost);
+    gpu.stream.synchronize().map_err(GpuError::driver("per-frame baseline"))?;
+    let seconds = start.elapsed().as_secs_f64();
+    let dl = |e| GpuError::driver("download")(e);
+    Ok((gpu.stream.clone_dtoh(&q).map_err(dl)?, gpu.stream.clone_dtoh(&cost).map_err(dl)?, seconds))
+}
+
+fn estimate_bytes(spec: Spec, batch: usize, frames: usize, settings: &GpuSettings) -> usize {
+    let (n, m, rb) = (spec.dofs, spec.m(), spec.real_bytes());
+    let blocks = frames.div_ceil(spec.frames_per_block);
+    let per_frame = 8 * (8 + 2 * n + n * (n + 1) / 2 + n) + 1;
+    let vectors = 3 * blocks * m * 8;
+    let linear = match settings.backend {
+        GpuBackend::Pcg => 4 * blocks * m * 8 + frames * n * (n + 1) / 2 * rb,
+        _ => {
+            let c = blocks * m * (m + 1) / 2 * rb;
+            let length = settings.segment_length.max(2);
+            // Each level of the recursion holds 3 m x m blocks per segment and the next level's band.
+            let reduced = if settings.backend == GpuBackend::Spike { blocks / (length - 1) * (5 * m * m * rb + 4 * m * 8) } else { 0 };
+            c + reduced + reduced / length
+        }
+    };
+    batch * (frames * per_frame + vectors + linear) + (64 << 20)
+}
+
+/// Solves explicit bands on the device: (A + lambda_b diag A) x = rhs for
+/// every trajectory b (the oracle tests' entry point).
+pub fn band_solve<const N: usize>(
+    gpu: &Gpu,
+    a: &BlockTridiagonal,
+    lambda: &[f64],
+    rhs: &[f64],
+    settings: GpuSettings,
+) -> Result<Vec<f64>, GpuError> {
+    assert_eq!(a.dofs, N, "band and specialization disagree on the joint count");
+    let spec = Spec { dofs: N, frames_per_block: a.m / a.dofs, stencils: 0, single: settings.single };
+    if spec.m() > 31 {
+        return Err(GpuError::BlockTooLarge(spec.m()));
+    }
+    preload(gpu, spec)?;
+    let mut arena = Arena { gpu, bytes: 0 };
+    let to_real = |v: &[f64]| -> Vec<u8> {
+        if settings.single {
+            v.iter().flat_map(|&x| (x as f32).to_ne_bytes()).collect()
+        } else {
+            v.iter().flat_map(|&x| x.to_ne_bytes()).collect()
+        }
+    };
+    let ed = arena.upload(&to_real(&a.diag))?;
+    let el = arena.upload(&to_real(&a.lower))?;
+    let lam = arena.upload(lambda)?;
+    let b = arena.upload(rhs)?;
+    let x = arena.zeros::<f64>(rhs.len())?;
+    let state = StateBuffers::new(&mut arena, a.batch, 1)?;
+    let linear = Linear::new(&mut arena, spec, a.batch, a.blocks, &settings)?;
+    let pinned = arena.zeros::<u8>(a.blocks * spec.frames_per_block)?;
+    let mut params: Params<N> = unsafe { std::mem::zeroed() };
+    params.batch = a.batch as i32;
+    params.frames = (a.blocks * spec.frames_per_block) as i32;
+    params.blocks = a.blocks as i32;
+    params.dim = a.dim() as i32;
+    params.pinned = ptr(gpu, &pinned);
+    let band = Band {
+        ed: ptr(gpu, &ed),
+        el: ptr(gpu, &el),
+        hf: 0,
+        vstep: 0,
+        lambda: ptr(gpu, &lam),
+        batch: a.batch as i32,
+        blocks: a.blocks as i32,
+    };
+    let st = state.state;
+    let (b32, zero) = (a.batch as i32, 0.0f64);
+    launch!(gpu, spec, "lm_reset", grid(a.batch, 64), 64, &st, &b32, &zero);
+    linear.record(gpu, &params, &st, 0, band, ptr(gpu, &b), 1.0, ptr(gpu, &x))?;
+    gpu.stream.synchronize().map_err(GpuError::driver("band solve"))?;
+    if let Some(e) = state.error(gpu)? {
+        return Err(e.into());
+    }
+    gpu.stream.clone_dtoh(&x).map_err(GpuError::driver("download"))
+}

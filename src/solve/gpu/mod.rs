@@ -1,0 +1,95 @@
+//! The device solver: the same objectives, band and LM schedule as the CPU
+//! path, run entirely on a CUDA device (the only module that sees cudarc).
+//! Everything is f64 on the device by default (see `GpuSettings::single`).
+
+mod abi;
+mod lm;
+mod registry;
+
+pub use lm::{DeviceSolve, GpuBackend, GpuSettings, band_solve, per_frame_baseline};
+pub use registry::{CompileStats, Spec, cache_dir};
+
+use std::sync::Arc;
+
+use cudarc::driver::{CudaContext, CudaStream, DriverError};
+
+#[derive(Debug, thiserror::Error)]
+pub enum GpuError {
+    #[error("no CUDA device: {0}")]
+    NoDevice(String),
+    #[error("CUDA {what} failed: {error}")]
+    Driver { what: &'static str, error: String },
+    #[error("compiling the device kernels ({kernels}; {spec}) failed; NVRTC log:\n{log}")]
+    Compile { kernels: String, spec: String, log: String },
+    #[error("kernel '{0}' is missing from the compiled module")]
+    MissingKernel(String),
+    #[error("the GPU solver supports blocks of at most 31 unknowns (joints x frames per block), not {0}")]
+    BlockTooLarge(usize),
+    #[error(
+        "the problem needs {need_mib} MiB of device memory but the device has {free_mib} MiB free; use a smaller --raster or the CPU"
+    )]
+    OutOfMemory { need_mib: u64, free_mib: u64 },
+    #[error(transparent)]
+    Solve(#[from] super::SolveError),
+}
+
+impl GpuError {
+    fn driver(what: &'static str) -> impl Fn(DriverError) -> GpuError {
+        move |e| GpuError::Driver { what, error: e.to_string() }
+    }
+}
+
+/// One CUDA device with its stream and kernel registry.
+pub struct Gpu {
+    pub(crate) ctx: Arc<CudaContext>,
+    pub(crate) stream: Arc<CudaStream>,
+    pub(crate) registry: registry::Registry,
+    name: String,
+    total_memory: usize,
+}
+
+impl Gpu {
+    /// Opens device 0, or says why there is none (no driver library, no
+    /// NVRTC, no device).
+    pub fn open() -> Result<Self, GpuError> {
+        // Without these checks cudarc's dynamic loader panics on first use.
+        if !unsafe { cudarc::driver::sys::is_culib_present() } {
+            return Err(GpuError::NoDevice("the CUDA driver library (libcuda) is not installed".into()));
+        }
+        if !unsafe { cudarc::nvrtc::sys::is_culib_present() } {
+            return Err(GpuError::NoDevice("the CUDA runtime compiler library (libnvrtc) is not installed".into()));
+        }
+        let count = CudaContext::device_count().map_err(|e| GpuError::NoDevice(e.to_string()))?;
+        if count < 1 {
+            return Err(GpuError::NoDevice("the driver reports no devices".into()));
+        }
+        let ctx = CudaContext::new(0).map_err(|e| GpuError::NoDevice(e.to_string()))?;
+        // One stream, no cross-stream events: they would also break graph capture.
+        unsafe { ctx.disable_event_tracking() };
+        let stream = ctx.new_stream().map_err(GpuError::driver("stream creation"))?;
+        let name = ctx.name().map_err(GpuError::driver("device name"))?;
+        let total_memory = ctx.total_mem().map_err(GpuError::driver("memory query"))?;
+        let registry = registry::Registry::new(ctx.clone())?;
+        Ok(Self { ctx, stream, registry, name, total_memory })
+    }
+
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    pub fn arch(&self) -> &str {
+        self.registry.arch()
+    }
+
+    pub fn total_memory(&self) -> usize {
+        self.total_memory
+    }
+
+    pub fn free_memory(&self) -> Result<usize, GpuError> {
+        self.ctx.mem_get_info().map(|(free, _)| free).map_err(GpuError::driver("memory query"))
+    }
+
+    pub fn compile_stats(&self, spec: Spec) -> Option<CompileStats> {
+        self.registry.stats(spec)
+    }
+}

@@ -1,0 +1,226 @@
+//! The kernel registry: CUDA C++ sources embedded at build time, compiled
+//! by NVRTC for the device's own architecture on first use, one module per
+//! specialization, cached on disk so that a second run compiles nothing.
+
+use std::collections::HashMap;
+use std::collections::hash_map::Entry;
+use std::ffi::{CStr, c_char};
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+
+use cudarc::driver::{CudaContext, CudaFunction, CudaModule};
+use cudarc::nvrtc::{Ptx, result as nvrtc, sys as nvrtc_sys};
+
+use super::GpuError;
+
+const SOURCES: [(&str, &str); 3] = [
+    ("kernels/common.cuh", include_str!("../../../kernels/common.cuh")),
+    ("kernels/lm.cu", include_str!("../../../kernels/lm.cu")),
+    ("kernels/band.cu", include_str!("../../../kernels/band.cu")),
+];
+
+/// What a module is compiled for: the constants the kernels are unrolled on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct Spec {
+    pub dofs: usize,
+    pub frames_per_block: usize,
+    pub stencils: usize,
+    pub single: bool,
+}
+
+impl Spec {
+    pub fn m(&self) -> usize {
+        self.dofs * self.frames_per_block
+    }
+
+    /// Threads per segment team: a power of two above m (the extra thread
+    /// carries the right-hand side).
+    pub fn team(&self) -> usize {
+        (self.m() + 1).next_power_of_two().max(2)
+    }
+
+    pub fn threads_per_block(&self) -> usize {
+        if self.team() <= 16 { 128 } else { 64 }
+    }
+
+    pub fn real_bytes(&self) -> usize {
+        if self.single { 4 } else { 8 }
+    }
+
+    fn prelude(&self) -> String {
+        format!(
+            "#define NDOF {}\n#define KFR {}\n#define TEAM {}\n#define REAL {}\n#define NSTENCIL {}\n",
+            self.dofs,
+            self.frames_per_block,
+            self.team(),
+            if self.single { "float" } else { "double" },
+            self.stencils
+        )
+    }
+
+    fn describe(&self) -> String {
+        format!(
+            "{} joints, {} frames per block, {} stencils, {}",
+            self.dofs,
+            self.frames_per_block,
+            self.stencils,
+            if self.single { "f32" } else { "f64" }
+        )
+    }
+}
+
+/// How the last module was obtained, for the report.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct CompileStats {
+    pub seconds: f64,
+    pub from_cache: bool,
+}
+
+pub struct Registry {
+    ctx: Arc<CudaContext>,
+    arch: String,
+    cache_dir: Option<PathBuf>,
+    modules: Mutex<HashMap<Spec, Loaded>>,
+}
+
+struct Loaded {
+    module: Arc<CudaModule>,
+    functions: HashMap<&'static str, CudaFunction>,
+    stats: CompileStats,
+}
+
+impl Registry {
+    pub fn new(ctx: Arc<CudaContext>) -> Result<Self, GpuError> {
+        let (major, minor) = ctx.compute_capability().map_err(GpuError::driver("compute capability"))?;
+        Ok(Self { ctx, arch: format!("sm_{major}{minor}"), cache_dir: cache_dir(), modules: Mutex::new(HashMap::new()) })
+    }
+
+    pub fn arch(&self) -> &str {
+        &self.arch
+    }
+
+    /// The kernel `name` of module `spec`, compiling or loading the module on first use.
+    pub fn function(&self, spec: Spec, name: &'static str) -> Result<CudaFunction, GpuError> {
+        let mut modules = self.modules.lock().unwrap_or_else(|e| e.into_inner());
+        let loaded = match modules.entry(spec) {
+            Entry::Occupied(e) => e.into_mut(),
+            Entry::Vacant(slot) => {
+                let start = Instant::now();
+                let (image, from_cache) = self.image(spec)?;
+                let module = self
+                    .ctx
+                    .load_module(Ptx::from_binary(image))
+                    .map_err(GpuError::driver("loading the kernel module"))?;
+                let stats = CompileStats { seconds: start.elapsed().as_secs_f64(), from_cache };
+                slot.insert(Loaded { module, functions: HashMap::new(), stats })
+            }
+        };
+        if let Some(f) = loaded.functions.get(name) {
+            return Ok(f.clone());
+        }
+        let f = loaded.module.load_function(name).map_err(|_| GpuError::MissingKernel(name.to_string()))?;
+        loaded.functions.insert(name, f.clone());
+        Ok(f)
+    }
+
+    /// Time spent obtaining module `spec` (compile or cache load), if loaded.
+    pub fn stats(&self, spec: Spec) -> Option<CompileStats> {
+        self.modules.lock().unwrap_or_else(|e| e.into_inner()).get(&spec).map(|l| l.stats)
+    }
+
+    fn options(&self) -> Vec<String> {
+        vec![format!("--gpu-architecture={}", self.arch), "--std=c++17".into(), "-lineinfo".into()]
+    }
+
+    fn image(&self, spec: Spec) -> Result<(Vec<u8>, bool), GpuError> {
+        let source = source(spec);
+        let options = self.options();
+        let key = fnv1a(&[source.as_bytes(), options.join(" ").as_bytes(), nvrtc_version().as_bytes()]);
+        let file = self.cache_dir.as_ref().map(|d| d.join(format!("{key:016x}-{}.cubin", self.arch)));
+        if let Some(cached) = file.as_ref().and_then(|f| std::fs::read(f).ok()) {
+            return Ok((cached, true));
+        }
+        let image = compile(&source, &options, spec)?;
+        if let Some(file) = file {
+            // A cache we cannot write only costs the next run a compile.
+            let _ = store(&file, &image);
+        }
+        Ok((image, false))
+    }
+}
+
+fn source(spec: Spec) -> String {
+    let mut s = spec.prelude();
+    for (name, text) in SOURCES {
+        s.push_str(&format!("// ---- {name}\n"));
+        s.push_str(text);
+        s.push('\n');
+    }
+    s
+}
+
+fn compile(source: &str, options: &[String], spec: Spec) -> Result<Vec<u8>, GpuError> {
+    let failed = |log: String| GpuError::Compile {
+        kernels: SOURCES.iter().map(|(n, _)| *n).filter(|n| n.ends_with(".cu")).collect::<Vec<_>>().join(", "),
+        spec: spec.describe(),
+        log,
+    };
+    let text = std::ffi::CString::new(source).map_err(|_| failed("source contains a NUL byte".into()))?;
+    let name = c"engrave.cu";
+    let prog = nvrtc::create_program(&text, Some(name)).map_err(|e| failed(format!("{e:?}")))?;
+    let result = unsafe { nvrtc::compile_program(prog, options) };
+    let log = unsafe { nvrtc::get_program_log(prog) }
+        .map(|raw| unsafe { CStr::from_ptr(raw.as_ptr()) }.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let image = result.map_err(|e| failed(format!("{e:?}\n{log}"))).and_then(|()| {
+        let mut size = 0usize;
+        unsafe { nvrtc_sys::nvrtcGetCUBINSize(prog, &mut size) }.result().map_err(|e| failed(format!("{e:?}")))?;
+        let mut image = vec![0u8; size];
+        unsafe { nvrtc_sys::nvrtcGetCUBIN(prog, image.as_mut_ptr() as *mut c_char) }
+            .result()
+            .map_err(|e| failed(format!("{e:?}")))?;
+        Ok(image)
+    });
+    let _ = unsafe { nvrtc::destroy_program(prog) };
+    image
+}
+
+fn nvrtc_version() -> String {
+    let (mut major, mut minor) = (0, 0);
+    let _ = unsafe { nvrtc_sys::nvrtcVersion(&mut major, &mut minor) };
+    format!("nvrtc {major}.{minor}")
+}
+
+fn store(file: &std::path::Path, image: &[u8]) -> std::io::Result<()> {
+    let dir = file.parent().expect("cache files live in a directory");
+    std::fs::create_dir_all(dir)?;
+    let mut tmp = tempfile::NamedTempFile::new_in(dir)?;
+    std::io::Write::write_all(&mut tmp, image)?;
+    tmp.persist(file).map(|_| ()).map_err(|e| e.error)
+}
+
+/// `ENGRAVE_KERNEL_CACHE`, else the user's cache directory.
+pub fn cache_dir() -> Option<PathBuf> {
+    if let Some(dir) = std::env::var_os("ENGRAVE_KERNEL_CACHE") {
+        return Some(PathBuf::from(dir));
+    }
+    let base = std::env::var_os("XDG_CACHE_HOME")
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))?;
+    Some(base.join("engrave").join("kernels"))
+}
+
+/// FNV-1a: a hash that stays the same across builds and Rust versions.
+fn fnv1a(parts: &[&[u8]]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for part in parts {
+        for &byte in *part {
+            h ^= byte as u64;
+            h = h.wrapping_mul(0x0100_0000_01b3);
+        }
+        h ^= 0xff;
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    h
+}

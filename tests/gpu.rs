@@ -1,0 +1,257 @@
+//! The GPU solver against the CPU f64 path. Its own harness: without a CUDA
+//! device every test is reported as skipped (never as passed), and the run
+//! ends with a summary line. On the device machine: `cargo test --test gpu`
+//! (or the copied binary, see scripts/gpu-check.sh).
+
+use std::panic::{AssertUnwindSafe, catch_unwind};
+
+use engrave::job::{self, Backend, DeviceChoice, SolveSettings, build_problem, layout, solve_plan};
+use engrave::plan::{Plan, PlanSettings};
+use engrave::problem::Weights;
+use engrave::progress::Silent;
+use engrave::solve::gpu::{GpuBackend, GpuError, GpuSettings, band_solve};
+use engrave::solve::{self, DenseOracle, Direct, LinearSolver, LmSettings, SolveError};
+use rand::{Rng, SeedableRng, rngs::StdRng};
+
+mod common;
+use common::random_system;
+
+fn plan(raster: &str, overscan: u32) -> Plan {
+    let settings = PlanSettings { raster: Some(raster.parse().unwrap()), overscan, ..PlanSettings::sample() };
+    Plan::new(settings, &Silent).unwrap()
+}
+
+fn max_abs_diff(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).fold(0.0f64, |s, (x, y)| s.max((x - y).abs()))
+}
+
+fn band_case<const N: usize>(rng: &mut StdRng, batch: usize, blocks: usize, k: usize, settings: GpuSettings) {
+    let gpu = job::gpu().unwrap();
+    for triangular in [true, false] {
+        let a = random_system(rng, batch, blocks, N, k, triangular);
+        let lambda: Vec<f64> = (0..batch).map(|b| [0.0, 1e-3, 0.5][b % 3]).collect();
+        let rhs: Vec<f64> = (0..batch * a.dim()).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let mut expected = vec![0.0; rhs.len()];
+        DenseOracle.solve(&mut a.clone(), &lambda, &rhs, &mut expected).unwrap();
+        let x = band_solve::<N>(gpu, &a, &lambda, &rhs, settings).unwrap();
+        let scale = expected.iter().fold(0.0f64, |s, v| s.max(v.abs()));
+        let err = max_abs_diff(&x, &expected);
+        let tolerance = match settings.backend {
+            GpuBackend::Pcg => 1e-4,
+            _ if settings.single => 1e-3,
+            _ => 1e-10,
+        };
+        assert!(
+            err <= tolerance * scale,
+            "{:?} (segments of {}), B={batch} blocks={blocks} N={N} k={k} triangular={triangular}: error {err:e} (scale {scale:e})",
+            settings.backend,
+            settings.segment_length
+        );
+    }
+}
+
+/// Random SPD block-tridiagonal systems: every device backend against the
+/// CPU dense oracle, over several m, N, B, chain lengths and segment sizes
+/// (short segments exercise several levels of the spike recursion).
+fn random_bands_match_the_cpu_oracle() {
+    let mut rng = StdRng::seed_from_u64(5);
+    for backend in [GpuBackend::Direct, GpuBackend::Spike, GpuBackend::Pcg] {
+        for segment_length in [2, 3, 16] {
+            if backend != GpuBackend::Spike && segment_length != 16 {
+                continue;
+            }
+            let mut settings = GpuSettings::new(backend);
+            settings.segment_length = segment_length;
+            settings.pcg.tolerance = 1e-10;
+            settings.pcg.max_iterations = 2000;
+            for (batch, blocks) in [(1, 1), (1, 2), (2, 7), (1, 40), (3, 65), (1, 300)] {
+                band_case::<7>(&mut rng, batch, blocks, 2, settings);
+            }
+            band_case::<7>(&mut rng, 2, 23, 1, settings);
+            band_case::<7>(&mut rng, 1, 19, 3, settings);
+            band_case::<3>(&mut rng, 4, 31, 2, settings);
+        }
+    }
+    let mut single = GpuSettings::new(GpuBackend::Spike);
+    single.single = true;
+    band_case::<7>(&mut rng, 2, 50, 2, single);
+}
+
+/// A band that is not positive definite: the device names the same
+/// trajectory, frame and joint as the CPU.
+fn a_non_positive_pivot_names_the_same_frame_as_the_cpu() {
+    let gpu = job::gpu().unwrap();
+    let mut rng = StdRng::seed_from_u64(9);
+    let mut a = random_system(&mut rng, 2, 12, 7, 2, true);
+    let m = a.m;
+    let r = a.block_range(1, 5);
+    a.diag[r.start + 9 * m + 9] = -50.0;
+    let rhs = vec![1.0; 2 * a.dim()];
+    let mut x = vec![0.0; rhs.len()];
+    let cpu = Direct::default().solve(&mut a.clone(), &[0.0, 0.0], &rhs, &mut x).unwrap_err();
+    for backend in [GpuBackend::Direct, GpuBackend::Spike] {
+        let mut settings = GpuSettings::new(backend);
+        settings.segment_length = 4;
+        match band_solve::<7>(gpu, &a, &[0.0, 0.0], &rhs, settings) {
+            Err(GpuError::Solve(e)) => {
+                let (SolveError::NotPositiveDefinite { trajectory, frame, joint, .. }, SolveError::NotPositiveDefinite {
+                    trajectory: t2,
+                    frame: f2,
+                    joint: j2,
+                    ..
+                }) = (&e, &cpu);
+                assert_eq!((trajectory, frame, joint), (t2, f2, j2), "{backend:?}: {e} vs cpu {cpu}");
+            }
+            other => panic!("{backend:?}: expected a pivot error, got {other:?}"),
+        }
+    }
+}
+
+fn settings(backend: Backend, device: DeviceChoice, iterations: usize) -> SolveSettings {
+    SolveSettings {
+        backend,
+        device,
+        lm: LmSettings { iterations, ..LmSettings::default() },
+        steady_repeats: 0,
+        ..SolveSettings::default()
+    }
+}
+
+/// The sample at 288x228: every device backend ends where the CPU f64 path
+/// does (final cost within 1e-3 relative, position errors within 0.01 mm).
+fn the_sample_matches_the_cpu_at_288x228() {
+    let plan = plan("288x228", 16);
+    let cpu = solve_plan(&plan, &settings(Backend::Direct, DeviceChoice::Cpu, 32), &Silent).unwrap();
+    let (problem, _) = build_problem::<7>(&plan, &Weights::default()).unwrap();
+    let errors = |q: &[f64]| -> Vec<f64> {
+        (0..problem.frames())
+            .map(|f| {
+                let (p, _) = problem.kin.tool_point_axis(&nalgebra::SVector::from_column_slice(&q[f * 7..f * 7 + 7]));
+                1e3 * (p - problem.targets.position[f]).norm()
+            })
+            .collect()
+    };
+    let cpu_err = errors(&cpu.q);
+    for backend in [Backend::Spike, Backend::Direct, Backend::Pcg] {
+        let gpu = solve_plan(&plan, &settings(backend, DeviceChoice::Gpu, 32), &Silent).unwrap();
+        assert!(gpu.gpu.is_some(), "{backend} did not run on the GPU");
+        let rel = (gpu.final_cost - cpu.final_cost).abs() / cpu.final_cost;
+        let tolerance = if backend == Backend::Pcg { 1e-2 } else { 1e-3 };
+        assert!(rel <= tolerance, "{backend}: final cost {} vs cpu {} ({rel:e})", gpu.final_cost, cpu.final_cost);
+        let diff = max_abs_diff(&errors(&gpu.q), &cpu_err);
+        assert!(diff <= 0.01, "{backend}: position errors differ by up to {diff} mm");
+        println!(
+            "    {backend}: final cost {:.6e} (cpu {:.6e}, rel {rel:.1e}), position-error difference {diff:.1e} mm",
+            gpu.final_cost, cpu.final_cost
+        );
+    }
+}
+
+/// spike and direct on the device give the same LM trace as each other and
+/// as the CPU, iteration by iteration (f64: to rounding).
+fn spike_and_direct_traces_agree_with_each_other_and_the_cpu() {
+    let plan = plan("24x16", 4);
+    let trace = |backend, device| -> Vec<f64> {
+        let s = solve_plan(&plan, &settings(backend, device, 12), &Silent).unwrap();
+        s.lm.cost_trace.iter().map(|c| c[0]).collect()
+    };
+    let cpu = trace(Backend::Direct, DeviceChoice::Cpu);
+    let direct = trace(Backend::Direct, DeviceChoice::Gpu);
+    let spike = trace(Backend::Spike, DeviceChoice::Gpu);
+    for (i, ((c, d), s)) in cpu.iter().zip(&direct).zip(&spike).enumerate() {
+        assert!((d - s).abs() <= 1e-9 * d.abs(), "iteration {i}: direct {d} vs spike {s}");
+        assert!((c - d).abs() <= 1e-8 * c.abs(), "iteration {i}: cpu {c} vs gpu {d}");
+    }
+}
+
+/// A batch of windows solves like each window alone.
+fn a_batch_solves_like_its_members() {
+    let plan = plan("48x38", 4);
+    let (problem, rest) = build_problem::<7>(&plan, &Weights::default()).unwrap();
+    let q = solve::initialize(&problem, layout(&plan), &rest);
+    let s = settings(Backend::Spike, DeviceChoice::Gpu, 10);
+    let (batch, q0) = job::windows(&problem, &q, 300, 3).unwrap();
+    let (_, together, _) = job::run_gpu(&batch, &q0, &s).unwrap();
+    let span = problem.frames() - 300;
+    for b in 0..3 {
+        let start = b * span / 2;
+        let single = problem.with_targets(problem.targets.windows(&[start], 300));
+        let (_, report, _) = job::run_gpu(&single, &q[start * 7..(start + 300) * 7], &s).unwrap();
+        let (x, y) = (together.final_cost()[b], report.final_cost()[0]);
+        assert!((x - y).abs() <= 1e-9 * y, "trajectory {b}: batch {x} vs alone {y}");
+    }
+}
+
+/// The per-frame baseline on the device walks the frames like the CPU one.
+fn the_per_frame_baseline_matches_the_cpu() {
+    let plan = plan("32x24", 2);
+    let cpu = solve_plan(&plan, &settings(Backend::Perframe, DeviceChoice::Cpu, 0), &Silent).unwrap();
+    let gpu = solve_plan(&plan, &settings(Backend::Perframe, DeviceChoice::Gpu, 0), &Silent).unwrap();
+    let diff = max_abs_diff(&cpu.q, &gpu.q);
+    assert!(diff <= 1e-6, "joint positions differ by {diff}");
+    assert!((cpu.final_cost - gpu.final_cost).abs() <= 1e-6 * cpu.final_cost);
+}
+
+/// A second registry on the same cache directory loads the module instead
+/// of compiling it.
+fn the_second_compile_comes_from_the_cache() {
+    let problem_plan = plan("8x6", 1);
+    let s = settings(Backend::Spike, DeviceChoice::Gpu, 1);
+    let first = solve_plan(&problem_plan, &s, &Silent).unwrap();
+    let fresh = engrave::solve::gpu::Gpu::open().unwrap();
+    let (problem, rest) = build_problem::<7>(&problem_plan, &Weights::default()).unwrap();
+    let q0 = solve::initialize(&problem, layout(&problem_plan), &rest);
+    let solve = engrave::solve::gpu::DeviceSolve::new(&fresh, &problem, &q0, job::gpu_settings(&s)).unwrap();
+    let stats = fresh.compile_stats(solve.spec()).unwrap();
+    println!(
+        "    first: {:.3} s (from cache: {}), second: {:.3} s (from cache: {})",
+        first.gpu.as_ref().unwrap().compile_s,
+        first.gpu.as_ref().unwrap().compile_from_cache,
+        stats.seconds,
+        stats.from_cache
+    );
+    assert!(stats.from_cache || engrave::solve::gpu::cache_dir().is_none(), "the module was compiled twice");
+}
+
+fn main() {
+    let tests: [(&str, fn()); 7] = [
+        ("random_bands_match_the_cpu_oracle", random_bands_match_the_cpu_oracle),
+        ("a_non_positive_pivot_names_the_same_frame_as_the_cpu", a_non_positive_pivot_names_the_same_frame_as_the_cpu),
+        ("spike_and_direct_traces_agree_with_each_other_and_the_cpu", spike_and_direct_traces_agree_with_each_other_and_the_cpu),
+        ("a_batch_solves_like_its_members", a_batch_solves_like_its_members),
+        ("the_per_frame_baseline_matches_the_cpu", the_per_frame_baseline_matches_the_cpu),
+        ("the_second_compile_comes_from_the_cache", the_second_compile_comes_from_the_cache),
+        ("the_sample_matches_the_cpu_at_288x228", the_sample_matches_the_cpu_at_288x228),
+    ];
+    let filter: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with('-')).collect();
+    let selected: Vec<_> =
+        tests.iter().filter(|(name, _)| filter.is_empty() || filter.iter().any(|f| name.contains(f.as_str()))).collect();
+    if let Err(why) = job::gpu() {
+        for (name, _) in &selected {
+            println!("test {name} ... skipped: {why}");
+        }
+        println!("\ngpu tests: 0 passed, 0 failed, {} skipped (no CUDA device)", selected.len());
+        return;
+    }
+    let gpu = job::gpu().unwrap();
+    println!("device: {} ({})", gpu.name(), gpu.arch());
+    let (mut passed, mut failed) = (0, Vec::new());
+    for (name, test) in &selected {
+        let start = std::time::Instant::now();
+        match catch_unwind(AssertUnwindSafe(test)) {
+            Ok(()) => {
+                passed += 1;
+                println!("test {name} ... ok ({:.1} s)", start.elapsed().as_secs_f64());
+            }
+            Err(_) => {
+                failed.push(*name);
+                println!("test {name} ... FAILED");
+            }
+        }
+    }
+    println!("\ngpu tests on {}: {passed} passed, {} failed, 0 skipped", gpu.name(), failed.len());
+    if !failed.is_empty() {
+        println!("failed: {}", failed.join(", "));
+        std::process::exit(1);
+    }
+}
