@@ -33,25 +33,30 @@ extern "C" __global__ void frame_systems(Params p, LmState s, int iteration, con
     int b = (int)(tid / padded), f = (int)(tid % padded);
     double* gf = g + (long)b * p.dim + (long)f * NDOF;
     double* hd = hdiag + (long)b * p.dim + (long)f * NDOF;
+    long index = (long)b * p.frames + f;
+    const double* qb = q + (long)b * p.frames * NDOF;
+    double w2 = p.w_vlim * p.w_vlim;
+    if (f < p.frames) {
+        // Active velocity-limit steps f -> f+1, also from a pinned frame (its free neighbour keeps the term).
+        for (int j = 0; j < NDOF; ++j) {
+            double sign, e = 0.0;
+            if (f + 1 < p.frames) e = velocity_excess(p, (qb[(f + 1) * NDOF + j] - qb[f * NDOF + j]) / p.dt, j, &sign);
+            vstep[index * NDOF + j] = e > 0.0 ? w2 / (p.dt * p.dt) : 0.0;
+        }
+    }
     if (f >= p.frames || p.pinned[f]) {
         for (int j = 0; j < NDOF; ++j) {
             gf[j] = 0.0;
             hd[j] = 1.0;
         }
-        if (f < p.frames) {
-            long index = (long)b * p.frames + f;
-            for (int j = 0; j < NDOF; ++j) vstep[index * NDOF + j] = 0.0;
+        if (f < p.frames)
             for (int e = 0; e < NP; ++e) hf[index * NP + e] = 0.0;
-        }
         return;
     }
-    long index = (long)b * p.frames + f;
-    const double* qb = q + (long)b * p.frames * NDOF;
     double qt[NDOF], h[NP], grad[NDOF];
     for (int j = 0; j < NDOF; ++j) qt[j] = qb[f * NDOF + j];
     frame_system(p, index, qt, h, grad);
     for (int e = 0; e < NP; ++e) hf[index * NP + e] = h[e];
-    double w2 = p.w_vlim * p.w_vlim;
     for (int j = 0; j < NDOF; ++j) {
         double gj = grad[j];
         for (int st = 0; st < NSTENCIL; ++st) {
@@ -63,7 +68,7 @@ extern "C" __global__ void frame_systems(Params p, LmState s, int iteration, con
                 gj += p.sw2[st][j] * p.coeff[st][f - s0] * r;
             }
         }
-        double hv = 0.0, step = 0.0;
+        double hv = 0.0;
         for (int s0 = max(f - 1, 0); s0 <= f; ++s0) {
             if (s0 + 1 >= p.frames) continue;
             double v = (qb[(s0 + 1) * NDOF + j] - qb[s0 * NDOF + j]) / p.dt, sign;
@@ -72,10 +77,8 @@ extern "C" __global__ void frame_systems(Params p, LmState s, int iteration, con
                 double c = (f == s0 + 1 ? sign : -sign) / p.dt;
                 gj += w2 * c * e;
                 hv += w2 / (p.dt * p.dt);
-                if (s0 == f) step = w2 / (p.dt * p.dt);
             }
         }
-        vstep[index * NDOF + j] = step;
         gf[j] = gj;
         hd[j] = h[j * (j + 1) / 2 + j] + stencil_h(p, f, f, j) + hv;
     }

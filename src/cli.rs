@@ -175,7 +175,10 @@ enum Device {
 impl SolverArgs {
     fn settings(&self) -> Result<SolveSettings> {
         if self.segment_length < 2 {
-            anyhow::bail!("--segment-length {} is too short: a segment holds an interior and a separator (at least 2)", self.segment_length);
+            anyhow::bail!(
+                "--segment-length {} is too short: a segment holds an interior and a separator (at least 2)",
+                self.segment_length
+            );
         }
         let mut weights = match &self.weights {
             Some(path) => Weights::from_file(path)?,
@@ -573,8 +576,9 @@ fn sweep_fixed<const N: usize>(
     let mut rows = Vec::new();
     for &horizon in &args.horizons {
         for &batch in &args.batches {
-            let (windows, q0) = job::windows(&problem, &q, horizon, batch)
-                .with_context(|| format!("T = {horizon} does not fit the {} frames of the program", problem.frames()))?;
+            let (windows, q0) = job::windows(&problem, &q, horizon, batch).with_context(|| {
+                format!("T = {horizon} does not fit the {} frames of the program", problem.frames())
+            })?;
             for &backend in &args.backends {
                 let s = SolveSettings { backend, ..settings.clone() };
                 let row = sweep_case(&s, &windows, &q0, &rest)?;

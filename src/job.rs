@@ -364,8 +364,7 @@ fn solve_on_gpu<const N: usize>(
     let start = Instant::now();
     let (q, lm, time_init_s, final_cost, run) = if settings.backend == Backend::Perframe {
         let device = gpu()?;
-        let (q, costs, seconds) =
-            solve::gpu::per_frame_baseline(device, problem, rest, solve::ITERATIONS_PER_FRAME)?;
+        let (q, costs, seconds) = solve::gpu::per_frame_baseline(device, problem, rest, solve::ITERATIONS_PER_FRAME)?;
         let run = GpuRun {
             device_name: device.name().to_string(),
             arch: device.arch().to_string(),

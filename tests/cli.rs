@@ -204,6 +204,13 @@ fn solve_writes_joints_and_a_report() {
     let unknown = engrave(&["solve", "--raster", "8x6", "--weight", "stiffness=1", "--out", "bad"], dir.path());
     assert_eq!(unknown.status.code(), Some(3));
     assert!(stderr(&unknown).contains("stiffness"));
-    let gpu = engrave(&["solve", "--raster", "8x6", "--device", "gpu", "--out", "bad"], dir.path());
-    assert!(!gpu.status.success() && stderr(&gpu).contains("GPU"));
+    // Without a device, --device gpu is an error that says so; with one, the report names it.
+    let gpu = engrave(&["solve", "--raster", "8x6", "--overscan", "1", "--device", "gpu", "--out", "gpu"], dir.path());
+    if gpu.status.success() {
+        let report: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.path().join("gpu/report.json")).unwrap()).unwrap();
+        assert_eq!(report["device"], "gpu");
+    } else {
+        assert!(stderr(&gpu).contains("no CUDA device"), "{}", stderr(&gpu));
+    }
 }

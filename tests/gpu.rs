@@ -94,12 +94,10 @@ fn a_non_positive_pivot_names_the_same_frame_as_the_cpu() {
         settings.segment_length = 4;
         match band_solve::<7>(gpu, &a, &[0.0, 0.0], &rhs, settings) {
             Err(GpuError::Solve(e)) => {
-                let (SolveError::NotPositiveDefinite { trajectory, frame, joint, .. }, SolveError::NotPositiveDefinite {
-                    trajectory: t2,
-                    frame: f2,
-                    joint: j2,
-                    ..
-                }) = (&e, &cpu);
+                let (
+                    SolveError::NotPositiveDefinite { trajectory, frame, joint, .. },
+                    SolveError::NotPositiveDefinite { trajectory: t2, frame: f2, joint: j2, .. },
+                ) = (&e, &cpu);
                 assert_eq!((trajectory, frame, joint), (t2, f2, j2), "{backend:?}: {e} vs cpu {cpu}");
             }
             other => panic!("{backend:?}: expected a pivot error, got {other:?}"),
@@ -217,15 +215,20 @@ fn main() {
     let tests: [(&str, fn()); 7] = [
         ("random_bands_match_the_cpu_oracle", random_bands_match_the_cpu_oracle),
         ("a_non_positive_pivot_names_the_same_frame_as_the_cpu", a_non_positive_pivot_names_the_same_frame_as_the_cpu),
-        ("spike_and_direct_traces_agree_with_each_other_and_the_cpu", spike_and_direct_traces_agree_with_each_other_and_the_cpu),
+        (
+            "spike_and_direct_traces_agree_with_each_other_and_the_cpu",
+            spike_and_direct_traces_agree_with_each_other_and_the_cpu,
+        ),
         ("a_batch_solves_like_its_members", a_batch_solves_like_its_members),
         ("the_per_frame_baseline_matches_the_cpu", the_per_frame_baseline_matches_the_cpu),
         ("the_second_compile_comes_from_the_cache", the_second_compile_comes_from_the_cache),
         ("the_sample_matches_the_cpu_at_288x228", the_sample_matches_the_cpu_at_288x228),
     ];
     let filter: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with('-')).collect();
-    let selected: Vec<_> =
-        tests.iter().filter(|(name, _)| filter.is_empty() || filter.iter().any(|f| name.contains(f.as_str()))).collect();
+    let selected: Vec<_> = tests
+        .iter()
+        .filter(|(name, _)| filter.is_empty() || filter.iter().any(|f| name.contains(f.as_str())))
+        .collect();
     if let Err(why) = job::gpu() {
         for (name, _) in &selected {
             println!("test {name} ... skipped: {why}");

@@ -40,4 +40,3 @@ pub fn random_system(
     }
     a
 }
-

@@ -131,7 +131,13 @@ struct Linear {
 }
 
 impl Linear {
-    fn new(arena: &mut Arena, spec: Spec, batch: usize, blocks: usize, settings: &GpuSettings) -> Result<Self, GpuError> {
+    fn new(
+        arena: &mut Arena,
+        spec: Spec,
+        batch: usize,
+        blocks: usize,
+        settings: &GpuSettings,
+    ) -> Result<Self, GpuError> {
         let (m, rb) = (spec.m(), spec.real_bytes());
         let mut levels = Vec::new();
         let mut cg = None;
@@ -214,7 +220,14 @@ impl Linear {
                     ))
                 };
                 let x = if levels.is_empty() { None } else { Some(arena.zeros::<f64>(batch * level_blocks * m)?) };
-                levels.push(Level { blocks: level_blocks, segments, explicit, x, _storage: storage, _reduced: reduced });
+                levels.push(Level {
+                    blocks: level_blocks,
+                    segments,
+                    explicit,
+                    x,
+                    _storage: storage,
+                    _reduced: reduced,
+                });
                 if count == 1 {
                     break;
                 }
@@ -245,7 +258,21 @@ impl Linear {
             let frames = band0.blocks as usize * spec.frames_per_block;
             let vgrid = (frames.div_ceil(VECTOR_THREADS as usize) as u32, self.batch as u32, 1);
             let bgrid = (self.batch as u32, 1, 1);
-            launch!(gpu, spec, "cg_start", vgrid, VECTOR_THREADS, params, state, &iteration, &band0, &cg, &rhs, &rhs_scale, &x);
+            launch!(
+                gpu,
+                spec,
+                "cg_start",
+                vgrid,
+                VECTOR_THREADS,
+                params,
+                state,
+                &iteration,
+                &band0,
+                &cg,
+                &rhs,
+                &rhs_scale,
+                &x
+            );
             launch!(gpu, spec, "cg_norm", vgrid, VECTOR_THREADS, state, &iteration, &band0, &cg, &rhs);
             let batch = self.batch as i32;
             launch!(gpu, spec, "cg_init", bgrid, VECTOR_THREADS, state, &iteration, &cg, &batch);
@@ -268,13 +295,39 @@ impl Linear {
             let (r, scale) = rhss[l];
             let teams = self.batch * level.segments.count as usize;
             let sg = level.segments;
-            launch!(gpu, spec, "factor_segments", grid(teams, teams_per_block), tpb, params, state, &iteration, &band, &sg, &r, &scale);
+            launch!(
+                gpu,
+                spec,
+                "factor_segments",
+                grid(teams, teams_per_block),
+                tpb,
+                params,
+                state,
+                &iteration,
+                &band,
+                &sg,
+                &r,
+                &scale
+            );
             if let Some(next) = self.levels.get(l + 1) {
                 let (ed, el, rhs_next) = next.explicit.as_ref().expect("deeper levels are explicit");
                 let entries = self.batch * next.blocks * spec.m() * spec.m();
                 let batch = self.batch as i32;
                 let (ped, pel, prhs) = (ptr(gpu, ed), ptr(gpu, el), ptr(gpu, rhs_next));
-                launch!(gpu, spec, "combine", grid(entries, 256), 256, state, &iteration, &batch, &sg, &ped, &pel, &prhs);
+                launch!(
+                    gpu,
+                    spec,
+                    "combine",
+                    grid(entries, 256),
+                    256,
+                    state,
+                    &iteration,
+                    &batch,
+                    &sg,
+                    &ped,
+                    &pel,
+                    &prhs
+                );
                 bands.push(Band { ed: ped, el: pel, hf: 0, vstep: 0, lambda: 0, batch, blocks: next.blocks as i32 });
                 rhss.push((prhs, 1.0));
             }
@@ -285,7 +338,22 @@ impl Linear {
             let xs = self.levels.get(l + 1).map_or(0, |n| ptr(gpu, n.x.as_ref().expect("deeper levels own x")));
             let xl = level.x.as_ref().map_or(x, |b| ptr(gpu, b));
             let (band, sg, (r, scale)) = (bands[l], level.segments, rhss[l]);
-            launch!(gpu, spec, "solve_segments", grid(teams, teams_per_block), tpb, params, state, &iteration, &band, &sg, &r, &scale, &xs, &xl);
+            launch!(
+                gpu,
+                spec,
+                "solve_segments",
+                grid(teams, teams_per_block),
+                tpb,
+                params,
+                state,
+                &iteration,
+                &band,
+                &sg,
+                &r,
+                &scale,
+                &xs,
+                &xl
+            );
         }
         Ok(())
     }
@@ -431,9 +499,11 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
             },
         );
         let p = |s: &CudaSlice<f64>| ptr(gpu, s);
-        let (pq, pdelta, pg, phd, phf, pvs, ppart) = (p(&q), p(&delta), p(&g), p(&hdiag), p(&hf), p(&vstep), p(&partial));
+        let (pq, pdelta, pg, phd, phf, pvs, ppart) =
+            (p(&q), p(&delta), p(&g), p(&hdiag), p(&hf), p(&vstep), p(&partial));
         let st = state.state;
-        let band0 = Band { ed: 0, el: 0, hf: phf, vstep: pvs, lambda: st.lambda, batch: batch as i32, blocks: blocks as i32 };
+        let band0 =
+            Band { ed: 0, el: 0, hf: phf, vstep: pvs, lambda: st.lambda, batch: batch as i32, blocks: blocks as i32 };
         let lm = settings.lm;
         let tolerance = lm.tolerance.unwrap_or(0.0);
         let iterations = lm.iterations as i32;
@@ -458,13 +528,81 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
             let (b32, damping) = (batch as i32, lm.initial_damping);
             launch!(gpu, spec, "lm_reset", grid(batch, 64), 64, &st, &b32, &damping);
             let (start, null) = (-1i32, 0u64);
-            launch!(gpu, spec, "evaluate", egrid, VECTOR_THREADS, &params, &st, &start, &pq, &null, &null, &null, &ppart);
-            launch!(gpu, spec, "accept", (batch as u32, 1, 1), VECTOR_THREADS, &params, &st, &start, &iterations, &tolerance, &ppart, &eval_per);
+            launch!(
+                gpu,
+                spec,
+                "evaluate",
+                egrid,
+                VECTOR_THREADS,
+                &params,
+                &st,
+                &start,
+                &pq,
+                &null,
+                &null,
+                &null,
+                &ppart
+            );
+            launch!(
+                gpu,
+                spec,
+                "accept",
+                (batch as u32, 1, 1),
+                VECTOR_THREADS,
+                &params,
+                &st,
+                &start,
+                &iterations,
+                &tolerance,
+                &ppart,
+                &eval_per
+            );
             for it in 0..iterations {
-                launch!(gpu, spec, "frame_systems", grid(padded, 128), 128, &params, &st, &it, &pq, &phf, &pvs, &pg, &phd);
+                launch!(
+                    gpu,
+                    spec,
+                    "frame_systems",
+                    grid(padded, 128),
+                    128,
+                    &params,
+                    &st,
+                    &it,
+                    &pq,
+                    &phf,
+                    &pvs,
+                    &pg,
+                    &phd
+                );
                 linear.record(gpu, &params, &st, it, band0, pg, -1.0, pdelta)?;
-                launch!(gpu, spec, "evaluate", egrid, VECTOR_THREADS, &params, &st, &it, &pq, &pdelta, &pg, &phd, &ppart);
-                launch!(gpu, spec, "accept", (batch as u32, 1, 1), VECTOR_THREADS, &params, &st, &it, &iterations, &tolerance, &ppart, &eval_per);
+                launch!(
+                    gpu,
+                    spec,
+                    "evaluate",
+                    egrid,
+                    VECTOR_THREADS,
+                    &params,
+                    &st,
+                    &it,
+                    &pq,
+                    &pdelta,
+                    &pg,
+                    &phd,
+                    &ppart
+                );
+                launch!(
+                    gpu,
+                    spec,
+                    "accept",
+                    (batch as u32, 1, 1),
+                    VECTOR_THREADS,
+                    &params,
+                    &st,
+                    &it,
+                    &iterations,
+                    &tolerance,
+                    &ppart,
+                    &eval_per
+                );
                 if tolerance > 0.0 {
                     launch!(gpu, spec, "converge_check", (1, 1, 1), 256, &params, &st, &it, &tolerance);
                 }
@@ -473,7 +611,8 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
             Ok(())
         })();
         // End the capture even after a failed launch, so the stream stays usable.
-        let graph = gpu.stream.end_capture(CUgraphInstantiate_flags(0)).map_err(GpuError::driver("graph instantiation"));
+        let graph =
+            gpu.stream.end_capture(CUgraphInstantiate_flags(0)).map_err(GpuError::driver("graph instantiation"));
         captured?;
         let graph = graph?.ok_or(GpuError::Driver { what: "graph capture", error: "empty graph".into() })?;
         Ok(Self {
@@ -542,7 +681,8 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
         let mut report = LmReport { iterations, ..Default::default() };
         report.cost_trace = (0..=iterations).map(|i| trace[i * b..(i + 1) * b].to_vec()).collect();
         report.damping = (0..iterations).map(|i| damping[i * b..(i + 1) * b].to_vec()).collect();
-        report.accepted = (0..iterations).map(|i| accepted[i * b..(i + 1) * b].iter().map(|&a| a != 0).collect()).collect();
+        report.accepted =
+            (0..iterations).map(|i| accepted[i * b..(i + 1) * b].iter().map(|&a| a != 0).collect()).collect();
         let _ = (self.frames, self.dim);
         Ok(report)
     }
@@ -607,7 +747,11 @@ fn estimate_bytes(spec: Spec, batch: usize, frames: usize, settings: &GpuSetting
             let c = blocks * m * (m + 1) / 2 * rb;
             let length = settings.segment_length.max(2);
             // Each level of the recursion holds 3 m x m blocks per segment and the next level's band.
-            let reduced = if settings.backend == GpuBackend::Spike { blocks / (length - 1) * (5 * m * m * rb + 4 * m * 8) } else { 0 };
+            let reduced = if settings.backend == GpuBackend::Spike {
+                blocks / (length - 1) * (5 * m * m * rb + 4 * m * 8)
+            } else {
+                0
+            };
             c + reduced + reduced / length
         }
     };

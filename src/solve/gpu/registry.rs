@@ -93,7 +93,12 @@ struct Loaded {
 impl Registry {
     pub fn new(ctx: Arc<CudaContext>) -> Result<Self, GpuError> {
         let (major, minor) = ctx.compute_capability().map_err(GpuError::driver("compute capability"))?;
-        Ok(Self { ctx, arch: format!("sm_{major}{minor}"), cache_dir: cache_dir(), modules: Mutex::new(HashMap::new()) })
+        Ok(Self {
+            ctx,
+            arch: format!("sm_{major}{minor}"),
+            cache_dir: cache_dir(),
+            modules: Mutex::new(HashMap::new()),
+        })
     }
 
     pub fn arch(&self) -> &str {
