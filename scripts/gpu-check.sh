@@ -14,6 +14,7 @@ for stage in "${@:-all}"; do
     tests|all)
       ./.gpu/gpu-tests 2>&1 | tee "$out/tests.log" || status=1 ;;&
     bench|all)
+      python3 scripts/card-ceilings.py 2>&1 | tee -a "$out/card.txt"
       # Cold compile, then the sample at 1152x912 on every backend (direct B = 1 runs 2 iterations: it is serial).
       rm -rf "$ENGRAVE_KERNEL_CACHE"
       ./.gpu/engrave bench --device gpu --sizes 1152x912 --backends spike,pcg,perframe --json "$out/bench.json" 2>&1 | tee "$out/bench.log" || status=1
