@@ -221,3 +221,72 @@ __device__ inline unsigned team_mask() {
     unsigned lane = threadIdx.x % 32;
     return ((1u << TEAM) - 1u) << (lane / TEAM * TEAM);
 }
+
+// Skips every kernel of iterations after the one where all trajectories converged.
+__device__ inline bool finished(const LmState& s, int iteration) {
+    int d = *s.done;
+    return d != 0 && d <= iteration;
+}
+
+// ---- The damped band as every linear backend reads it: composed on the
+// fly from the per-frame systems (the LM's level 0) or stored explicitly
+// (SPIKE's reduced systems, tests).
+
+struct Band {
+    const real* ed;  // explicit D_i, column-major M x M per block, or null
+    const real* el;  // explicit L_i = A(i + 1, i)
+    const double* hf;
+    const double* vstep;
+    const double* lambda;  // damping of D's diagonal per trajectory, or null
+    int batch, blocks;
+};
+
+__device__ inline bool frame_free(const Params& p, int f) { return f < p.frames && !p.pinned[f]; }
+
+__device__ inline double composed_entry(const Params& p, const Band& a, int b, int fr, int fc, int jr, int jc) {
+    if (jr != jc && fr != fc) return 0.0;
+    long index = (long)b * p.frames;
+    double v = 0.0;
+    if (fr == fc) {
+        int r = max(jr, jc), c = min(jr, jc);
+        v += a.hf[(index + fr) * NP + r * (r + 1) / 2 + c];
+    }
+    if (jr == jc) {
+        v += stencil_h(p, fr, fc, jr);
+        if (fr == fc) {
+            v += a.vstep[(index + fr) * NDOF + jr];
+            if (fr > 0) v += a.vstep[(index + fr - 1) * NDOF + jr];
+        } else if (fc == fr + 1) {
+            v -= a.vstep[(index + fr) * NDOF + jr];
+        } else if (fr == fc + 1) {
+            v -= a.vstep[(index + fc) * NDOF + jr];
+        }
+    }
+    return v;
+}
+
+// D_i(t, u), damped.
+__device__ inline real diag_entry(const Params& p, const Band& a, int b, int i, int t, int u) {
+    double v;
+    if (a.ed) {
+        v = a.ed[((long)b * a.blocks + i) * M * M + (long)u * M + t];
+    } else {
+        int fr = i * KFR + t / NDOF, fc = i * KFR + u / NDOF;
+        if (!frame_free(p, fr) || !frame_free(p, fc))
+            v = t == u ? 1.0 : 0.0;
+        else
+            v = composed_entry(p, a, b, fr, fc, t % NDOF, u % NDOF);
+    }
+    if (t == u && a.lambda) v *= 1.0 + a.lambda[b];
+    return (real)v;
+}
+
+// L_i(t, u): row t of block i + 1, column u of block i.
+__device__ inline real lower_entry(const Params& p, const Band& a, int b, int i, int t, int u) {
+    if (a.el) return a.el[((long)b * a.blocks + i) * M * M + (long)u * M + t];
+    if (t % NDOF != u % NDOF) return 0;
+    int fr = (i + 1) * KFR + t / NDOF, fc = i * KFR + u / NDOF;
+    if (!frame_free(p, fr) || !frame_free(p, fc)) return 0;
+    return (real)composed_entry(p, a, b, fr, fc, t % NDOF, u % NDOF);
+}
+

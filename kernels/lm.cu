@@ -16,12 +16,6 @@ extern "C" __global__ void lm_reset(LmState s, int batch, double initial_damping
     s.converged[b] = 0;
 }
 
-// Skips every kernel of iterations after the one where all trajectories converged.
-__device__ inline bool finished(const LmState& s, int iteration) {
-    int d = *s.done;
-    return d != 0 && d <= iteration;
-}
-
 // One thread per padded frame: per-frame block, full gradient (frame and
 // temporal terms), diag(H) and the active velocity-limit steps.
 extern "C" __global__ void frame_systems(Params p, LmState s, int iteration, const double* q, double* hf,

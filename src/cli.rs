@@ -510,7 +510,18 @@ fn bench_rasters(args: &BenchArgs, settings: &SolveSettings) -> Result<Vec<serde
         let plan = Plan::new(job.settings(), &engrave::progress::Silent)?;
         for &backend in &args.backends {
             let s = SolveSettings { backend, ..settings.clone() };
+            let start = Instant::now();
             let solution = solve_plan(&plan, &s, &engrave::progress::Silent)?;
+            if let Some(g) = &solution.gpu {
+                eprintln!(
+                    "  {size} {backend}: {:.2} s in all: init {:.2} s, compile {:.2} s, cold {:.3} s, steady {} ms",
+                    start.elapsed().as_secs_f64(),
+                    solution.time_init_s,
+                    g.compile_s,
+                    g.cold_s,
+                    ms(g.steady_s)
+                );
+            }
             let m = &solution.metrics;
             let per_iter = 1e3 * solution.time_solve_s / solution.lm.iterations.max(1) as f64;
             let rss = engrave::report::peak_rss_bytes().unwrap_or(0) as f64 / (1 << 20) as f64;

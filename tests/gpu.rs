@@ -115,11 +115,11 @@ fn settings(backend: Backend, device: DeviceChoice, iterations: usize) -> SolveS
     }
 }
 
-/// The sample at 288x228: every device backend ends where the CPU f64 path
-/// does (final cost within 1e-3 relative, position errors within 0.01 mm).
+/// The sample at 288x228: every device backend ends where the same backend
+/// does on the CPU in f64 (final cost within 1e-3 relative, position errors
+/// within 0.01 mm); pcg is inexact, so it is also held to the direct answer.
 fn the_sample_matches_the_cpu_at_288x228() {
     let plan = plan("288x228", 16);
-    let cpu = solve_plan(&plan, &settings(Backend::Direct, DeviceChoice::Cpu, 32), &Silent).unwrap();
     let (problem, _) = build_problem::<7>(&plan, &Weights::default()).unwrap();
     let errors = |q: &[f64]| -> Vec<f64> {
         (0..problem.frames())
@@ -129,17 +129,22 @@ fn the_sample_matches_the_cpu_at_288x228() {
             })
             .collect()
     };
-    let cpu_err = errors(&cpu.q);
+    let direct = solve_plan(&plan, &settings(Backend::Direct, DeviceChoice::Cpu, 32), &Silent).unwrap();
     for backend in [Backend::Spike, Backend::Direct, Backend::Pcg] {
+        let cpu = match backend {
+            Backend::Pcg => solve_plan(&plan, &settings(backend, DeviceChoice::Cpu, 32), &Silent).unwrap(),
+            _ => direct.clone(),
+        };
         let gpu = solve_plan(&plan, &settings(backend, DeviceChoice::Gpu, 32), &Silent).unwrap();
         assert!(gpu.gpu.is_some(), "{backend} did not run on the GPU");
         let rel = (gpu.final_cost - cpu.final_cost).abs() / cpu.final_cost;
-        let tolerance = if backend == Backend::Pcg { 1e-2 } else { 1e-3 };
-        assert!(rel <= tolerance, "{backend}: final cost {} vs cpu {} ({rel:e})", gpu.final_cost, cpu.final_cost);
-        let diff = max_abs_diff(&errors(&gpu.q), &cpu_err);
+        assert!(rel <= 1e-3, "{backend}: final cost {} vs cpu {} ({rel:e})", gpu.final_cost, cpu.final_cost);
+        let diff = max_abs_diff(&errors(&gpu.q), &errors(&cpu.q));
         assert!(diff <= 0.01, "{backend}: position errors differ by up to {diff} mm");
+        let to_direct = (gpu.final_cost - direct.final_cost).abs() / direct.final_cost;
+        assert!(to_direct <= 1e-2, "{backend}: final cost {} vs direct {}", gpu.final_cost, direct.final_cost);
         println!(
-            "    {backend}: final cost {:.6e} (cpu {:.6e}, rel {rel:.1e}), position-error difference {diff:.1e} mm",
+            "    {backend}: final cost {:.6e} (cpu {:.6e}, rel {rel:.1e}; vs direct {to_direct:.1e}), position-error difference {diff:.1e} mm",
             gpu.final_cost, cpu.final_cost
         );
     }

@@ -5,7 +5,7 @@
 
 use std::time::Instant;
 
-use cudarc::driver::sys::{CUgraphInstantiate_flags, CUstreamCaptureMode};
+use cudarc::driver::sys::{CUevent_flags, CUgraphInstantiate_flags, CUstreamCaptureMode};
 use cudarc::driver::{CudaGraph, CudaSlice, DevicePtr, DeviceRepr, LaunchConfig, PushKernelArg, ValidAsZeroBits};
 
 use super::abi::{Band, Cg, LmState, Params, ProblemPointers, Segments};
@@ -645,9 +645,10 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
         }
         let mut times = Vec::with_capacity(repeats);
         for _ in 0..repeats {
-            let start = self.gpu.stream.record_event(None).map_err(GpuError::driver("event"))?;
+            let timing = Some(CUevent_flags::CU_EVENT_DEFAULT);
+            let start = self.gpu.stream.record_event(timing).map_err(GpuError::driver("event"))?;
             self.graph.launch().map_err(GpuError::driver("graph launch"))?;
-            let end = self.gpu.stream.record_event(None).map_err(GpuError::driver("event"))?;
+            let end = self.gpu.stream.record_event(timing).map_err(GpuError::driver("event"))?;
             let ms = start.elapsed_ms(&end).map_err(GpuError::driver("event timing"))?;
             times.push(ms as f64 / 1e3);
         }

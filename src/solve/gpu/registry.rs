@@ -14,11 +14,23 @@ use cudarc::nvrtc::{Ptx, result as nvrtc, sys as nvrtc_sys};
 
 use super::GpuError;
 
-const SOURCES: [(&str, &str); 3] = [
-    ("kernels/common.cuh", include_str!("../../../kernels/common.cuh")),
+const COMMON: &str = include_str!("../../../kernels/common.cuh");
+
+/// The modules of one specialization, compiled in parallel on first use.
+const MODULES: [(&str, &str); 3] = [
     ("kernels/lm.cu", include_str!("../../../kernels/lm.cu")),
-    ("kernels/band.cu", include_str!("../../../kernels/band.cu")),
+    ("kernels/segments.cu", include_str!("../../../kernels/segments.cu")),
+    ("kernels/pcg.cu", include_str!("../../../kernels/pcg.cu")),
 ];
+
+/// Which module holds kernel `name`.
+fn module_of(name: &str) -> usize {
+    match name {
+        n if n.starts_with("cg_") => 2,
+        "factor_segments" | "combine" | "solve_segments" => 1,
+        _ => 0,
+    }
+}
 
 /// What a module is compiled for: the constants the kernels are unrolled on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -85,7 +97,7 @@ pub struct Registry {
 }
 
 struct Loaded {
-    module: Arc<CudaModule>,
+    modules: Vec<Arc<CudaModule>>,
     functions: HashMap<&'static str, CudaFunction>,
     stats: CompileStats,
 }
@@ -105,48 +117,58 @@ impl Registry {
         &self.arch
     }
 
-    /// The kernel `name` of module `spec`, compiling or loading the module on first use.
+    /// The kernel `name` of specialization `spec`, compiling (or loading
+    /// from the cache) all of the specialization's modules on first use.
     pub fn function(&self, spec: Spec, name: &'static str) -> Result<CudaFunction, GpuError> {
-        let mut modules = self.modules.lock().unwrap_or_else(|e| e.into_inner());
-        let loaded = match modules.entry(spec) {
+        let mut loaded = self.modules.lock().unwrap_or_else(|e| e.into_inner());
+        let loaded = match loaded.entry(spec) {
             Entry::Occupied(e) => e.into_mut(),
             Entry::Vacant(slot) => {
                 let start = Instant::now();
-                let (image, from_cache) = self.image(spec)?;
-                let module = self
-                    .ctx
-                    .load_module(Ptx::from_binary(image))
-                    .map_err(GpuError::driver("loading the kernel module"))?;
+                let images: Vec<Result<(Vec<u8>, bool), GpuError>> = std::thread::scope(|scope| {
+                    let jobs: Vec<_> = MODULES.iter().map(|m| scope.spawn(move || self.image(spec, m))).collect();
+                    jobs.into_iter().map(|j| j.join().expect("a compile thread panicked")).collect()
+                });
+                let mut modules = Vec::new();
+                let mut from_cache = true;
+                for image in images {
+                    let (image, cached) = image?;
+                    from_cache &= cached;
+                    let module = self.ctx.load_module(Ptx::from_binary(image));
+                    modules.push(module.map_err(GpuError::driver("loading a kernel module"))?);
+                }
                 let stats = CompileStats { seconds: start.elapsed().as_secs_f64(), from_cache };
-                slot.insert(Loaded { module, functions: HashMap::new(), stats })
+                slot.insert(Loaded { modules, functions: HashMap::new(), stats })
             }
         };
         if let Some(f) = loaded.functions.get(name) {
             return Ok(f.clone());
         }
-        let f = loaded.module.load_function(name).map_err(|_| GpuError::MissingKernel(name.to_string()))?;
+        let module = &loaded.modules[module_of(name)];
+        let f = module.load_function(name).map_err(|_| GpuError::MissingKernel(name.to_string()))?;
         loaded.functions.insert(name, f.clone());
         Ok(f)
     }
 
-    /// Time spent obtaining module `spec` (compile or cache load), if loaded.
+    /// Time spent obtaining the modules of `spec` (compile or cache load), if loaded.
     pub fn stats(&self, spec: Spec) -> Option<CompileStats> {
         self.modules.lock().unwrap_or_else(|e| e.into_inner()).get(&spec).map(|l| l.stats)
     }
 
     fn options(&self) -> Vec<String> {
-        vec![format!("--gpu-architecture={}", self.arch), "--std=c++17".into(), "-lineinfo".into()]
+        vec![format!("--gpu-architecture={}", self.arch), "--std=c++17".into()]
     }
 
-    fn image(&self, spec: Spec) -> Result<(Vec<u8>, bool), GpuError> {
-        let source = source(spec);
+    fn image(&self, spec: Spec, module: &(&str, &str)) -> Result<(Vec<u8>, bool), GpuError> {
+        let source =
+            format!("{}// ---- kernels/common.cuh\n{COMMON}\n// ---- {}\n{}", spec.prelude(), module.0, module.1);
         let options = self.options();
         let key = fnv1a(&[source.as_bytes(), options.join(" ").as_bytes(), nvrtc_version().as_bytes()]);
         let file = self.cache_dir.as_ref().map(|d| d.join(format!("{key:016x}-{}.cubin", self.arch)));
         if let Some(cached) = file.as_ref().and_then(|f| std::fs::read(f).ok()) {
             return Ok((cached, true));
         }
-        let image = compile(&source, &options, spec)?;
+        let image = compile(&source, &options, spec, module.0)?;
         if let Some(file) = file {
             // A cache we cannot write only costs the next run a compile.
             let _ = store(&file, &image);
@@ -155,25 +177,11 @@ impl Registry {
     }
 }
 
-fn source(spec: Spec) -> String {
-    let mut s = spec.prelude();
-    for (name, text) in SOURCES {
-        s.push_str(&format!("// ---- {name}\n"));
-        s.push_str(text);
-        s.push('\n');
-    }
-    s
-}
-
-fn compile(source: &str, options: &[String], spec: Spec) -> Result<Vec<u8>, GpuError> {
-    let failed = |log: String| GpuError::Compile {
-        kernels: SOURCES.iter().map(|(n, _)| *n).filter(|n| n.ends_with(".cu")).collect::<Vec<_>>().join(", "),
-        spec: spec.describe(),
-        log,
-    };
+fn compile(source: &str, options: &[String], spec: Spec, file: &str) -> Result<Vec<u8>, GpuError> {
+    let failed = |log: String| GpuError::Compile { kernels: file.to_string(), spec: spec.describe(), log };
     let text = std::ffi::CString::new(source).map_err(|_| failed("source contains a NUL byte".into()))?;
-    let name = c"engrave.cu";
-    let prog = nvrtc::create_program(&text, Some(name)).map_err(|e| failed(format!("{e:?}")))?;
+    let name = std::ffi::CString::new(file).map_err(|_| failed("file name contains a NUL byte".into()))?;
+    let prog = nvrtc::create_program(&text, Some(&name)).map_err(|e| failed(format!("{e:?}")))?;
     let result = unsafe { nvrtc::compile_program(prog, options) };
     let log = unsafe { nvrtc::get_program_log(prog) }
         .map(|raw| unsafe { CStr::from_ptr(raw.as_ptr()) }.to_string_lossy().into_owned())

@@ -1,0 +1,256 @@
+// pcg on the device: block-Jacobi preconditioned CG with device-side
+// termination, batched over trajectories.
+
+struct Cg {
+    real* pc;        // per-frame Cholesky factor of the damped diagonal block, NP each
+    double* r;
+    double* z;
+    double* dir;
+    double* ad;      // A dir
+    double* partial;  // 2 per thread block
+    double* rz;       // per trajectory
+    double* alpha;
+    double* target;
+    int* active;
+    int* iterations;  // CG iterations summed over the solve, per trajectory
+    int max_iterations;
+    double tolerance;
+    int blocks_x;  // thread blocks per trajectory in the vector kernels
+};
+
+__device__ inline void block_sum2(double a, double c, double* partial) {
+    __shared__ double red[2][256];
+    red[0][threadIdx.x] = a;
+    red[1][threadIdx.x] = c;
+    __syncthreads();
+    for (int w = blockDim.x / 2; w > 0; w /= 2) {
+        if (threadIdx.x < w) {
+            red[0][threadIdx.x] += red[0][threadIdx.x + w];
+            red[1][threadIdx.x] += red[1][threadIdx.x + w];
+        }
+        __syncthreads();
+    }
+    if (threadIdx.x == 0) {
+        long slot = ((long)blockIdx.y * gridDim.x + blockIdx.x) * 2;
+        partial[slot] = red[0][0];
+        partial[slot + 1] = red[1][0];
+    }
+}
+
+__device__ inline void trajectory_sum2(const Cg& cg, int b, double* out0, double* out1) {
+    __shared__ double red[2][256];
+    double a = 0, c = 0;
+    for (int i = threadIdx.x; i < cg.blocks_x; i += blockDim.x) {
+        a += cg.partial[((long)b * cg.blocks_x + i) * 2];
+        c += cg.partial[((long)b * cg.blocks_x + i) * 2 + 1];
+    }
+    red[0][threadIdx.x] = a;
+    red[1][threadIdx.x] = c;
+    __syncthreads();
+    for (int w = blockDim.x / 2; w > 0; w /= 2) {
+        if (threadIdx.x < w) {
+            red[0][threadIdx.x] += red[0][threadIdx.x + w];
+            red[1][threadIdx.x] += red[1][threadIdx.x + w];
+        }
+        __syncthreads();
+    }
+    *out0 = red[0][0];
+    *out1 = red[1][0];
+}
+
+// y = A x on unknown `k` (row t of block i) of trajectory b.
+__device__ inline double band_row(const Params& p, const Band& a, int b, int i, int t, const double* x) {
+    const double* xb = x + (long)b * a.blocks * M;
+    double v = 0;
+    for (int u = 0; u < M; ++u) v += diag_entry(p, a, b, i, t, u) * xb[(long)i * M + u];
+    if (i > 0)
+        for (int u = 0; u < M; ++u) v += lower_entry(p, a, b, i - 1, t, u) * xb[(long)(i - 1) * M + u];
+    if (i + 1 < a.blocks)
+        for (int u = 0; u < M; ++u) v += lower_entry(p, a, b, i, u, t) * xb[(long)(i + 1) * M + u];
+    return v;
+}
+
+// z = P^-1 r for one frame (NDOF unknowns starting at `o`).
+__device__ inline void precondition_frame(const real* pc, long frame, const double* r, double* z, long o) {
+    const real* l = pc + frame * NP;
+    double y[NDOF];
+    for (int i = 0; i < NDOF; ++i) {
+        double v = r[o + i];
+        for (int k = 0; k < i; ++k) v -= l[i * (i + 1) / 2 + k] * y[k];
+        y[i] = v / l[i * (i + 1) / 2 + i];
+    }
+    for (int i = NDOF - 1; i >= 0; --i) {
+        double v = y[i];
+        for (int k = i + 1; k < NDOF; ++k) v -= l[k * (k + 1) / 2 + i] * y[k];
+        y[i] = v / l[i * (i + 1) / 2 + i];
+    }
+    for (int i = 0; i < NDOF; ++i) z[o + i] = y[i];
+}
+
+// Grid: x over padded frames of a trajectory, y over trajectories. Factors
+// the preconditioner, forms r = rhs - A x (x warm from the last solve),
+// z = P^-1 r, dir = z; partials of r.z and r.r.
+extern "C" __global__ void cg_start(Params p, LmState st, int iteration, Band a, Cg cg, const double* rhs,
+                                    double rhs_scale, const double* x) {
+    if (finished(st, iteration)) return;
+    int b = blockIdx.y;
+    int f = blockIdx.x * blockDim.x + threadIdx.x;
+    double rz = 0, rr = 0;
+    if (f < a.blocks * KFR) {
+        int i = f / KFR, k = f % KFR;
+        long frame = (long)b * a.blocks * KFR + f;
+        real* l = cg.pc + frame * NP;
+        for (int c = 0; c < NDOF; ++c) {
+            for (int r = c; r < NDOF; ++r) {
+                double v = diag_entry(p, a, b, i, k * NDOF + r, k * NDOF + c);
+                for (int q = 0; q < c; ++q) v -= (double)l[r * (r + 1) / 2 + q] * l[c * (c + 1) / 2 + q];
+                if (r == c) {
+                    if (!(v > 0) && atomicCAS(st.error, 0, 1) == 0) {
+                        st.error[1] = b;
+                        st.error[2] = f;
+                        st.error[3] = c;
+                        *st.error_pivot = v;
+                    }
+                    l[c * (c + 1) / 2 + c] = (real)sqrt(v);
+                } else {
+                    l[r * (r + 1) / 2 + c] = (real)(v / l[c * (c + 1) / 2 + c]);
+                }
+            }
+        }
+        long o = (long)b * a.blocks * M + (long)f * NDOF;
+        for (int j = 0; j < NDOF; ++j)
+            cg.r[o + j] = rhs_scale * rhs[o + j] - band_row(p, a, b, i, k * NDOF + j, x);
+        precondition_frame(cg.pc, frame, cg.r, cg.z, o);
+        for (int j = 0; j < NDOF; ++j) {
+            cg.dir[o + j] = cg.z[o + j];
+            rz += cg.r[o + j] * cg.z[o + j];
+            rr += cg.r[o + j] * cg.r[o + j];
+        }
+    }
+    block_sum2(rz, rr, cg.partial);
+}
+
+// |rhs|^2 per trajectory, for the stopping target (same grid as cg_start).
+extern "C" __global__ void cg_norm(LmState st, int iteration, Band a, Cg cg, const double* rhs) {
+    if (finished(st, iteration)) return;
+    int b = blockIdx.y;
+    int f = blockIdx.x * blockDim.x + threadIdx.x;
+    double s = 0;
+    if (f < a.blocks * KFR) {
+        long o = (long)b * a.blocks * M + (long)f * NDOF;
+        for (int j = 0; j < NDOF; ++j) s += rhs[o + j] * rhs[o + j];
+    }
+    block_sum2(s, 0, cg.partial + (long)a.batch * cg.blocks_x * 2);
+}
+
+// One block per trajectory: target and first rz; active while |r| > target.
+extern "C" __global__ void cg_init(LmState st, int iteration, Cg cg, int batch) {
+    if (finished(st, iteration)) return;
+    int b = blockIdx.x;
+    double rz, rr, bb, unused;
+    trajectory_sum2(cg, b, &rz, &rr);
+    Cg shifted = cg;
+    shifted.partial = cg.partial + (long)batch * cg.blocks_x * 2;
+    __syncthreads();
+    trajectory_sum2(shifted, b, &bb, &unused);
+    if (threadIdx.x == 0) {
+        cg.rz[b] = rz;
+        cg.target[b] = cg.tolerance * sqrt(bb);
+        cg.active[b] = sqrt(rr) > cg.target[b] && cg.max_iterations > 0;
+    }
+}
+
+// ad = A dir; partial dir.ad.
+extern "C" __global__ void cg_matvec(Params p, LmState st, int iteration, Band a, Cg cg) {
+    if (finished(st, iteration)) return;
+    int b = blockIdx.y;
+    if (!cg.active[b]) return;
+    int f = blockIdx.x * blockDim.x + threadIdx.x;
+    double pap = 0;
+    if (f < a.blocks * KFR) {
+        int i = f / KFR, k = f % KFR;
+        long o = (long)b * a.blocks * M + (long)f * NDOF;
+        for (int j = 0; j < NDOF; ++j) {
+            double v = band_row(p, a, b, i, k * NDOF + j, cg.dir);
+            cg.ad[o + j] = v;
+            pap += cg.dir[o + j] * v;
+        }
+    }
+    block_sum2(pap, 0, cg.partial);
+}
+
+extern "C" __global__ void cg_alpha(LmState st, int iteration, Cg cg) {
+    if (finished(st, iteration)) return;
+    int b = blockIdx.x;
+    if (!cg.active[b]) return;
+    double pap, unused;
+    trajectory_sum2(cg, b, &pap, &unused);
+    if (threadIdx.x == 0) {
+        if (pap > 0) {
+            cg.alpha[b] = cg.rz[b] / pap;
+        } else {
+            cg.alpha[b] = 0;
+            cg.active[b] = 0;
+        }
+    }
+}
+
+// x += alpha dir, r -= alpha ad, z = P^-1 r; partials of r.z and r.r.
+extern "C" __global__ void cg_update(LmState st, int iteration, Band a, Cg cg, double* x) {
+    if (finished(st, iteration)) return;
+    int b = blockIdx.y;
+    if (!cg.active[b]) return;
+    int f = blockIdx.x * blockDim.x + threadIdx.x;
+    double rz = 0, rr = 0;
+    if (f < a.blocks * KFR) {
+        double alpha = cg.alpha[b];
+        long o = (long)b * a.blocks * M + (long)f * NDOF;
+        for (int j = 0; j < NDOF; ++j) {
+            x[o + j] += alpha * cg.dir[o + j];
+            cg.r[o + j] -= alpha * cg.ad[o + j];
+        }
+        precondition_frame(cg.pc, (long)b * a.blocks * KFR + f, cg.r, cg.z, o);
+        for (int j = 0; j < NDOF; ++j) {
+            rz += cg.r[o + j] * cg.z[o + j];
+            rr += cg.r[o + j] * cg.r[o + j];
+        }
+    }
+    block_sum2(rz, rr, cg.partial);
+}
+
+// beta, and the device-side stopping test.
+extern "C" __global__ void cg_beta(LmState st, int iteration, Cg cg) {
+    if (finished(st, iteration)) return;
+    int b = blockIdx.x;
+    if (!cg.active[b]) return;
+    double rz, rr;
+    trajectory_sum2(cg, b, &rz, &rr);
+    if (threadIdx.x == 0) {
+        cg.alpha[b] = rz / cg.rz[b];  // beta, kept in alpha's slot until cg_direction
+        cg.rz[b] = rz;
+        cg.iterations[b] += 1;
+        cg.active[b] = 2 * (sqrt(rr) > cg.target[b]);  // 2: direction update pending
+    }
+}
+
+// dir = z + beta dir while the trajectory continues.
+extern "C" __global__ void cg_direction(LmState st, int iteration, Band a, Cg cg) {
+    if (finished(st, iteration)) return;
+    int b = blockIdx.y;
+    int state = cg.active[b];
+    if (state == 0) return;
+    int f = blockIdx.x * blockDim.x + threadIdx.x;
+    if (f < a.blocks * KFR) {
+        double beta = cg.alpha[b];
+        long o = (long)b * a.blocks * M + (long)f * NDOF;
+        for (int j = 0; j < NDOF; ++j) cg.dir[o + j] = cg.z[o + j] + beta * cg.dir[o + j];
+    }
+}
+
+// Closes one CG iteration: active trajectories stay active below the cap.
+extern "C" __global__ void cg_close(LmState st, int iteration, Cg cg, int batch, int cg_iteration) {
+    if (finished(st, iteration)) return;
+    int b = blockIdx.x * blockDim.x + threadIdx.x;
+    if (b >= batch) return;
+    if (cg.active[b] == 2) cg.active[b] = cg_iteration + 1 < cg.max_iterations;
+}
