@@ -58,10 +58,31 @@ __device__ inline void trajectory_sum2(const Cg& cg, int b, double* out0, double
     *out1 = red[1][0];
 }
 
-// y = A x on unknown `k` (row t of block i) of trajectory b.
+// (A x) at row t of block i of trajectory b, damped. A composed band is
+// read in its frame form: the per-frame block plus the joint-diagonal
+// stencil and velocity-limit couplings of the neighbouring frames.
 __device__ inline double band_row(const Params& p, const Band& a, int b, int i, int t, const double* x) {
     const double* xb = x + (long)b * a.blocks * M;
     double v = 0;
+    if (!a.ed) {
+        int f = i * KFR + t / NDOF, j = t % NDOF;
+        double lam = a.lambda ? a.lambda[b] : 0.0;
+        if (!frame_free(p, f)) return (1.0 + lam) * xb[(long)f * NDOF + j];
+        int o = 1;
+        for (int st = 0; st < NSTENCIL; ++st) o = max(o, p.order[st]);
+        for (int fc = max(f - o, 0); fc <= min(f + o, p.frames - 1); ++fc) {
+            if (!frame_free(p, fc)) continue;
+            if (fc == f) {
+                for (int u = 0; u < NDOF; ++u) {
+                    double e = composed_entry(p, a, b, f, f, j, u);
+                    v += (u == j ? (1.0 + lam) * e : e) * xb[(long)f * NDOF + u];
+                }
+            } else {
+                v += composed_entry(p, a, b, f, fc, j, j) * xb[(long)fc * NDOF + j];
+            }
+        }
+        return v;
+    }
     for (int u = 0; u < M; ++u) v += diag_entry(p, a, b, i, t, u) * xb[(long)i * M + u];
     if (i > 0)
         for (int u = 0; u < M; ++u) v += lower_entry(p, a, b, i - 1, t, u) * xb[(long)(i - 1) * M + u];
@@ -253,4 +274,102 @@ extern "C" __global__ void cg_close(LmState st, int iteration, Cg cg, int batch,
     int b = blockIdx.x * blockDim.x + threadIdx.x;
     if (b >= batch) return;
     if (cg.active[b] == 2) cg.active[b] = cg_iteration + 1 < cg.max_iterations;
+}
+
+// Sums three values over the thread block; every thread gets the sums.
+__device__ inline void block_reduce3(double* v) {
+    __shared__ double red[3][256];
+    __syncthreads();
+    for (int c = 0; c < 3; ++c) red[c][threadIdx.x] = v[c];
+    __syncthreads();
+    for (int w = blockDim.x / 2; w > 0; w /= 2) {
+        if (threadIdx.x < w)
+            for (int c = 0; c < 3; ++c) red[c][threadIdx.x] += red[c][threadIdx.x + w];
+        __syncthreads();
+    }
+    for (int c = 0; c < 3; ++c) v[c] = red[c][0];
+}
+
+// The whole CG solve of one trajectory in one thread block (short
+// trajectories: no launch per CG step). Same arithmetic as the cg_* chain.
+extern "C" __global__ void cg_fused(Params p, LmState st, int iteration, Band a, Cg cg, const double* rhs,
+                                    double rhs_scale, double* x) {
+    if (finished(st, iteration)) return;
+    int b = blockIdx.x;
+    int frames = a.blocks * KFR;
+    long base = (long)b * a.blocks * M;
+    double acc[3] = {0, 0, 0};
+    for (int f = threadIdx.x; f < frames; f += blockDim.x) {
+        int i = f / KFR, k = f % KFR;
+        long frame = (long)b * frames + f;
+        real* l = cg.pc + frame * NP;
+        for (int c = 0; c < NDOF; ++c) {
+            for (int r = c; r < NDOF; ++r) {
+                double v = diag_entry(p, a, b, i, k * NDOF + r, k * NDOF + c);
+                for (int q = 0; q < c; ++q) v -= (double)l[r * (r + 1) / 2 + q] * l[c * (c + 1) / 2 + q];
+                if (r == c) {
+                    if (!(v > 0) && atomicCAS(st.error, 0, 1) == 0) {
+                        st.error[1] = b;
+                        st.error[2] = f;
+                        st.error[3] = c;
+                        *st.error_pivot = v;
+                    }
+                    l[c * (c + 1) / 2 + c] = (real)sqrt(v);
+                } else {
+                    l[r * (r + 1) / 2 + c] = (real)(v / l[c * (c + 1) / 2 + c]);
+                }
+            }
+        }
+        long o = base + (long)f * NDOF;
+        for (int j = 0; j < NDOF; ++j) cg.r[o + j] = rhs_scale * rhs[o + j] - band_row(p, a, b, i, k * NDOF + j, x);
+        precondition_frame(cg.pc, frame, cg.r, cg.z, o);
+        for (int j = 0; j < NDOF; ++j) {
+            cg.dir[o + j] = cg.z[o + j];
+            acc[0] += cg.r[o + j] * cg.z[o + j];
+            acc[1] += cg.r[o + j] * cg.r[o + j];
+            acc[2] += rhs[o + j] * rhs[o + j];
+        }
+    }
+    block_reduce3(acc);
+    double rz = acc[0], rr = acc[1], target = cg.tolerance * sqrt(acc[2]);
+    int it = 0;
+    while (sqrt(rr) > target && it < cg.max_iterations) {
+        __syncthreads();
+        double pap[3] = {0, 0, 0};
+        for (int f = threadIdx.x; f < frames; f += blockDim.x) {
+            int i = f / KFR, k = f % KFR;
+            long o = base + (long)f * NDOF;
+            for (int j = 0; j < NDOF; ++j) {
+                double v = band_row(p, a, b, i, k * NDOF + j, cg.dir);
+                cg.ad[o + j] = v;
+                pap[0] += cg.dir[o + j] * v;
+            }
+        }
+        block_reduce3(pap);
+        if (!(pap[0] > 0)) break;
+        double alpha = rz / pap[0];
+        double next[3] = {0, 0, 0};
+        for (int f = threadIdx.x; f < frames; f += blockDim.x) {
+            long o = base + (long)f * NDOF;
+            for (int j = 0; j < NDOF; ++j) {
+                x[o + j] += alpha * cg.dir[o + j];
+                cg.r[o + j] -= alpha * cg.ad[o + j];
+            }
+            precondition_frame(cg.pc, (long)b * frames + f, cg.r, cg.z, o);
+            for (int j = 0; j < NDOF; ++j) {
+                next[0] += cg.r[o + j] * cg.z[o + j];
+                next[1] += cg.r[o + j] * cg.r[o + j];
+            }
+        }
+        block_reduce3(next);
+        double beta = next[0] / rz;
+        rz = next[0];
+        rr = next[1];
+        ++it;
+        for (int f = threadIdx.x; f < frames; f += blockDim.x) {
+            long o = base + (long)f * NDOF;
+            for (int j = 0; j < NDOF; ++j) cg.dir[o + j] = cg.z[o + j] + beta * cg.dir[o + j];
+        }
+    }
+    if (threadIdx.x == 0) cg.iterations[b] += it;
 }

@@ -20,8 +20,9 @@ for stage in "${@:-all}"; do
       ./.gpu/engrave bench --device gpu --sizes 1152x912 --backends spike,pcg,perframe --json "$out/bench.json" 2>&1 | tee "$out/bench.log" || status=1
       ./.gpu/engrave bench --device gpu --sizes 1152x912 --backends direct --iters 2 --repeats 1 --warmups 0 --json "$out/bench-direct.json" 2>&1 | tee -a "$out/bench.log" || status=1 ;;&
     sweep|all)
-      ./.gpu/engrave bench --device gpu --sizes 1152x912 --horizons 120,960,7680,61440 --batches 4 --backends spike,pcg,direct --json "$out/sweep-horizon.json" 2>&1 | tee "$out/sweep.log" || status=1
-      ./.gpu/engrave bench --device gpu --sizes 1152x912 --horizons 120,960 --batches 1,16,64,256 --backends spike,pcg,direct --json "$out/sweep-batch.json" 2>&1 | tee -a "$out/sweep.log" || status=1 ;;
+      # The reference paper's protocol for its sweeps: 16 LM iterations.
+      ./.gpu/engrave bench --device gpu --iters 16 --sizes 1152x912 --horizons 120,960,7680,61440 --batches 4 --backends spike,pcg,direct --json "$out/sweep-horizon.json" 2>&1 | tee "$out/sweep.log" || status=1
+      ./.gpu/engrave bench --device gpu --iters 16 --sizes 1152x912 --horizons 120,960 --batches 1,16,64,256 --backends spike,pcg,direct --json "$out/sweep-batch.json" 2>&1 | tee -a "$out/sweep.log" || status=1 ;;
     tests|bench) ;;
     *) echo "unknown stage $stage (tests, bench, sweep, all)"; exit 2 ;;
   esac

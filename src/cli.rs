@@ -15,6 +15,7 @@ use engrave::plan::{FailureKind, Plan, PlanError, PlanSettings, SAMPLE_POSE};
 use engrave::problem::Weights;
 use engrave::progress::Progress;
 use engrave::report::OutputSet;
+use engrave::solve::gpu::GpuError;
 use engrave::solve::{LmSettings, PcgSettings};
 use engrave::toolpath::{PowerRange, Raster};
 
@@ -304,8 +305,14 @@ pub fn exit_code(error: &anyhow::Error) -> ExitCode {
     if error.downcast_ref::<engrave::problem::WeightError>().is_some() {
         return ExitCode::from(EXIT_INPUT);
     }
-    if let Some(JobError::Solve(_) | JobError::TooLarge { .. }) = error.downcast_ref::<JobError>() {
-        return ExitCode::from(EXIT_INFEASIBLE);
+    match error.downcast_ref::<JobError>() {
+        Some(
+            JobError::Solve(_)
+            | JobError::TooLarge { .. }
+            | JobError::Gpu(GpuError::Solve(_) | GpuError::OutOfMemory { .. } | GpuError::BlockTooLarge(_)),
+        ) => return ExitCode::from(EXIT_INFEASIBLE),
+        Some(JobError::CpuOnly(_)) => return ExitCode::from(EXIT_USAGE),
+        _ => {}
     }
     let code = match error.downcast_ref::<PlanError>().map(PlanError::kind) {
         Some(FailureKind::Input) => EXIT_INPUT,

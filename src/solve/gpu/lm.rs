@@ -45,6 +45,10 @@ impl GpuSettings {
 
 const VECTOR_THREADS: u32 = 256;
 
+/// pcg on trajectories up to this many frames runs as one kernel per
+/// solve (a thread block per trajectory), not one launch per CG step.
+const FUSED_CG_FRAMES: usize = 4096;
+
 macro_rules! launch {
     ($gpu:expr, $spec:expr, $name:literal, $grid:expr, $block:expr $(, $arg:expr)*) => {{
         let f = $gpu.registry.function($spec, $name)?;
@@ -256,6 +260,25 @@ impl Linear {
         if let Some(c) = &self.cg {
             let cg = c.cg;
             let frames = band0.blocks as usize * spec.frames_per_block;
+            if frames <= FUSED_CG_FRAMES {
+                let grid = (self.batch as u32, 1, 1);
+                launch!(
+                    gpu,
+                    spec,
+                    "cg_fused",
+                    grid,
+                    VECTOR_THREADS,
+                    params,
+                    state,
+                    &iteration,
+                    &band0,
+                    &cg,
+                    &rhs,
+                    &rhs_scale,
+                    &x
+                );
+                return Ok(());
+            }
             let vgrid = (frames.div_ceil(VECTOR_THREADS as usize) as u32, self.batch as u32, 1);
             let bgrid = (self.batch as u32, 1, 1);
             launch!(
@@ -428,7 +451,7 @@ fn spec_of<const N: usize>(problem: &Problem<N>, single: bool) -> Result<Spec, G
 }
 
 fn preload(gpu: &Gpu, spec: Spec) -> Result<(), GpuError> {
-    for name in KERNELS.iter().chain(&["cg_close"]) {
+    for name in KERNELS.iter().chain(&["cg_close", "cg_fused"]) {
         gpu.registry.function(spec, name)?;
     }
     Ok(())
