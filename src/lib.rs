@@ -7,6 +7,7 @@ pub mod plan;
 pub mod problem;
 pub mod progress;
 pub mod report;
+pub mod retime;
 pub mod robot;
 pub mod sample;
 pub mod solve;

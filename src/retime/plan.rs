@@ -1,30 +1,49 @@
-//! Where the path speed may vary (stretches) and how it varies there (a searched profile).
+//! Where the path speed may vary (stretches) and how it varies there.
 //!
 //! Between stretches the speed is the image speed sigma. A stretch covers an overscan run (a
 //! turnaround, or the lead-in / lead-out from / to rest) and, with dynamic power, the image
-//! spans that cannot hold sigma. Its profile is searched in a two-parameter family: the plateau
-//! speed vm = sigma (1 - d) and the ramp fraction r of the stretch's time.
+//! spans that cannot hold sigma. A stretch that moves at both ends gets a speed curve in s
+//! (`curve`): the time-optimal one under velocity and acceleration limits, smoothed, with the
+//! acceleration scale searched until the full check (jerk included) passes. A stretch that
+//! starts or ends at rest gets time-domain ramps (`profile`), searched over plateau speed,
+//! ramp length and ramp shape. Every candidate is checked on a fine grid against all limits.
 
 use rayon::prelude::*;
 
-use super::profile::Profile;
+use super::curve::{self, Knots, SpeedCurve};
+use super::profile::{Profile, State};
 use super::spline::{Derivatives, PathSpline};
 
 /// Fraction of each limit that planning uses: the margin covers the sampling of the checks.
 pub(crate) const SAFETY: f64 = 0.98;
 
+/// Fastest path speed in overscan, in multiples of sigma (a sanity cap where joints barely move).
+const SPEEDUP: f64 = 8.0;
+/// Knot spacings (frames) tried for speed curves: wider is smoother, so gentler in jerk.
+const KNOTS: [f64; 5] = [0.25, 0.5, 1.0, 2.0, 4.0];
+/// Bisection steps on the acceleration scale of a speed curve.
+const KAPPA_STEPS: usize = 6;
 /// Ramp fractions tried (each ramp's share of the stretch's time).
 const RAMPS: [f64; 5] = [0.5, 0.35, 0.25, 0.15, 0.08];
+/// Rise fractions tried (share of a ramp over which its acceleration rises, and falls).
+const RISES: [f64; 3] = [0.5, 0.2, 0.08];
 /// Plateau depths d (vm = sigma (1 - d)) tried in order, fastest first: speed-ups (d < 0) are
 /// only tried in stretches clear of the image, where the feed does not matter.
-const SPEEDUPS: [f64; 10] = [-7.0, -5.0, -3.5, -2.5, -1.75, -1.25, -0.85, -0.5, -0.25, -0.1];
+const SPEEDUPS: [f64; 10] = [1.0 - SPEEDUP, -5.0, -3.5, -2.5, -1.75, -1.25, -0.85, -0.5, -0.25, -0.1];
 const DEPTHS: [f64; 12] = [0.0, 0.05, 0.1, 0.2, 0.3, 0.45, 0.6, 0.75, 0.85, 0.92, 0.96, 0.99];
 /// Bisection steps between the last failing and the first passing depth.
 const REFINE: usize = 7;
-/// Check points per frame covered, and at least this many per ramp and per plateau.
+/// The coarse family evaluated in full when nothing passes, for a valid motion at some sigma.
+const COARSE_DEPTHS: [f64; 5] = [0.0, 0.3, 0.6, 0.85, 0.96];
+const COARSE_RAMPS: [f64; 3] = [0.5, 0.25, 0.1];
+const COARSE_RISES: [f64; 2] = [0.5, 0.2];
+/// Bisection steps on sigma for a stretch that cannot take the sigma asked.
+const SIGMA_STEPS: usize = 8;
+/// Check points per frame covered, and at least this many per rise or fall of a ramp's
+/// acceleration and per stretch of constant acceleration.
 const PER_FRAME: f64 = 6.0;
-const PER_RAMP: usize = 24;
-const PER_PLATEAU: usize = 8;
+const PER_CORNER: usize = 12;
+const PER_FLAT: usize = 8;
 /// Initial margin of a dynamic-power slow-down around an infeasible image segment, and the
 /// first growth of a stretch whose profile search fails (frames; doubled on each failure).
 const DIP_MARGIN: f64 = 2.0;
@@ -99,6 +118,67 @@ impl Worst {
     }
 }
 
+/// How the path speed varies over a stretch, for sigma = 1.
+#[derive(Clone, Debug)]
+pub(crate) enum Motion {
+    Ramps(Profile),
+    Curve(SpeedCurve),
+}
+
+impl Motion {
+    pub fn duration(&self) -> f64 {
+        match self {
+            Motion::Ramps(p) => p.duration(),
+            Motion::Curve(c) => c.duration(),
+        }
+    }
+
+    #[inline]
+    pub fn at(&self, t: f64) -> State {
+        match self {
+            Motion::Ramps(p) => p.at(t),
+            Motion::Curve(c) => c.at(t),
+        }
+    }
+
+    pub fn scaled(&self, k: f64) -> Self {
+        match self {
+            Motion::Ramps(p) => Motion::Ramps(p.scaled(k)),
+            Motion::Curve(c) => Motion::Curve(c.scaled(k)),
+        }
+    }
+
+    /// Check points, both ends included: a grid in time fine against the ramps' corners and
+    /// the spline segments, or a grid in s for a curve.
+    fn grid(&self) -> Box<dyn Iterator<Item = State> + '_> {
+        match self {
+            Motion::Curve(c) => Box::new(c.grid(PER_FRAME).map(|s| c.at_s(s))),
+            Motion::Ramps(p) => {
+                // Rise, hold and fall of each ramp, and the plateau: (start, duration, top speed, least points).
+                let ramp = |t0: f64, d: f64, top: f64| {
+                    let (t1, t2) = (p.rise * d, (1.0 - p.rise) * d);
+                    [(t0, t1, top, PER_CORNER), (t0 + t1, t2 - t1, top, PER_FLAT), (t0 + t2, d - t2, top, PER_CORNER)]
+                };
+                let a = ramp(0.0, p.ta, p.v0.max(p.vm));
+                let b = ramp(p.ta + p.tp, p.tb, p.vm.max(p.v1));
+                let pieces: Vec<_> = a.into_iter().chain([(p.ta, p.tp, p.vm, PER_FLAT)]).chain(b).collect();
+                Box::new(pieces.into_iter().filter(|piece| piece.1 > 0.0).flat_map(move |(t0, d, top, least)| {
+                    let n = ((d * top * PER_FRAME).ceil() as usize).max(least);
+                    (0..=n).map(move |k| p.at(t0 + d * k as f64 / n as f64))
+                }))
+            }
+        }
+    }
+
+    /// The state near fraction `f` of the way along (by time for ramps, by s for curves).
+    fn near(&self, f: f64) -> State {
+        match self {
+            Motion::Ramps(p) => p.at(f * p.duration()),
+            Motion::Curve(c) => c.at_s(f * c.length()),
+        }
+    }
+}
+
 /// The path and everything planning needs to know about it.
 pub(crate) struct Path<'a> {
     pub spline: &'a PathSpline,
@@ -119,36 +199,54 @@ impl Path<'_> {
         worst.binding()
     }
 
-    /// Largest sigma at which `shape` (a profile for sigma = 1) starting at `p0` meets the
-    /// limits, checked on a grid in time fine against both the ramps and the spline segments.
-    fn shape_binding(&self, p0: f64, shape: &Profile, ws: &mut Derivatives) -> Binding {
+    /// Joint velocity, acceleration and jerk over limit at path state `st` of a stretch at p0:
+    /// qdot = q' sd, qddot = q'' sd^2 + q' sdd, qdddot = q''' sd^3 + 3 q'' sd sdd + q' sddd.
+    #[inline]
+    fn rates(&self, p0: f64, st: &State, ws: &mut Derivatives, worst: &mut Worst) {
         let lim = self.limits;
+        let s = p0 + st.s;
+        self.spline.derivatives(s, ws);
+        let (sd, sdd, sddd) = (st.sd, st.sdd, st.sddd);
+        let (sd2, c) = (sd * sd, 3.0 * sd * sdd);
+        for j in 0..self.spline.dofs() {
+            let (d1, d2, d3) = (ws.d1[j], ws.d2[j], ws.d3[j]);
+            worst.update(0, (d1 * sd).abs() * lim.inv_v[j], j, s);
+            worst.update(1, (d2 * sd2 + d1 * sdd).abs() * lim.inv_a[j], j, s);
+            worst.update(2, (d3 * sd2 * sd + d2 * c + d1 * sddd).abs() * lim.inv_j[j], j, s);
+        }
+    }
+
+    /// Largest sigma at which `motion` (for sigma = 1) starting at `p0` meets the limits at
+    /// every check point. With `target`, gives up (None) as soon as a point fails at that
+    /// sigma, trying first the point near `hint` (a fraction of the way), where the last
+    /// candidate failed.
+    fn binding(
+        &self,
+        p0: f64,
+        motion: &Motion,
+        target: Option<f64>,
+        hint: &mut f64,
+        ws: &mut Derivatives,
+    ) -> Option<Binding> {
+        let stop = target.map_or([f64::INFINITY; 3], |s| [1.0 / s, 1.0 / (s * s), 1.0 / (s * s * s)]);
+        let fails = |w: &Worst| (0..3).any(|k| w.ratio[k] > stop[k]);
         let mut worst = Worst::new();
-        let pieces = [
-            (0.0, shape.ta, 0.5 * (shape.v0 + shape.vm), PER_RAMP),
-            (shape.ta, shape.tp, shape.vm, PER_PLATEAU),
-            (shape.ta + shape.tp, shape.tb, 0.5 * (shape.vm + shape.v1), PER_RAMP),
-        ];
-        for (t0, d, mean, least) in pieces {
-            if d <= 0.0 {
-                continue;
-            }
-            let n = ((d * mean * PER_FRAME).ceil() as usize).max(least);
-            for k in 0..=n {
-                let st = shape.at(t0 + d * k as f64 / n as f64);
-                let s = p0 + st.s;
-                self.spline.derivatives(s, ws);
-                let (sd, sdd, sddd) = (st.sd, st.sdd, st.sddd);
-                let (sd2, c) = (sd * sd, 3.0 * sd * sdd);
-                for j in 0..self.spline.dofs() {
-                    let (d1, d2, d3) = (ws.d1[j], ws.d2[j], ws.d3[j]);
-                    worst.update(0, (d1 * sd).abs() * lim.inv_v[j], j, s);
-                    worst.update(1, (d2 * sd2 + d1 * sdd).abs() * lim.inv_a[j], j, s);
-                    worst.update(2, (d3 * sd2 * sd + d2 * c + d1 * sddd).abs() * lim.inv_j[j], j, s);
-                }
+        if target.is_some() {
+            let mut probe = Worst::new();
+            self.rates(p0, &motion.near(*hint), ws, &mut probe);
+            if fails(&probe) {
+                return None;
             }
         }
-        worst.binding()
+        let length = motion.near(1.0).s;
+        for st in motion.grid() {
+            self.rates(p0, &st, ws, &mut worst);
+            if target.is_some() && fails(&worst) {
+                *hint = st.s / length;
+                return None;
+            }
+        }
+        Some(worst.binding())
     }
 
     /// Speed condition at a stretch end at parameter p.
@@ -174,7 +272,7 @@ impl Path<'_> {
 }
 
 /// Speed at a stretch end: at rest (program start or end), the image speed sigma, or free
-/// (a path end inside the image, which starts or ends at the plateau speed).
+/// (a path end inside the image, which starts or ends at whatever speed the stretch has there).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub(crate) enum End {
     Rest,
@@ -182,7 +280,11 @@ pub(crate) enum End {
     Open,
 }
 
-/// A span [p0, p1] of the path parameter where the speed follows a searched profile.
+/// What a stretch's search gave: a motion meeting the limits at the sigma asked, or a motion
+/// meeting them at the lower sigma of its binding.
+type Outcome = Result<Motion, (Motion, Binding)>;
+
+/// A span [p0, p1] of the path parameter where the speed follows a searched motion.
 #[derive(Clone, Debug)]
 pub(crate) struct Stretch {
     pub p0: f64,
@@ -193,8 +295,7 @@ pub(crate) struct Stretch {
     pub overscan_only: bool,
     /// How far to widen this stretch if its search fails (dynamic power).
     growth: f64,
-    /// The profile found for sigma = 1, or the best sigma any tried shape allows.
-    outcome: Option<Result<Profile, Binding>>,
+    outcome: Option<Outcome>,
 }
 
 impl Stretch {
@@ -211,8 +312,13 @@ impl Stretch {
         }
     }
 
-    /// The profile of depth d and ramp fraction r for sigma = 1; None where it never moves.
-    fn shape(&self, d: f64, r: f64) -> Option<Profile> {
+    fn length(&self) -> f64 {
+        self.p1 - self.p0
+    }
+
+    /// The ramps of depth d, ramp fraction r and rise fraction `rise` for sigma = 1; None
+    /// where they never move.
+    fn shape(&self, d: f64, r: f64, rise: f64) -> Option<Profile> {
         let vm = 1.0 - d;
         let speed = |e: End| match e {
             End::Rest => 0.0,
@@ -226,42 +332,38 @@ impl Stretch {
         if mean <= 0.0 {
             return None;
         }
-        let tau = (self.p1 - self.p0) / mean;
-        Some(Profile { v0, vm, v1, ta: ra * tau, tp: (1.0 - ra - rb) * tau, tb: rb * tau })
+        let tau = self.length() / mean;
+        Some(Profile { v0, vm, v1, ta: ra * tau, tp: (1.0 - ra - rb) * tau, tb: rb * tau, rise })
     }
 
-    /// The fastest shape of the family that meets the limits at `sigma`, or the best sigma
-    /// that any tried shape allows. The scan per ramp fraction goes from fast to slow and stops
-    /// at the first passing depth, then bisects towards the last failing one; shapes slower
-    /// than the best found so far are not tried.
-    fn search(&self, path: &Path, sigma: f64) -> Result<Profile, Binding> {
+    /// The fastest motion found that meets the limits at `sigma`, for sigma = 1.
+    fn find(&self, path: &Path, sigma: f64) -> Option<Motion> {
+        if self.start == End::Rest || self.end == End::Rest {
+            self.find_ramps(path, sigma).map(Motion::Ramps)
+        } else {
+            self.find_curve(path, sigma).map(Motion::Curve)
+        }
+    }
+
+    /// Ramps: the scan per ramp and rise fraction goes from fast to slow and stops at the
+    /// first passing depth, then bisects towards the last failing one; shapes no faster than
+    /// the best found so far are not tried.
+    fn find_ramps(&self, path: &Path, sigma: f64) -> Option<Profile> {
         let mut ws = Derivatives::new(path.spline.dofs());
+        let mut hint = 0.5;
         let depths: Vec<f64> =
             if self.overscan_only { SPEEDUPS.iter().chain(&DEPTHS).copied().collect() } else { DEPTHS.to_vec() };
+        let mut passes =
+            |p: &Profile| path.binding(self.p0, &Motion::Ramps(*p), Some(sigma), &mut hint, &mut ws).is_some();
         let mut best: Option<Profile> = None;
-        let mut fallback: Option<Binding> = None;
-        let mut evaluate = |shape: &Profile| {
-            let b = path.shape_binding(self.p0, shape, &mut ws);
-            if fallback.is_none_or(|f| b.sigma > f.sigma) {
-                fallback = Some(b);
-            }
-            b.sigma >= sigma
-        };
-        // A shape without ramps does not depend on r: evaluate it once.
-        let mut flat: Option<bool> = None;
-        for r in RAMPS {
+        for (r, rise) in RAMPS.into_iter().flat_map(|r| RISES.map(|rise| (r, rise))) {
             let mut failed: Option<f64> = None;
             for &d in &depths {
-                let Some(shape) = self.shape(d, r) else { continue };
+                let Some(shape) = self.shape(d, r, rise) else { continue };
                 if best.is_some_and(|b| shape.duration() >= b.duration()) {
                     break;
                 }
-                let passes = if shape.ta == 0.0 && shape.tb == 0.0 {
-                    *flat.get_or_insert_with(|| evaluate(&shape))
-                } else {
-                    evaluate(&shape)
-                };
-                if !passes {
+                if !passes(&shape) {
                     failed = Some(d);
                     continue;
                 }
@@ -270,8 +372,8 @@ impl Stretch {
                     let mut hi = d;
                     for _ in 0..REFINE {
                         let mid = 0.5 * (lo + hi);
-                        match self.shape(mid, r) {
-                            Some(s) if evaluate(&s) => (hi, found) = (mid, s),
+                        match self.shape(mid, r, rise) {
+                            Some(s) if passes(&s) => (hi, found) = (mid, s),
                             _ => lo = mid,
                         }
                     }
@@ -282,26 +384,121 @@ impl Stretch {
                 break;
             }
         }
-        best.ok_or_else(|| fallback.expect("every stretch has a shape that moves"))
+        best
+    }
+
+    /// Speed curve: per knot spacing, the time-optimal curve at full acceleration if it passes,
+    /// else the acceleration scale bisected between too small (no curve) and failing; the
+    /// quickest passing curve wins.
+    fn find_curve(&self, path: &Path, sigma: f64) -> Option<SpeedCurve> {
+        let mut ws = Derivatives::new(path.spline.dofs());
+        let mut hint = 0.5;
+        let pin = |e: End| (e == End::Cruise).then_some(sigma * sigma);
+        let (start, end) = (pin(self.start), pin(self.end));
+        let fast = (SPEEDUP * sigma).powi(2);
+        let lim = path.limits;
+        let mut best: Option<SpeedCurve> = None;
+        let mut last_spacing = 0.0;
+        for target in KNOTS {
+            // Speed may exceed sigma only clear of the image (the B-spline at s mixes knots
+            // within two spacings).
+            let cap = |s: f64| {
+                if self.overscan_only || !path.touches_image(s - 2.0 * target, s + 2.0 * target) {
+                    fast
+                } else {
+                    sigma * sigma
+                }
+            };
+            let knots = Knots::new(path.spline, self.p0, self.length(), target, cap);
+            if knots.spacing() == last_spacing {
+                continue;
+            }
+            last_spacing = knots.spacing();
+            // None: no curve at this scale; Some(None): a curve that fails the check.
+            let mut attempt = |kappa: f64| {
+                let c = curve::optimal(&knots, &lim.inv_v, &lim.inv_a, kappa, start, end)?;
+                let unit = Motion::Curve(c.scaled(1.0 / sigma));
+                let ok = path.binding(self.p0, &unit, Some(sigma), &mut hint, &mut ws).is_some();
+                let Motion::Curve(unit) = unit else { unreachable!("built as a curve") };
+                Some(ok.then_some(unit))
+            };
+            let Some(mut found) = attempt(1.0) else { continue };
+            if found.is_none() {
+                let (mut lo, mut hi) = (0.0, 1.0);
+                for _ in 0..KAPPA_STEPS {
+                    let mid = 0.5 * (lo + hi);
+                    match attempt(mid) {
+                        Some(None) => hi = mid,
+                        Some(Some(c)) => {
+                            found = Some(c);
+                            lo = mid;
+                        }
+                        None => lo = mid,
+                    }
+                }
+            }
+            if let Some(c) = found.filter(|c| best.as_ref().is_none_or(|b| c.duration() < b.duration())) {
+                best = Some(c);
+            }
+        }
+        best
+    }
+
+    /// A motion for `sigma`, or else one for the highest sigma found below it: from the best
+    /// of the coarse ramp family (which always moves), bisecting sigma with the full search.
+    fn search(&self, path: &Path, sigma: f64) -> Outcome {
+        if let Some(m) = self.find(path, sigma) {
+            return Ok(m);
+        }
+        let mut ws = Derivatives::new(path.spline.dofs());
+        let mut hint = 0.5;
+        let mut best: Option<(Motion, Binding)> = None;
+        for r in COARSE_RAMPS {
+            for rise in COARSE_RISES {
+                for d in COARSE_DEPTHS {
+                    let Some(m) = self.shape(d, r, rise).map(Motion::Ramps) else { continue };
+                    let Some(b) = path.binding(self.p0, &m, None, &mut hint, &mut ws) else { continue };
+                    if best.as_ref().is_none_or(|(_, f)| b.sigma > f.sigma) {
+                        best = Some((m, b));
+                    }
+                }
+            }
+        }
+        let (mut motion, b) = best.expect("the coarse family has motions that move");
+        let (mut lo, mut hi) = (b.sigma.min(sigma), sigma);
+        for _ in 0..SIGMA_STEPS {
+            let mid = 0.5 * (lo + hi);
+            match self.find(path, mid) {
+                Some(m) => (lo, motion) = (mid, m),
+                None => hi = mid,
+            }
+        }
+        let b = path.binding(self.p0, &motion, None, &mut hint, &mut ws).expect("a full check always binds");
+        // A motion found at a lower sigma can, rarely, also pass at the sigma asked.
+        if b.sigma >= sigma { Ok(motion) } else { Err((motion, b)) }
     }
 }
 
-/// A stretch whose every tried shape breaks a limit at the given sigma.
+/// A stretch that could not take the sigma asked: the best sigma it allows, and where.
 pub(crate) struct Short {
     pub binding: Binding,
     pub p0: f64,
     pub p1: f64,
 }
 
-/// Stretches (sorted, disjoint) with their profiles for sigma = 1, or the stretch that needs a
-/// lower sigma. `caps` is the largest constant speed of each segment (infinite off the image).
-pub(crate) fn plan(
-    path: &Path,
-    overscan: &[(f64, f64)],
-    caps: &[f64],
-    sigma: f64,
-    dynamic: bool,
-) -> Result<Vec<(Stretch, Profile)>, Short> {
+pub(crate) struct Planned {
+    /// The image speed, lowered from the one asked if `short` says so.
+    pub sigma: f64,
+    /// Sorted, disjoint, each with its motion for sigma = 1.
+    pub stretches: Vec<(Stretch, Motion)>,
+    pub short: Option<Short>,
+}
+
+/// Plans the stretches at image speed `sigma`. `caps` is the largest constant speed of each
+/// segment (infinite off the image). With constant feed, the stretch that allows the least
+/// lowers sigma for the whole job; with dynamic power, failing stretches widen into the image
+/// (slowing it there) and only a stretch covering the whole path lowers sigma.
+pub(crate) fn plan(path: &Path, overscan: &[(f64, f64)], caps: &[f64], sigma: f64, dynamic: bool) -> Planned {
     let mut stretches: Vec<Stretch> =
         overscan.iter().map(|&(p0, p1)| Stretch::new(path, p0, p1, FIRST_GROWTH)).collect();
     if dynamic {
@@ -313,43 +510,60 @@ pub(crate) fn plan(
         }
     }
     let mut stretches = merge(path, stretches);
+    let short = |st: &Stretch| match &st.outcome {
+        Some(Err((_, b))) => Some(Short { binding: *b, p0: st.p0, p1: st.p1 }),
+        _ => None,
+    };
     loop {
         stretches.par_iter_mut().filter(|st| st.outcome.is_none()).for_each(|st| {
             st.outcome = Some(st.search(path, sigma));
         });
-        let short = |st: &Stretch| match st.outcome {
-            Some(Err(b)) => Some(Short { binding: b, p0: st.p0, p1: st.p1 }),
-            _ => None,
-        };
-        if !stretches.iter().any(|st| short(st).is_some()) {
-            return Ok(stretches
-                .into_iter()
-                .map(|mut st| {
-                    let Some(Ok(profile)) = st.outcome.take() else { unreachable!("every stretch is solved") };
-                    (st, profile)
-                })
-                .collect());
+        if stretches.iter().all(|st| short(st).is_none()) {
+            return Planned { sigma, stretches: motions(stretches), short: None };
         }
         if !dynamic {
-            // Constant feed: the turnaround that allows the least sets sigma for the whole job.
-            return Err(stretches
-                .iter()
-                .filter_map(short)
-                .min_by(|a, b| a.binding.sigma.total_cmp(&b.binding.sigma))
-                .expect("a short stretch exists"));
+            break;
         }
-        // Dynamic power: widen what failed, slowing the image next to it; only a stretch
-        // already covering the whole path makes the whole job slower.
-        for st in &mut stretches {
-            if let Some(s) = short(st) {
-                if st.p0 <= 0.0 && st.p1 >= path.spline.end() {
-                    return Err(s);
+        let mut grown = Vec::with_capacity(stretches.len());
+        for st in stretches {
+            match short(&st) {
+                Some(s) if st.p0 <= 0.0 && st.p1 >= path.spline.end() => {
+                    return Planned { sigma: s.binding.sigma, stretches: motions(vec![st]), short: Some(s) };
                 }
-                *st = Stretch::new(path, st.p0 - st.growth, st.p1 + st.growth, 2.0 * st.growth);
+                Some(_) => grown.push(Stretch::new(path, st.p0 - st.growth, st.p1 + st.growth, 2.0 * st.growth)),
+                None => grown.push(st),
             }
         }
-        stretches = merge(path, stretches);
+        stretches = merge(path, grown);
     }
+    // Constant feed: every stretch keeps a motion valid at the new sigma, found afresh or the
+    // one it has (valid at any lower sigma: its rates scale by sigma, sigma^2, sigma^3).
+    let s = stretches
+        .iter()
+        .filter_map(short)
+        .min_by(|a, b| a.binding.sigma.total_cmp(&b.binding.sigma))
+        .expect("a short stretch exists");
+    let sigma = s.binding.sigma;
+    stretches.par_iter_mut().for_each(|st| {
+        if let Some(m) = st.find(path, sigma) {
+            st.outcome = Some(Ok(m));
+        }
+    });
+    Planned { sigma, stretches: motions(stretches), short: Some(s) }
+}
+
+/// Each stretch with its motion (that of its outcome, passing or not).
+fn motions(stretches: Vec<Stretch>) -> Vec<(Stretch, Motion)> {
+    stretches
+        .into_iter()
+        .map(|mut st| {
+            let m = match st.outcome.take() {
+                Some(Ok(m)) | Some(Err((m, _))) => m,
+                None => unreachable!("every stretch is searched"),
+            };
+            (st, m)
+        })
+        .collect()
 }
 
 /// Sorts stretches and joins overlapping ones; a joined stretch is searched afresh.

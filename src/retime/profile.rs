@@ -1,7 +1,7 @@
 //! Path speed over one stretch: a ramp v0 -> vm, a plateau at vm, a ramp vm -> v1.
 //!
-//! The ramps are quintic smoothsteps, whose first and second derivatives vanish at both ends,
-//! so the path acceleration and jerk are zero wherever a ramp starts or ends: stretches join
+//! Each ramp's path acceleration starts and ends at zero with zero slope (see `ramp`), so the
+//! path acceleration and jerk are zero wherever a ramp starts or ends: stretches join
 //! each other and the constant-speed image cruises with continuous speed, acceleration and
 //! jerk, whatever their depths. Everything is closed form, so s(t) can be sampled at any rate.
 
@@ -23,21 +23,18 @@ pub(crate) struct Profile {
     pub ta: f64,
     pub tp: f64,
     pub tb: f64,
+    /// Fraction of each ramp over which its acceleration rises (and falls), in (0, 1/2].
+    pub rise: f64,
 }
 
 impl Profile {
     /// Constant speed `v` over `length` frames.
     pub fn cruise(v: f64, length: f64) -> Self {
-        Self { v0: v, vm: v, v1: v, ta: 0.0, tp: length / v, tb: 0.0 }
+        Self { v0: v, vm: v, v1: v, ta: 0.0, tp: length / v, tb: 0.0, rise: 0.5 }
     }
 
     pub fn duration(&self) -> f64 {
         self.ta + self.tp + self.tb
-    }
-
-    /// Frames covered (each smoothstep ramp covers its mean speed times its duration).
-    pub fn length(&self) -> f64 {
-        0.5 * self.ta * (self.v0 + self.vm) + self.tp * self.vm + 0.5 * self.tb * (self.vm + self.v1)
     }
 
     /// The same shape `k` times as fast: path velocity, acceleration and jerk scale by k, k^2, k^3.
@@ -49,6 +46,7 @@ impl Profile {
             ta: self.ta / k,
             tp: self.tp / k,
             tb: self.tb / k,
+            rise: self.rise,
         }
     }
 
@@ -57,31 +55,50 @@ impl Profile {
     pub fn at(&self, t: f64) -> State {
         let t = t.clamp(0.0, self.duration());
         if t < self.ta {
-            return ramp(self.v0, self.vm, self.ta, t);
+            return ramp(self.v0, self.vm, self.ta, self.rise, t);
         }
         let sa = 0.5 * self.ta * (self.v0 + self.vm);
         let w = t - self.ta;
         if w < self.tp || self.tb <= 0.0 {
             return State { s: sa + self.vm * w, sd: self.vm, sdd: 0.0, sddd: 0.0 };
         }
-        let mut st = ramp(self.vm, self.v1, self.tb, w - self.tp);
+        let mut st = ramp(self.vm, self.v1, self.tb, self.rise, w - self.tp);
         st.s += sa + self.vm * self.tp;
         st
     }
 }
 
-/// Speed va + (vb - va) S(w / d), S(u) = 10u^3 - 15u^4 + 6u^5, at time w into a ramp of duration d.
+/// Time w into a ramp of duration d from speed va to vb. The path acceleration is a trapezoid
+/// with smooth corners: it rises over the first `rise` fraction of the ramp along the cubic
+/// smoothstep c(v) = 3v^2 - 2v^3, holds, and falls symmetrically, so it and the path jerk start
+/// and end at zero. rise = 1/2 is a bell; small rises approach the bang-bang optimum.
 #[inline]
-fn ramp(va: f64, vb: f64, d: f64, w: f64) -> State {
-    let u = (w / d).clamp(0.0, 1.0);
-    let w = u * d;
-    let dv = vb - va;
-    let u2 = u * u;
-    let u3 = u2 * u;
-    let smooth = u3 * (10.0 + u * (-15.0 + 6.0 * u));
-    let slope = 30.0 * u2 * (1.0 - u) * (1.0 - u);
-    let curve = 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u);
-    // Integral of S from 0 to u.
-    let area = u3 * u * (2.5 + u * (-3.0 + u));
-    State { s: va * w + dv * d * area, sd: va + dv * smooth, sdd: dv * slope / d, sddd: dv * curve / (d * d) }
+fn ramp(va: f64, vb: f64, d: f64, rise: f64, w: f64) -> State {
+    let w = w.clamp(0.0, d);
+    let t = rise * d;
+    let peak = (vb - va) / ((1.0 - rise) * d);
+    // c and its first two integrals at v, in units of the rise time.
+    let corner = |v: f64| {
+        let v2 = v * v;
+        (v2 * (3.0 - 2.0 * v), v * v2 * (1.0 - 0.5 * v), v2 * v2 * (0.25 - 0.1 * v), 6.0 * v * (1.0 - v))
+    };
+    if w <= t {
+        let (c, c1, c2, dc) = corner(w / t);
+        return State { s: va * w + peak * t * t * c2, sd: va + peak * t * c1, sdd: peak * c, sddd: peak * dc / t };
+    }
+    if w < d - t {
+        let (sd1, s1) = (va + 0.5 * peak * t, va * t + 0.15 * peak * t * t);
+        let x = w - t;
+        return State { s: s1 + sd1 * x + 0.5 * peak * x * x, sd: sd1 + peak * x, sdd: peak, sddd: 0.0 };
+    }
+    // The fall mirrors the rise: the acceleration is symmetric about the middle of the ramp, so
+    // the ramp covers its mean speed (va + vb) / 2 times d.
+    let r = d - w;
+    let (c, c1, c2, dc) = corner(r / t);
+    State {
+        s: 0.5 * d * (va + vb) - (vb * r - peak * t * t * c2),
+        sd: vb - peak * t * c1,
+        sdd: peak * c,
+        sddd: -peak * dc / t,
+    }
 }

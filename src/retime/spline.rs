@@ -54,10 +54,6 @@ impl PathSpline {
         self.dofs
     }
 
-    pub fn frames(&self) -> usize {
-        self.frames
-    }
-
     /// The largest parameter value, frames - 1.
     pub fn end(&self) -> f64 {
         (self.frames - 1) as f64
