@@ -2,7 +2,9 @@
 
 mod atomic;
 pub mod canvas;
+pub mod maps;
 pub mod metrics;
+pub mod plot;
 mod targets;
 mod toolpath_png;
 
