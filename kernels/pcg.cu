@@ -12,7 +12,7 @@ struct Cg {
     double* alpha;
     double* target;
     int* active;
-    int* iterations;  // CG iterations summed over the solve, per trajectory
+    int* iterations;  // CG iterations summed over the solve (reset at LM iteration 0), per trajectory
     int max_iterations;
     double tolerance;
     int blocks_x;  // thread blocks per trajectory in the vector kernels
@@ -175,6 +175,7 @@ extern "C" __global__ void cg_init(LmState st, int iteration, Cg cg, int batch) 
     __syncthreads();
     trajectory_sum2(shifted, b, &bb, &unused);
     if (threadIdx.x == 0) {
+        if (iteration == 0) cg.iterations[b] = 0;
         cg.rz[b] = rz;
         cg.target[b] = cg.tolerance * sqrt(bb);
         cg.active[b] = sqrt(rr) > cg.target[b] && cg.max_iterations > 0;
@@ -371,5 +372,5 @@ extern "C" __global__ void cg_fused(Params p, LmState st, int iteration, Band a,
             for (int j = 0; j < NDOF; ++j) cg.dir[o + j] = cg.z[o + j] + beta * cg.dir[o + j];
         }
     }
-    if (threadIdx.x == 0) cg.iterations[b] += it;
+    if (threadIdx.x == 0) cg.iterations[b] = (iteration == 0 ? 0 : cg.iterations[b]) + it;
 }

@@ -544,10 +544,6 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
             gpu.stream.memcpy_dtod(&q0d, &mut q).map_err(GpuError::driver("copy"))?;
             // Warm starts (pcg) begin from zero in every solve, as on the CPU.
             gpu.stream.memset_zeros(&mut delta).map_err(GpuError::driver("memset"))?;
-            if let Some(c) = &linear.cg {
-                let mut counters = c._i32[1].clone();
-                gpu.stream.memset_zeros(&mut counters).map_err(GpuError::driver("memset"))?;
-            }
             let (b32, damping) = (batch as i32, lm.initial_damping);
             launch!(gpu, spec, "lm_reset", grid(batch, 64), 64, &st, &b32, &damping);
             let (start, null) = (-1i32, 0u64);
