@@ -15,6 +15,7 @@ use engrave::plan::{FailureKind, Plan, PlanError, PlanSettings, SAMPLE_POSE};
 use engrave::problem::Weights;
 use engrave::progress::Progress;
 use engrave::report::OutputSet;
+use engrave::run::RunSettings;
 use engrave::solve::gpu::GpuError;
 use engrave::solve::{LmSettings, PcgSettings};
 use engrave::toolpath::{PowerRange, Raster};
@@ -48,6 +49,9 @@ enum Command {
     Plan(PlanArgs),
     /// Plan, then solve inverse kinematics for the whole program at once: joints.npy/.csv, report.json
     Solve(SolveArgs),
+    /// The main job (with no arguments: the built-in sample): plan, solve, retime to the arm's limits,
+    /// write the joint programs (program.csv/.npy, program_1khz.csv), report and excitation pictures
+    Run(RunArgs),
     /// Time raster sizes x backends on the sample and print a table (and JSON)
     Bench(BenchArgs),
     /// Write the sample domed panel mesh (spherical cap) as OBJ and STL
@@ -129,8 +133,9 @@ struct PlanArgs {
 struct SolverArgs {
     /// Linear backend: direct (block Cholesky), spike (parallel in time), pcg (block-Jacobi CG),
     /// perframe (the sequential per-frame baseline), dense (oracle, tiny problems only)
-    #[arg(long, value_name = "NAME", default_value = "direct")]
-    backend: Backend,
+    /// [default: spike on the GPU, direct on the CPU]
+    #[arg(long, value_name = "NAME")]
+    backend: Option<Backend>,
     /// Where to solve: cpu, gpu or auto (auto picks the GPU when one is present)
     #[arg(long, value_name = "DEVICE", default_value = "auto")]
     device: Device,
@@ -188,13 +193,20 @@ impl SolverArgs {
         for assignment in &self.weight {
             weights.set(assignment)?;
         }
+        let device = match self.device {
+            Device::Cpu => DeviceChoice::Cpu,
+            Device::Gpu => DeviceChoice::Gpu,
+            Device::Auto => DeviceChoice::Auto,
+        };
+        let probe = SolveSettings { backend: Backend::Spike, device, ..SolveSettings::default() };
+        let backend = match self.backend {
+            Some(b) => b,
+            None if job::use_gpu(&probe).unwrap_or(false) => Backend::Spike,
+            None => Backend::Direct,
+        };
         Ok(SolveSettings {
-            backend: self.backend,
-            device: match self.device {
-                Device::Cpu => DeviceChoice::Cpu,
-                Device::Gpu => DeviceChoice::Gpu,
-                Device::Auto => DeviceChoice::Auto,
-            },
+            backend,
+            device,
             lm: LmSettings { iterations: self.iters, tolerance: self.tol, ..LmSettings::default() },
             weights,
             spike_partitions: self.partitions,
@@ -221,6 +233,31 @@ struct SolveArgs {
     job: JobArgs,
     #[command(flatten)]
     solver: SolverArgs,
+    /// Output directory (created if missing; files are replaced atomically)
+    #[arg(long, value_name = "DIR", default_value = "out")]
+    out: PathBuf,
+    /// No progress bars or summary
+    #[arg(long, short)]
+    quiet: bool,
+}
+
+#[derive(Args)]
+struct RunArgs {
+    #[command(flatten)]
+    job: JobArgs,
+    #[command(flatten)]
+    solver: SolverArgs,
+    /// Tool speed inside the image in mm/s, held constant there [default: the nominal pace, one pixel per
+    /// frame at --rate]; lowered for the whole job where the arm's limits do not allow it
+    #[arg(long, value_name = "MM_PER_S")]
+    feed: Option<f64>,
+    /// Keep the requested feed where possible and scale the process value with speed where it must drop
+    /// (a laser's dynamic power mode)
+    #[arg(long)]
+    dynamic_power: bool,
+    /// Also solve the per-frame IK baseline and draw compare_excitation.png and reversal.png
+    #[arg(long)]
+    compare: bool,
     /// Output directory (created if missing; files are replaced atomically)
     #[arg(long, value_name = "DIR", default_value = "out")]
     out: PathBuf,
@@ -294,6 +331,7 @@ pub fn run() -> Result<ExitCode> {
     match cli.command {
         Command::Plan(args) => plan(args),
         Command::Solve(args) => solve(args),
+        Command::Run(args) => run_job(args),
         Command::Bench(args) => bench(args),
         Command::MakeDome(args) => make_dome(args),
         Command::MakeImages(args) => make_images(args),
@@ -360,16 +398,7 @@ fn solve(args: SolveArgs) -> Result<ExitCode> {
         let t = Instant::now();
         (Plan::new(args.job.settings(), &progress)?, t.elapsed().as_secs_f64())
     };
-    let on_gpu = job::use_gpu(&settings)?;
-    if !args.quiet {
-        match job::gpu() {
-            Ok(gpu) if on_gpu => eprintln!("device: gpu, {} ({})", gpu.name(), gpu.arch()),
-            Err(why) if settings.device == DeviceChoice::Auto => {
-                eprintln!("device: cpu ({} threads); {why}", pool.current_num_threads())
-            }
-            _ => eprintln!("device: cpu ({} threads)", pool.current_num_threads()),
-        }
-    }
+    report_device(&settings, &pool, args.quiet)?;
     let solution = pool.install(|| solve_plan(&plan, &settings, &progress))?;
     let mut out = OutputSet::new(&args.out).map_err(PlanError::from)?;
     progress.spinner("writing outputs");
@@ -406,6 +435,111 @@ fn solve(args: SolveArgs) -> Result<ExitCode> {
         }
     }
     Ok(ExitCode::SUCCESS)
+}
+
+fn run_job(args: RunArgs) -> Result<ExitCode> {
+    let start = Instant::now();
+    let solve = args.solver.settings()?;
+    let pool = args.solver.thread_pool()?;
+    let progress = Bars::new(args.quiet);
+    let settings = RunSettings {
+        solve,
+        feed_mm_s: args.feed,
+        dynamic_power: args.dynamic_power,
+        compare: args.compare,
+        rate: args.job.rate,
+    };
+    let (mut plan, plan_s) = {
+        let t = Instant::now();
+        (Plan::new(args.job.settings(), &progress)?, t.elapsed().as_secs_f64())
+    };
+    report_device(&settings.solve, &pool, args.quiet)?;
+    let result = pool.install(|| engrave::run::run(&plan, &settings, &progress)).map_err(run_error)?;
+    let mut out = OutputSet::new(&args.out).map_err(PlanError::from)?;
+    progress.start("writing programs and pictures", 0);
+    let files = Instant::now();
+    pool.install(|| engrave::run::stage_outputs(&mut out, &plan, &result)).map_err(run_error)?;
+    let s = &result.solution;
+    let mut report =
+        solve_report(&plan, &settings.solve, s, pool.current_num_threads(), plan_s, start.elapsed().as_secs_f64());
+    report["retime"] = serde_json::to_value(&result.retime)?;
+    report["feed_mm_s"] = serde_json::json!(result.nominal_feed_mm_s * result.retime.feed);
+    report["feed_nominal_mm_s"] = serde_json::json!(result.nominal_feed_mm_s);
+    report["time_s"]["retime"] = serde_json::json!(result.time_retime_s);
+    report["time_s"]["files"] = serde_json::json!(files.elapsed().as_secs_f64());
+    if let Some(b) = &result.baseline {
+        report["baseline"] =
+            serde_json::json!({ "metrics": b.metrics, "device": b.device_name(), "time_s": b.time_solve_s });
+    }
+    stage_joints(&mut out, &plan, s)?;
+    out.stage("report.json", |w| {
+        serde_json::to_writer_pretty(&mut *w, &report)?;
+        writeln!(w)
+    })?;
+    plan.stage_outputs(&mut out)?;
+    let written = out.commit().map_err(PlanError::from)?;
+    progress.finish();
+    if !args.quiet {
+        let m = &s.metrics;
+        let r = &result.retime;
+        let feed_note = if r.feed_reduction > 0.0 {
+            format!(" (lowered {:.1}% by {})", 100.0 * r.feed_reduction, r.limiting)
+        } else {
+            String::new()
+        };
+        println!(
+            "{} frames, {} on {}, solved in {:.2} s; program {:.1} min at {:.1} mm/s{feed_note}, {} samples at {} Hz",
+            s.frames,
+            s.backend,
+            s.device_name(),
+            s.time_solve_s,
+            r.duration_s / 60.0,
+            result.nominal_feed_mm_s * r.feed,
+            r.samples,
+            r.rate
+        );
+        println!(
+            "tracking in the image: position max {:.2e} mm, axis max {:.2e} deg; peak jerk {:.1} rad/s^3, peak acceleration {:.2} rad/s^2",
+            m.image.pos_err_mm.max, m.image.axis_err_deg.max, m.all.qddd_max, m.all.qdd_peak
+        );
+        let peak = |f: fn(&engrave::retime::JointUtilisation) -> f64| r.utilisation.iter().map(f).fold(0.0, f64::max);
+        println!(
+            "limit use (peak over joints): velocity {:.0}%, acceleration {:.0}%, jerk {:.0}%; files in {}",
+            100.0 * peak(|u| u.velocity),
+            100.0 * peak(|u| u.acceleration),
+            100.0 * peak(|u| u.jerk),
+            args.out.display()
+        );
+        for path in written {
+            println!("  {}", path.display());
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Unwraps a run error so that its exit code is the inner job's, plan's or output's.
+fn run_error(e: engrave::run::RunError) -> anyhow::Error {
+    use engrave::run::RunError;
+    match e {
+        RunError::Job(j) => j.into(),
+        RunError::Plan(p) => p.into(),
+        RunError::Output(o) => o.into(),
+        other => other.into(),
+    }
+}
+
+fn report_device(settings: &SolveSettings, pool: &rayon::ThreadPool, quiet: bool) -> Result<()> {
+    let on_gpu = job::use_gpu(settings)?;
+    if !quiet {
+        match job::gpu() {
+            Ok(gpu) if on_gpu => eprintln!("device: gpu, {} ({})", gpu.name(), gpu.arch()),
+            Err(why) if settings.device == DeviceChoice::Auto => {
+                eprintln!("device: cpu ({} threads); {why}", pool.current_num_threads())
+            }
+            _ => eprintln!("device: cpu ({} threads)", pool.current_num_threads()),
+        }
+    }
+    Ok(())
 }
 
 fn stage_joints(out: &mut OutputSet, plan: &Plan, solution: &Solution) -> Result<()> {

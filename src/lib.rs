@@ -9,6 +9,7 @@ pub mod progress;
 pub mod report;
 pub mod retime;
 pub mod robot;
+pub mod run;
 pub mod sample;
 pub mod solve;
 pub mod toolpath;

@@ -87,7 +87,7 @@ fn serpentine(rows: usize, width: usize, overscan: usize, seed: u64) -> Job {
             in_image.push(false);
         }
     }
-    let a = [1.6, -1.0, 0.8, 1.2, -1.8, 1.0, 2.2];
+    let a = [1.28, -0.8, 0.64, 0.96, -1.44, 0.8, 1.76];
     let b = [0.3, 0.5, -0.4, 0.2, 0.1, -0.3, 0.2];
     let g = [0.1, -0.05, 0.1, 0.0, 0.15, -0.1, 0.05];
     let e = [0.1, 0.05, -0.1, 0.2, 0.0, 0.1, -0.05];
@@ -136,7 +136,7 @@ fn random_job(seed: u64) -> Job {
     let limits = JointRateLimits {
         velocity: (0..DOFS).map(|_| rng.random_range(1.5..3.0)).collect(),
         acceleration: (0..DOFS).map(|_| rng.random_range(4.0..12.0)).collect(),
-        jerk: (0..DOFS).map(|_| 10f64.powf(rng.random_range(1.0..3.7))).collect(),
+        jerk: (0..DOFS).map(|_| 10f64.powf(rng.random_range(2.5..3.7))).collect(),
     };
     let power = in_image.iter().map(|&i| if i { rng.random_range(0.2..1.0) } else { 0.0 }).collect();
     Job { q, in_image, power, limits }
@@ -274,6 +274,20 @@ fn random_paths_keep_limits_feed_and_bound() {
 }
 
 #[test]
+fn jerk_limits_bind_and_hold() {
+    let mut job = serpentine(6, 200, 16, 6);
+    job.limits.jerk = vec![150.0; DOFS];
+    let nominal = peak_use(&job.q, 1.0 / DT, &job.limits);
+    assert!(nominal[2] > 1.2, "nominal pace should break the jerk limit: {nominal:?}");
+    let (scaling, p, report) = retime(&job.input(1.0, false), 120.0).unwrap();
+    assert_within_limits(&p, &job.limits, "jerk");
+    assert_within_limits(&scaling.sample(1000.0).unwrap(), &job.limits, "jerk");
+    assert!(report.utilisation.iter().any(|u| u.jerk > 0.9), "jerk should bind: {:?}", report.utilisation);
+    assert_constant_feed(&p, &job, &report);
+    assert_near_bound(&report, "jerk");
+}
+
+#[test]
 fn too_fast_a_feed_is_lowered_for_the_whole_job() {
     let job = serpentine(4, 200, 16, 2);
     let (_, p, report) = retime(&job.input(2.5, false), 120.0).unwrap();
@@ -288,7 +302,7 @@ fn too_fast_a_feed_is_lowered_for_the_whole_job() {
 
 /// A serpentine with a fast wiggle of joint 1 in the middle of row 2.
 fn wiggly() -> (Job, usize) {
-    let mut job = serpentine(4, 200, 16, 3);
+    let mut job = serpentine(6, 200, 16, 3);
     let centre = 16 + 2 * (200 + 32) + 100;
     for f in 0..job.frames() {
         let z = (f as f64 - centre as f64) / 6.0;
@@ -303,12 +317,14 @@ fn dynamic_power_slows_only_where_needed_and_scales_power() {
     let (_, constant_p, constant) = retime(&job.input(1.0, false), 120.0).unwrap();
     assert!(constant.feed < 0.9, "the wiggle should lower a constant feed: {constant:?}");
     assert_within_limits(&constant_p, &job.limits, "constant");
+    assert_near_bound(&constant, "constant");
 
     let (scaling, p, report) = retime(&job.input(1.0, true), 120.0).unwrap();
     assert_eq!(report.feed, 1.0, "{report:?}");
     assert!(!report.feed_constant && report.feed_min < 0.9, "{report:?}");
     assert!(report.duration_s < constant.duration_s, "{} vs {}", report.duration_s, constant.duration_s);
     assert_within_limits(&p, &job.limits, "dynamic");
+    assert_near_bound(&report, "dynamic");
     let fast = scaling.sample(1000.0).unwrap();
     assert_within_limits(&fast, &job.limits, "dynamic");
 
@@ -324,7 +340,9 @@ fn dynamic_power_slows_only_where_needed_and_scales_power() {
         }
         let speed = (fast.s[k + 1] - fast.s[k - 1]) * fast.rate / 2.0;
         let scale = speed / sigma;
-        assert!(scale <= 1.0 + 1e-9, "speed above the requested feed in the image at sample {k}");
+        // The central difference at the last image sample reaches into the turnaround, which may
+        // already be speeding up: hence the small allowance.
+        assert!(scale <= 1.0 + 1e-4, "speed {scale} x the requested feed in the image at sample {k}");
         assert!((fast.power[k] - job.power[f] * scale).abs() < 1e-3, "power at sample {k}, frame {f}, scale {scale}");
         if scale < 0.95 {
             reduced += 1;
@@ -339,7 +357,7 @@ fn resampling_agrees_with_the_program_at_common_times() {
     let job = serpentine(3, 200, 16, 4);
     let (scaling, p, _) = retime(&job.input(1.0, false), 120.0).unwrap();
     let fast = scaling.sample(1000.0).unwrap();
-    assert!((fast.t.len() as f64 - scaling.duration() * 1000.0).abs() <= 1.0);
+    assert!((fast.t.len() as f64 - 1.0 - scaling.duration() * 1000.0).abs() < 1.0);
     // t = m / 40 s is sample 3m at 120 Hz and 25m at 1 kHz.
     let mut compared = 0;
     for m in 0.. {

@@ -5,6 +5,7 @@ pub mod canvas;
 pub mod maps;
 pub mod metrics;
 pub mod plot;
+pub mod program;
 mod targets;
 mod toolpath_png;
 

@@ -18,6 +18,8 @@ pub struct Axes<'a> {
     pub title: &'a str,
     pub x_label: &'a str,
     pub y_label: &'a str,
+    /// A fixed y range (to share one scale between plots), else the data's.
+    pub y_range: Option<(f64, f64)>,
 }
 
 /// Distinct colours for up to 8 series (joints), cycled beyond.
@@ -51,18 +53,27 @@ fn ticks(lo: f64, hi: f64) -> Vec<f64> {
 }
 
 fn label(v: f64) -> String {
-    if v == 0.0 || (1e-2..1e4).contains(&v.abs()) { format!("{v:.3}").trim_end_matches('0').trim_end_matches('.').to_string() } else { format!("{v:.1e}") }
+    if v == 0.0 || (1e-2..1e4).contains(&v.abs()) {
+        format!("{v:.3}").trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        format!("{v:.1e}")
+    }
+}
+
+/// Smallest and largest finite value.
+pub fn data_range<'a>(values: impl Iterator<Item = &'a f64>) -> (f64, f64) {
+    values.filter(|v| v.is_finite()).fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)))
 }
 
 pub fn line_plot(axes: &Axes, series: &[Series], width: u32, height: u32) -> RgbImage {
     let mut img = RgbImage::from_pixel(width, height, WHITE);
-    let (left, top, legend_w) = (90i64, 50i64, 230i64);
+    let (left, top, legend_w) = (90i64, 64i64, 300i64);
     let (right, bottom) = (width as i64 - legend_w, height as i64 - 60);
     let finite = |v: &&f64| v.is_finite();
     let xs = series.iter().flat_map(|s| s.x.iter()).filter(finite);
     let (x0, x1) = xs.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
     let ys = series.iter().flat_map(|s| s.y.iter()).filter(finite);
-    let (y0, y1) = ys.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+    let (y0, y1) = axes.y_range.unwrap_or_else(|| data_range(ys));
     let (x0, x1) = if x1 > x0 { (x0, x1) } else { (x0 - 1.0, x0 + 1.0) };
     let pad = 0.05 * (y1 - y0).max(1e-9);
     let (y0, y1) = if y1 > y0 { (y0 - pad, y1 + pad) } else { (y0 - 1.0, y0 + 1.0) };
@@ -85,7 +96,7 @@ pub fn line_plot(axes: &Axes, series: &[Series], width: u32, height: u32) -> Rgb
     canvas::line(&mut img, (left, bottom), (right, bottom), 1, BLACK);
     let xl = axes.x_label;
     canvas::text(&mut img, (left + right) / 2 - canvas::text_width(xl, 1) / 2, bottom + 28, 1, xl, BLACK);
-    canvas::text(&mut img, 8, top - 20, 1, axes.y_label, BLACK);
+    canvas::text(&mut img, 8, top - 18, 1, axes.y_label, BLACK);
 
     for s in series {
         let mut last: Option<(i64, i64)> = None;

@@ -15,8 +15,8 @@ use super::spline::{Derivatives, PathSpline};
 /// Grid points per frame for finding joint reversals.
 const PER_FRAME: f64 = 8.0;
 
-/// Seconds; `image_length` in frames, `overscan` the runs' [p0, p1] with whether each end is
-/// at rest, limits unscaled.
+/// Seconds; `image_length` in frames, `overscan` the runs' [p0, p1] (an end at a path end is
+/// at rest), limits unscaled.
 pub(crate) fn lower_bound(
     spline: &PathSpline,
     image_length: f64,

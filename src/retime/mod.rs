@@ -2,15 +2,20 @@
 //!
 //! The frames become a continuous path q(s), a natural cubic spline per joint with s the frame
 //! index. A time scaling s(t) keeps the path speed at a constant sigma over every image run
-//! (burn darkness depends on speed) and spends the slow-downs (or speed-ups) in the overscan
-//! runs, where each turnaround gets a smooth profile (ramp, plateau, ramp, with jerk-limited
-//! trapezoidal path acceleration in the ramps) whose plateau speed and ramp shape are searched for the shortest time that keeps
-//! every joint within its velocity, acceleration and jerk limits. The joint derivatives are
-//! qdot = q' sdot, qddot = q'' sdot^2 + q' sddot, qdddot = q''' sdot^3 + 3 q'' sdot sddot + q' sdddot.
+//! (burn darkness depends on speed) and spends the slow-downs, or speed-ups (up to 8 sigma)
+//! where the joints allow them, in the overscan runs. A turnaround gets a speed curve in s: the
+//! time-optimal one under the velocity and acceleration limits, smoothed to C2, with a limit
+//! scale searched until the check with jerk passes. A lead-in from rest or a lead-out to rest
+//! gets time-domain ramps with jerk-limited trapezoidal path acceleration, searched over plateau
+//! speed, ramp length and ramp shape. Every candidate is checked at 98% of every joint limit on
+//! a fine grid, with qdot = q' sdot, qddot = q'' sdot^2 + q' sddot and
+//! qdddot = q''' sdot^3 + 3 q'' sdot sddot + q' sdddot; every join between pieces has continuous
+//! sdot, sddot and sdddot.
 //!
-//! If an image run cannot hold the requested sigma, sigma drops for the whole job (the report
-//! says by how much and what set it); with dynamic power the requested sigma is kept and only
-//! the image spans that need it slow down, with the power scaled by speed over sigma there.
+//! If an image run cannot hold the requested sigma, or a turnaround cannot (it must enter and
+//! leave at sigma), sigma drops for the whole job; the report says by how much and what set it.
+//! With dynamic power the requested sigma is kept and only the image spans that need it slow
+//! down, with the power scaled by speed over the requested sigma there.
 //!
 //! Ends: a program that starts (ends) with overscan starts (ends) at rest, ramping inside that
 //! run. One that starts (ends) inside the image starts (ends) at the image speed: the joints are
@@ -21,6 +26,7 @@
 //! every sample whose nearest frame is an image frame is at the image speed.
 
 mod bound;
+mod curve;
 mod plan;
 mod profile;
 mod program;
@@ -28,7 +34,7 @@ mod spline;
 
 use rayon::prelude::*;
 
-use plan::{Binding, Limits, Path};
+use plan::{Binding, Limits, Motion, Path};
 use profile::Profile;
 use program::Segment;
 use spline::PathSpline;
@@ -214,49 +220,40 @@ pub fn retime(input: &RetimeInput, rate: f64) -> Result<(TimeScaling, Program, R
         }
     }
 
-    // Lowering sigma keeps every shape that passed passing (its rates scale by sigma, sigma^2,
-    // sigma^3), so one retry at the short stretch's best sigma normally succeeds.
-    let mut stretches = None;
-    for _ in 0..8 {
-        match plan::plan(&path, &overscan, &caps, sigma, input.dynamic_power) {
-            Ok(s) => {
-                stretches = Some(s);
-                break;
-            }
-            Err(short) => {
-                let b = short.binding;
-                if !(b.sigma > 1e-9 * sigma_requested && b.sigma < sigma) {
-                    return Err(RetimeError::Infeasible(describe(&b, &format!("at frame {}", b.s.round()))));
-                }
-                sigma = b.sigma;
-                let (f0, f1) = (short.p0.round(), short.p1.round());
-                limiting = describe(&b, &format!("in the stretch over frames {f0}..{f1} (at frame {})", b.s.round()));
-            }
+    let planned = plan::plan(&path, &overscan, &caps, sigma, input.dynamic_power);
+    if let Some(short) = &planned.short {
+        let b = &short.binding;
+        if b.sigma.is_nan() || b.sigma <= 1e-9 * sigma_requested {
+            return Err(RetimeError::Infeasible(describe(b, &format!("at frame {}", b.s.round()))));
         }
+        let (f0, f1) = (short.p0.round(), short.p1.round());
+        limiting = describe(b, &format!("in the stretch over frames {f0}..{f1} (at frame {})", b.s.round()));
     }
-    let stretches =
-        stretches.ok_or_else(|| RetimeError::Infeasible(format!("no plan after lowering the feed: {limiting}")))?;
+    let sigma = planned.sigma;
+    let stretches = planned.stretches;
     let slowed = stretches.iter().filter(|(st, _)| !st.overscan_only).count();
     if input.dynamic_power && slowed > 0 {
-        limiting = format!("{limiting}; slowed in {slowed} image stretch(es) with power scaled");
+        limiting = format!("{limiting}; slowed in {slowed} image stretch(es), power scaled there");
     }
 
-    // Chain image cruises and stretch profiles into s(t).
+    // Chain image cruises and stretch motions into s(t).
     let mut segments = Vec::with_capacity(2 * stretches.len() + 1);
-    let (mut t, mut s) = (0.0, 0.0);
-    let mut push = |profile: Profile, s0: f64, t: &mut f64| {
-        segments.push(Segment { t0: *t, s0, profile });
-        *t += profile.duration();
+    let mut t = 0.0;
+    let mut push = |motion: Motion, s0: f64| {
+        let duration = motion.duration();
+        segments.push(Segment { t0: t, s0, motion });
+        t += duration;
     };
-    for (st, shape) in &stretches {
+    let mut s = 0.0;
+    for (st, motion) in &stretches {
         if st.p0 > s {
-            push(Profile::cruise(sigma, st.p0 - s), s, &mut t);
+            push(Motion::Ramps(Profile::cruise(sigma, st.p0 - s)), s);
         }
-        push(shape.scaled(sigma), st.p0, &mut t);
+        push(motion.scaled(sigma), st.p0);
         s = st.p1;
     }
     if s < end {
-        push(Profile::cruise(sigma, end - s), s, &mut t);
+        push(Motion::Ramps(Profile::cruise(sigma, end - s)), s);
     }
 
     let lower_bound_s = bound::lower_bound(&spline, image_length, &overscan, sigma, &lim.velocity, &lim.acceleration);

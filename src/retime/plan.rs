@@ -10,7 +10,7 @@
 
 use rayon::prelude::*;
 
-use super::curve::{self, Knots, SpeedCurve};
+use super::curve::{self, Grid, SpeedCurve};
 use super::profile::{Profile, State};
 use super::spline::{Derivatives, PathSpline};
 
@@ -148,11 +148,15 @@ impl Motion {
         }
     }
 
-    /// Check points, both ends included: a grid in time fine against the ramps' corners and
-    /// the spline segments, or a grid in s for a curve.
-    fn grid(&self) -> Box<dyn Iterator<Item = State> + '_> {
+    /// Check points, both ends included, each with how far along it is (the fraction that
+    /// `near` takes): a grid in time fine against the ramps' corners and the spline segments,
+    /// or a grid in s for a curve.
+    fn grid(&self) -> Box<dyn Iterator<Item = (f64, State)> + '_> {
         match self {
-            Motion::Curve(c) => Box::new(c.grid(PER_FRAME).map(|s| c.at_s(s))),
+            Motion::Curve(c) => {
+                let length = c.length();
+                Box::new(c.grid(PER_FRAME).map(move |s| (s / length, c.at_s(s))))
+            }
             Motion::Ramps(p) => {
                 // Rise, hold and fall of each ramp, and the plateau: (start, duration, top speed, least points).
                 let ramp = |t0: f64, d: f64, top: f64| {
@@ -162,15 +166,19 @@ impl Motion {
                 let a = ramp(0.0, p.ta, p.v0.max(p.vm));
                 let b = ramp(p.ta + p.tp, p.tb, p.vm.max(p.v1));
                 let pieces: Vec<_> = a.into_iter().chain([(p.ta, p.tp, p.vm, PER_FLAT)]).chain(b).collect();
+                let duration = p.duration();
                 Box::new(pieces.into_iter().filter(|piece| piece.1 > 0.0).flat_map(move |(t0, d, top, least)| {
                     let n = ((d * top * PER_FRAME).ceil() as usize).max(least);
-                    (0..=n).map(move |k| p.at(t0 + d * k as f64 / n as f64))
+                    (0..=n).map(move |k| {
+                        let t = t0 + d * k as f64 / n as f64;
+                        (t / duration, p.at(t))
+                    })
                 }))
             }
         }
     }
 
-    /// The state near fraction `f` of the way along (by time for ramps, by s for curves).
+    /// The state a fraction `f` of the way along: of the time for ramps, of s for a curve.
     fn near(&self, f: f64) -> State {
         match self {
             Motion::Ramps(p) => p.at(f * p.duration()),
@@ -218,8 +226,8 @@ impl Path<'_> {
 
     /// Largest sigma at which `motion` (for sigma = 1) starting at `p0` meets the limits at
     /// every check point. With `target`, gives up (None) as soon as a point fails at that
-    /// sigma, trying first the point near `hint` (a fraction of the way), where the last
-    /// candidate failed.
+    /// sigma, trying first the point `hint` of the way along, where the last candidate failed
+    /// (candidates are tried in sequence and tend to fail at the same place).
     fn binding(
         &self,
         p0: f64,
@@ -238,11 +246,10 @@ impl Path<'_> {
                 return None;
             }
         }
-        let length = motion.near(1.0).s;
-        for st in motion.grid() {
+        for (along, st) in motion.grid() {
             self.rates(p0, &st, ws, &mut worst);
             if target.is_some() && fails(&worst) {
-                *hint = st.s / length;
+                *hint = along;
                 return None;
             }
         }
@@ -387,43 +394,32 @@ impl Stretch {
         best
     }
 
-    /// Speed curve: per knot spacing, the time-optimal curve at full acceleration if it passes,
-    /// else the acceleration scale bisected between too small (no curve) and failing; the
+    /// Speed curve: per knot spacing, finest first, the time-optimal curve at full limits if it
+    /// passes, else the limit scale bisected between too small (no curve) and failing; the
     /// quickest passing curve wins.
     fn find_curve(&self, path: &Path, sigma: f64) -> Option<SpeedCurve> {
         let mut ws = Derivatives::new(path.spline.dofs());
         let mut hint = 0.5;
         let pin = |e: End| (e == End::Cruise).then_some(sigma * sigma);
         let (start, end) = (pin(self.start), pin(self.end));
-        let fast = (SPEEDUP * sigma).powi(2);
+        // Speed may exceed sigma only in a stretch clear of the image.
+        let cap = if self.overscan_only { (SPEEDUP * sigma).powi(2) } else { sigma * sigma };
+        let grid = Grid::new(path.spline, self.p0, self.length());
         let lim = path.limits;
         let mut best: Option<SpeedCurve> = None;
-        let mut last_spacing = 0.0;
-        for target in KNOTS {
-            // Speed may exceed sigma only clear of the image (the B-spline at s mixes knots
-            // within two spacings).
-            let cap = |s: f64| {
-                if self.overscan_only || !path.touches_image(s - 2.0 * target, s + 2.0 * target) {
-                    fast
-                } else {
-                    sigma * sigma
-                }
-            };
-            let knots = Knots::new(path.spline, self.p0, self.length(), target, cap);
-            if knots.spacing() == last_spacing {
-                continue;
-            }
-            last_spacing = knots.spacing();
+        for spacing in KNOTS {
             // None: no curve at this scale; Some(None): a curve that fails the check.
             let mut attempt = |kappa: f64| {
-                let c = curve::optimal(&knots, &lim.inv_v, &lim.inv_a, kappa, start, end)?;
+                let c = curve::optimal(&grid, &lim.inv_v, &lim.inv_a, cap, kappa, start, end, spacing)?;
                 let unit = Motion::Curve(c.scaled(1.0 / sigma));
                 let ok = path.binding(self.p0, &unit, Some(sigma), &mut hint, &mut ws).is_some();
                 let Motion::Curve(unit) = unit else { unreachable!("built as a curve") };
                 Some(ok.then_some(unit))
             };
             let Some(mut found) = attempt(1.0) else { continue };
-            if found.is_none() {
+            // The optimum itself passes: wider knots would only hold sigma longer at the ends.
+            let optimum = found.is_some();
+            if !optimum {
                 let (mut lo, mut hi) = (0.0, 1.0);
                 for _ in 0..KAPPA_STEPS {
                     let mid = 0.5 * (lo + hi);
@@ -439,6 +435,9 @@ impl Stretch {
             }
             if let Some(c) = found.filter(|c| best.as_ref().is_none_or(|b| c.duration() < b.duration())) {
                 best = Some(c);
+            }
+            if optimum {
+                break;
             }
         }
         best

@@ -6,7 +6,7 @@
 //! jerk, whatever their depths. Everything is closed form, so s(t) can be sampled at any rate.
 
 /// Path parameter (relative to the stretch start) and its time derivatives.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug)]
 pub(crate) struct State {
     pub s: f64,
     pub sd: f64,
@@ -15,7 +15,7 @@ pub(crate) struct State {
 }
 
 /// Speeds in frames/s, durations in seconds.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug)]
 pub(crate) struct Profile {
     pub v0: f64,
     pub vm: f64,

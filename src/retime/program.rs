@@ -1,8 +1,9 @@
-//! The time scaling s(t) as a chain of closed-form profiles, and its uniform sampling.
+//! The time scaling s(t) as a chain of pieces (image cruises, ramps, speed curves), and its
+//! uniform sampling at any rate.
 
 use rayon::prelude::*;
 
-use super::profile::Profile;
+use super::plan::Motion;
 use super::spline::PathSpline;
 use super::{JointRateLimits, JointUtilisation, RetimeError, positive};
 
@@ -11,12 +12,12 @@ const CHUNK: usize = 4096;
 /// Largest program, in stored values (samples x (dofs + 3)), that sampling will allocate.
 const MAX_VALUES: f64 = 4.0e9;
 
-/// One piece of s(t): `profile` starts at time t0 and path parameter s0.
-#[derive(Clone, Copy, Debug)]
+/// One piece of s(t): `motion` starts at time t0 and path parameter s0.
+#[derive(Clone, Debug)]
 pub(crate) struct Segment {
     pub t0: f64,
     pub s0: f64,
-    pub profile: Profile,
+    pub motion: Motion,
 }
 
 /// The time scaling s(t) of a path, with the path itself and its process channel, so that it
@@ -50,7 +51,7 @@ pub struct Program {
 impl TimeScaling {
     /// Seconds from the first to the last frame.
     pub fn duration(&self) -> f64 {
-        self.segments.last().map_or(0.0, |g| g.t0 + g.profile.duration())
+        self.segments.last().map_or(0.0, |g| g.t0 + g.motion.duration())
     }
 
     /// Samples s(t), q(s(t)) and the power at t = k / rate, from the time scaling itself (so a
@@ -85,7 +86,7 @@ impl TimeScaling {
                         seg += 1;
                     }
                     let g = &segs[seg];
-                    let st = g.profile.at(time - g.t0);
+                    let st = g.motion.at(time - g.t0);
                     let at = (g.s0 + st.s).clamp(0.0, end);
                     self.spline.position(at, &mut qc[i * dofs..(i + 1) * dofs]);
                     *tk = time;

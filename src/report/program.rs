@@ -1,0 +1,80 @@
+//! The timed joint program as files (CSV with units, NPY) and its
+//! per-frame excitation (peak joint acceleration and jerk at each frame).
+
+use std::io::Write;
+
+use rayon::prelude::*;
+
+use crate::retime::Program;
+
+/// Rows of (t, q_1..q_n, power), sample-major.
+pub fn program_rows(p: &Program) -> Vec<f64> {
+    let n = p.dofs;
+    let mut rows = vec![0.0; p.t.len() * (n + 2)];
+    rows.par_chunks_mut(n + 2).enumerate().for_each(|(k, row)| {
+        row[0] = p.t[k];
+        row[1..=n].copy_from_slice(&p.q[k * n..(k + 1) * n]);
+        row[n + 1] = p.power[k];
+    });
+    rows
+}
+
+/// CSV with a header naming each column and its unit: `t_s,<joint>_rad...,power`.
+pub fn write_program_csv(out: &mut dyn Write, joints: &[&str], p: &Program) -> std::io::Result<()> {
+    let header: Vec<String> = std::iter::once("t_s".to_string())
+        .chain(joints.iter().map(|j| format!("{j}_rad")))
+        .chain(std::iter::once("power".to_string()))
+        .collect();
+    writeln!(out, "{}", header.join(","))?;
+    let n = p.dofs;
+    const CHUNK: usize = 1 << 14;
+    let texts: Vec<String> = (0..p.t.len().div_ceil(CHUNK))
+        .into_par_iter()
+        .map(|c| {
+            let mut text = String::with_capacity(CHUNK * (n + 2) * 20);
+            let mut float = ryu::Buffer::new();
+            for k in c * CHUNK..((c + 1) * CHUNK).min(p.t.len()) {
+                text.push_str(float.format(p.t[k]));
+                for v in &p.q[k * n..(k + 1) * n] {
+                    text.push(',');
+                    text.push_str(float.format(*v));
+                }
+                text.push(',');
+                text.push_str(float.format(p.power[k]));
+                text.push('\n');
+            }
+            text
+        })
+        .collect();
+    for text in texts {
+        out.write_all(text.as_bytes())?;
+    }
+    Ok(())
+}
+
+/// Peak |joint acceleration| and |joint jerk| (max over joints) at every
+/// frame of the path, from finite differences of the program at its own
+/// rate: each sample's value goes to the frames its path parameter spans.
+pub fn frame_excitation(p: &Program, frames: usize) -> (Vec<f64>, Vec<f64>) {
+    let (n, rate, len) = (p.dofs, p.rate, p.t.len());
+    let (mut acc, mut jerk) = (vec![0.0f64; frames], vec![0.0f64; frames]);
+    if len < 4 || frames == 0 {
+        return (acc, jerk);
+    }
+    let q = |k: usize, j: usize| p.q[k * n + j];
+    for k in 1..len - 2 {
+        let (mut a, mut jk) = (0.0f64, 0.0f64);
+        for j in 0..n {
+            a = a.max(((q(k + 1, j) - 2.0 * q(k, j) + q(k - 1, j)) * rate * rate).abs());
+            let d3 = q(k + 2, j) - 3.0 * q(k + 1, j) + 3.0 * q(k, j) - q(k - 1, j);
+            jk = jk.max((d3 * rate * rate * rate).abs());
+        }
+        let first = (p.s[k].round().max(0.0) as usize).min(frames - 1);
+        let last = (p.s[k + 1].round().max(0.0) as usize).min(frames - 1).max(first);
+        for f in first..=last {
+            acc[f] = acc[f].max(a);
+            jerk[f] = jerk[f].max(jk);
+        }
+    }
+    (acc, jerk)
+}
