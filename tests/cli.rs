@@ -214,3 +214,40 @@ fn solve_writes_joints_and_a_report() {
         assert!(stderr(&gpu).contains("no CUDA device"), "{}", stderr(&gpu));
     }
 }
+
+#[test]
+fn run_writes_programs_pictures_and_a_report() {
+    let dir = tempfile::tempdir().unwrap();
+    let args = ["run", "--raster", "24x16", "--overscan", "4", "--iters", "8", "--compare", "--out", "job", "-q"];
+    let out = engrave(&args, dir.path());
+    assert!(out.status.success(), "{}", stderr(&out));
+    let job = dir.path().join("job");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(job.join("report.json")).unwrap()).unwrap();
+    let samples = report["retime"]["samples"].as_u64().unwrap() as usize;
+    assert!(report["retime"]["duration_s"].as_f64().unwrap() > 0.0);
+    assert!(report["feed_mm_s"].as_f64().unwrap() > 0.0);
+
+    // program.csv and program.npy hold the same samples: t, 7 joints, power.
+    let (shape, rows) = read_npy(&job.join("program.npy"));
+    assert_eq!(shape, [samples as u64, 9]);
+    let csv = std::fs::read_to_string(job.join("program.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(lines.next().unwrap().split(',').collect::<Vec<_>>()[..3], ["t_s", "fr3_joint1_rad", "fr3_joint2_rad"]);
+    let parsed: Vec<f64> = lines.flat_map(|l| l.split(',').map(|v| v.parse::<f64>().unwrap())).collect();
+    assert_eq!(parsed.len(), rows.len());
+    assert!(parsed.iter().zip(&rows).all(|(a, b)| a == b), "program.csv and program.npy differ");
+    // Uniform at --rate (120 Hz), and the 1 kHz file spans the same time.
+    assert!(rows.chunks(9).enumerate().all(|(k, r)| (r[0] - k as f64 / 120.0).abs() < 1e-9));
+    let fast = std::fs::read_to_string(job.join("program_1khz.csv")).unwrap();
+    let last_fast: f64 = fast.lines().last().unwrap().split(',').next().unwrap().parse().unwrap();
+    assert!((last_fast - rows[(samples - 1) * 9]).abs() < 0.01);
+
+    // Pictures: the comparison has the single map's height (same raster, same magnification).
+    let single = image::open(job.join("excitation.png")).unwrap();
+    let compare = image::open(job.join("compare_excitation.png")).unwrap();
+    assert_eq!(single.height(), compare.height());
+    for name in ["acceleration.png", "reversal.png", "joints.npy", "targets.npy", "toolpath.png"] {
+        assert!(job.join(name).exists(), "{name}");
+    }
+}

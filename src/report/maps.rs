@@ -135,6 +135,29 @@ mod tests {
     use super::*;
 
     #[test]
+    fn side_by_side_panels_share_one_scale_and_the_picture_fits_the_raster() {
+        let (row, col): (Vec<u32>, Vec<i64>) = (0..6).flat_map(|r| (-2..10).map(move |c| (r, c))).unzip();
+        let cells = RasterCells { width: 8, height: 6, overscan: 2, row: &row, col: &col };
+        let low: Vec<f64> = (0..row.len()).map(|i| 1.0 + i as f64).collect();
+        let high: Vec<f64> = low.iter().map(|v| v * 1000.0).collect();
+        let panels = [Panel { name: "a", values: &low }, Panel { name: "b", values: &high }];
+        let scale = LogScale::spanning(&panels);
+        let img = excitation_map(&cells, &panels, scale, "t", "u");
+        let zoom = (640 / 12i64).clamp(1, 12);
+        assert_eq!(img.height() as i64, HEADER + 6 * zoom + FOOTER);
+        // The same value in either panel gets the same colour; different values do not.
+        let at = |panel: i64, f: usize| {
+            let x = MARGIN + panel * (12 * zoom + MARGIN) + (col[f] + 2) * zoom + zoom / 2;
+            *img.get_pixel(x as u32, (HEADER + row[f] as i64 * zoom + zoom / 2) as u32)
+        };
+        let same = panels[1].values.iter().position(|&v| v >= 1000.0 * 60.0).unwrap();
+        let twin = low.iter().position(|&v| (v - panels[1].values[same] / 1000.0).abs() < 1e-9).unwrap();
+        assert_eq!(inferno(scale.unit(low[twin] * 1000.0)), at(1, same));
+        assert_ne!(at(0, twin), at(1, same), "a 1000x larger value must look different on a shared scale");
+        assert_eq!(at(0, 0), inferno(scale.unit(low[0])));
+    }
+
+    #[test]
     fn the_scale_is_monotone_and_the_colour_map_runs_dark_to_bright() {
         let s = LogScale { lo: 1e-2, hi: 1e2 };
         assert_eq!(s.unit(1e-2), 0.0);
