@@ -432,3 +432,38 @@ fn bad_inputs_are_errors() {
     let (scaling, _, _) = retime(&job.input(1.0, false), rate).unwrap();
     assert!(matches!(scaling.sample(f64::INFINITY), Err(RetimeError::NotPositive { .. })));
 }
+
+/// The solved sample itself (a small raster, CPU solve), with the FR3 limits from the URDF.
+#[test]
+fn the_solved_sample_keeps_limits_feed_and_bound() {
+    use engrave::job::{Backend, SolveSettings, solve_plan};
+    use engrave::plan::{Plan, PlanSettings};
+    use engrave::progress::Silent;
+    use engrave::toolpath::FrameKind;
+    let settings = PlanSettings { raster: Some("96x76".parse().unwrap()), overscan: 8, ..PlanSettings::sample() };
+    let plan = Plan::new(settings, &Silent).unwrap();
+    let solve = SolveSettings {
+        backend: Backend::Direct,
+        lm: engrave::solve::LmSettings { iterations: 16, ..Default::default() },
+        ..SolveSettings::default()
+    };
+    let solution = solve_plan(&plan, &solve, &Silent).unwrap();
+    let limits = engrave::run::limits(&plan);
+    let in_image: Vec<bool> = plan.toolpath.kind.iter().map(|k| *k == FrameKind::Pixel).collect();
+    let job = Job { q: solution.q.clone(), in_image, power: plan.toolpath.power.clone(), limits };
+    let input = RetimeInput {
+        q: &job.q,
+        dofs: DOFS,
+        dt: plan.settings.dt,
+        in_image: &job.in_image,
+        power: &job.power,
+        limits: &job.limits,
+        feed: 0.25,
+        dynamic_power: false,
+    };
+    let (scaling, program, report) = retime(&input, 120.0).unwrap();
+    assert_within_limits(&program, &job.limits, "sample");
+    assert_within_limits(&scaling.sample(1000.0).unwrap(), &job.limits, "sample");
+    assert_constant_feed(&program, &job, &report);
+    assert_near_bound(&report, "sample");
+}
