@@ -93,7 +93,7 @@ struct JobArgs {
     /// Give light pixels more power instead of dark ones
     #[arg(long)]
     invert: bool,
-    /// Frame rate in Hz (one frame per pixel)
+    /// Frame rate in Hz (one frame per pixel); `run` also samples its programs at this rate
     #[arg(long, value_name = "HZ", default_value_t = 120.0)]
     rate: f64,
 }
@@ -885,6 +885,9 @@ impl Bars {
 
 impl Progress for Bars {
     fn start(&self, stage: &str, total: u64) {
+        if total == 0 {
+            return self.spinner(stage);
+        }
         let bar = ProgressBar::with_draw_target(Some(total), self.target());
         bar.set_style(
             ProgressStyle::with_template("{prefix:>12} [{bar:40}] {pos}/{len} rows ({eta})")

@@ -4,6 +4,7 @@
 /// Receives progress of long steps. Implementations must be cheap: `advance`
 /// is called from worker threads.
 pub trait Progress: Sync {
+    /// A new stage of `total` steps (0: of unknown length).
     fn start(&self, stage: &str, total: u64);
     fn advance(&self, done: u64);
     fn finish(&self);
