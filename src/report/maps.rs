@@ -47,7 +47,8 @@ impl LogScale {
 
     /// Position in [0, 1] of `value` on the scale (clamped).
     pub fn unit(&self, value: f64) -> f64 {
-        if !(value > 0.0) {
+        // Zero, negative and NaN values sit at the bottom of the scale.
+        if value.is_nan() || value <= 0.0 {
             return 0.0;
         }
         ((value.ln() - self.lo.ln()) / (self.hi.ln() - self.lo.ln())).clamp(0.0, 1.0)
