@@ -78,3 +78,32 @@ pub fn frame_excitation(p: &Program, frames: usize) -> (Vec<f64>, Vec<f64>) {
     }
     (acc, jerk)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// q = c t^3 has acceleration 6 c t and jerk 6 c; frames advance one per two samples.
+    #[test]
+    fn excitation_is_the_finite_difference_rate_spread_over_the_frames_it_spans() {
+        let (rate, c, samples) = (100.0, 0.5, 40);
+        let t: Vec<f64> = (0..samples).map(|k| k as f64 / rate).collect();
+        let p = Program {
+            rate,
+            dofs: 1,
+            q: t.iter().map(|t| c * t * t * t).collect(),
+            s: (0..samples).map(|k| k as f64 / 2.0).collect(),
+            power: vec![0.0; samples],
+            t,
+        };
+        let frames = samples / 2;
+        let (acc, jerk) = frame_excitation(&p, frames);
+        assert!(jerk[1..frames - 1].iter().all(|j| (j - 6.0 * c).abs() < 1e-6), "{jerk:?}");
+        // The acceleration grows along the path; every frame got a value.
+        assert!(acc[1..frames - 1].windows(2).all(|w| w[1] > w[0]));
+        assert!((acc[5] - 6.0 * c * (11.0 / rate)).abs() < 0.1, "{}", acc[5]);
+        let rows = program_rows(&p);
+        assert_eq!(rows.len(), samples * 3);
+        assert_eq!(rows[3..6], [p.t[1], p.q[1], 0.0]);
+    }
+}
