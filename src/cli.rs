@@ -352,6 +352,11 @@ pub fn exit_code(error: &anyhow::Error) -> ExitCode {
         Some(JobError::CpuOnly(_)) => return ExitCode::from(EXIT_USAGE),
         _ => {}
     }
+    match error.downcast_ref::<engrave::run::RunError>() {
+        Some(engrave::run::RunError::Feed(_)) => return ExitCode::from(EXIT_USAGE),
+        Some(engrave::run::RunError::Retime(_)) => return ExitCode::from(EXIT_INFEASIBLE),
+        _ => {}
+    }
     let code = match error.downcast_ref::<PlanError>().map(PlanError::kind) {
         Some(FailureKind::Input) => EXIT_INPUT,
         Some(FailureKind::Infeasible) => EXIT_INFEASIBLE,

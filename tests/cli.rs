@@ -250,4 +250,10 @@ fn run_writes_programs_pictures_and_a_report() {
     for name in ["acceleration.png", "reversal.png", "joints.npy", "targets.npy", "toolpath.png"] {
         assert!(job.join(name).exists(), "{name}");
     }
+
+    // A feed that is not a speed is a usage error that names the flag, and writes nothing.
+    let bad = engrave(&["run", "--raster", "8x6", "--overscan", "1", "--feed=-3", "--out", "bad"], dir.path());
+    assert_eq!(bad.status.code(), Some(2), "{}", stderr(&bad));
+    assert!(stderr(&bad).contains("--feed"));
+    assert!(!dir.path().join("bad/program.csv").exists());
 }
