@@ -258,6 +258,10 @@ struct RunArgs {
     /// Also solve the per-frame IK baseline and draw compare_excitation.png and reversal.png
     #[arg(long)]
     compare: bool,
+    /// Write a rerun recording (workpiece, toolpath coloured by jerk, robot and tool over time, joint
+    /// curves) to FILE.rrd; needs a build with `--features rerun`
+    #[arg(long, value_name = "FILE.rrd")]
+    rerun: Option<PathBuf>,
     /// Output directory (created if missing; files are replaced atomically)
     #[arg(long, value_name = "DIR", default_value = "out")]
     out: PathBuf,
@@ -353,7 +357,8 @@ pub fn exit_code(error: &anyhow::Error) -> ExitCode {
         _ => {}
     }
     match error.downcast_ref::<engrave::run::RunError>() {
-        Some(engrave::run::RunError::Feed(_)) => return ExitCode::from(EXIT_USAGE),
+        Some(engrave::run::RunError::Feed(_) | engrave::run::RunError::NoRerun) => return ExitCode::from(EXIT_USAGE),
+        Some(engrave::run::RunError::RecordingFile { .. }) => return ExitCode::from(EXIT_OUTPUT),
         Some(engrave::run::RunError::Retime(_)) => return ExitCode::from(EXIT_INFEASIBLE),
         _ => {}
     }
@@ -453,6 +458,7 @@ fn run_job(args: RunArgs) -> Result<ExitCode> {
         dynamic_power: args.dynamic_power,
         compare: args.compare,
         rate: args.job.rate,
+        rerun: args.rerun.clone(),
     };
     let (mut plan, plan_s) = {
         let t = Instant::now();
@@ -483,6 +489,11 @@ fn run_job(args: RunArgs) -> Result<ExitCode> {
     })?;
     plan.stage_outputs(&mut out)?;
     let written = out.commit().map_err(PlanError::from)?;
+    #[cfg(feature = "rerun")]
+    if let Some(path) = &args.rerun {
+        progress.start("writing the rerun recording", 0);
+        pool.install(|| engrave::run::write_recording(path, &plan, &result)).map_err(run_error)?;
+    }
     progress.finish();
     if !args.quiet {
         let m = &s.metrics;

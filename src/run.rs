@@ -27,6 +27,8 @@ pub struct RunSettings {
     pub compare: bool,
     /// Program sample rate, Hz.
     pub rate: f64,
+    /// Write a rerun recording here (builds with the `rerun` feature).
+    pub rerun: Option<std::path::PathBuf>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -37,6 +39,15 @@ pub enum RunError {
     Retime(#[from] RetimeError),
     #[error("--feed {0} mm/s: the feed must be a positive number of mm/s")]
     Feed(f64),
+    #[error(
+        "--rerun: this engrave was built without rerun support; build it with `cargo build --release --features rerun`"
+    )]
+    NoRerun,
+    #[cfg(feature = "rerun")]
+    #[error(transparent)]
+    Recording(#[from] crate::report::recording::RecordingError),
+    #[error("writing the rerun recording {path}: {error}")]
+    RecordingFile { path: std::path::PathBuf, error: std::io::Error },
     #[error(transparent)]
     Output(#[from] OutputError),
     #[error(transparent)]
@@ -66,6 +77,9 @@ pub fn run(plan: &Plan, settings: &RunSettings, progress: &dyn Progress) -> Resu
     let feed_mm_s = settings.feed_mm_s.unwrap_or(nominal);
     if !(feed_mm_s.is_finite() && feed_mm_s > 0.0) {
         return Err(RunError::Feed(feed_mm_s));
+    }
+    if settings.rerun.is_some() && !cfg!(feature = "rerun") {
+        return Err(RunError::NoRerun);
     }
     let solution = job::solve_plan(plan, &settings.solve, progress)?;
     let baseline = if settings.compare {
@@ -206,4 +220,56 @@ pub fn reversal_picture(plan: &Plan, solution: &Solution, baseline: &Solution) -
         image::imageops::replace(&mut picture, &plot::line_plot(&axes, &series, 1400, 600), 0, 600 * panel as i64);
     }
     picture
+}
+
+/// The chain's joint origins and tool point at `q` (base frame, m): the
+/// robot drawn as one line strip.
+pub fn link_points(chain: &crate::robot::Chain, q: &[f64]) -> Vec<[f32; 3]> {
+    use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+    let point = |t: &Isometry3<f64>| t.translation.vector.map(|v| v as f32).into();
+    let mut t = Isometry3::identity();
+    let mut points = vec![point(&t)];
+    for (joint, &qj) in chain.joints.iter().zip(q) {
+        t *= joint.origin;
+        points.push(point(&t));
+        t *= match joint.kind {
+            crate::robot::JointKind::Revolute => {
+                Isometry3::from_parts(Translation3::identity(), UnitQuaternion::from_axis_angle(&joint.axis, qj))
+            }
+            crate::robot::JointKind::Prismatic => {
+                Isometry3::from_parts(Translation3::from(joint.axis.into_inner() * qj), UnitQuaternion::identity())
+            }
+        };
+    }
+    t *= chain.tip_offset;
+    points.push(point(&t));
+    points
+}
+
+/// Writes the run's rerun recording to `path` (atomically: a temporary file renamed into place).
+#[cfg(feature = "rerun")]
+pub fn write_recording(path: &std::path::Path, plan: &Plan, run: &RunOutput) -> Result<(), RunError> {
+    use crate::report::recording::{Scene, recording};
+    let mesh = crate::part::Mesh::load(&plan.settings.part).map_err(PlanError::from)?;
+    let pose = plan.settings.pose.isometry();
+    let f32s = |p: &nalgebra::Point3<f64>| -> [f32; 3] { p.coords.map(|v| v as f32).into() };
+    let (_, jerk) = frame_excitation(&run.program, plan.toolpath.len());
+    let links = |q: &[f64]| link_points(&plan.chain, q);
+    let scene = Scene {
+        vertices: mesh.vertices.iter().map(|v| f32s(&(pose * v))).collect(),
+        triangles: mesh.triangles.clone(),
+        path: plan.toolpath.position.iter().map(f32s).collect(),
+        path_jerk: &jerk,
+        joints: plan.chain.joint_names(),
+        program: &run.program,
+        links: &links,
+    };
+    let bytes = recording(&scene)?;
+    let failed = |error| RunError::RecordingFile { path: path.to_path_buf(), error };
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(std::path::Path::new("."));
+    std::fs::create_dir_all(dir).map_err(failed)?;
+    let mut tmp = tempfile::NamedTempFile::new_in(dir).map_err(failed)?;
+    std::io::Write::write_all(&mut tmp, &bytes).map_err(failed)?;
+    tmp.persist(path).map_err(|e| failed(e.error))?;
+    Ok(())
 }

@@ -251,6 +251,13 @@ fn run_writes_programs_pictures_and_a_report() {
         assert!(job.join(name).exists(), "{name}");
     }
 
+    // Without the rerun feature, --rerun is a usage error that says how to get it.
+    if !cfg!(feature = "rerun") {
+        let rr = engrave(&["run", "--raster", "8x6", "--overscan", "1", "--rerun", "x.rrd", "--out", "rr"], dir.path());
+        assert_eq!(rr.status.code(), Some(2), "{}", stderr(&rr));
+        assert!(stderr(&rr).contains("--features rerun"));
+    }
+
     // A feed that is not a speed is a usage error that names the flag, and writes nothing.
     let bad = engrave(&["run", "--raster", "8x6", "--overscan", "1", "--feed=-3", "--out", "bad"], dir.path());
     assert_eq!(bad.status.code(), Some(2), "{}", stderr(&bad));

@@ -6,6 +6,8 @@ pub mod maps;
 pub mod metrics;
 pub mod plot;
 pub mod program;
+#[cfg(feature = "rerun")]
+pub mod recording;
 mod targets;
 mod toolpath_png;
 
