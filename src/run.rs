@@ -270,6 +270,8 @@ pub fn write_recording(path: &std::path::Path, plan: &Plan, run: &RunOutput) -> 
     std::fs::create_dir_all(dir).map_err(failed)?;
     let mut tmp = tempfile::NamedTempFile::new_in(dir).map_err(failed)?;
     std::io::Write::write_all(&mut tmp, &bytes).map_err(failed)?;
+    // The same permissions as every other output (tempfile creates 0600).
+    tmp.as_file().set_permissions(std::os::unix::fs::PermissionsExt::from_mode(0o644)).map_err(failed)?;
     tmp.persist(path).map_err(|e| failed(e.error))?;
     Ok(())
 }

@@ -13,6 +13,9 @@ const CURVE_SAMPLES: usize = 200_000;
 /// Robot poses per second of program time in the animation.
 const POSE_RATE: f64 = 10.0;
 
+/// One joint quantity as a function of the sample index.
+type Curve<'a> = Box<dyn Fn(usize) -> f64 + 'a>;
+
 pub struct Scene<'a> {
     /// Workpiece in the robot base frame (m) and its triangles.
     pub vertices: Vec<[f32; 3]>,
@@ -64,7 +67,7 @@ pub fn recording(scene: &Scene) -> Result<Vec<u8>, RecordingError> {
     let q = |k: usize, j: usize| p.q[k * n + j];
     let rate = p.rate;
     for (j, name) in scene.joints.iter().enumerate() {
-        let curves: [(&str, Box<dyn Fn(usize) -> f64>); 4] = [
+        let curves: [(&str, Curve); 4] = [
             ("q", Box::new(move |k| q(k, j))),
             ("qd", Box::new(move |k| (q(k + 1, j) - q(k - 1, j)) * 0.5 * rate)),
             ("qdd", Box::new(move |k| (q(k + 1, j) - 2.0 * q(k, j) + q(k - 1, j)) * rate * rate)),
