@@ -410,17 +410,11 @@ fn solve(args: SolveArgs) -> Result<ExitCode> {
     };
     report_device(&settings, &pool, args.quiet)?;
     let solution = pool.install(|| solve_plan(&plan, &settings, &progress))?;
-    let mut out = OutputSet::new(&args.out).map_err(PlanError::from)?;
+    let out = OutputSet::new(&args.out).map_err(PlanError::from)?;
     progress.spinner("writing outputs");
     let report =
         solve_report(&plan, &settings, &solution, pool.current_num_threads(), plan_s, start.elapsed().as_secs_f64());
-    stage_joints(&mut out, &plan, &solution)?;
-    out.stage("report.json", |w| {
-        serde_json::to_writer_pretty(&mut *w, &report)?;
-        writeln!(w)
-    })?;
-    plan.stage_outputs(&mut out)?;
-    let written = out.commit().map_err(PlanError::from)?;
+    let written = commit_solution(out, &mut plan, &solution, &report)?;
     progress.finish();
     if !args.quiet {
         let m = &solution.metrics;
@@ -482,13 +476,7 @@ fn run_job(args: RunArgs) -> Result<ExitCode> {
         report["baseline"] =
             serde_json::json!({ "metrics": b.metrics, "device": b.device_name(), "time_s": b.time_solve_s });
     }
-    stage_joints(&mut out, &plan, s)?;
-    out.stage("report.json", |w| {
-        serde_json::to_writer_pretty(&mut *w, &report)?;
-        writeln!(w)
-    })?;
-    plan.stage_outputs(&mut out)?;
-    let written = out.commit().map_err(PlanError::from)?;
+    let written = commit_solution(out, &mut plan, s, &report)?;
     #[cfg(feature = "rerun")]
     if let Some(path) = &args.rerun {
         progress.start("writing the rerun recording", 0);
@@ -556,6 +544,23 @@ fn report_device(settings: &SolveSettings, pool: &rayon::ThreadPool, quiet: bool
         }
     }
     Ok(())
+}
+
+/// Stages the joints, the report and the plan's files beside what `out`
+/// already holds, and writes them all.
+fn commit_solution(
+    mut out: OutputSet,
+    plan: &mut Plan,
+    solution: &Solution,
+    report: &serde_json::Value,
+) -> Result<Vec<PathBuf>> {
+    stage_joints(&mut out, plan, solution)?;
+    out.stage("report.json", |w| {
+        serde_json::to_writer_pretty(&mut *w, report)?;
+        writeln!(w)
+    })?;
+    plan.stage_outputs(&mut out)?;
+    Ok(out.commit().map_err(PlanError::from)?)
 }
 
 fn stage_joints(out: &mut OutputSet, plan: &Plan, solution: &Solution) -> Result<()> {

@@ -241,20 +241,20 @@ fn solve_fixed<const N: usize>(
         check_memory::<N>(plan, &settings.weights)?;
     }
     let (problem, rest) = build_problem::<N>(plan, &settings.weights)?;
-    if on_gpu {
-        return solve_on_gpu(plan, &problem, &rest, settings);
-    }
     let start = Instant::now();
-    let (q, lm, time_init_s, final_cost) = if settings.backend == Backend::Perframe {
+    let (q, lm, time_init_s, final_cost, gpu) = if on_gpu {
+        let (q, lm, time_init, cost, run) = solve_on_gpu(plan, &problem, &rest, settings, start)?;
+        (q, lm, time_init, cost, Some(run))
+    } else if settings.backend == Backend::Perframe {
         let (q, costs) = solve::per_frame_baseline(&problem, &rest, progress);
-        (q, LmReport::default(), 0.0, costs[0])
+        (q, LmReport::default(), 0.0, costs[0], None)
     } else {
         let mut q = solve::initialize(&problem, layout(plan), &rest);
         let time_init = start.elapsed().as_secs_f64();
         let mut solver = cpu_solver(settings, &problem)?;
         let report = solve::levenberg_marquardt(&problem, &mut q, solver.as_mut(), &settings.lm, progress)?;
         let cost = report.final_cost()[0];
-        (q, report, time_init, cost)
+        (q, report, time_init, cost, None)
     };
     let time_solve_s = start.elapsed().as_secs_f64();
     let metrics = evaluate(&problem, &plan.chain, &q, &plan.toolpath.kind);
@@ -268,7 +268,7 @@ fn solve_fixed<const N: usize>(
         time_solve_s,
         metrics,
         final_cost,
-        gpu: None,
+        gpu,
     })
 }
 
@@ -360,9 +360,9 @@ fn solve_on_gpu<const N: usize>(
     problem: &Problem<N>,
     rest: &SVector<f64, N>,
     settings: &SolveSettings,
-) -> Result<Solution, JobError> {
-    let start = Instant::now();
-    let (q, lm, time_init_s, final_cost, run) = if settings.backend == Backend::Perframe {
+    start: Instant,
+) -> Result<(Vec<f64>, LmReport, f64, f64, GpuRun), JobError> {
+    Ok(if settings.backend == Backend::Perframe {
         let device = gpu()?;
         let (q, costs, seconds) = solve::gpu::per_frame_baseline(device, problem, rest, solve::ITERATIONS_PER_FRAME)?;
         let run = GpuRun {
@@ -383,20 +383,6 @@ fn solve_on_gpu<const N: usize>(
         let (q, report, run) = run_gpu(problem, &q0, settings)?;
         let cost = report.final_cost()[0];
         (q, report, time_init, cost, run)
-    };
-    let time_solve_s = start.elapsed().as_secs_f64();
-    let metrics = evaluate(problem, &plan.chain, &q, &plan.toolpath.kind);
-    Ok(Solution {
-        q,
-        dofs: N,
-        frames: problem.frames(),
-        backend: settings.backend,
-        lm,
-        time_init_s,
-        time_solve_s,
-        metrics,
-        final_cost,
-        gpu: Some(run),
     })
 }
 
