@@ -457,6 +457,38 @@ fn preload(gpu: &Gpu, spec: Spec) -> Result<(), GpuError> {
     Ok(())
 }
 
+/// The per-frame targets and pin flags on the device, and the parameters
+/// that point at them.
+struct ProblemBuffers<const N: usize> {
+    params: Params<N>,
+    _f64: Vec<CudaSlice<f64>>,
+    _pinned: CudaSlice<u8>,
+}
+
+impl<const N: usize> ProblemBuffers<N> {
+    fn upload(arena: &mut Arena, problem: &Problem<N>, blocks: usize, m: usize) -> Result<Self, GpuError> {
+        let t = &problem.targets;
+        let target_pos = arena.upload(&t.position.iter().flat_map(|p| p.coords.iter().copied()).collect::<Vec<_>>())?;
+        let target_axis = arena.upload(&t.axis.iter().flat_map(|a| a.iter().copied()).collect::<Vec<_>>())?;
+        let w_pos = arena.upload(&t.w_position)?;
+        let w_axis = arena.upload(&t.w_axis)?;
+        let pinned = arena.upload(&problem.pinned.iter().map(|&p| p as u8).collect::<Vec<_>>())?;
+        let gpu = arena.gpu;
+        let pointers = ProblemPointers {
+            target_pos: ptr(gpu, &target_pos),
+            target_axis: ptr(gpu, &target_axis),
+            w_pos: ptr(gpu, &w_pos),
+            w_axis: ptr(gpu, &w_axis),
+            pinned: ptr(gpu, &pinned),
+        };
+        Ok(Self {
+            params: Params::<N>::new(problem, blocks, m, pointers),
+            _f64: vec![target_pos, target_axis, w_pos, w_axis],
+            _pinned: pinned,
+        })
+    }
+}
+
 /// A solve set up on the device: buffers allocated, targets uploaded, the
 /// whole LM captured as one graph. `run` replays it from the initial q.
 pub struct DeviceSolve<'g, const N: usize> {
@@ -472,7 +504,7 @@ pub struct DeviceSolve<'g, const N: usize> {
     graph: CudaGraph,
     device_bytes: usize,
     _keep: Vec<CudaSlice<f64>>,
-    _pinned: CudaSlice<u8>,
+    _targets: ProblemBuffers<N>,
 }
 
 impl<'g, const N: usize> DeviceSolve<'g, N> {
@@ -490,13 +522,7 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
             return Err(GpuError::OutOfMemory { need_mib: (need >> 20) as u64, free_mib: (free >> 20) as u64 });
         }
         let mut arena = Arena { gpu, bytes: 0 };
-        let t = &problem.targets;
-        let flat = |v: &[nalgebra::Point3<f64>]| v.iter().flat_map(|p| p.coords.iter().copied()).collect::<Vec<_>>();
-        let target_pos = arena.upload(&flat(&t.position))?;
-        let target_axis = arena.upload(&t.axis.iter().flat_map(|a| a.iter().copied()).collect::<Vec<_>>())?;
-        let w_pos = arena.upload(&t.w_position)?;
-        let w_axis = arena.upload(&t.w_axis)?;
-        let pinned = arena.upload(&problem.pinned.iter().map(|&p| p as u8).collect::<Vec<_>>())?;
+        let targets = ProblemBuffers::upload(&mut arena, problem, blocks, m)?;
         let q0d = arena.upload(q0)?;
         let q = arena.zeros::<f64>(q0.len())?;
         let delta = arena.zeros::<f64>(batch * dim)?;
@@ -509,18 +535,7 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
         let partial = arena.zeros::<f64>(3 * batch * eval_blocks)?;
         let state = StateBuffers::new(&mut arena, batch, settings.lm.iterations)?;
         let linear = Linear::new(&mut arena, spec, batch, blocks, &settings)?;
-        let params = Params::<N>::new(
-            problem,
-            blocks,
-            m,
-            ProblemPointers {
-                target_pos: ptr(gpu, &target_pos),
-                target_axis: ptr(gpu, &target_axis),
-                w_pos: ptr(gpu, &w_pos),
-                w_axis: ptr(gpu, &w_axis),
-                pinned: ptr(gpu, &pinned),
-            },
-        );
+        let params = targets.params;
         let p = |s: &CudaSlice<f64>| ptr(gpu, s);
         let (pq, pdelta, pg, phd, phf, pvs, ppart) =
             (p(&q), p(&delta), p(&g), p(&hdiag), p(&hf), p(&vstep), p(&partial));
@@ -646,8 +661,8 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
             linear,
             graph,
             device_bytes: arena.bytes,
-            _keep: vec![target_pos, target_axis, w_pos, w_axis, q0d, delta, g, hdiag, hf, vstep, partial],
-            _pinned: pinned,
+            _keep: vec![q0d, delta, g, hdiag, hf, vstep, partial],
+            _targets: targets,
         })
     }
 
@@ -724,25 +739,9 @@ pub fn per_frame_baseline<const N: usize>(
 ) -> Result<(Vec<f64>, Vec<f64>, f64), GpuError> {
     let spec = spec_of(problem, false)?;
     let mut arena = Arena { gpu, bytes: 0 };
-    let t = &problem.targets;
-    let target_pos = arena.upload(&t.position.iter().flat_map(|p| p.coords.iter().copied()).collect::<Vec<_>>())?;
-    let target_axis = arena.upload(&t.axis.iter().flat_map(|a| a.iter().copied()).collect::<Vec<_>>())?;
-    let w_pos = arena.upload(&t.w_position)?;
-    let w_axis = arena.upload(&t.w_axis)?;
-    let pinned = arena.upload(&problem.pinned.iter().map(|&p| p as u8).collect::<Vec<_>>())?;
     let blocks = problem.frames().div_ceil(problem.k);
-    let params = Params::<N>::new(
-        problem,
-        blocks,
-        spec.m(),
-        ProblemPointers {
-            target_pos: ptr(gpu, &target_pos),
-            target_axis: ptr(gpu, &target_axis),
-            w_pos: ptr(gpu, &w_pos),
-            w_axis: ptr(gpu, &w_axis),
-            pinned: ptr(gpu, &pinned),
-        },
-    );
+    let targets = ProblemBuffers::upload(&mut arena, problem, blocks, spec.m())?;
+    let params = targets.params;
     let seed_d = arena.upload(seed.as_slice())?;
     let q = arena.zeros::<f64>(problem.batch() * problem.frames() * N)?;
     let cost = arena.zeros::<f64>(problem.batch())?;
