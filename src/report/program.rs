@@ -5,6 +5,7 @@ use std::io::Write;
 
 use rayon::prelude::*;
 
+use super::targets::write_lines;
 use crate::retime::Program;
 
 /// Rows of (t, q_1..q_n, power), sample-major.
@@ -27,29 +28,16 @@ pub fn write_program_csv(out: &mut dyn Write, joints: &[&str], p: &Program) -> s
         .collect();
     writeln!(out, "{}", header.join(","))?;
     let n = p.dofs;
-    const CHUNK: usize = 1 << 14;
-    let texts: Vec<String> = (0..p.t.len().div_ceil(CHUNK))
-        .into_par_iter()
-        .map(|c| {
-            let mut text = String::with_capacity(CHUNK * (n + 2) * 20);
-            let mut float = ryu::Buffer::new();
-            for k in c * CHUNK..((c + 1) * CHUNK).min(p.t.len()) {
-                text.push_str(float.format(p.t[k]));
-                for v in &p.q[k * n..(k + 1) * n] {
-                    text.push(',');
-                    text.push_str(float.format(*v));
-                }
-                text.push(',');
-                text.push_str(float.format(p.power[k]));
-                text.push('\n');
-            }
-            text
-        })
-        .collect();
-    for text in texts {
-        out.write_all(text.as_bytes())?;
-    }
-    Ok(())
+    write_lines(out, p.t.len(), |k, text| {
+        let mut float = ryu::Buffer::new();
+        text.push_str(float.format(p.t[k]));
+        for v in &p.q[k * n..(k + 1) * n] {
+            text.push(',');
+            text.push_str(float.format(*v));
+        }
+        text.push(',');
+        text.push_str(float.format(p.power[k]));
+    })
 }
 
 /// Peak |joint acceleration| and |joint jerk| (max over joints) at every

@@ -51,21 +51,9 @@ pub fn write_npy(out: &mut dyn Write, rows: &[f64], columns: usize) -> std::io::
 /// parallel chunks.
 pub fn write_csv(out: &mut dyn Write, rows: &[f64]) -> std::io::Result<()> {
     writeln!(out, "{}", TARGET_COLUMNS.join(","))?;
-    const CHUNK: usize = 1 << 14;
-    for block in rows.chunks(CHUNK * 11 * 8) {
-        let texts: Vec<String> = block.par_chunks(CHUNK * 11).map(format_rows).collect();
-        for text in texts {
-            out.write_all(text.as_bytes())?;
-        }
-    }
-    Ok(())
-}
-
-fn format_rows(rows: &[f64]) -> String {
-    let mut text = String::with_capacity(rows.len() * 16);
-    let mut float = ryu::Buffer::new();
-    for row in rows.chunks_exact(11) {
-        for (j, &v) in row.iter().enumerate() {
+    write_lines(out, rows.len() / 11, |i, text| {
+        let mut float = ryu::Buffer::new();
+        for (j, &v) in rows[i * 11..(i + 1) * 11].iter().enumerate() {
             if j > 0 {
                 text.push(',');
             }
@@ -75,9 +63,36 @@ fn format_rows(rows: &[f64]) -> String {
                 text.push_str(float.format(v));
             }
         }
-        text.push('\n');
+    })
+}
+
+/// Writes `rows` lines, each formatted by `line` (without its newline), in
+/// parallel chunks but in order, holding only a few chunks of text at once.
+pub(crate) fn write_lines(
+    out: &mut dyn Write,
+    rows: usize,
+    line: impl Fn(usize, &mut String) + Sync,
+) -> std::io::Result<()> {
+    const CHUNK: usize = 1 << 14;
+    const BATCH: usize = 8;
+    let chunks = rows.div_ceil(CHUNK);
+    for first in (0..chunks).step_by(BATCH) {
+        let texts: Vec<String> = (first..(first + BATCH).min(chunks))
+            .into_par_iter()
+            .map(|c| {
+                let mut text = String::with_capacity(CHUNK * 64);
+                for i in c * CHUNK..((c + 1) * CHUNK).min(rows) {
+                    line(i, &mut text);
+                    text.push('\n');
+                }
+                text
+            })
+            .collect();
+        for text in texts {
+            out.write_all(text.as_bytes())?;
+        }
     }
-    text
+    Ok(())
 }
 
 /// Writes a joint trajectory (T x n, frame-major) as CSV: frame, t, one
@@ -85,29 +100,14 @@ fn format_rows(rows: &[f64]) -> String {
 pub fn write_joints_csv(out: &mut dyn Write, names: &[&str], q: &[f64], dt: f64) -> std::io::Result<()> {
     let n = names.len();
     writeln!(out, "frame,t,{}", names.join(","))?;
-    const CHUNK: usize = 1 << 14;
-    let texts: Vec<String> = q
-        .par_chunks(CHUNK * n)
-        .enumerate()
-        .map(|(chunk, rows)| {
-            let mut text = String::with_capacity(rows.len() * 20);
-            let mut float = ryu::Buffer::new();
-            for (i, row) in rows.chunks_exact(n).enumerate() {
-                let frame = chunk * CHUNK + i;
-                text.push_str(itoa::Buffer::new().format(frame));
-                text.push(',');
-                text.push_str(float.format(frame as f64 * dt));
-                for v in row {
-                    text.push(',');
-                    text.push_str(float.format(*v));
-                }
-                text.push('\n');
-            }
-            text
-        })
-        .collect();
-    for text in texts {
-        out.write_all(text.as_bytes())?;
-    }
-    Ok(())
+    write_lines(out, q.len() / n, |frame, text| {
+        let mut float = ryu::Buffer::new();
+        text.push_str(itoa::Buffer::new().format(frame));
+        text.push(',');
+        text.push_str(float.format(frame as f64 * dt));
+        for v in &q[frame * n..(frame + 1) * n] {
+            text.push(',');
+            text.push_str(float.format(*v));
+        }
+    })
 }
