@@ -243,50 +243,75 @@ struct Band {
 
 __device__ inline bool frame_free(const Params& p, int f) { return f < p.frames && !p.pinned[f]; }
 
-__device__ inline double composed_entry(const Params& p, const Band& a, int b, int fr, int fc, int jr, int jc) {
+// The composed band's per-frame data read straight from global memory
+// (frame f of trajectory `index / frames`). The segment kernels read the
+// same data through a shared-memory stage with this interface.
+struct GlobalFrames {
+    const Params& p;
+    const Band& a;
+    long index;
+    __device__ double hf(int f, int e) const { return a.hf[(index + f) * NP + e]; }
+    __device__ double vstep(int f, int j) const { return a.vstep[(index + f) * NDOF + j]; }
+    __device__ bool free(int f) const { return frame_free(p, f); }
+};
+
+__device__ inline GlobalFrames global_frames(const Params& p, const Band& a, int b) {
+    return GlobalFrames{p, a, (long)b * p.frames};
+}
+
+template <class Frames>
+__device__ inline double composed_entry(const Params& p, const Frames& d, int fr, int fc, int jr, int jc) {
     if (jr != jc && fr != fc) return 0.0;
-    long index = (long)b * p.frames;
     double v = 0.0;
     if (fr == fc) {
         int r = max(jr, jc), c = min(jr, jc);
-        v += a.hf[(index + fr) * NP + r * (r + 1) / 2 + c];
+        v += d.hf(fr, r * (r + 1) / 2 + c);
     }
     if (jr == jc) {
         v += stencil_h(p, fr, fc, jr);
         if (fr == fc) {
-            v += a.vstep[(index + fr) * NDOF + jr];
-            if (fr > 0) v += a.vstep[(index + fr - 1) * NDOF + jr];
+            v += d.vstep(fr, jr);
+            if (fr > 0) v += d.vstep(fr - 1, jr);
         } else if (fc == fr + 1) {
-            v -= a.vstep[(index + fr) * NDOF + jr];
+            v -= d.vstep(fr, jr);
         } else if (fr == fc + 1) {
-            v -= a.vstep[(index + fc) * NDOF + jr];
+            v -= d.vstep(fc, jr);
         }
     }
     return v;
 }
 
 // D_i(t, u), damped.
-__device__ inline real diag_entry(const Params& p, const Band& a, int b, int i, int t, int u) {
+template <class Frames>
+__device__ inline real diag_entry(const Params& p, const Band& a, const Frames& d, int b, int i, int t, int u) {
     double v;
     if (a.ed) {
         v = a.ed[((long)b * a.blocks + i) * M * M + (long)u * M + t];
     } else {
         int fr = i * KFR + t / NDOF, fc = i * KFR + u / NDOF;
-        if (!frame_free(p, fr) || !frame_free(p, fc))
+        if (!d.free(fr) || !d.free(fc))
             v = t == u ? 1.0 : 0.0;
         else
-            v = composed_entry(p, a, b, fr, fc, t % NDOF, u % NDOF);
+            v = composed_entry(p, d, fr, fc, t % NDOF, u % NDOF);
     }
     if (t == u && a.lambda) v *= 1.0 + a.lambda[b];
     return (real)v;
 }
 
 // L_i(t, u): row t of block i + 1, column u of block i.
-__device__ inline real lower_entry(const Params& p, const Band& a, int b, int i, int t, int u) {
+template <class Frames>
+__device__ inline real lower_entry(const Params& p, const Band& a, const Frames& d, int b, int i, int t, int u) {
     if (a.el) return a.el[((long)b * a.blocks + i) * M * M + (long)u * M + t];
     if (t % NDOF != u % NDOF) return 0;
     int fr = (i + 1) * KFR + t / NDOF, fc = i * KFR + u / NDOF;
-    if (!frame_free(p, fr) || !frame_free(p, fc)) return 0;
-    return (real)composed_entry(p, a, b, fr, fc, t % NDOF, u % NDOF);
+    if (!d.free(fr) || !d.free(fc)) return 0;
+    return (real)composed_entry(p, d, fr, fc, t % NDOF, u % NDOF);
 }
 
+__device__ inline real diag_entry(const Params& p, const Band& a, int b, int i, int t, int u) {
+    return diag_entry(p, a, global_frames(p, a, b), b, i, t, u);
+}
+
+__device__ inline real lower_entry(const Params& p, const Band& a, int b, int i, int t, int u) {
+    return lower_entry(p, a, global_frames(p, a, b), b, i, t, u);
+}

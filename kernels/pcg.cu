@@ -67,6 +67,7 @@ __device__ inline double band_row(const Params& p, const Band& a, int b, int i, 
     if (!a.ed) {
         int f = i * KFR + t / NDOF, j = t % NDOF;
         double lam = a.lambda ? a.lambda[b] : 0.0;
+        GlobalFrames d = global_frames(p, a, b);
         if (!frame_free(p, f)) return (1.0 + lam) * xb[(long)f * NDOF + j];
         int o = 1;
         for (int st = 0; st < NSTENCIL; ++st) o = max(o, p.order[st]);
@@ -74,11 +75,11 @@ __device__ inline double band_row(const Params& p, const Band& a, int b, int i, 
             if (!frame_free(p, fc)) continue;
             if (fc == f) {
                 for (int u = 0; u < NDOF; ++u) {
-                    double e = composed_entry(p, a, b, f, f, j, u);
+                    double e = composed_entry(p, d, f, f, j, u);
                     v += (u == j ? (1.0 + lam) * e : e) * xb[(long)f * NDOF + u];
                 }
             } else {
-                v += composed_entry(p, a, b, f, fc, j, j) * xb[(long)fc * NDOF + j];
+                v += composed_entry(p, d, f, fc, j, j) * xb[(long)fc * NDOF + j];
             }
         }
         return v;
@@ -108,6 +109,31 @@ __device__ inline void precondition_frame(const real* pc, long frame, const doub
     for (int i = 0; i < NDOF; ++i) z[o + i] = y[i];
 }
 
+// The preconditioner of padded frame f of trajectory b: Cholesky of its
+// damped diagonal block into cg.pc (slot `frame`).
+__device__ inline void factor_frame(const Params& p, const LmState& st, const Band& a, const Cg& cg, int b, int f,
+                                    long frame) {
+    int i = f / KFR, k = f % KFR;
+    real* l = cg.pc + frame * NP;
+    for (int c = 0; c < NDOF; ++c) {
+        for (int r = c; r < NDOF; ++r) {
+            double v = diag_entry(p, a, b, i, k * NDOF + r, k * NDOF + c);
+            for (int q = 0; q < c; ++q) v -= (double)l[r * (r + 1) / 2 + q] * l[c * (c + 1) / 2 + q];
+            if (r == c) {
+                if (!(v > 0) && atomicCAS(st.error, 0, 1) == 0) {
+                    st.error[1] = b;
+                    st.error[2] = f;
+                    st.error[3] = c;
+                    *st.error_pivot = v;
+                }
+                l[c * (c + 1) / 2 + c] = (real)sqrt(v);
+            } else {
+                l[r * (r + 1) / 2 + c] = (real)(v / l[c * (c + 1) / 2 + c]);
+            }
+        }
+    }
+}
+
 // Grid: x over padded frames of a trajectory, y over trajectories. Factors
 // the preconditioner, forms r = rhs - A x (x warm from the last solve),
 // z = P^-1 r, dir = z; partials of r.z and r.r.
@@ -120,24 +146,7 @@ extern "C" __global__ void cg_start(Params p, LmState st, int iteration, Band a,
     if (f < a.blocks * KFR) {
         int i = f / KFR, k = f % KFR;
         long frame = (long)b * a.blocks * KFR + f;
-        real* l = cg.pc + frame * NP;
-        for (int c = 0; c < NDOF; ++c) {
-            for (int r = c; r < NDOF; ++r) {
-                double v = diag_entry(p, a, b, i, k * NDOF + r, k * NDOF + c);
-                for (int q = 0; q < c; ++q) v -= (double)l[r * (r + 1) / 2 + q] * l[c * (c + 1) / 2 + q];
-                if (r == c) {
-                    if (!(v > 0) && atomicCAS(st.error, 0, 1) == 0) {
-                        st.error[1] = b;
-                        st.error[2] = f;
-                        st.error[3] = c;
-                        *st.error_pivot = v;
-                    }
-                    l[c * (c + 1) / 2 + c] = (real)sqrt(v);
-                } else {
-                    l[r * (r + 1) / 2 + c] = (real)(v / l[c * (c + 1) / 2 + c]);
-                }
-            }
-        }
+        factor_frame(p, st, a, cg, b, f, frame);
         long o = (long)b * a.blocks * M + (long)f * NDOF;
         for (int j = 0; j < NDOF; ++j)
             cg.r[o + j] = rhs_scale * rhs[o + j] - band_row(p, a, b, i, k * NDOF + j, x);
@@ -303,24 +312,7 @@ extern "C" __global__ void cg_fused(Params p, LmState st, int iteration, Band a,
     for (int f = threadIdx.x; f < frames; f += blockDim.x) {
         int i = f / KFR, k = f % KFR;
         long frame = (long)b * frames + f;
-        real* l = cg.pc + frame * NP;
-        for (int c = 0; c < NDOF; ++c) {
-            for (int r = c; r < NDOF; ++r) {
-                double v = diag_entry(p, a, b, i, k * NDOF + r, k * NDOF + c);
-                for (int q = 0; q < c; ++q) v -= (double)l[r * (r + 1) / 2 + q] * l[c * (c + 1) / 2 + q];
-                if (r == c) {
-                    if (!(v > 0) && atomicCAS(st.error, 0, 1) == 0) {
-                        st.error[1] = b;
-                        st.error[2] = f;
-                        st.error[3] = c;
-                        *st.error_pivot = v;
-                    }
-                    l[c * (c + 1) / 2 + c] = (real)sqrt(v);
-                } else {
-                    l[r * (r + 1) / 2 + c] = (real)(v / l[c * (c + 1) / 2 + c]);
-                }
-            }
-        }
+        factor_frame(p, st, a, cg, b, f, frame);
         long o = base + (long)f * NDOF;
         for (int j = 0; j < NDOF; ++j) cg.r[o + j] = rhs_scale * rhs[o + j] - band_row(p, a, b, i, k * NDOF + j, x);
         precondition_frame(cg.pc, frame, cg.r, cg.z, o);

@@ -1,7 +1,8 @@
 // direct and spike on the device: one team per segment of a trajectory's
-// superblock chain, rows of each block across the team.
+// superblock chain, rows of each block across the team. The host defines
+// TPB, the threads per thread block (a multiple of TEAM sized so the
+// teams' shared memory fits the 48 KB static limit).
 
-#define TPB (TEAM <= 16 ? 128 : 64)
 #define TEAMS (TPB / TEAM)
 
 // A segment partition of every trajectory's chain: segment p holds blocks
@@ -9,7 +10,7 @@
 struct Segments {
     int length, count;
     long origin_scale;  // block j of this level is level-0 block (j + 1) scale - 1
-    real* c;            // Cholesky factor of each interior block, lower-packed
+    real* c;            // Cholesky factor of each interior block, lower-packed, diagonal inverted
     real* sr;           // D_sep - W W^T of the right separator (lower)
     real* sl;           // -sum Z Z^T onto the left separator (lower)
     real* sc;           // S(right separator, left separator)
@@ -26,6 +27,122 @@ __device__ void report_pivot(const LmState& s, int b, long block0, int row, doub
     }
 }
 
+// One team's place: trajectory b, segment seg, interior blocks
+// [first, last), a right separator at `last` unless it is the chain's end.
+struct Team {
+    int lt, t, b, seg, first, last;
+    bool has_left, has_right, row;
+    unsigned mask;
+};
+
+__device__ inline bool team_of(const Band& a, const Segments& sg, Team& tm) {
+    tm.lt = threadIdx.x / TEAM;
+    tm.t = threadIdx.x % TEAM;
+    long team = (long)blockIdx.x * TEAMS + tm.lt;
+    if (team >= (long)a.batch * sg.count) return false;
+    tm.mask = team_mask();
+    tm.b = (int)(team / sg.count);
+    tm.seg = (int)(team % sg.count);
+    tm.first = tm.seg * sg.length;
+    int end = min(tm.first + sg.length, a.blocks);
+    tm.has_right = tm.seg + 1 < sg.count;
+    tm.has_left = tm.seg > 0;
+    tm.last = tm.has_right ? end - 1 : end;
+    tm.row = tm.t < M;
+    return true;
+}
+
+// ---- Staging. The serial walk along a segment is latency-bound, so each
+// block's inputs are fetched one block ahead: independent coalesced loads
+// into registers, consumed (stored to the team's shared stage) only after
+// the current block's arithmetic.
+
+#define STAGE_HF (KFR * NP)             // per-frame blocks of the block's frames
+#define STAGE_V ((KFR + 1) * NDOF)      // velocity steps of frames f0 - 1 .. f0 + KFR - 1
+#define STAGE_D (STAGE_HF + STAGE_V + M)  // and the block's right-hand side
+#define FETCH_D ((STAGE_D + TEAM - 1) / TEAM)
+#define FETCH_C ((MP + TEAM - 1) / TEAM)
+static_assert(3 * KFR <= 32, "free flags of three blocks in one word");
+
+// Block i's inputs; read by diag_entry / lower_entry like GlobalFrames
+// (for L_{i-1} and L_i as well as D_i).
+struct Stage {
+    double v[STAGE_D];
+    real c[MP];          // the block's factor (solves only)
+    unsigned free_bits;  // frames f0 - KFR .. f0 + 2 KFR - 1
+    int f0;
+    __device__ double hf(int f, int e) const { return v[(f - f0) * NP + e]; }
+    __device__ double vstep(int f, int j) const { return v[STAGE_HF + (f - f0 + 1) * NDOF + j]; }
+    __device__ bool free(int f) const { return (free_bits >> (f - f0 + KFR)) & 1u; }
+    __device__ double rhs(int r) const { return v[STAGE_HF + STAGE_V + r]; }
+};
+
+struct Fetch {
+    double v[FETCH_D];
+    real c[FETCH_C];
+    unsigned free_bits;
+};
+
+// Issues block i's loads: per-frame blocks (HF, composed band only),
+// velocity steps and pin flags (composed band), rhs_scale * rhs (when
+// given) and the factor (FACTOR).
+template <bool HF, bool FACTOR>
+__device__ inline void fetch(const Params& p, const Band& a, const Segments& sg, int b, int i, const double* rhs,
+                             double rhs_scale, int t, Fetch& f) {
+    long index = (long)b * p.frames;
+    long blk = (long)b * a.blocks + i;
+    int f0 = i * KFR;
+    bool composed = !a.ed;
+#pragma unroll
+    for (int k = 0; k < FETCH_D; ++k) {
+        int e = k * TEAM + t;
+        double v = 0.0;
+        if (e < STAGE_HF) {
+            if (HF && composed && f0 + e / NP < p.frames) v = a.hf[(index + f0) * NP + e];
+        } else if (e < STAGE_HF + STAGE_V) {
+            int o = e - STAGE_HF, fr = f0 - 1 + o / NDOF;
+            if (composed && fr >= 0 && fr < p.frames) v = a.vstep[(index + f0 - 1) * NDOF + o];
+        } else if (e < STAGE_D && rhs) {
+            v = rhs_scale * rhs[blk * M + e - STAGE_HF - STAGE_V];
+        }
+        f.v[k] = v;
+    }
+    if (FACTOR) {
+#pragma unroll
+        for (int k = 0; k < FETCH_C; ++k) {
+            int e = k * TEAM + t;
+            f.c[k] = e < MP ? sg.c[blk * MP + e] : (real)0;
+        }
+    }
+    unsigned bits = 0;
+    if (composed)
+        for (int k = 0; k < 3 * KFR; ++k) {
+            int fr = f0 - KFR + k;
+            if (fr >= 0 && frame_free(p, fr)) bits |= 1u << k;
+        }
+    f.free_bits = bits;
+}
+
+template <bool FACTOR>
+__device__ inline void stage_store(Stage& s, const Fetch& f, int i, int t) {
+#pragma unroll
+    for (int k = 0; k < FETCH_D; ++k) {
+        int e = k * TEAM + t;
+        if (e < STAGE_D) s.v[e] = f.v[k];
+    }
+    if (FACTOR) {
+#pragma unroll
+        for (int k = 0; k < FETCH_C; ++k) {
+            int e = k * TEAM + t;
+            if (e < MP) s.c[e] = f.c[k];
+        }
+    }
+    if (t == 0) {
+        s.free_bits = f.free_bits;
+        s.f0 = i * KFR;
+    }
+}
+
 // One team per segment: block Cholesky of the interior (its factor kept for
 // the solve) and elimination of the interior onto its two separators. Row t
 // of each block belongs to thread t; thread M carries the right-hand side
@@ -33,70 +150,81 @@ __device__ void report_pivot(const LmState& s, int b, long block0, int row, doub
 extern "C" __global__ void __launch_bounds__(TPB)
     factor_segments(Params p, LmState st, int iteration, Band a, Segments sg, const double* rhs, double rhs_scale) {
     if (finished(st, iteration)) return;
-    __shared__ real sm_d[TEAMS][M][M + 1];
-    __shared__ real sm_w[TEAMS][M + 1][M + 1];
-    __shared__ real sm_z[TEAMS][M][M + 1];
-    int lt = threadIdx.x / TEAM, t = threadIdx.x % TEAM;
-    long team = (long)blockIdx.x * TEAMS + lt;
-    if (team >= (long)a.batch * sg.count) return;
-    unsigned mask = team_mask();
-    int b = (int)(team / sg.count), seg = (int)(team % sg.count);
-    int first = seg * sg.length;
-    int end = min(first + sg.length, a.blocks);
-    bool has_right = seg + 1 < sg.count, has_left = seg > 0;
-    int last = has_right ? end - 1 : end;
-    real(*D)[M + 1] = sm_d[lt];
-    real(*W)[M + 1] = sm_w[lt];
-    real(*Z)[M + 1] = sm_z[lt];
-    bool row = t < M;
-    real g[M], sl[M], carry[M];
+    __shared__ Stage sm_stage[TEAMS];
+    __shared__ real sm_d[TEAMS][M][M + 1];      // the block, then its factor; then the next block's Schur term
+    __shared__ real sm_w[TEAMS][M + 1][M + 1];  // rows of L C^-T, and C^-1 b as row M
+    __shared__ real sm_z[TEAMS][M][M + 1];      // the left separator's spike through the interior
+    __shared__ real sm_sl[TEAMS][M][M + 1];     // -sum Z Z^T onto the left separator
+    __shared__ real sm_inv[TEAMS][M];           // inverted pivots
+    __shared__ double sm_carry[TEAMS][M];       // the eliminated right-hand side of the next block
+    Team tm;
+    if (!team_of(a, sg, tm)) return;
+    const int t = tm.t, b = tm.b;
+    const bool row = tm.row, has_left = tm.has_left;
+    Stage& S = sm_stage[tm.lt];
+    real(*D)[M + 1] = sm_d[tm.lt];
+    real(*W)[M + 1] = sm_w[tm.lt];
+    real(*Z)[M + 1] = sm_z[tm.lt];
+    real(*SL)[M + 1] = sm_sl[tm.lt];
+    real* inv = sm_inv[tm.lt];
+    double* carry = sm_carry[tm.lt];
+    real g[M];
     real rl = 0;
 #pragma unroll
     for (int r = 0; r < M; ++r) {
         g[r] = 0;
-        sl[r] = 0;
-        carry[r] = 0;
-        if (row) D[t][r] = 0;
+        if (row) {
+            D[t][r] = 0;
+            SL[t][r] = 0;
+        }
     }
+    if (row) carry[t] = 0;
+    Fetch f;
+    fetch<true, false>(p, a, sg, b, tm.first, rhs, rhs_scale, t, f);
+    stage_store<false>(S, f, tm.first, t);
+    __syncwarp(tm.mask);
     if (row && has_left) {
 #pragma unroll
-        for (int r = 0; r < M; ++r) g[r] = lower_entry(p, a, b, first - 1, r, t);
+        for (int r = 0; r < M; ++r) g[r] = lower_entry(p, a, S, b, tm.first - 1, r, t);
     }
-    for (int i = first; i < last; ++i) {
+    for (int i = tm.first; i < tm.last; ++i) {
         long blk = (long)b * a.blocks + i;
-        if (row)
-            for (int r = 0; r <= t; ++r) D[t][r] += diag_entry(p, a, b, i, t, r);
-        if (t == M) {
-#pragma unroll
-            for (int r = 0; r < M; ++r) carry[r] += (real)(rhs_scale * rhs[blk * M + r]);
+        bool next = i + 1 < a.blocks;
+        if (next) fetch<true, false>(p, a, sg, b, i + 1, rhs, rhs_scale, t, f);
+        if (row) {
+            for (int r = 0; r <= t; ++r) D[t][r] += diag_entry(p, a, S, b, i, t, r);
+            carry[t] += S.rhs(t);
         }
-        __syncwarp(mask);
+        __syncwarp(tm.mask);
         for (int c = 0; c < M; ++c) {
             real dcc = D[c][c];
-            if (!(dcc > 0) && t == 0) report_pivot(st, b, (i + 1) * sg.origin_scale - 1, c, (double)dcc);
-            real piv = sqrt(dcc);
-            __syncwarp(mask);
-            if (row && t > c) D[t][c] /= piv;
-            if (t == c) D[c][c] = piv;
-            __syncwarp(mask);
+            real ic = (real)1 / sqrt(dcc);
+            real ltc = 0;
             if (row && t > c) {
-                real ltc = D[t][c];
-                for (int r = c + 1; r <= t; ++r) D[t][r] -= ltc * D[r][c];
+                ltc = D[t][c] * ic;
+                D[t][c] = ltc;
             }
-            __syncwarp(mask);
+            if (t == c) {
+                inv[c] = ic;
+                if (!(dcc > 0)) report_pivot(st, b, (i + 1) * sg.origin_scale - 1, c, (double)dcc);
+            }
+            __syncwarp(tm.mask);
+            if (row && t > c)
+                for (int r = c + 1; r <= t; ++r) D[t][r] -= ltc * D[r][c];
+            __syncwarp(tm.mask);
         }
         if (row)
-            for (int c = 0; c <= t; ++c) sg.c[blk * MP + t * (t + 1) / 2 + c] = D[t][c];
-        bool next = i + 1 < a.blocks;
+            for (int c = 0; c <= t; ++c) sg.c[blk * MP + t * (t + 1) / 2 + c] = c == t ? inv[t] : D[t][c];
         real w[M];
 #pragma unroll
-        for (int r = 0; r < M; ++r) w[r] = row ? (next ? lower_entry(p, a, b, i, t, r) : (real)0) : carry[r];
+        for (int r = 0; r < M; ++r)
+            w[r] = row ? (next ? lower_entry(p, a, S, b, i, t, r) : (real)0) : (t == M ? (real)carry[r] : (real)0);
 #pragma unroll
         for (int c = 0; c < M; ++c) {
             real v = w[c];
 #pragma unroll
             for (int r = 0; r < c; ++r) v -= D[c][r] * w[r];
-            w[c] = v / D[c][c];
+            w[c] = v * inv[c];
         }
         if (has_left) {
 #pragma unroll
@@ -104,7 +232,7 @@ extern "C" __global__ void __launch_bounds__(TPB)
                 real v = g[c];
 #pragma unroll
                 for (int r = 0; r < c; ++r) v -= D[c][r] * g[r];
-                g[c] = v / D[c][c];
+                g[c] = v * inv[c];
             }
         }
         if (t <= M) {
@@ -115,7 +243,9 @@ extern "C" __global__ void __launch_bounds__(TPB)
 #pragma unroll
             for (int r = 0; r < M; ++r) Z[t][r] = g[r];
         }
-        __syncwarp(mask);
+        __syncwarp(tm.mask);
+        // Block i's stage has been read for the last time.
+        if (next) stage_store<false>(S, f, i + 1, t);
         if (row) {
 #pragma unroll
             for (int r = 0; r < M; ++r) {
@@ -126,24 +256,22 @@ extern "C" __global__ void __launch_bounds__(TPB)
                 D[t][r] = -acc;
             }
             if (has_left) {
-                real gn[M];
+                // The new spike row overwrites g; the old one is Z[t].
 #pragma unroll
                 for (int r = 0; r < M; ++r) {
                     real acc = 0, zz = 0;
 #pragma unroll
                     for (int c = 0; c < M; ++c) {
-                        acc += g[c] * W[r][c];
-                        zz += g[c] * Z[r][c];
+                        acc += Z[t][c] * W[r][c];
+                        zz += Z[t][c] * Z[r][c];
                     }
-                    gn[r] = -acc;
-                    if (r <= t) sl[r] -= zz;
+                    g[r] = -acc;
+                    if (r <= t) SL[t][r] -= zz;
                 }
                 real zy = 0;
 #pragma unroll
-                for (int c = 0; c < M; ++c) zy += g[c] * W[M][c];
+                for (int c = 0; c < M; ++c) zy += Z[t][c] * W[M][c];
                 rl -= zy;
-#pragma unroll
-                for (int r = 0; r < M; ++r) g[r] = gn[r];
             }
         } else if (t == M) {
 #pragma unroll
@@ -154,26 +282,20 @@ extern "C" __global__ void __launch_bounds__(TPB)
                 carry[r] = -acc;
             }
         }
-        __syncwarp(mask);
+        __syncwarp(tm.mask);
     }
-    long s = (long)b * sg.count + seg;
-    if (has_right) {
-        if (row)
-            for (int r = 0; r <= t; ++r) sg.sr[s * M * M + r * M + t] = D[t][r] + diag_entry(p, a, b, last, t, r);
-        if (t == M) {
-#pragma unroll
-            for (int r = 0; r < M; ++r)
-                sg.rr[s * M + r] = carry[r] + rhs_scale * rhs[((long)b * a.blocks + last) * M + r];
-        }
-        if (row && has_left) {
+    long s = (long)b * sg.count + tm.seg;
+    if (tm.has_right && row) {
+        // The stage now holds the separator block `last`.
+        for (int r = 0; r <= t; ++r) sg.sr[s * M * M + r * M + t] = D[t][r] + diag_entry(p, a, S, b, tm.last, t, r);
+        sg.rr[s * M + t] = carry[t] + S.rhs(t);
+        if (has_left) {
 #pragma unroll
             for (int u = 0; u < M; ++u) sg.sc[s * M * M + t * M + u] = g[u];
         }
     }
     if (has_left && row) {
-#pragma unroll
-        for (int r = 0; r < M; ++r)
-            if (r <= t) sg.sl[s * M * M + r * M + t] = sl[r];
+        for (int r = 0; r <= t; ++r) sg.sl[s * M * M + r * M + t] = SL[t][r];
         sg.rl[s * M + t] = rl;
     }
 }
@@ -199,13 +321,13 @@ extern "C" __global__ void combine(LmState st, int iteration, int batch, Segment
     if (e < M) rhs_next[((long)b * seps + j) * M + e] = sg.rr[s0 * M + e] + sg.rl[(s0 + 1) * M + e];
 }
 
-// Triangular solves with one factor block held as rows (crow) and columns
-// (ccol) across the team; v is this thread's entry.
+// Triangular solves with one factor block (inverted diagonal) held as rows
+// (crow) and columns (ccol) across the team; v is this thread's entry.
 __device__ inline real forward_team(unsigned mask, int t, const real* crow, real v) {
     real out = 0;
 #pragma unroll
     for (int c = 0; c < M; ++c) {
-        real yc = __shfl_sync(mask, v / crow[c], c, TEAM);
+        real yc = __shfl_sync(mask, v * crow[c], c, TEAM);
         if (t == c) out = yc;
         if (t > c) v -= crow[c] * yc;
     }
@@ -216,18 +338,18 @@ __device__ inline real backward_team(unsigned mask, int t, const real* ccol, rea
     real out = 0;
 #pragma unroll
     for (int c = M - 1; c >= 0; --c) {
-        real xc = __shfl_sync(mask, v / ccol[c], c, TEAM);
+        real xc = __shfl_sync(mask, v * ccol[c], c, TEAM);
         if (t == c) out = xc;
         if (t < c) v -= ccol[c] * xc;
     }
     return out;
 }
 
-__device__ inline void load_factor(const real* c, long blk, int t, real* crow, real* ccol) {
+__device__ inline void load_factor(const real* c, int t, real* crow, real* ccol) {
 #pragma unroll
     for (int k = 0; k < M; ++k) {
-        crow[k] = (t < M && k <= t) ? c[blk * MP + t * (t + 1) / 2 + k] : (real)0;
-        ccol[k] = (t < M && k >= t) ? c[blk * MP + k * (k + 1) / 2 + t] : (real)0;
+        crow[k] = (t < M && k <= t) ? c[t * (t + 1) / 2 + k] : (real)0;
+        ccol[k] = (t < M && k >= t) ? c[k * (k + 1) / 2 + t] : (real)0;
     }
 }
 
@@ -238,60 +360,77 @@ extern "C" __global__ void __launch_bounds__(TPB)
     solve_segments(Params p, LmState st, int iteration, Band a, Segments sg, const double* rhs, double rhs_scale,
                    const double* xs, double* x) {
     if (finished(st, iteration)) return;
-    int lt = threadIdx.x / TEAM, t = threadIdx.x % TEAM;
-    long team = (long)blockIdx.x * TEAMS + lt;
-    if (team >= (long)a.batch * sg.count) return;
-    unsigned mask = team_mask();
-    int b = (int)(team / sg.count), seg = (int)(team % sg.count);
-    int first = seg * sg.length;
-    int end = min(first + sg.length, a.blocks);
-    bool has_right = seg + 1 < sg.count, has_left = seg > 0;
-    int last = has_right ? end - 1 : end;
-    bool row = t < M;
+    __shared__ Stage sm_stage[TEAMS];
+    Team tm;
+    if (!team_of(a, sg, tm)) return;
+    const int t = tm.t, b = tm.b, first = tm.first, last = tm.last;
+    const bool row = tm.row;
+    Stage& S = sm_stage[tm.lt];
     long seps = sg.count - 1;
     real crow[M], ccol[M];
+    Fetch f;
+    fetch<false, true>(p, a, sg, b, first, rhs, rhs_scale, t, f);
+    stage_store<true>(S, f, first, t);
+    __syncwarp(tm.mask);
     real carry = 0;
     for (int i = first; i < last; ++i) {
         long blk = (long)b * a.blocks + i;
-        load_factor(sg.c, blk, t, crow, ccol);
-        real v = row ? (real)(rhs_scale * rhs[blk * M + t]) - carry : (real)0;
-        if (row && i == first && has_left) {
-            const double* xl = xs + ((long)b * seps + seg - 1) * M;
-            for (int c = 0; c < M; ++c) v -= lower_entry(p, a, b, first - 1, t, c) * (real)xl[c];
+        bool next = i + 1 < last;
+        if (next) fetch<false, true>(p, a, sg, b, i + 1, rhs, rhs_scale, t, f);
+        load_factor(S.c, t, crow, ccol);
+        real v = row ? (real)S.rhs(t) - carry : (real)0;
+        if (row && i == first && tm.has_left) {
+            const double* xl = xs + ((long)b * seps + tm.seg - 1) * M;
+            for (int c = 0; c < M; ++c) v -= lower_entry(p, a, S, b, first - 1, t, c) * (real)xl[c];
         }
-        if (row && i == last - 1 && has_right) {
-            const double* xr = xs + ((long)b * seps + seg) * M;
-            for (int c = 0; c < M; ++c) v -= lower_entry(p, a, b, i, c, t) * (real)xr[c];
+        if (row && i == last - 1 && tm.has_right) {
+            const double* xr = xs + ((long)b * seps + tm.seg) * M;
+            for (int c = 0; c < M; ++c) v -= lower_entry(p, a, S, b, i, c, t) * (real)xr[c];
         }
-        real y = forward_team(mask, t, crow, v);
+        real y = forward_team(tm.mask, t, crow, v);
         if (row) x[blk * M + t] = y;
-        if (i + 1 < last) {
-            real z = backward_team(mask, t, ccol, y);
+        if (next) {
+            real z = backward_team(tm.mask, t, ccol, y);
             carry = 0;
 #pragma unroll
             for (int u = 0; u < M; ++u) {
-                real zu = __shfl_sync(mask, z, u, TEAM);
-                if (row) carry += lower_entry(p, a, b, i, t, u) * zu;
+                real zu = __shfl_sync(tm.mask, z, u, TEAM);
+                if (row) carry += lower_entry(p, a, S, b, i, t, u) * zu;
             }
+            __syncwarp(tm.mask);
+            stage_store<true>(S, f, i + 1, t);
+            __syncwarp(tm.mask);
         }
     }
+    // The stage holds block last - 1; walk back.
     real xnext = 0;
+    real xi_next = row ? (real)x[((long)b * a.blocks + last - 1) * M + t] : (real)0;
     for (int i = last - 1; i >= first; --i) {
         long blk = (long)b * a.blocks + i;
-        load_factor(sg.c, blk, t, crow, ccol);
-        real v = row ? (real)x[blk * M + t] : (real)0;
+        bool next = i > first;
+        real xi = xi_next;
+        if (next) {
+            fetch<false, true>(p, a, sg, b, i - 1, nullptr, 0.0, t, f);
+            if (row) xi_next = (real)x[(blk - 1) * M + t];
+        }
+        load_factor(S.c, t, crow, ccol);
+        real v = xi;
         if (i < last - 1) {
             real u = 0;
 #pragma unroll
             for (int r = 0; r < M; ++r) {
-                real xr = __shfl_sync(mask, xnext, r, TEAM);
-                if (row) u += lower_entry(p, a, b, i, r, t) * xr;
+                real xr = __shfl_sync(tm.mask, xnext, r, TEAM);
+                if (row) u += lower_entry(p, a, S, b, i, r, t) * xr;
             }
-            v -= forward_team(mask, t, crow, u);
+            v -= forward_team(tm.mask, t, crow, u);
         }
-        xnext = backward_team(mask, t, ccol, v);
+        xnext = backward_team(tm.mask, t, ccol, v);
         if (row) x[blk * M + t] = xnext;
+        if (next) {
+            __syncwarp(tm.mask);
+            stage_store<true>(S, f, i - 1, t);
+            __syncwarp(tm.mask);
+        }
     }
-    if (has_right && row) x[((long)b * a.blocks + last) * M + t] = xs[((long)b * seps + seg) * M + t];
+    if (tm.has_right && row) x[((long)b * a.blocks + last) * M + t] = xs[((long)b * seps + tm.seg) * M + t];
 }
-

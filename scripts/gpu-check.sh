@@ -3,7 +3,7 @@
 # here: the GPU test set and the benchmarks of issue 4. Logs go to $OUT (the
 # device tool's result folder) or ./gpu-out. Each stage is time-boxed so a
 # short device lease still returns the most important numbers first.
-#   scripts/gpu-check.sh [tests|bench|sweep|all]...
+#   scripts/gpu-check.sh [tests|bench|sweep|profile|all]...
 set -uo pipefail
 out=${OUT:-gpu-out}
 mkdir -p "$out"
@@ -32,7 +32,18 @@ for stage in "${@:-all}"; do
       # The sequential per-frame baseline on the device (one thread walks 1.08 M frames), last: it is slow.
       run 40 bench.log $e bench --device gpu --sizes 1152x912 --backends perframe --repeats 1 --warmups 0 --json "$out/bench-perframe.json" ;;
     sweep|tests) ;;
-    *) echo "unknown stage $stage (tests, bench, sweep, all)"; exit 2 ;;
+    profile)
+      # Registers, spills and shared memory of every kernel of the sample's specialization (7 joints,
+      # 2 frames per block, 2 stencils), then each kernel's time in the first LM iterations (ncu).
+      for module in lm segments pcg; do
+        { printf '#define NDOF 7\n#define KFR 2\n#define TEAM 16\n#define TPB 64\n#define REAL double\n#define NSTENCIL 2\n'
+          cat kernels/common.cuh "kernels/$module.cu"; } > "/tmp/$module.cu"
+        run 60 resources.log nvcc --cubin -arch=sm_90 -Xptxas -v -o /dev/null "/tmp/$module.cu"
+      done
+      run 120 profile.log ncu --clock-control none --metrics gpu__time_duration.sum,launch__registers_per_thread \
+        --csv -c 40 $e bench --device gpu --sizes 1152x912 --backends spike --iters 2 --repeats 1 --warmups 0 \
+        --json /tmp/profile.json ;;
+    *) echo "unknown stage $stage (tests, bench, sweep, profile, all)"; exit 2 ;;
   esac
 done
 exit $status

@@ -157,9 +157,13 @@ struct SolverArgs {
     /// spike on the CPU: number of partitions [default: 4 per thread, interiors of at least 8 superblocks]
     #[arg(long, value_name = "P")]
     partitions: Option<usize>,
-    /// spike on the GPU: superblocks per segment at every level of the recursion
+    /// spike on the GPU: superblocks per segment at the first level of the recursion
     #[arg(long, value_name = "N", default_value_t = 16)]
     segment_length: usize,
+    /// spike on the GPU: superblocks per segment at the deeper levels (few blocks each, latency-bound:
+    /// every level costs its segment length in serial steps)
+    #[arg(long, value_name = "N", default_value_t = 4)]
+    deep_segment_length: usize,
     /// GPU: arithmetic of the band and its factors (f64, or f32 to measure what f64 buys)
     #[arg(long, value_name = "P", default_value = "f64")]
     gpu_precision: Precision,
@@ -180,11 +184,12 @@ enum Device {
 
 impl SolverArgs {
     fn settings(&self) -> Result<SolveSettings> {
-        if self.segment_length < 2 {
-            anyhow::bail!(
-                "--segment-length {} is too short: a segment holds an interior and a separator (at least 2)",
-                self.segment_length
-            );
+        for (flag, length) in
+            [("--segment-length", self.segment_length), ("--deep-segment-length", self.deep_segment_length)]
+        {
+            if length < 2 {
+                anyhow::bail!("{flag} {length} is too short: a segment holds an interior and a separator (at least 2)");
+            }
         }
         let mut weights = match &self.weights {
             Some(path) => Weights::from_file(path)?,
@@ -212,6 +217,7 @@ impl SolverArgs {
             spike_partitions: self.partitions,
             pcg: PcgSettings::default(),
             segment_length: self.segment_length,
+            deep_segment_length: self.deep_segment_length,
             steady_repeats: 1,
             steady_warmups: 0,
             single: self.gpu_precision == Precision::F32,

@@ -76,8 +76,10 @@ pub struct SolveSettings {
     pub weights: Weights,
     pub spike_partitions: Option<usize>,
     pub pcg: PcgSettings,
-    /// GPU: blocks per spike segment.
+    /// GPU: blocks per spike segment at the first level of the recursion.
     pub segment_length: usize,
+    /// GPU: blocks per spike segment at the deeper (latency-bound) levels.
+    pub deep_segment_length: usize,
     /// GPU: warm replays to time after the first solve (median reported).
     pub steady_repeats: usize,
     pub steady_warmups: usize,
@@ -95,6 +97,7 @@ impl Default for SolveSettings {
             spike_partitions: None,
             pcg: PcgSettings::default(),
             segment_length: 16,
+            deep_segment_length: 4,
             steady_repeats: 1,
             steady_warmups: 0,
             single: false,
@@ -306,6 +309,7 @@ pub fn gpu_settings(settings: &SolveSettings) -> GpuSettings {
         lm: settings.lm,
         pcg: settings.pcg,
         segment_length: settings.segment_length,
+        deep_segment_length: settings.deep_segment_length,
         single: settings.single,
     }
 }

@@ -31,15 +31,25 @@ pub struct GpuSettings {
     pub backend: GpuBackend,
     pub lm: LmSettings,
     pub pcg: PcgSettings,
-    /// spike: blocks per segment at every level of the recursion.
+    /// spike: blocks per segment at the first level of the recursion.
     pub segment_length: usize,
+    /// spike: blocks per segment at the deeper levels, which are few blocks
+    /// and latency-bound (each level costs its segment length in serial steps).
+    pub deep_segment_length: usize,
     /// Band and factors in f32 (for measuring what f64 buys).
     pub single: bool,
 }
 
 impl GpuSettings {
     pub fn new(backend: GpuBackend) -> Self {
-        Self { backend, lm: LmSettings::default(), pcg: PcgSettings::default(), segment_length: 16, single: false }
+        Self {
+            backend,
+            lm: LmSettings::default(),
+            pcg: PcgSettings::default(),
+            segment_length: 16,
+            deep_segment_length: 4,
+            single: false,
+        }
     }
 }
 
@@ -105,6 +115,34 @@ fn ptr<T>(gpu: &Gpu, s: &CudaSlice<T>) -> u64 {
 
 fn grid(n: usize, per: usize) -> (u32, u32, u32) {
     (n.div_ceil(per).max(1) as u32, 1, 1)
+}
+
+/// The shape of one level of the segment recursion: its blocks, cut into
+/// `count` segments of `length`.
+struct LevelShape {
+    blocks: usize,
+    length: usize,
+    count: usize,
+}
+
+/// The recursion's levels for chains of `blocks` blocks, down to the level
+/// that is one segment (direct: level 0 already is).
+fn segment_levels(blocks: usize, settings: &GpuSettings) -> Vec<LevelShape> {
+    let mut length = match settings.backend {
+        GpuBackend::Direct => blocks.max(1),
+        _ => settings.segment_length.max(2),
+    };
+    let mut levels = Vec::new();
+    let mut level_blocks = blocks;
+    loop {
+        let count = level_blocks.div_ceil(length).max(1);
+        levels.push(LevelShape { blocks: level_blocks, length, count });
+        if count == 1 {
+            return levels;
+        }
+        level_blocks = count - 1;
+        length = settings.deep_segment_length.max(2);
+    }
 }
 
 /// One level of the segment recursion (level 0 is the LM's band).
@@ -177,13 +215,9 @@ impl Linear {
                 _pc: pc,
             });
         } else {
-            let length = match settings.backend {
-                GpuBackend::Direct => blocks.max(1),
-                _ => settings.segment_length.max(2),
-            };
-            let (mut level_blocks, mut scale) = (blocks, 1i64);
-            loop {
-                let count = level_blocks.div_ceil(length).max(1);
+            let mut scale = 1i64;
+            for shape in segment_levels(blocks, settings) {
+                let LevelShape { blocks: level_blocks, length, count } = shape;
                 let c = arena.zeros::<u8>(batch * level_blocks * spec.m() * (m + 1) / 2 * rb)?;
                 let g = arena.gpu;
                 let mut storage = vec![];
@@ -232,10 +266,6 @@ impl Linear {
                     _storage: storage,
                     _reduced: reduced,
                 });
-                if count == 1 {
-                    break;
-                }
-                level_blocks = count - 1;
                 scale *= length as i64;
             }
         }
@@ -762,17 +792,17 @@ fn estimate_bytes(spec: Spec, batch: usize, frames: usize, settings: &GpuSetting
     let vectors = 3 * blocks * m * 8;
     let linear = match settings.backend {
         GpuBackend::Pcg => 4 * blocks * m * 8 + frames * n * (n + 1) / 2 * rb,
-        _ => {
-            let c = blocks * m * (m + 1) / 2 * rb;
-            let length = settings.segment_length.max(2);
-            // Each level of the recursion holds 3 m x m blocks per segment and the next level's band.
-            let reduced = if settings.backend == GpuBackend::Spike {
-                blocks / (length - 1) * (5 * m * m * rb + 4 * m * 8)
-            } else {
-                0
-            };
-            c + reduced + reduced / length
-        }
+        _ => segment_levels(blocks, settings)
+            .iter()
+            .enumerate()
+            .map(|(l, s)| {
+                // Factors; 3 m x m blocks and 2 vectors per segment; deeper levels' explicit band, rhs and x.
+                let factors = s.blocks * m * (m + 1) / 2 * rb;
+                let reduced = if s.count > 1 { s.count * (3 * m * m * rb + 2 * m * 8) } else { 0 };
+                let explicit = if l > 0 { s.blocks * (2 * m * m * rb + 2 * m * 8) } else { 0 };
+                factors + reduced + explicit
+            })
+            .sum(),
     };
     batch * (frames * per_frame + vectors + linear) + (64 << 20)
 }

@@ -52,8 +52,11 @@ impl Spec {
         (self.m() + 1).next_power_of_two().max(2)
     }
 
+    /// Threads per thread block of the segment kernels: as many teams as fit
+    /// their shared memory (about 10 KB per team of 16, 40 KB per team of 32)
+    /// under the 48 KB static limit.
     pub fn threads_per_block(&self) -> usize {
-        if self.team() <= 16 { 128 } else { 64 }
+        if self.team() <= 16 { 64 } else { 32 }
     }
 
     pub fn real_bytes(&self) -> usize {
@@ -62,10 +65,11 @@ impl Spec {
 
     fn prelude(&self) -> String {
         format!(
-            "#define NDOF {}\n#define KFR {}\n#define TEAM {}\n#define REAL {}\n#define NSTENCIL {}\n",
+            "#define NDOF {}\n#define KFR {}\n#define TEAM {}\n#define TPB {}\n#define REAL {}\n#define NSTENCIL {}\n",
             self.dofs,
             self.frames_per_block,
             self.team(),
+            self.threads_per_block(),
             if self.single { "float" } else { "double" },
             self.stencils
         )
