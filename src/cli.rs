@@ -453,6 +453,7 @@ fn run_job(args: RunArgs) -> Result<ExitCode> {
         compare: args.compare,
         rate: args.job.rate,
         rerun: args.rerun.clone(),
+        limits: engrave::run::LimitScale::default(),
     };
     let (mut plan, plan_s) = {
         let t = Instant::now();
@@ -472,6 +473,7 @@ fn run_job(args: RunArgs) -> Result<ExitCode> {
     report["feed_nominal_mm_s"] = serde_json::json!(result.nominal_feed_mm_s);
     report["time_s"]["retime"] = serde_json::json!(result.time_retime_s);
     report["time_s"]["files"] = serde_json::json!(files.elapsed().as_secs_f64());
+    report["limits"] = serde_json::to_value(settings.limits)?;
     if let Some(b) = &result.baseline {
         report["baseline"] =
             serde_json::json!({ "metrics": b.metrics, "device": b.device_name(), "time_s": b.time_solve_s });

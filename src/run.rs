@@ -29,6 +29,37 @@ pub struct RunSettings {
     pub rate: f64,
     /// Write a rerun recording here (builds with the `rerun` feature).
     pub rerun: Option<std::path::PathBuf>,
+    /// Derating of the URDF's rate limits for the retiming.
+    pub limits: LimitScale,
+}
+
+/// Fractions of each joint's URDF velocity, acceleration and jerk limits
+/// that the retimed program may use (1: the full limits).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LimitScale {
+    pub velocity_scale: f64,
+    pub acceleration_scale: f64,
+    pub jerk_scale: f64,
+}
+
+impl Default for LimitScale {
+    fn default() -> Self {
+        Self { velocity_scale: 1.0, acceleration_scale: 1.0, jerk_scale: 1.0 }
+    }
+}
+
+impl LimitScale {
+    pub fn apply(&self, mut limits: JointRateLimits) -> JointRateLimits {
+        for (values, scale) in [
+            (&mut limits.velocity, self.velocity_scale),
+            (&mut limits.acceleration, self.acceleration_scale),
+            (&mut limits.jerk, self.jerk_scale),
+        ] {
+            values.iter_mut().for_each(|v| *v *= scale);
+        }
+        limits
+    }
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -90,7 +121,7 @@ pub fn run(plan: &Plan, settings: &RunSettings, progress: &dyn Progress) -> Resu
     };
     progress.start("retiming", 0);
     let start = Instant::now();
-    let limits = limits(plan);
+    let limits = settings.limits.apply(limits(plan));
     let in_image: Vec<bool> = plan.toolpath.kind.iter().map(|k| *k == FrameKind::Pixel).collect();
     let input = RetimeInput {
         q: &solution.q,
