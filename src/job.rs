@@ -17,7 +17,7 @@ use crate::solve::{
 use crate::toolpath::FrameKind;
 
 /// Which solver runs.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Backend {
     Direct,
@@ -59,7 +59,7 @@ impl std::fmt::Display for Backend {
 }
 
 /// Where a solve runs.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum DeviceChoice {
     Cpu,
@@ -191,6 +191,12 @@ pub fn use_gpu(settings: &SolveSettings) -> Result<bool, JobError> {
         DeviceChoice::Gpu => gpu().map(|_| true).map_err(JobError::from),
         DeviceChoice::Auto => Ok(on_gpu && gpu().is_ok()),
     }
+}
+
+/// The backend when none is named: spike where the solve runs on a GPU, direct on the CPU.
+pub fn default_backend(device: DeviceChoice) -> Backend {
+    let probe = SolveSettings { backend: Backend::Spike, device, ..SolveSettings::default() };
+    if use_gpu(&probe).unwrap_or(false) { Backend::Spike } else { Backend::Direct }
 }
 
 /// Solves a plan's program.

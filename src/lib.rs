@@ -2,6 +2,7 @@
 
 pub mod band;
 pub mod job;
+pub mod jobfile;
 pub mod part;
 pub mod plan;
 pub mod problem;

@@ -4,6 +4,7 @@ use serde::{Deserialize, Serialize};
 /// Workpiece placement in the robot base frame: translation in metres,
 /// then rotation Rz(yaw) Ry(pitch) Rx(roll) in radians (the URDF convention).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Pose {
     pub x: f64,
     pub y: f64,

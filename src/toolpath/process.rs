@@ -51,6 +51,16 @@ impl Default for PowerRange {
     }
 }
 
+impl PowerRange {
+    /// The rule every power range obeys.
+    pub const ALLOWED: &'static str = "0 <= MIN <= MAX <= 1";
+
+    /// `None` unless 0 <= min <= max <= 1.
+    pub fn new(min: f64, max: f64) -> Option<Self> {
+        ((0.0..=1.0).contains(&min) && (0.0..=1.0).contains(&max) && min <= max).then_some(Self { min, max })
+    }
+}
+
 impl std::str::FromStr for PowerRange {
     type Err = ProcessImageError;
 
@@ -59,10 +69,13 @@ impl std::str::FromStr for PowerRange {
         let (lo, hi) = text.split_once(',').ok_or_else(bad)?;
         let min: f64 = lo.trim().parse().map_err(|_| bad())?;
         let max: f64 = hi.trim().parse().map_err(|_| bad())?;
-        if !(0.0..=1.0).contains(&min) || !(0.0..=1.0).contains(&max) || min > max {
-            return Err(bad());
-        }
-        Ok(Self { min, max })
+        Self::new(min, max).ok_or_else(bad)
+    }
+}
+
+impl std::fmt::Display for PowerRange {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{},{}", self.min, self.max)
     }
 }
 

@@ -1,0 +1,205 @@
+use std::path::Path;
+
+use super::*;
+
+fn load_text(dir: &Path, text: &str) -> Result<JobFile, JobFileError> {
+    let path = dir.join("job.toml");
+    std::fs::write(&path, text).unwrap();
+    JobDocument::load(&path)?.job()
+}
+
+fn error_text(dir: &Path, text: &str) -> String {
+    load_text(dir, text).expect_err("the job is invalid").to_string()
+}
+
+/// The sample with absolute paths (what a job file read back gives).
+fn absolute_sample() -> JobFile {
+    let mut job = JobFile::default();
+    for path in [&mut job.robot.urdf, &mut job.part.mesh, &mut job.image.file, &mut job.output.dir] {
+        *path = std::path::absolute(&*path).unwrap();
+    }
+    job
+}
+
+/// A job with every key away from the sample's value.
+fn everything_set(dir: &Path) -> JobFile {
+    JobFile {
+        robot: RobotKeys { urdf: dir.join("arm.urdf"), base: Some("fr3_link0".into()), tip: "flange".into() },
+        part: PartKeys {
+            mesh: dir.join("parts/panel.stl"),
+            pose: Pose { x: 0.45, y: -0.1, z: 0.27, roll: 0.1, pitch: -0.05, yaw: 1.2 },
+        },
+        image: ImageKeys {
+            file: "/elsewhere/photo.png".into(),
+            raster: Some(Raster { width: 64, height: 48 }),
+            power: [0.1, 0.9],
+            invert: true,
+        },
+        path: PathKeys { overscan: 4, rate: 250.0 },
+        process: ProcessKeys { feed_mm_s: Some(42.5), dynamic_power: true },
+        weights: Weights { axis: 12.0, jerk: 1e-6, dof_scale: vec![1.0, 0.5, 2.0], ..Weights::default() },
+        limits: LimitScale { velocity_scale: 0.8, acceleration_scale: 0.5, jerk_scale: 0.25 },
+        solver: SolverKeys {
+            backend: Some(Backend::Pcg),
+            device: DeviceChoice::Cpu,
+            iterations: 7,
+            tolerance: Some(1e-5),
+            segment_length: 8,
+        },
+        output: OutputKeys { dir: dir.join("results"), compare: true, rerun: Some(dir.join("job.rrd")) },
+    }
+}
+
+#[test]
+fn the_sample_job_round_trips_through_toml() {
+    let dir = tempfile::tempdir().unwrap();
+    let sample = absolute_sample();
+    let written = dir.path().join("job.toml");
+    sample.write(&written).unwrap();
+    let text = std::fs::read_to_string(&written).unwrap();
+    assert!(text.contains("[solver]") && text.contains("# raster = "), "{text}");
+    assert_eq!(JobDocument::load(&written).unwrap().job().unwrap(), sample);
+}
+
+#[test]
+fn every_key_round_trips_and_paths_inside_the_job_directory_are_written_relative() {
+    let dir = tempfile::tempdir().unwrap();
+    let job = everything_set(dir.path());
+    let text = job.to_toml(dir.path());
+    assert!(text.contains("mesh = \"parts/panel.stl\""), "{text}");
+    assert!(text.contains("file = \"/elsewhere/photo.png\""), "{text}");
+    assert!(text.contains("raster = \"64x48\""), "{text}");
+    assert_eq!(load_text(dir.path(), &text).unwrap(), job);
+}
+
+#[test]
+fn every_key_is_documented_in_the_written_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let table = toml::Table::try_from(everything_set(dir.path())).unwrap();
+    let documented: Vec<(String, Vec<&str>)> =
+        text::documented_keys().map(|(t, keys)| (t.to_string(), keys.collect())).collect();
+    let serialized: Vec<(String, Vec<&str>)> =
+        table.iter().map(|(t, v)| (t.clone(), v.as_table().unwrap().keys().map(String::as_str).collect())).collect();
+    assert_eq!(documented, serialized);
+}
+
+#[test]
+fn the_sample_job_is_the_sample_run() {
+    let job = JobFile::default();
+    let (plan, sample) = (job.plan_settings().unwrap(), PlanSettings::sample());
+    assert_eq!((&plan.robot, &plan.base, &plan.tip), (&sample.robot, &None, &sample.tip));
+    assert_eq!((plan.part, plan.image, plan.pose), (sample.part, sample.image, sample.pose));
+    assert_eq!((plan.raster, plan.power, plan.invert, plan.dt), (None, PowerRange::default(), false, sample.dt));
+    assert_eq!(plan.overscan, SAMPLE_OVERSCAN);
+    let run = job.run_settings().unwrap();
+    assert_eq!((run.solve.lm.iterations, run.solve.lm.tolerance, run.solve.segment_length), (32, None, 16));
+    assert_eq!((run.solve.device, &run.solve.weights), (DeviceChoice::Auto, &Weights::default()));
+    assert_eq!((run.rate, run.feed_mm_s, run.dynamic_power, run.compare), (120.0, None, false, false));
+    assert_eq!((run.limits, run.rerun), (LimitScale::default(), None));
+    assert_eq!(job.output.dir, Path::new("out"));
+    assert_eq!(JobDocument::sample().job().unwrap(), JobFile::default());
+}
+
+#[test]
+fn keys_left_out_keep_the_sample_values() {
+    let dir = tempfile::tempdir().unwrap();
+    let job = load_text(dir.path(), "[part.pose]\nz = 0.3\n[solver]\niterations = 5\n").unwrap();
+    assert_eq!(job.part.pose, Pose { z: 0.3, ..SAMPLE_POSE });
+    assert_eq!(job.solver.iterations, 5);
+    assert_eq!(job.weights, Weights::default());
+}
+
+#[test]
+fn relative_paths_resolve_against_the_job_file_directory() {
+    let dir = tempfile::tempdir().unwrap();
+    let jobs = dir.path().join("jobs");
+    std::fs::create_dir(&jobs).unwrap();
+    let path = jobs.join("panel.toml");
+    std::fs::write(&path, "[image]\nfile = \"photo.png\"\n[output]\ndir = \"out\"\nrerun = \"/abs/x.rrd\"\n").unwrap();
+    let mut doc = JobDocument::load(&path).unwrap();
+    doc.assign("part.mesh=meshes/p.stl", Origin::Set).unwrap();
+    let job = doc.job().unwrap();
+    assert_eq!(job.image.file, jobs.join("photo.png"));
+    assert_eq!(job.output.dir, jobs.join("out"));
+    assert_eq!(job.output.rerun.as_deref(), Some(Path::new("/abs/x.rrd")), "absolute paths stay");
+    assert_eq!(job.part.mesh, Path::new("meshes/p.stl"), "--set paths are relative to the working directory");
+    assert_eq!(job.robot.urdf, RobotKeys::default().urdf, "the sample's paths stay as they are");
+}
+
+#[test]
+fn set_overrides_the_file_and_reads_toml_values() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("job.toml");
+    std::fs::write(&path, "[part.pose]\nz = 0.3\n[solver]\nbackend = \"pcg\"\n").unwrap();
+    let mut doc = JobDocument::load(&path).unwrap();
+    for set in ["part.pose.z=0.27", "solver.backend=spike", "image.raster=64x48", "image.power=[0.2, 0.8]"] {
+        doc.assign(set, Origin::Set).unwrap();
+    }
+    doc.assign("weights.axis = 3", Origin::Flag("--weight".into())).unwrap();
+    let job = doc.job().unwrap();
+    assert_eq!(job.part.pose.z, 0.27);
+    assert_eq!(job.part.pose.x, SAMPLE_POSE.x);
+    assert_eq!(job.solver.backend, Some(Backend::Spike));
+    assert_eq!(job.image.raster, Some(Raster { width: 64, height: 48 }));
+    assert_eq!(job.image.power, [0.2, 0.8]);
+    assert_eq!(job.weights.axis, 3.0);
+}
+
+#[test]
+fn errors_name_the_key_the_value_and_what_is_allowed() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("job.toml").display().to_string();
+    let cases = [
+        ("[solver]\niterations = 0", "solver.iterations = 0: must be at least 1"),
+        ("[solver]\niterations = -2", "solver.iterations = -2: expected a whole number >= 0"),
+        ("[part.pose]\nz = \"abc\"", "part.pose.z = \"abc\": expected a number"),
+        ("[part.pose]\nyaw = nan", "part.pose.yaw = nan: must be a finite number (rad)"),
+        ("[image]\nrastr = \"8x6\"", "unknown key image.rastr (allowed: file, raster, power, invert)"),
+        ("[image]\nraster = \"12by9\"", "image.raster = \"12by9\": expected WIDTHxHEIGHT with both at least 1"),
+        ("[image]\npower = [0.5, 0.2]", "image.power = [0.5, 0.2]: must be [MIN, MAX] with 0 <= MIN <= MAX <= 1"),
+        ("[image]\npower = [0.5]", "image.power = [0.5]: expected an array of length 2"),
+        ("[part.pose]\nq = 1", "unknown key part.pose.q (allowed: x, y, z, roll, pitch, yaw)"),
+        ("[imag]\nfile = \"x.png\"", "unknown key imag (allowed: robot, part, image, path, process, weights, limits"),
+        ("[path]\noverscan = -1", "path.overscan = -1: expected a whole number from 0 to 4294967295"),
+        ("[path]\nrate = 0", "path.rate = 0: must be a positive number of Hz"),
+        ("[process]\nfeed_mm_s = -3", "process.feed_mm_s = -3: must be a positive number of mm/s"),
+        ("[weights]\naxis = -1", "weights.axis = -1: must be a positive finite number"),
+        ("[weights]\ndof_scale = [1, \"x\"]", "weights.dof_scale[1] = \"x\": expected a number"),
+        ("[weights]\nstiffness = 1", "unknown key weights.stiffness (allowed: position, axis,"),
+        ("[limits]\njerk_scale = 1.5", "limits.jerk_scale = 1.5: must be a fraction of the URDF limit, 0 < value <= 1"),
+        (
+            "[solver]\nbackend = \"cuda\"",
+            "solver.backend = \"cuda\": expected one of direct, spike, pcg, perframe, dense",
+        ),
+        ("[solver]\ndevice = 1", "solver.device = 1: expected one of cpu, gpu, auto"),
+        ("[solver]\nsegment_length = 1", "solver.segment_length = 1: must be at least 2"),
+        ("[solver]\ntolerance = 2.0", "solver.tolerance = 2.0: must be a fraction of the cost, 0 < value < 1"),
+        ("[output]\ncompare = \"yes\"", "output.compare = \"yes\": expected a boolean"),
+        ("image = 3", "image = 3: expected a table"),
+        ("[robot]\nurdf = 3", "robot.urdf = 3: expected a path (a string)"),
+    ];
+    for (text, message) in cases {
+        let error = error_text(dir.path(), text);
+        assert_eq!(error.strip_prefix(&format!("{file}: ")).map(|e| e.starts_with(message)), Some(true), "{error}");
+    }
+    assert!(error_text(dir.path(), "[solver\n").contains("not valid TOML"));
+}
+
+#[test]
+fn errors_from_the_command_line_name_the_flag_or_set() {
+    let mut doc = JobDocument::sample();
+    doc.assign("solver.iterations=0", Origin::Set).unwrap();
+    assert_eq!(doc.job().unwrap_err().to_string(), "--set: solver.iterations = 0: must be at least 1");
+    let mut doc = JobDocument::sample();
+    doc.set("process.feed_mm_s", (-3.0).into(), Origin::Flag("--feed".into())).unwrap();
+    let error = doc.job().unwrap_err();
+    assert!(error.to_string().starts_with("--feed: process.feed_mm_s = -3.0"), "{error}");
+    assert!(error.origin().is_some_and(Origin::is_command_line));
+    let mut doc = JobDocument::sample();
+    doc.assign("image.rastr=8x6", Origin::Set).unwrap();
+    assert!(doc.job().unwrap_err().to_string().starts_with("--set: unknown key image.rastr (allowed: file,"));
+    let error = JobDocument::sample().assign("solver.iterations", Origin::Set).unwrap_err();
+    assert!(error.to_string().contains("is not KEY=VALUE"), "{error}");
+    let error = JobDocument::sample().assign("image.file.x=1", Origin::Set).unwrap_err();
+    assert!(error.to_string().starts_with("--set: image.file = "), "{error}");
+}

@@ -1,0 +1,226 @@
+//! A job as commented TOML, the way `engrave run --write-job` writes it.
+
+use std::path::{Path, PathBuf};
+
+use toml::{Table, Value};
+
+use super::JobFile;
+use crate::report::{OutputError, OutputSet};
+
+struct Key {
+    name: &'static str,
+    doc: &'static str,
+    /// For a key that may be left out: an example, written commented out.
+    example: Option<&'static str>,
+}
+
+const fn key(name: &'static str, doc: &'static str) -> Key {
+    Key { name, doc, example: None }
+}
+
+const fn optional(name: &'static str, doc: &'static str, example: &'static str) -> Key {
+    Key { name, doc, example: Some(example) }
+}
+
+/// Every table and key, in file order, with what it means.
+const TABLES: &[(&str, &str, &[Key])] = &[
+    (
+        "robot",
+        "The arm: a URDF and the chain from the base to the tool",
+        &[
+            key("urdf", "Robot model (URDF)"),
+            optional("base", "Base link of the chain (left out: the URDF's root link)", "\"fr3_link0\""),
+            key("tip", "Tip link: the tool frame, whose z axis is the tool axis"),
+        ],
+    ),
+    (
+        "part",
+        "The workpiece",
+        &[
+            key("mesh", "Mesh: OBJ (vertex normals used when present) or STL, metres, up axis +z"),
+            key(
+                "pose",
+                "Pose in the robot base frame: x, y, z in metres, roll, pitch, yaw in radians, rotation Rz(yaw) Ry(pitch) Rx(roll)",
+            ),
+        ],
+    ),
+    (
+        "image",
+        "The picture, projected onto the part along its up axis",
+        &[
+            key("file", "Image to engrave: PNG, JPEG or BMP; dark pixels get more power"),
+            optional(
+                "raster",
+                "Resample to WIDTHxHEIGHT pixels, one frame per pixel (left out: the image's own size)",
+                "\"288x228\"",
+            ),
+            key(
+                "power",
+                "Process value range [MIN, MAX], 0 <= MIN <= MAX <= 1: white pixels get MIN, black pixels MAX",
+            ),
+            key("invert", "Give light pixels more power instead of dark ones"),
+        ],
+    ),
+    (
+        "path",
+        "The serpentine toolpath",
+        &[
+            key("overscan", "Turnaround frames beyond each row end, on both sides, with power 0"),
+            key("rate", "Frame rate in Hz (one frame per pixel); also the programs' sample rate"),
+        ],
+    ),
+    (
+        "process",
+        "Feed and power",
+        &[
+            optional(
+                "feed_mm_s",
+                "Tool speed inside the image in mm/s, held constant there; lowered for the whole job where the arm cannot hold it (left out: one pixel per frame)",
+                "50.0",
+            ),
+            key(
+                "dynamic_power",
+                "Keep the feed where possible and scale the process value with speed where it must drop",
+            ),
+        ],
+    ),
+    (
+        "weights",
+        "Objective weights, as in report.json: residual = weight x error, 0 turns a smoothness term off",
+        &[
+            key("position", "Tool position inside the image, 1/m"),
+            key("axis", "Tool axis inside the image, 1/(unit-vector difference)"),
+            key("overscan_position", "Tool position in overscan frames, 1/m (loose: they only need continuity)"),
+            key("overscan_axis", "Tool axis in overscan frames"),
+            key("limit", "Joint-limit penalty, 1/rad, starting limit_margin inside each limit"),
+            key("limit_margin", "Where the joint-limit penalty starts: rad inside each limit"),
+            key("rest", "Attraction to the rest pose, 1/rad"),
+            key("velocity", "Smoothness of joint velocity, s/rad"),
+            key("acceleration", "Smoothness of joint acceleration, s^2/rad"),
+            key("jerk", "Smoothness of joint jerk, s^3/rad"),
+            key("velocity_limit", "Penalty on joint speed beyond velocity_limit_fraction of each joint's limit, s/rad"),
+            key(
+                "velocity_limit_fraction",
+                "Where the speed penalty starts: fraction of each joint's velocity limit, 0 < value <= 1",
+            ),
+            key("dof_scale", "Per-joint factors on the smoothness weights ([]: all 1)"),
+        ],
+    ),
+    (
+        "limits",
+        "Fractions of each joint's URDF limits that the retimed program may use, 0 < value <= 1",
+        &[
+            key("velocity_scale", "Of the velocity limits"),
+            key("acceleration_scale", "Of the acceleration limits"),
+            key("jerk_scale", "Of the jerk limits"),
+        ],
+    ),
+    (
+        "solver",
+        "The whole-trajectory solve",
+        &[
+            optional(
+                "backend",
+                "direct, spike, pcg, perframe (the per-frame baseline) or dense (tiny problems); left out: spike on the GPU, direct on the CPU",
+                "\"direct\"",
+            ),
+            key("device", "cpu, gpu or auto (the GPU when one can be opened)"),
+            key("iterations", "Levenberg-Marquardt iterations, at least 1"),
+            optional(
+                "tolerance",
+                "Stop early once every accepted step lowers the cost by less than this fraction (left out: run every iteration)",
+                "1e-6",
+            ),
+            key("segment_length", "spike on the GPU: superblocks per segment, at least 2"),
+        ],
+    ),
+    (
+        "output",
+        "What is written where",
+        &[
+            key("dir", "Output directory (created if missing; files are replaced atomically)"),
+            key("compare", "Also solve the per-frame IK baseline and draw compare_excitation.png and reversal.png"),
+            optional("rerun", "Write a rerun recording here (needs a build with --features rerun)", "\"job.rrd\""),
+        ],
+    ),
+];
+
+const HEADER: &str = "\
+# engrave job: `engrave run THIS.toml` runs it, `--set KEY=VALUE` overrides a key
+# (e.g. --set part.pose.z=0.27) and flags given on the command line win over the file.
+# Lengths are metres, angles radians. Relative paths are relative to this file's
+# directory. A key left out keeps the value of the built-in sample job.
+";
+
+impl JobFile {
+    /// The job as TOML with a comment on every key. Paths inside `dir`
+    /// are written relative to it, others absolute, so that a file written
+    /// to `dir` means the same job wherever it is run from.
+    pub fn to_toml(&self, dir: &Path) -> String {
+        let mut job = self.clone();
+        for path in [&mut job.robot.urdf, &mut job.part.mesh, &mut job.image.file, &mut job.output.dir] {
+            *path = relative(path, dir);
+        }
+        if let Some(path) = &mut job.output.rerun {
+            *path = relative(path, dir);
+        }
+        // Every field is a number, string, boolean, array or table, which TOML holds.
+        let table = Table::try_from(&job).expect("a job is representable in TOML");
+        let mut out = String::from(HEADER);
+        for (name, doc, keys) in TABLES {
+            let values = table.get(*name).and_then(Value::as_table);
+            out += &format!("\n# {doc}\n[{name}]\n");
+            for key in *keys {
+                out += &format!("# {}\n", key.doc);
+                match values.and_then(|v| v.get(key.name)) {
+                    Some(value) => {
+                        if key.name == "pose" {
+                            out += &degrees(&self.part.pose);
+                        }
+                        out += &format!("{} = {value}\n", key.name);
+                    }
+                    None => out += &format!("# {} = {}\n", key.name, key.example.unwrap_or_default()),
+                }
+            }
+        }
+        out
+    }
+
+    /// Writes [`to_toml`](Self::to_toml) to `path` atomically (a temporary
+    /// file renamed into place).
+    pub fn write(&self, path: &Path) -> Result<(), OutputError> {
+        let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).ok_or_else(|| OutputError {
+            path: path.into(),
+            source: std::io::Error::new(std::io::ErrorKind::InvalidInput, "not a file name"),
+        })?;
+        let text = self.to_toml(dir);
+        let mut out = OutputSet::new(dir)?;
+        out.stage(&name, |w| w.write_all(text.as_bytes()))?;
+        out.commit()?;
+        Ok(())
+    }
+}
+
+/// Table names and their keys, in file order (tests check them against the schema).
+#[cfg(test)]
+pub(super) fn documented_keys() -> impl Iterator<Item = (&'static str, impl Iterator<Item = &'static str>)> {
+    TABLES.iter().map(|(name, _, keys)| (*name, keys.iter().map(|k| k.name)))
+}
+
+/// The pose's angles in degrees, as a comment line: easier to read than radians.
+fn degrees(pose: &crate::part::Pose) -> String {
+    let [roll, pitch, yaw] = [pose.roll, pose.pitch, pose.yaw].map(f64::to_degrees);
+    format!("# (in degrees: roll {roll:.3}, pitch {pitch:.3}, yaw {yaw:.3})\n")
+}
+
+/// `path` relative to `dir` when it lies inside it, else absolute.
+fn relative(path: &Path, dir: &Path) -> PathBuf {
+    let absolute = |p: &Path| std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf());
+    let (path, dir) = (absolute(path), absolute(dir));
+    match path.strip_prefix(&dir) {
+        Ok(inside) if inside.as_os_str().is_empty() => ".".into(),
+        Ok(inside) => inside.to_path_buf(),
+        Err(_) => path,
+    }
+}
