@@ -1,24 +1,28 @@
 //! The `engrave` command line: argument parsing, progress bars, exit codes.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Mutex;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use clap::{Args, Parser, Subcommand};
+use clap::parser::ValueSource;
+use clap::{ArgMatches, Args, CommandFactory, FromArgMatches, Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 use engrave::job::{self, Backend, DeviceChoice, JobError, Solution, SolveSettings, solve_plan};
+use engrave::jobfile::{
+    JobDocument, JobFile, JobFileError, Origin, SAMPLE_OUTPUT_DIR, SAMPLE_OVERSCAN, SAMPLE_RATE_HZ,
+};
 use engrave::part::{Dome, Pose};
 use engrave::plan::{FailureKind, Plan, PlanError, PlanSettings, SAMPLE_POSE};
 use engrave::problem::Weights;
 use engrave::progress::Progress;
 use engrave::report::OutputSet;
-use engrave::run::RunSettings;
+use engrave::solve::LmSettings;
 use engrave::solve::gpu::GpuError;
-use engrave::solve::{LmSettings, PcgSettings};
 use engrave::toolpath::{PowerRange, Raster};
+use toml::Value;
 
 /// Exit codes, documented in the README.
 pub const EXIT_FAILURE: u8 = 1;
@@ -60,7 +64,7 @@ enum Command {
     MakeImages(ImagesArgs),
 }
 
-#[derive(Args, Clone)]
+#[derive(Args)]
 struct JobArgs {
     /// Image to engrave (PNG, JPEG or BMP); dark pixels get more power [default: the sample image]
     #[arg(long, value_name = "FILE")]
@@ -79,41 +83,39 @@ struct JobArgs {
     #[arg(long, value_name = "LINK")]
     base: Option<String>,
     /// Tip link of the kinematic chain: the tool frame, whose z axis is the tool axis
-    #[arg(long, value_name = "LINK", default_value = "tool")]
+    #[arg(long, value_name = "LINK", default_value_t = PlanSettings::sample().tip)]
     tip: String,
     /// Resample the image to WIDTHxHEIGHT pixels (one frame per pixel) [default: the image's size]
     #[arg(long, value_name = "WxH")]
     raster: Option<Raster>,
     /// Overscan frames beyond each row end, on both sides (power 0, for the turnaround)
-    #[arg(long, value_name = "N", default_value_t = 16)]
+    #[arg(long, value_name = "N", default_value_t = SAMPLE_OVERSCAN)]
     overscan: u32,
     /// Process value range MIN,MAX in [0,1]: white pixels get MIN, black pixels MAX
-    #[arg(long, value_name = "MIN,MAX", default_value = "0,1")]
+    #[arg(long, value_name = "MIN,MAX", default_value_t = PowerRange::default())]
     power: PowerRange,
     /// Give light pixels more power instead of dark ones
     #[arg(long)]
     invert: bool,
     /// Frame rate in Hz (one frame per pixel); `run` also samples its programs at this rate
-    #[arg(long, value_name = "HZ", default_value_t = 120.0)]
+    #[arg(long, value_name = "HZ", default_value_t = SAMPLE_RATE_HZ)]
     rate: f64,
 }
 
 impl JobArgs {
-    fn settings(&self) -> PlanSettings {
-        let sample = PlanSettings::sample();
-        PlanSettings {
-            robot: self.robot.clone().unwrap_or(sample.robot),
-            base: self.base.clone(),
-            tip: self.tip.clone(),
-            part: self.part.clone().unwrap_or(sample.part),
-            pose: self.pose,
-            image: self.image.clone().unwrap_or(sample.image),
-            raster: self.raster,
-            power: self.power,
-            invert: self.invert,
-            overscan: self.overscan,
-            dt: 1.0 / self.rate,
-        }
+    fn apply(&self, f: &mut Flags) -> Result<()> {
+        f.set("image", "image.file", value(&self.image))?;
+        f.set("part", "part.mesh", value(&self.part))?;
+        f.set("pose", "part.pose", value(self.pose))?;
+        f.set("robot", "robot.urdf", value(&self.robot))?;
+        f.set("base", "robot.base", value(&self.base))?;
+        f.set("tip", "robot.tip", value(&self.tip))?;
+        f.set("raster", "image.raster", self.raster.map(|r| r.to_string().into()))?;
+        f.set("overscan", "path.overscan", value(self.overscan))?;
+        f.set("power", "image.power", value([self.power.min, self.power.max]))?;
+        f.set("invert", "image.invert", value(self.invert))?;
+        f.set("rate", "path.rate", value(self.rate))?;
+        Ok(())
     }
 }
 
@@ -122,14 +124,14 @@ struct PlanArgs {
     #[command(flatten)]
     job: JobArgs,
     /// Output directory (created if missing; files are replaced atomically)
-    #[arg(long, value_name = "DIR", default_value = "out")]
+    #[arg(long, value_name = "DIR", default_value = SAMPLE_OUTPUT_DIR)]
     out: PathBuf,
     /// No progress bars or summary
     #[arg(long, short)]
     quiet: bool,
 }
 
-#[derive(Args, Clone)]
+#[derive(Args)]
 struct SolverArgs {
     /// Linear backend: direct (block Cholesky), spike (parallel in time), pcg (block-Jacobi CG),
     /// perframe (the sequential per-frame baseline), dense (oracle, tiny problems only)
@@ -140,7 +142,7 @@ struct SolverArgs {
     #[arg(long, value_name = "DEVICE", default_value = "auto")]
     device: Device,
     /// Levenberg-Marquardt iterations
-    #[arg(long, value_name = "N", default_value_t = 32)]
+    #[arg(long, value_name = "N", default_value_t = LmSettings::default().iterations)]
     iters: usize,
     /// Stop early once every accepted step lowers the cost by less than this fraction
     #[arg(long, value_name = "REL")]
@@ -158,7 +160,7 @@ struct SolverArgs {
     #[arg(long, value_name = "P")]
     partitions: Option<usize>,
     /// spike on the GPU: superblocks per segment at every level of the recursion
-    #[arg(long, value_name = "N", default_value_t = 16)]
+    #[arg(long, value_name = "N", default_value_t = SolveSettings::default().segment_length)]
     segment_length: usize,
     /// GPU: arithmetic of the band and its factors (f64, or f32 to measure what f64 buys)
     #[arg(long, value_name = "P", default_value = "f64")]
@@ -179,43 +181,30 @@ enum Device {
 }
 
 impl SolverArgs {
-    fn settings(&self) -> Result<SolveSettings> {
-        if self.segment_length < 2 {
-            anyhow::bail!(
-                "--segment-length {} is too short: a segment holds an interior and a separator (at least 2)",
-                self.segment_length
-            );
-        }
-        let mut weights = match &self.weights {
-            Some(path) => Weights::from_file(path)?,
-            None => Weights::default(),
-        };
-        for assignment in &self.weight {
-            weights.set(assignment)?;
-        }
+    fn apply(&self, f: &mut Flags) -> Result<()> {
+        f.set("backend", "solver.backend", value(self.backend))?;
         let device = match self.device {
             Device::Cpu => DeviceChoice::Cpu,
             Device::Gpu => DeviceChoice::Gpu,
             Device::Auto => DeviceChoice::Auto,
         };
-        let probe = SolveSettings { backend: Backend::Spike, device, ..SolveSettings::default() };
-        let backend = match self.backend {
-            Some(b) => b,
-            None if job::use_gpu(&probe).unwrap_or(false) => Backend::Spike,
-            None => Backend::Direct,
-        };
-        Ok(SolveSettings {
-            backend,
-            device,
-            lm: LmSettings { iterations: self.iters, tolerance: self.tol, ..LmSettings::default() },
-            weights,
-            spike_partitions: self.partitions,
-            pcg: PcgSettings::default(),
-            segment_length: self.segment_length,
-            steady_repeats: 1,
-            steady_warmups: 0,
-            single: self.gpu_precision == Precision::F32,
-        })
+        f.set("device", "solver.device", value(device))?;
+        f.set("iters", "solver.iterations", value(self.iters))?;
+        f.set("tol", "solver.tolerance", value(self.tol))?;
+        f.set("segment_length", "solver.segment_length", value(self.segment_length))?;
+        if let Some(path) = &self.weights {
+            f.set("weights", "weights", value(Weights::from_file(path)?))?;
+        }
+        // --weight NAME=VALUE is --set weights.NAME=VALUE.
+        for assignment in &self.weight {
+            f.doc.assign(&format!("weights.{assignment}"), Origin::Flag("--weight".into()))?;
+        }
+        Ok(())
+    }
+
+    /// `solve` with the options that are not job keys (they tune the machine, not the job).
+    fn tuned(&self, solve: SolveSettings) -> SolveSettings {
+        SolveSettings { spike_partitions: self.partitions, single: self.gpu_precision == Precision::F32, ..solve }
     }
 
     fn thread_pool(&self) -> Result<rayon::ThreadPool> {
@@ -234,7 +223,7 @@ struct SolveArgs {
     #[command(flatten)]
     solver: SolverArgs,
     /// Output directory (created if missing; files are replaced atomically)
-    #[arg(long, value_name = "DIR", default_value = "out")]
+    #[arg(long, value_name = "DIR", default_value = SAMPLE_OUTPUT_DIR)]
     out: PathBuf,
     /// No progress bars or summary
     #[arg(long, short)]
@@ -243,6 +232,18 @@ struct SolveArgs {
 
 #[derive(Args)]
 struct RunArgs {
+    /// Job file (TOML, as --write-job writes it) [default: the built-in sample]; flags given on the
+    /// command line win over its keys
+    #[arg(value_name = "JOB.toml")]
+    job_file: Option<PathBuf>,
+    /// Override a key of the job, e.g. --set part.pose.z=0.27 (repeatable; applied after the job file and
+    /// the flags; VALUE is read as TOML, else taken as a string)
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<String>,
+    /// Write the job (the job file or the sample, with the flags and --set applied) to FILE as commented
+    /// TOML and exit without solving
+    #[arg(long, value_name = "FILE")]
+    write_job: Option<PathBuf>,
     #[command(flatten)]
     job: JobArgs,
     #[command(flatten)]
@@ -263,11 +264,78 @@ struct RunArgs {
     #[arg(long, value_name = "FILE.rrd")]
     rerun: Option<PathBuf>,
     /// Output directory (created if missing; files are replaced atomically)
-    #[arg(long, value_name = "DIR", default_value = "out")]
+    #[arg(long, value_name = "DIR", default_value = SAMPLE_OUTPUT_DIR)]
     out: PathBuf,
     /// No progress bars or summary
     #[arg(long, short)]
     quiet: bool,
+}
+
+impl RunArgs {
+    fn apply(&self, f: &mut Flags) -> Result<()> {
+        self.job.apply(f)?;
+        self.solver.apply(f)?;
+        f.set("feed", "process.feed_mm_s", value(self.feed))?;
+        f.set("dynamic_power", "process.dynamic_power", value(self.dynamic_power))?;
+        f.set("compare", "output.compare", value(self.compare))?;
+        f.set("rerun", "output.rerun", value(&self.rerun))?;
+        f.set("out", "output.dir", value(&self.out))?;
+        Ok(())
+    }
+}
+
+/// A job document and the flags of the command line: a flag sets its key
+/// only where it was given, so that a job file's keys survive the flags'
+/// defaults.
+struct Flags<'a> {
+    given: &'a ArgMatches,
+    doc: JobDocument,
+}
+
+impl Flags<'_> {
+    /// Sets `key` to `value` when the flag with id `id` was on the command line.
+    fn set(&mut self, id: &str, key: &str, value: Option<Value>) -> Result<(), JobFileError> {
+        match value {
+            Some(value) if self.given.value_source(id) == Some(ValueSource::CommandLine) => {
+                self.doc.set(key, value, Origin::Flag(format!("--{}", id.replace('_', "-"))))
+            }
+            _ => Ok(()),
+        }
+    }
+}
+
+/// A flag's value as TOML; `None` for an absent optional value.
+fn value(x: impl serde::Serialize) -> Option<Value> {
+    Value::try_from(x).ok()
+}
+
+/// The job a command runs: the job file (or the built-in sample), then the
+/// flags given on the command line, then `--set`.
+fn effective_job(
+    file: Option<&Path>,
+    given: &ArgMatches,
+    apply: impl FnOnce(&mut Flags) -> Result<()>,
+    sets: &[String],
+) -> Result<JobFile> {
+    let doc = match file {
+        Some(path) => JobDocument::load(path)?,
+        None => JobDocument::sample(),
+    };
+    let mut flags = Flags { given, doc };
+    apply(&mut flags)?;
+    for assignment in sets {
+        flags.doc.assign(assignment, Origin::Set)?;
+    }
+    Ok(flags.doc.job()?)
+}
+
+/// The built-in sample with the plan (and solver) flags that were given.
+fn sample_job(given: &ArgMatches, job: &JobArgs, solver: Option<&SolverArgs>) -> Result<JobFile> {
+    let apply = |f: &mut Flags| {
+        job.apply(f)?;
+        solver.map_or(Ok(()), |s| s.apply(f))
+    };
+    effective_job(None, given, apply, &[])
 }
 
 #[derive(Args)]
@@ -324,19 +392,22 @@ struct ImagesArgs {
 }
 
 pub fn run() -> Result<ExitCode> {
-    let cli = match Cli::try_parse() {
-        Ok(cli) => cli,
+    // The matches say which flags were given, which decides whether they override a job file.
+    let parsed = Cli::command().try_get_matches().and_then(|m| Ok((Cli::from_arg_matches(&m)?, m)));
+    let (cli, matches) = match parsed {
+        Ok(parsed) => parsed,
         Err(e) => {
             let code = if e.use_stderr() { EXIT_USAGE } else { 0 };
             e.print()?;
             return Ok(ExitCode::from(code));
         }
     };
+    let given = matches.subcommand().map(|(_, m)| m).context("no command")?;
     match cli.command {
-        Command::Plan(args) => plan(args),
-        Command::Solve(args) => solve(args),
-        Command::Run(args) => run_job(args),
-        Command::Bench(args) => bench(args),
+        Command::Plan(args) => plan(args, given),
+        Command::Solve(args) => solve(args, given),
+        Command::Run(args) => run_job(args, given),
+        Command::Bench(args) => bench(args, given),
         Command::MakeDome(args) => make_dome(args),
         Command::MakeImages(args) => make_images(args),
     }
@@ -346,6 +417,13 @@ pub fn run() -> Result<ExitCode> {
 pub fn exit_code(error: &anyhow::Error) -> ExitCode {
     if error.downcast_ref::<engrave::problem::WeightError>().is_some() {
         return ExitCode::from(EXIT_INPUT);
+    }
+    if let Some(e) = error.downcast_ref::<JobFileError>() {
+        // A bad value typed on the command line is a usage error, one in a file invalid input;
+        // a weight out of range is invalid input either way (as it was before job files).
+        let typed = e.origin().is_some_and(Origin::is_command_line);
+        let weight = e.key().is_some_and(|k| k.starts_with("weights"));
+        return ExitCode::from(if typed && !weight { EXIT_USAGE } else { EXIT_INPUT });
     }
     match error.downcast_ref::<JobError>() {
         Some(
@@ -372,10 +450,11 @@ pub fn exit_code(error: &anyhow::Error) -> ExitCode {
     ExitCode::from(code)
 }
 
-fn plan(args: PlanArgs) -> Result<ExitCode> {
+fn plan(args: PlanArgs, given: &ArgMatches) -> Result<ExitCode> {
     let start = Instant::now();
+    let job = sample_job(given, &args.job, None)?;
     let progress = Bars::new(args.quiet);
-    let mut plan = Plan::new(args.job.settings(), &progress)?;
+    let mut plan = Plan::new(job.plan_settings()?, &progress)?;
     let mut out = OutputSet::new(&args.out).map_err(PlanError::from)?;
     progress.spinner("writing targets.npy, targets.csv, toolpath.png, plan.json");
     plan.stage_outputs(&mut out)?;
@@ -399,14 +478,15 @@ fn plan(args: PlanArgs) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-fn solve(args: SolveArgs) -> Result<ExitCode> {
+fn solve(args: SolveArgs, given: &ArgMatches) -> Result<ExitCode> {
     let start = Instant::now();
-    let settings = args.solver.settings()?;
+    let job = sample_job(given, &args.job, Some(&args.solver))?;
+    let settings = args.solver.tuned(job.run_settings()?.solve);
     let pool = args.solver.thread_pool()?;
     let progress = Bars::new(args.quiet);
     let (mut plan, plan_s) = {
         let t = Instant::now();
-        (Plan::new(args.job.settings(), &progress)?, t.elapsed().as_secs_f64())
+        (Plan::new(job.plan_settings()?, &progress)?, t.elapsed().as_secs_f64())
     };
     report_device(&settings, &pool, args.quiet)?;
     let solution = pool.install(|| solve_plan(&plan, &settings, &progress))?;
@@ -441,27 +521,28 @@ fn solve(args: SolveArgs) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-fn run_job(args: RunArgs) -> Result<ExitCode> {
+fn run_job(args: RunArgs, given: &ArgMatches) -> Result<ExitCode> {
     let start = Instant::now();
-    let solve = args.solver.settings()?;
+    let job = effective_job(args.job_file.as_deref(), given, |f| args.apply(f), &args.set)?;
+    if let Some(path) = &args.write_job {
+        job.write(path)?;
+        if !args.quiet {
+            println!("wrote {}", path.display());
+        }
+        return Ok(ExitCode::SUCCESS);
+    }
+    let mut settings = job.run_settings()?;
+    settings.solve = args.solver.tuned(settings.solve);
+    let out_dir = &job.output.dir;
     let pool = args.solver.thread_pool()?;
     let progress = Bars::new(args.quiet);
-    let settings = RunSettings {
-        solve,
-        feed_mm_s: args.feed,
-        dynamic_power: args.dynamic_power,
-        compare: args.compare,
-        rate: args.job.rate,
-        rerun: args.rerun.clone(),
-        limits: engrave::run::LimitScale::default(),
-    };
     let (mut plan, plan_s) = {
         let t = Instant::now();
-        (Plan::new(args.job.settings(), &progress)?, t.elapsed().as_secs_f64())
+        (Plan::new(job.plan_settings()?, &progress)?, t.elapsed().as_secs_f64())
     };
     report_device(&settings.solve, &pool, args.quiet)?;
     let result = pool.install(|| engrave::run::run(&plan, &settings, &progress)).map_err(run_error)?;
-    let mut out = OutputSet::new(&args.out).map_err(PlanError::from)?;
+    let mut out = OutputSet::new(out_dir).map_err(PlanError::from)?;
     progress.start("writing programs and pictures", 0);
     let files = Instant::now();
     pool.install(|| engrave::run::stage_outputs(&mut out, &plan, &result)).map_err(run_error)?;
@@ -480,7 +561,7 @@ fn run_job(args: RunArgs) -> Result<ExitCode> {
     }
     let written = commit_solution(out, &mut plan, s, &report)?;
     #[cfg(feature = "rerun")]
-    if let Some(path) = &args.rerun {
+    if let Some(path) = &settings.rerun {
         progress.start("writing the rerun recording", 0);
         pool.install(|| engrave::run::write_recording(path, &plan, &result)).map_err(run_error)?;
     }
@@ -514,7 +595,7 @@ fn run_job(args: RunArgs) -> Result<ExitCode> {
             100.0 * peak(|u| u.velocity),
             100.0 * peak(|u| u.acceleration),
             100.0 * peak(|u| u.jerk),
-            args.out.display()
+            out_dir.display()
         );
         for path in written {
             println!("  {}", path.display());
@@ -616,8 +697,10 @@ fn solve_report(
     })
 }
 
-fn bench(args: BenchArgs) -> Result<ExitCode> {
-    let mut settings = args.solver.settings()?;
+fn bench(args: BenchArgs, given: &ArgMatches) -> Result<ExitCode> {
+    let job = sample_job(given, &args.job, Some(&args.solver))?;
+    let plan = job.plan_settings()?;
+    let mut settings = args.solver.tuned(job.run_settings()?.solve);
     settings.steady_repeats = args.repeats;
     settings.steady_warmups = args.warmups;
     let pool = args.solver.thread_pool()?;
@@ -629,9 +712,9 @@ fn bench(args: BenchArgs) -> Result<ExitCode> {
         _ => println!("device: cpu ({} threads)", pool.current_num_threads()),
     }
     let rows = if args.horizons.is_empty() {
-        pool.install(|| bench_rasters(&args, &settings))?
+        pool.install(|| bench_rasters(&args, &plan, &settings))?
     } else {
-        pool.install(|| bench_sweep(&args, &settings))?
+        pool.install(|| bench_sweep(&args, &plan, &settings))?
     };
     let mut out =
         OutputSet::new(args.json.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(std::path::Path::new(".")))?;
@@ -648,7 +731,7 @@ fn ms(seconds: Option<f64>) -> String {
     seconds.map_or("-".into(), |s| format!("{:.2}", 1e3 * s))
 }
 
-fn bench_rasters(args: &BenchArgs, settings: &SolveSettings) -> Result<Vec<serde_json::Value>> {
+fn bench_rasters(args: &BenchArgs, plan: &PlanSettings, settings: &SolveSettings) -> Result<Vec<serde_json::Value>> {
     let mut rows = Vec::new();
     println!(
         "{:>10} {:>9} {:>9} {:>9} {:>8} {:>9} {:>10} {:>10} {:>9} {:>10} {:>10} {:>9} {:>8} {:>10} {:>8}",
@@ -669,9 +752,7 @@ fn bench_rasters(args: &BenchArgs, settings: &SolveSettings) -> Result<Vec<serde
         "dev_MiB"
     );
     for size in &args.sizes {
-        let mut job = args.job.clone();
-        job.raster = Some(*size);
-        let plan = Plan::new(job.settings(), &engrave::progress::Silent)?;
+        let plan = Plan::new(PlanSettings { raster: Some(*size), ..plan.clone() }, &engrave::progress::Silent)?;
         for &backend in &args.backends {
             let s = SolveSettings { backend, ..settings.clone() };
             let start = Instant::now();
@@ -721,11 +802,9 @@ fn bench_rasters(args: &BenchArgs, settings: &SolveSettings) -> Result<Vec<serde
 }
 
 /// Horizon x batch sweep on windows of one program.
-fn bench_sweep(args: &BenchArgs, settings: &SolveSettings) -> Result<Vec<serde_json::Value>> {
+fn bench_sweep(args: &BenchArgs, plan: &PlanSettings, settings: &SolveSettings) -> Result<Vec<serde_json::Value>> {
     let size = *args.sizes.first().context("--horizons needs a raster (--sizes)")?;
-    let mut job = args.job.clone();
-    job.raster = Some(size);
-    let plan = Plan::new(job.settings(), &engrave::progress::Silent)?;
+    let plan = Plan::new(PlanSettings { raster: Some(size), ..plan.clone() }, &engrave::progress::Silent)?;
     macro_rules! dispatch {
         ($($n:literal),*) => {
             match plan.chain.dofs() {

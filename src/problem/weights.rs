@@ -1,4 +1,4 @@
-//! Objective weights, from defaults, a JSON file or NAME=VALUE overrides.
+//! Objective weights, from defaults, a JSON file or a job file's `[weights]`.
 
 use serde::{Deserialize, Serialize};
 
@@ -54,12 +54,8 @@ impl Default for Weights {
 pub enum WeightError {
     #[error("cannot read weights file {path}: {message}")]
     File { path: std::path::PathBuf, message: String },
-    #[error("unknown weight '{0}' (known: {1})")]
-    Unknown(String, String),
     #[error("weight {name} = {value} is out of range: {range}")]
     Range { name: String, value: f64, range: &'static str },
-    #[error("weight override '{0}' is not NAME=VALUE")]
-    Syntax(String),
 }
 
 const SCALARS: [&str; 12] = [
@@ -102,16 +98,6 @@ impl Weights {
             "velocity_limit_fraction" => &mut self.velocity_limit_fraction,
             _ => return None,
         })
-    }
-
-    /// Applies `NAME=VALUE`.
-    pub fn set(&mut self, assignment: &str) -> Result<(), WeightError> {
-        let (name, value) = assignment.split_once('=').ok_or_else(|| WeightError::Syntax(assignment.to_string()))?;
-        let (name, value) = (name.trim(), value.trim());
-        let value: f64 = value.parse().map_err(|_| WeightError::Syntax(assignment.to_string()))?;
-        let slot = self.slot(name).ok_or_else(|| WeightError::Unknown(name.to_string(), SCALARS.join(", ")))?;
-        *slot = value;
-        self.validate()
     }
 
     /// Every weight finite and non-negative; tracking and rest weights
