@@ -3,6 +3,8 @@
 use std::path::Path;
 use std::process::{Command, Output};
 
+use engrave::jobfile::{JobDocument, JobFile};
+
 fn engrave(args: &[&str], dir: &Path) -> Output {
     Command::new(env!("CARGO_BIN_EXE_engrave")).args(args).current_dir(dir).output().expect("engrave runs")
 }
@@ -263,4 +265,66 @@ fn run_writes_programs_pictures_and_a_report() {
     assert_eq!(bad.status.code(), Some(2), "{}", stderr(&bad));
     assert!(stderr(&bad).contains("--feed"));
     assert!(!dir.path().join("bad/program.csv").exists());
+}
+
+#[test]
+fn run_writes_a_job_file_and_runs_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let report = |path: &str| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join(path)).unwrap()).unwrap()
+    };
+
+    // --write-job writes the effective job (the sample with the flags) and solves nothing.
+    let out = engrave(&["run", "--write-job", "j.toml", "--raster", "64x48", "-q"], dir.path());
+    assert!(out.status.success(), "{}", stderr(&out));
+    let text = std::fs::read_to_string(dir.path().join("j.toml")).unwrap();
+    assert!(text.contains("\nraster = \"64x48\"\n") && text.contains("\noverscan = 16\n"), "{text}");
+    assert!(!dir.path().join("out").exists(), "--write-job solves nothing");
+    let written = JobDocument::load(&dir.path().join("j.toml")).unwrap().job().unwrap();
+    let mut sample = JobFile::default();
+    for path in [&mut sample.robot.urdf, &mut sample.part.mesh, &mut sample.image.file] {
+        *path = std::path::absolute(&*path).unwrap();
+    }
+    sample.image.raster = Some("64x48".parse().unwrap());
+    sample.output.dir = dir.path().join("out");
+    assert_eq!(written, sample, "the built-in sample, with --raster");
+
+    // A tiny job in its own directory runs from anywhere: its relative paths are its directory's.
+    std::fs::create_dir_all(dir.path().join("jobs")).unwrap();
+    std::fs::create_dir_all(dir.path().join("elsewhere")).unwrap();
+    let args =
+        ["run", "--write-job", "jobs/tiny.toml", "--raster", "16x12", "--overscan", "4", "--out", "jobs/results"];
+    assert!(engrave(&args, dir.path()).status.success());
+    let args = ["run", "../jobs/tiny.toml", "--set", "solver.iterations=4", "--device", "cpu", "-q"];
+    let out = engrave(&args, &dir.path().join("elsewhere"));
+    assert!(out.status.success(), "{}", stderr(&out));
+    let tiny = report("jobs/results/report.json");
+    assert_eq!((tiny["iterations"].as_u64(), tiny["device"].as_str()), (Some(4), Some("cpu")));
+    assert_eq!(tiny["frames"], 12 * (16 + 2 * 4));
+    for name in ["program.csv", "program.npy", "excitation.png", "joints.npy", "plan.json"] {
+        assert!(dir.path().join("jobs/results").join(name).exists(), "{name}");
+    }
+
+    // Flags given on the command line win over the file; the file's other keys stay.
+    let args = ["run", "jobs/tiny.toml", "--iters", "3", "--device", "cpu", "--out", "flagged", "-q"];
+    let out = engrave(&args, dir.path());
+    assert!(out.status.success(), "{}", stderr(&out));
+    let flagged = report("flagged/report.json");
+    assert_eq!((flagged["iterations"].as_u64(), &flagged["frames"]), (Some(3), &tiny["frames"]));
+
+    // Bad keys and values name the key, the value and what is allowed, and write nothing.
+    std::fs::write(dir.path().join("bad.toml"), "[image]\nrastr = \"8x6\"\n").unwrap();
+    let cases: [(&[&str], i32, &str); 3] = [
+        (&["run", "bad.toml"], 3, "bad.toml: unknown key image.rastr (allowed: file, raster, power, invert)"),
+        (&["run", "jobs/tiny.toml", "--set", "solver.iterations=0"], 2, "solver.iterations = 0: must be at least 1"),
+        (&["run", "jobs/tiny.toml", "--set", "part.pose.z=abc"], 2, "part.pose.z = \"abc\": expected a number"),
+    ];
+    for (args, code, needle) in cases {
+        let mut with_out = args.to_vec();
+        with_out.extend(["--out", "never"]);
+        let out = engrave(&with_out, dir.path());
+        assert_eq!(out.status.code(), Some(code), "{args:?}: {}", stderr(&out));
+        assert!(stderr(&out).contains(needle), "{args:?}: {}", stderr(&out));
+        assert!(!dir.path().join("never").exists(), "{args:?} wrote output");
+    }
 }
