@@ -305,12 +305,25 @@ fn run_writes_a_job_file_and_runs_it() {
         assert!(dir.path().join("jobs/results").join(name).exists(), "{name}");
     }
 
-    // Flags given on the command line win over the file; the file's other keys stay.
+    // Flags given on the command line win over the file; the file's other keys stay. A quarter of
+    // the acceleration limits (the tiny job is acceleration-bound) slows the program down.
     let args = ["run", "jobs/tiny.toml", "--iters", "3", "--device", "cpu", "--out", "flagged", "-q"];
-    let out = engrave(&args, dir.path());
+    let out = engrave(&[&args[..], &["--set", "limits.acceleration_scale=0.25"]].concat(), dir.path());
     assert!(out.status.success(), "{}", stderr(&out));
     let flagged = report("flagged/report.json");
     assert_eq!((flagged["iterations"].as_u64(), &flagged["frames"]), (Some(3), &tiny["frames"]));
+    assert_eq!(flagged["limits"]["acceleration_scale"], 0.25);
+    let duration = |r: &serde_json::Value| r["retime"]["duration_s"].as_f64().unwrap();
+    assert!(duration(&flagged) > 1.5 * duration(&tiny), "{} s vs {} s", duration(&flagged), duration(&tiny));
+    let use_of = |r: &serde_json::Value| {
+        r["retime"]["utilisation"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|u| u["acceleration"].as_f64().unwrap())
+            .fold(0.0, f64::max)
+    };
+    assert!(use_of(&flagged) <= 1.0 + 1e-6, "within the derated limits: {}", use_of(&flagged));
 
     // Bad keys and values name the key, the value and what is allowed, and write nothing.
     std::fs::write(dir.path().join("bad.toml"), "[image]\nrastr = \"8x6\"\n").unwrap();
