@@ -65,10 +65,11 @@ __device__ inline bool team_of(const Band& a, const Segments& sg, Team& tm) {
 static_assert(3 * KFR <= 32, "free flags of three blocks in one word");
 
 // Block i's inputs; read by diag_entry / lower_entry like GlobalFrames
-// (for L_{i-1} and L_i as well as D_i).
+// (for L_{i-1} and L_i as well as D_i). FACTOR: with the block's factor.
+template <bool FACTOR>
 struct Stage {
     double v[STAGE_D];
-    real c[MP];          // the block's factor (solves only)
+    real c[FACTOR ? MP : 1];
     unsigned free_bits;  // frames f0 - KFR .. f0 + 2 KFR - 1
     int f0;
     __device__ double hf(int f, int e) const { return v[(f - f0) * NP + e]; }
@@ -124,7 +125,7 @@ __device__ inline void fetch(const Params& p, const Band& a, const Segments& sg,
 }
 
 template <bool FACTOR>
-__device__ inline void stage_store(Stage& s, const Fetch& f, int i, int t) {
+__device__ inline void stage_store(Stage<FACTOR>& s, const Fetch& f, int i, int t) {
 #pragma unroll
     for (int k = 0; k < FETCH_D; ++k) {
         int e = k * TEAM + t;
@@ -150,10 +151,10 @@ __device__ inline void stage_store(Stage& s, const Fetch& f, int i, int t) {
 extern "C" __global__ void __launch_bounds__(TPB)
     factor_segments(Params p, LmState st, int iteration, Band a, Segments sg, const double* rhs, double rhs_scale) {
     if (finished(st, iteration)) return;
-    __shared__ Stage sm_stage[TEAMS];
+    __shared__ Stage<false> sm_stage[TEAMS];
     __shared__ real sm_d[TEAMS][M][M + 1];      // the block, then its factor; then the next block's Schur term
     __shared__ real sm_w[TEAMS][M + 1][M + 1];  // rows of L C^-T, and C^-1 b as row M
-    __shared__ real sm_z[TEAMS][M][M + 1];      // the left separator's spike through the interior
+    __shared__ real sm_z[TEAMS][2][M][M + 1];   // the left separator's spike through the interior (this block, next)
     __shared__ real sm_sl[TEAMS][M][M + 1];     // -sum Z Z^T onto the left separator
     __shared__ real sm_inv[TEAMS][M];           // inverted pivots
     __shared__ double sm_carry[TEAMS][M];       // the eliminated right-hand side of the next block
@@ -161,18 +162,18 @@ extern "C" __global__ void __launch_bounds__(TPB)
     if (!team_of(a, sg, tm)) return;
     const int t = tm.t, b = tm.b;
     const bool row = tm.row, has_left = tm.has_left;
-    Stage& S = sm_stage[tm.lt];
+    Stage<false>& S = sm_stage[tm.lt];
     real(*D)[M + 1] = sm_d[tm.lt];
     real(*W)[M + 1] = sm_w[tm.lt];
-    real(*Z)[M + 1] = sm_z[tm.lt];
     real(*SL)[M + 1] = sm_sl[tm.lt];
     real* inv = sm_inv[tm.lt];
     double* carry = sm_carry[tm.lt];
-    real g[M];
+    // The spike lives in shared memory, not registers: row t is thread t's,
+    // and keeping it in registers beside w spills.
+    int cur = 0;
     real rl = 0;
 #pragma unroll
     for (int r = 0; r < M; ++r) {
-        g[r] = 0;
         if (row) {
             D[t][r] = 0;
             SL[t][r] = 0;
@@ -184,8 +185,7 @@ extern "C" __global__ void __launch_bounds__(TPB)
     stage_store<false>(S, f, tm.first, t);
     __syncwarp(tm.mask);
     if (row && has_left) {
-#pragma unroll
-        for (int r = 0; r < M; ++r) g[r] = lower_entry(p, a, S, b, tm.first - 1, r, t);
+        for (int r = 0; r < M; ++r) sm_z[tm.lt][0][t][r] = lower_entry(p, a, S, b, tm.first - 1, r, t);
     }
     for (int i = tm.first; i < tm.last; ++i) {
         long blk = (long)b * a.blocks + i;
@@ -226,38 +226,32 @@ extern "C" __global__ void __launch_bounds__(TPB)
             for (int r = 0; r < c; ++r) v -= D[c][r] * w[r];
             w[c] = v * inv[c];
         }
-        if (has_left) {
-#pragma unroll
+        real(*Z)[M + 1] = sm_z[tm.lt][cur];
+        real(*Znext)[M + 1] = sm_z[tm.lt][cur ^ 1];
+        if (row && has_left) {
+            // Not unrolled: unrolled beside w's solve, the two hoist D's loads and spill.
+#pragma unroll 1
             for (int c = 0; c < M; ++c) {
-                real v = g[c];
-#pragma unroll
-                for (int r = 0; r < c; ++r) v -= D[c][r] * g[r];
-                g[c] = v * inv[c];
+                real v = Z[t][c];
+                for (int r = 0; r < c; ++r) v -= D[c][r] * Z[t][r];
+                Z[t][c] = v * inv[c];
             }
         }
         if (t <= M) {
 #pragma unroll
             for (int r = 0; r < M; ++r) W[t][r] = w[r];
         }
-        if (row && has_left) {
-#pragma unroll
-            for (int r = 0; r < M; ++r) Z[t][r] = g[r];
-        }
         __syncwarp(tm.mask);
         // Block i's stage has been read for the last time.
         if (next) stage_store<false>(S, f, i + 1, t);
         if (row) {
-#pragma unroll
-            for (int r = 0; r < M; ++r) {
-                if (r > t) continue;
+            for (int r = 0; r <= t; ++r) {
                 real acc = 0;
 #pragma unroll
                 for (int c = 0; c < M; ++c) acc += w[c] * W[r][c];
                 D[t][r] = -acc;
             }
             if (has_left) {
-                // The new spike row overwrites g; the old one is Z[t].
-#pragma unroll
                 for (int r = 0; r < M; ++r) {
                     real acc = 0, zz = 0;
 #pragma unroll
@@ -265,7 +259,7 @@ extern "C" __global__ void __launch_bounds__(TPB)
                         acc += Z[t][c] * W[r][c];
                         zz += Z[t][c] * Z[r][c];
                     }
-                    g[r] = -acc;
+                    Znext[t][r] = -acc;
                     if (r <= t) SL[t][r] -= zz;
                 }
                 real zy = 0;
@@ -274,7 +268,6 @@ extern "C" __global__ void __launch_bounds__(TPB)
                 rl -= zy;
             }
         } else if (t == M) {
-#pragma unroll
             for (int r = 0; r < M; ++r) {
                 real acc = 0;
 #pragma unroll
@@ -282,6 +275,7 @@ extern "C" __global__ void __launch_bounds__(TPB)
                 carry[r] = -acc;
             }
         }
+        cur ^= 1;
         __syncwarp(tm.mask);
     }
     long s = (long)b * sg.count + tm.seg;
@@ -291,7 +285,7 @@ extern "C" __global__ void __launch_bounds__(TPB)
         sg.rr[s * M + t] = carry[t] + S.rhs(t);
         if (has_left) {
 #pragma unroll
-            for (int u = 0; u < M; ++u) sg.sc[s * M * M + t * M + u] = g[u];
+            for (int u = 0; u < M; ++u) sg.sc[s * M * M + t * M + u] = sm_z[tm.lt][cur][t][u];
         }
     }
     if (has_left && row) {
@@ -360,12 +354,12 @@ extern "C" __global__ void __launch_bounds__(TPB)
     solve_segments(Params p, LmState st, int iteration, Band a, Segments sg, const double* rhs, double rhs_scale,
                    const double* xs, double* x) {
     if (finished(st, iteration)) return;
-    __shared__ Stage sm_stage[TEAMS];
+    __shared__ Stage<true> sm_stage[TEAMS];
     Team tm;
     if (!team_of(a, sg, tm)) return;
     const int t = tm.t, b = tm.b, first = tm.first, last = tm.last;
     const bool row = tm.row;
-    Stage& S = sm_stage[tm.lt];
+    Stage<true>& S = sm_stage[tm.lt];
     long seps = sg.count - 1;
     real crow[M], ccol[M];
     Fetch f;

@@ -43,9 +43,10 @@ fn band_case<const N: usize>(rng: &mut StdRng, batch: usize, blocks: usize, k: u
         };
         assert!(
             err <= tolerance * scale,
-            "{:?} (segments of {}), B={batch} blocks={blocks} N={N} k={k} triangular={triangular}: error {err:e} (scale {scale:e})",
+            "{:?} (segments of {}, deeper {}), B={batch} blocks={blocks} N={N} k={k} triangular={triangular}: error {err:e} (scale {scale:e})",
             settings.backend,
-            settings.segment_length
+            settings.segment_length,
+            settings.deep_segment_length
         );
     }
 }
@@ -56,12 +57,13 @@ fn band_case<const N: usize>(rng: &mut StdRng, batch: usize, blocks: usize, k: u
 fn random_bands_match_the_cpu_oracle() {
     let mut rng = StdRng::seed_from_u64(5);
     for backend in [GpuBackend::Direct, GpuBackend::Spike, GpuBackend::Pcg] {
-        for segment_length in [2, 3, 16] {
+        for (segment_length, deep_segment_length) in [(2, 2), (3, 5), (16, 4)] {
             if backend != GpuBackend::Spike && segment_length != 16 {
                 continue;
             }
             let mut settings = GpuSettings::new(backend);
             settings.segment_length = segment_length;
+            settings.deep_segment_length = deep_segment_length;
             settings.pcg.tolerance = 1e-10;
             settings.pcg.max_iterations = 2000;
             for (batch, blocks) in [(1, 1), (1, 2), (2, 7), (1, 40), (3, 65), (1, 300)] {
