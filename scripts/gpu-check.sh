@@ -3,7 +3,7 @@
 # here: the GPU test set and the benchmarks of issue 4. Logs go to $OUT (the
 # device tool's result folder) or ./gpu-out. Each stage is time-boxed so a
 # short device lease still returns the most important numbers first.
-#   scripts/gpu-check.sh [tests|bench|sweep|profile|all]...
+#   scripts/gpu-check.sh [tests|bench|sweep|resources|profile|all]...
 set -uo pipefail
 out=${OUT:-gpu-out}
 mkdir -p "$out"
@@ -25,25 +25,32 @@ for stage in "${@:-all}"; do
     sweep|all)
       # The reference paper's protocol for its sweeps: 16 LM iterations, steady state.
       run 45 sweep.log $e bench --device gpu --iters 16 --repeats 5 --warmups 1 --sizes 1152x912 --horizons 120,960,7680,61440 --batches 4 --backends spike,pcg,direct --json "$out/sweep-horizon.json"
-      run 45 sweep.log $e bench --device gpu --iters 16 --repeats 5 --warmups 1 --sizes 1152x912 --horizons 120,960 --batches 1,16,64,256 --backends spike,pcg,direct --json "$out/sweep-batch.json" ;;&
+      run 45 sweep.log $e bench --device gpu --iters 16 --repeats 5 --warmups 1 --sizes 1152x912 --horizons 120,960 --batches 1,16,64,256 --backends spike,pcg,direct --json "$out/sweep-batch.json"
+      # Short chains are latency-bound: shorter first-level segments (fewer serial steps per level).
+      run 30 sweep.log $e bench --device gpu --iters 16 --repeats 5 --warmups 1 --sizes 1152x912 --horizons 120,960,7680 --batches 4 --backends spike --segment-length 4 --json "$out/sweep-short-segments.json" ;;&
     tests|all)
       run 40 tests.log ./.gpu/gpu-tests ;;&
     bench|all)
-      # The sequential per-frame baseline on the device (one thread walks 1.08 M frames), last: it is slow.
-      run 40 bench.log $e bench --device gpu --sizes 1152x912 --backends perframe --repeats 1 --warmups 0 --json "$out/bench-perframe.json" ;;
+      # The sequential per-frame baseline on the device: one thread walks the frames, so its time is linear
+      # in T; timed on a 61440-frame window of the sample (x 17.6 for the whole program).
+      run 40 bench.log $e bench --device gpu --iters 16 --repeats 1 --warmups 0 --sizes 1152x912 --horizons 61440 --batches 1 --backends perframe --json "$out/bench-perframe.json"
+      # What f64 buys: the band and factors in f32.
+      run 30 bench.log $e bench --device gpu --sizes 1152x912 --backends spike --gpu-precision f32 --json "$out/bench-spike-f32.json" ;;
     sweep|tests) ;;
-    profile)
+    resources)
       # Registers, spills and shared memory of every kernel of the sample's specialization (7 joints,
-      # 2 frames per block, 2 stencils), then each kernel's time in the first LM iterations (ncu).
+      # 2 frames per block, 2 stencils).
       for module in lm segments pcg; do
         { printf '#define NDOF 7\n#define KFR 2\n#define TEAM 16\n#define TPB 64\n#define REAL double\n#define NSTENCIL 2\n'
           cat kernels/common.cuh "kernels/$module.cu"; } > "/tmp/$module.cu"
         run 60 resources.log nvcc --cubin -arch=sm_90 -Xptxas -v -o /dev/null "/tmp/$module.cu"
-      done
+      done ;;
+    profile)
+      # Each kernel's time in the first LM iteration of the sample (ncu).
       run 120 profile.log ncu --clock-control none --metrics gpu__time_duration.sum,launch__registers_per_thread \
         --csv -c 40 $e bench --device gpu --sizes 1152x912 --backends spike --iters 2 --repeats 1 --warmups 0 \
         --json /tmp/profile.json ;;
-    *) echo "unknown stage $stage (tests, bench, sweep, profile, all)"; exit 2 ;;
+    *) echo "unknown stage $stage (tests, bench, sweep, resources, profile, all)"; exit 2 ;;
   esac
 done
 exit $status
