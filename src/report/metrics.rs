@@ -32,8 +32,12 @@ pub struct Metrics {
     pub qdd_peak: f64,
     pub qddd_mean: f64,
     pub qddd_max: f64,
+    /// The joint (index) of `qddd_max`.
+    pub qddd_max_joint: usize,
     /// Closest approach to a joint limit, rad (negative: beyond it).
     pub limit_margin_rad: f64,
+    /// The joint (index) of `limit_margin_rad`.
+    pub limit_margin_joint: usize,
     /// max |qdot| / velocity limit.
     pub vel_limit_use: f64,
 }
@@ -86,14 +90,20 @@ pub fn trajectory_metrics(
     let n = chain.dofs();
     let d = Derivatives::of(q, n, dt);
     let t = q.len() / n;
-    let margin_at = |f: usize| {
-        (0..n)
-            .map(|j| {
-                let l = chain.joints[j].limits;
-                let v = q[f * n + j];
-                (v - l.lower).min(l.upper - v)
-            })
-            .fold(f64::INFINITY, f64::min)
+    let margin = |f: usize, j: usize| {
+        let l = chain.joints[j].limits;
+        let v = q[f * n + j];
+        (v - l.lower).min(l.upper - v)
+    };
+    let margin_at = |f: usize| (0..n).map(|j| margin(f, j)).fold(f64::INFINITY, f64::min);
+    let margin_joint = |f: usize| (0..n).min_by(|&a, &b| margin(f, a).total_cmp(&margin(f, b))).unwrap_or(0);
+    let jerk = |f: usize, j: usize| {
+        let at = |f: usize| q[f * n + j];
+        (at(f + 2) - 3.0 * at(f + 1) + 3.0 * at(f) - at(f - 1)).abs()
+    };
+    let jerk_joint = |f: usize| {
+        let inside = f >= 1 && f + 2 < t;
+        inside.then(|| (0..n).max_by(|&a, &b| jerk(f, a).total_cmp(&jerk(f, b)))).flatten().unwrap_or(0)
     };
     let vel_use_at = |f: usize| {
         if f + 1 >= t {
@@ -106,6 +116,8 @@ pub fn trajectory_metrics(
     let over = |select: &dyn Fn(usize) -> bool| {
         let frames: Vec<usize> = (0..t).filter(|&f| select(f)).collect();
         let qddd = Stat::of(frames.iter().map(|&f| d.qddd[f]));
+        let jerk_frame = frames.iter().copied().max_by(|&a, &b| d.qddd[a].total_cmp(&d.qddd[b]));
+        let margin_frame = frames.iter().copied().min_by(|&a, &b| margin_at(a).total_cmp(&margin_at(b)));
         Metrics {
             frames: frames.len(),
             pos_err_mm: Stat::of(frames.iter().map(|&f| pos_err_m[f] * 1e3)),
@@ -113,7 +125,9 @@ pub fn trajectory_metrics(
             qdd_peak: frames.iter().map(|&f| d.qdd[f]).fold(0.0, f64::max),
             qddd_mean: qddd.mean,
             qddd_max: qddd.max,
-            limit_margin_rad: frames.iter().map(|&f| margin_at(f)).fold(f64::INFINITY, f64::min),
+            qddd_max_joint: jerk_frame.map_or(0, jerk_joint),
+            limit_margin_rad: margin_frame.map_or(f64::INFINITY, margin_at),
+            limit_margin_joint: margin_frame.map_or(0, margin_joint),
             vel_limit_use: frames.iter().map(|&f| vel_use_at(f)).fold(0.0, f64::max),
         }
     };
