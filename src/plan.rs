@@ -4,6 +4,8 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use rayon::prelude::*;
+
 use crate::part::{Footprint, Mesh, MeshError, Pose, Surface};
 use crate::progress::Progress;
 use crate::report::{self, OutputError, OutputSet};
@@ -152,6 +154,34 @@ impl Plan {
         let toolpath = timings.time("ray_cast", || Toolpath::plan(&image, &surface, spec, progress))?;
         timings.time("reach_check", || check_reach(&chain, &toolpath))?;
         Ok(Self { raster: image.raster, footprint: surface.footprint(), settings, chain, toolpath, timings })
+    }
+
+    /// This plan with the part moved to `pose`, without ray casting: the
+    /// toolpath is rigid with the part (rays are cast, and overscan frames
+    /// extended, in part coordinates, then placed), so moving every target
+    /// by new * old^-1 is planning anew, to rounding. The reach is checked again.
+    pub fn reposed(&self, pose: Pose) -> Result<Self, PlanError> {
+        let mut timings = Timings::default();
+        let motion = pose.isometry() * self.settings.pose.isometry().inverse();
+        let path = &self.toolpath;
+        let toolpath = timings.time("repose", || Toolpath {
+            position: path.position.par_iter().map(|p| motion * p).collect(),
+            axis: path.axis.par_iter().map(|a| motion.rotation * a).collect(),
+            power: path.power.clone(),
+            kind: path.kind.clone(),
+            row: path.row.clone(),
+            col: path.col.clone(),
+            ..*path
+        });
+        timings.time("reach_check", || check_reach(&self.chain, &toolpath))?;
+        Ok(Self {
+            settings: PlanSettings { pose, ..self.settings.clone() },
+            chain: self.chain.clone(),
+            raster: self.raster,
+            footprint: self.footprint,
+            toolpath,
+            timings,
+        })
     }
 
     pub fn frames(&self) -> usize {
