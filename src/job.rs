@@ -4,6 +4,7 @@
 use std::time::Instant;
 
 use nalgebra::SVector;
+use rayon::prelude::*;
 
 use crate::plan::Plan;
 use crate::problem::{Problem, Targets, Weights};
@@ -145,6 +146,10 @@ pub enum JobError {
     CpuOnly(Backend),
     #[error(transparent)]
     Gpu(#[from] GpuError),
+    #[error("a warm start of {got} joint values does not fit a solve of {frames} frames x {dofs} joints")]
+    WarmStart { got: usize, frames: usize, dofs: usize },
+    #[error("a rest pose of {got} joint values does not fit a robot of {dofs} joints")]
+    Rest { got: usize, dofs: usize },
 }
 
 /// A solved trajectory.
@@ -152,6 +157,8 @@ pub enum JobError {
 pub struct Solution {
     #[serde(skip)]
     pub q: Vec<f64>,
+    /// The rest pose of the problem it solves.
+    pub rest: Vec<f64>,
     pub dofs: usize,
     pub frames: usize,
     pub backend: Backend,
@@ -204,10 +211,63 @@ pub fn default_backend(device: DeviceChoice) -> Backend {
 
 /// Solves a plan's program.
 pub fn solve_plan(plan: &Plan, settings: &SolveSettings, progress: &dyn Progress) -> Result<Solution, JobError> {
+    solve_plan_from(plan, settings, SolveFrom::default(), progress)
+}
+
+/// A previous solution to start a solve from, and the plan it solves (of
+/// the same raster, e.g. before the part moved).
+#[derive(Clone, Copy)]
+pub struct WarmStart<'a> {
+    /// Frames x joints.
+    pub q: &'a [f64],
+    pub plan: &'a Plan,
+}
+
+/// How a solve starts. The default is `solve_plan`'s: the plan's own rest
+/// pose and the initialization.
+#[derive(Clone, Copy, Default)]
+pub struct SolveFrom<'a> {
+    /// The rest pose, one value per joint (e.g. an earlier solve's
+    /// [`Solution::rest`]); `None`: the per-frame IK at the raster centre.
+    pub rest: Option<&'a [f64]>,
+    /// Start from a previous solution instead of the initialization: a warm
+    /// start (see [`warm_start`]); with an LM tolerance the solve stops once
+    /// it has converged. The per-frame baseline has no warm start.
+    pub warm: Option<WarmStart<'a>>,
+}
+
+/// Solves a plan's program with a given rest pose or start.
+pub fn solve_plan_from(
+    plan: &Plan,
+    settings: &SolveSettings,
+    from: SolveFrom,
+    progress: &dyn Progress,
+) -> Result<Solution, JobError> {
+    let (frames, dofs) = (plan.frames(), plan.chain.dofs());
+    if let Some(warm) = from.warm {
+        if warm.q.len() != frames * dofs || warm.plan.frames() != frames {
+            return Err(JobError::WarmStart { got: warm.q.len(), frames, dofs });
+        }
+        if settings.backend == Backend::Perframe {
+            return Err(JobError::NotLm);
+        }
+    }
+    if let Some(rest) = from.rest.filter(|r| r.len() != dofs) {
+        return Err(JobError::Rest { got: rest.len(), dofs });
+    }
+    solve_dispatch(plan, settings, from, progress)
+}
+
+fn solve_dispatch(
+    plan: &Plan,
+    settings: &SolveSettings,
+    from: SolveFrom,
+    progress: &dyn Progress,
+) -> Result<Solution, JobError> {
     macro_rules! dispatch {
         ($($n:literal),*) => {
             match plan.chain.dofs() {
-                $($n => solve_fixed::<$n>(plan, settings, progress),)*
+                $($n => solve_fixed::<$n>(plan, settings, from, progress),)*
                 n => Err(JobError::Dofs(n)),
             }
         };
@@ -221,14 +281,29 @@ pub fn build_problem<const N: usize>(
     plan: &Plan,
     weights: &Weights,
 ) -> Result<(Problem<N>, SVector<f64, N>), JobError> {
+    problem_with_rest(plan, weights, None)
+}
+
+/// The problem for a plan with this rest pose, or `build_problem`'s.
+fn problem_with_rest<const N: usize>(
+    plan: &Plan,
+    weights: &Weights,
+    rest: Option<&[f64]>,
+) -> Result<(Problem<N>, SVector<f64, N>), JobError> {
     let targets = Targets::from_toolpaths(&[&plan.toolpath], weights);
     let mid = SVector::<f64, N>::from_iterator(plan.chain.mid_configuration());
     let mut problem = Problem::<N>::new(&plan.chain, targets, weights, mid, plan.settings.dt)?;
-    let layout = layout(plan);
-    let centre = layout.frame(layout.height / 2, layout.width / 2);
-    let mut rest = mid;
-    solve::solve_frame(&problem, centre, &mut rest, 500, true);
-    problem.rest = rest;
+    problem.rest = match rest {
+        Some(rest) => SVector::from_column_slice(rest),
+        None => {
+            let layout = layout(plan);
+            let centre = layout.frame(layout.height / 2, layout.width / 2);
+            let mut rest = mid;
+            solve::solve_frame(&problem, centre, &mut rest, 500, true);
+            rest
+        }
+    };
+    let rest = problem.rest;
     Ok((problem, rest))
 }
 
@@ -243,22 +318,27 @@ pub fn layout(plan: &Plan) -> RasterLayout {
 fn solve_fixed<const N: usize>(
     plan: &Plan,
     settings: &SolveSettings,
+    from: SolveFrom,
     progress: &dyn Progress,
 ) -> Result<Solution, JobError> {
     let on_gpu = use_gpu(settings)?;
     if !on_gpu {
-        check_memory::<N>(plan, &settings.weights)?;
+        check_memory::<N>(plan.toolpath.len(), &settings.weights)?;
     }
-    let (problem, rest) = build_problem::<N>(plan, &settings.weights)?;
+    let (problem, rest) = problem_with_rest::<N>(plan, &settings.weights, from.rest)?;
+    let warm = from.warm;
     let start = Instant::now();
     let (q, lm, time_init_s, final_cost, gpu) = if on_gpu {
-        let (q, lm, time_init, cost, run) = solve_on_gpu(plan, &problem, &rest, settings, start)?;
+        let (q, lm, time_init, cost, run) = solve_on_gpu(plan, &problem, &rest, settings, warm, start)?;
         (q, lm, time_init, cost, Some(run))
     } else if settings.backend == Backend::Perframe {
         let (q, costs) = solve::per_frame_baseline(&problem, &rest, progress);
         (q, LmReport::default(), 0.0, costs[0], None)
     } else {
-        let mut q = solve::initialize(&problem, layout(plan), &rest);
+        let mut q = match warm {
+            Some(warm) => warm_start(&problem, &settings.weights, plan, warm),
+            None => solve::initialize(&problem, layout(plan), &rest),
+        };
         let time_init = start.elapsed().as_secs_f64();
         let mut solver = cpu_solver(settings, &problem)?;
         let report = solve::levenberg_marquardt(&problem, &mut q, solver.as_mut(), &settings.lm, progress)?;
@@ -269,6 +349,7 @@ fn solve_fixed<const N: usize>(
     let metrics = evaluate(&problem, &plan.chain, &q, &plan.toolpath.kind);
     Ok(Solution {
         q,
+        rest: rest.as_slice().to_vec(),
         dofs: N,
         frames: problem.frames(),
         backend: settings.backend,
@@ -370,6 +451,7 @@ fn solve_on_gpu<const N: usize>(
     problem: &Problem<N>,
     rest: &SVector<f64, N>,
     settings: &SolveSettings,
+    warm: Option<WarmStart>,
     start: Instant,
 ) -> Result<(Vec<f64>, LmReport, f64, f64, GpuRun), JobError> {
     Ok(if settings.backend == Backend::Perframe {
@@ -388,7 +470,10 @@ fn solve_on_gpu<const N: usize>(
         };
         (q, LmReport::default(), 0.0, costs[0], run)
     } else {
-        let q0 = solve::initialize(problem, layout(plan), rest);
+        let q0 = match warm {
+            Some(warm) => warm_start(problem, &settings.weights, plan, warm),
+            None => solve::initialize(problem, layout(plan), rest),
+        };
         let time_init = start.elapsed().as_secs_f64();
         let (q, report, run) = run_gpu(problem, &q0, settings)?;
         let cost = report.final_cost()[0];
@@ -396,9 +481,28 @@ fn solve_on_gpu<const N: usize>(
     })
 }
 
-/// Refuses problems whose band and work vectors would not fit in memory.
-fn check_memory<const N: usize>(plan: &Plan, weights: &Weights) -> Result<(), JobError> {
-    let frames = plan.toolpath.len();
+/// The start of a warm solve: this plan's initialization plus what LM
+/// changed in the previous plan's (both seeded by this problem's rest
+/// pose). The initialization's per-frame IK carries the new targets,
+/// including the change of the weakly held null-space motion (elbow, spin
+/// about the tool axis) that LM, damped there, is slowest to make; the
+/// previous solve's correction carries the smoothing. (Sample at 1152x912,
+/// 5 mm move: cost 47 here against 336 at the initialization, 29.613 after
+/// one LM iteration against 29.816; the previous solution itself starts at
+/// 1.3e7, and moved with the part by per-frame least-norm steps at 48 but
+/// then needs more iterations than a cold start.)
+fn warm_start<const N: usize>(problem: &Problem<N>, weights: &Weights, plan: &Plan, warm: WarmStart) -> Vec<f64> {
+    let layout = layout(plan);
+    let mut q = solve::initialize(problem, layout, &problem.rest);
+    let before = problem.with_targets(Targets::from_toolpaths(&[&warm.plan.toolpath], weights));
+    let q_before = solve::initialize(&before, layout, &problem.rest);
+    q.par_iter_mut().zip(warm.q).zip(&q_before).for_each(|((v, old), init)| *v += old - init);
+    q
+}
+
+/// Refuses problems of `frames` frames (all trajectories) whose band and
+/// work vectors would not fit in memory.
+pub(crate) fn check_memory<const N: usize>(frames: usize, weights: &Weights) -> Result<(), JobError> {
     let k = weights.frames_per_block();
     // Band: two m x m blocks per k frames; q, trial, g, rhs, delta, diag(H): 6 n-vectors.
     let per_frame = (2 * k * N * N + 6 * N) * 8 + 128;
@@ -418,15 +522,27 @@ pub fn evaluate<const N: usize>(
     q: &[f64],
     kind: &[FrameKind],
 ) -> TrajectoryMetrics {
+    evaluate_trajectory(problem, chain, q, 0, kind)
+}
+
+/// The metrics of trajectory `b` of a batch (`q` holds every trajectory).
+pub fn evaluate_trajectory<const N: usize>(
+    problem: &Problem<N>,
+    chain: &Chain,
+    q: &[f64],
+    b: usize,
+    kind: &[FrameKind],
+) -> TrajectoryMetrics {
     let t = problem.frames();
+    let q = &q[b * t * N..(b + 1) * t * N];
     let (mut pos, mut axis) = (vec![0.0; t], vec![0.0; t]);
     for f in 0..t {
         let (p, z) = problem.kin.tool_point_axis(&SVector::from_column_slice(&q[f * N..(f + 1) * N]));
-        pos[f] = (p - problem.targets.position[f]).norm();
-        axis[f] = z.angle(&problem.targets.axis[f]);
+        pos[f] = (p - problem.targets.position[b * t + f]).norm();
+        axis[f] = z.angle(&problem.targets.axis[b * t + f]);
     }
     let in_image: Vec<bool> = kind.iter().map(|k| *k == FrameKind::Pixel).collect();
-    trajectory_metrics(&q[..t * N], chain, problem.dt, &pos, &axis, &in_image)
+    trajectory_metrics(q, chain, problem.dt, &pos, &axis, &in_image)
 }
 
 /// `batch` windows of `horizon` frames spread evenly over trajectory 0 of
