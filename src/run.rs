@@ -104,6 +104,13 @@ fn pitch_mm(plan: &Plan) -> f64 {
 
 /// Solves and retimes a plan.
 pub fn run(plan: &Plan, settings: &RunSettings, progress: &dyn Progress) -> Result<RunOutput, RunError> {
+    check(plan, settings)?;
+    let solution = job::solve_plan(plan, &settings.solve, progress)?;
+    finish(plan, settings, solution, progress)
+}
+
+/// Refuses settings that would fail only after the solve.
+fn check(plan: &Plan, settings: &RunSettings) -> Result<f64, RunError> {
     let nominal = pitch_mm(plan) / plan.settings.dt;
     let feed_mm_s = settings.feed_mm_s.unwrap_or(nominal);
     if !(feed_mm_s.is_finite() && feed_mm_s > 0.0) {
@@ -112,7 +119,19 @@ pub fn run(plan: &Plan, settings: &RunSettings, progress: &dyn Progress) -> Resu
     if settings.rerun.is_some() && !cfg!(feature = "rerun") {
         return Err(RunError::NoRerun);
     }
-    let solution = job::solve_plan(plan, &settings.solve, progress)?;
+    Ok(feed_mm_s)
+}
+
+/// The rest of a run for a solution of `plan` (e.g. a warm re-solve): the
+/// per-frame baseline when `settings.compare` asks for it, and the retiming.
+pub fn finish(
+    plan: &Plan,
+    settings: &RunSettings,
+    solution: Solution,
+    progress: &dyn Progress,
+) -> Result<RunOutput, RunError> {
+    let feed_mm_s = check(plan, settings)?;
+    let nominal = pitch_mm(plan) / plan.settings.dt;
     let baseline = if settings.compare {
         let s = SolveSettings { backend: Backend::Perframe, ..settings.solve.clone() };
         Some(job::solve_plan(plan, &s, progress)?)
