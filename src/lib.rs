@@ -8,6 +8,7 @@ pub mod plan;
 pub mod problem;
 pub mod progress;
 pub mod report;
+pub mod repose;
 pub mod retime;
 pub mod robot;
 pub mod run;

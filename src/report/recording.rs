@@ -94,3 +94,58 @@ pub fn recording(scene: &Scene) -> Result<Vec<u8>, RecordingError> {
     drop(rec);
     Ok(bytes)
 }
+
+/// One solve of a re-posing session.
+pub struct PoseScene<'a> {
+    /// The solve's number: its step on the timeline "solve".
+    pub step: i64,
+    /// The placed workpiece (m) and its triangles.
+    pub vertices: Vec<[f32; 3]>,
+    pub triangles: &'a [[u32; 3]],
+    /// Tool targets (m), a subset of the frames, and the peak joint jerk at each (rad/s^3).
+    pub path: Vec<[f32; 3]>,
+    pub path_jerk: Vec<f64>,
+    /// The robot's joint origins and tool point at a few frames.
+    pub robots: Vec<Vec<[f32; 3]>>,
+    /// Named numbers of the solve, plotted against the step.
+    pub scalars: Vec<(&'static str, f64)>,
+}
+
+/// A re-posing session streamed to an .rrd file, one timeline step per
+/// solve, so that the viewer scrubs through the poses.
+pub struct PoseLog {
+    rec: rerun::RecordingStream,
+}
+
+impl PoseLog {
+    pub fn create(path: &std::path::Path) -> Result<Self, RecordingError> {
+        Ok(Self { rec: RecordingStreamBuilder::new("engrave-repose").save(path).map_err(err)? })
+    }
+
+    pub fn log(&self, scene: &PoseScene) -> Result<(), RecordingError> {
+        let rec = &self.rec;
+        rec.set_time_sequence("solve", scene.step);
+        let mesh = Mesh3D::new(scene.vertices.iter().copied())
+            .with_triangle_indices(scene.triangles.iter().copied())
+            .with_albedo_factor(rerun::datatypes::Rgba32::from_rgb(180, 180, 190));
+        rec.log("workpiece", &mesh).map_err(err)?;
+        let panel = [Panel { name: "", values: &scene.path_jerk }];
+        let scale = LogScale::spanning(&panel);
+        let colors = scene.path_jerk.iter().map(|&j| {
+            let c = inferno(scale.unit(j)).0;
+            Color::from_rgb(c[0], c[1], c[2])
+        });
+        let path = Points3D::new(scene.path.iter().copied()).with_colors(colors).with_radii([0.0004]);
+        rec.log("toolpath", &path).map_err(err)?;
+        rec.log("robot", &LineStrips3D::new(scene.robots.iter().cloned())).map_err(err)?;
+        for (name, value) in &scene.scalars {
+            rec.log(format!("solve/{name}"), &Scalars::single(*value)).map_err(err)?;
+        }
+        Ok(())
+    }
+
+    /// Writes what is buffered.
+    pub fn finish(self) -> Result<(), RecordingError> {
+        self.rec.flush_blocking().map_err(err)
+    }
+}
