@@ -13,5 +13,6 @@ pub mod retime;
 pub mod robot;
 pub mod run;
 pub mod sample;
+pub mod search;
 pub mod solve;
 pub mod toolpath;
