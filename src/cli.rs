@@ -1,5 +1,6 @@
 //! The `engrave` command line: argument parsing, progress bars, exit codes.
 
+use std::io::{BufRead, IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Mutex;
@@ -12,13 +13,16 @@ use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 use engrave::job::{self, Backend, DeviceChoice, JobError, Solution, SolveSettings, solve_plan};
 use engrave::jobfile::{
-    JobDocument, JobFile, JobFileError, Origin, SAMPLE_OUTPUT_DIR, SAMPLE_OVERSCAN, SAMPLE_RATE_HZ,
+    JobDocument, JobFile, JobFileError, Origin, PartKeys, SAMPLE_OUTPUT_DIR, SAMPLE_OVERSCAN, SAMPLE_RATE_HZ,
 };
 use engrave::part::{Dome, Pose};
 use engrave::plan::{FailureKind, Plan, PlanError, PlanSettings, SAMPLE_POSE};
 use engrave::problem::Weights;
 use engrave::progress::Progress;
 use engrave::report::OutputSet;
+use engrave::repose::{Command as RCommand, PoseText, ReposeError, Session};
+use engrave::run::{RunOutput, RunSettings};
+use engrave::search::{self, ScoreSettings};
 use engrave::solve::LmSettings;
 use engrave::solve::gpu::GpuError;
 use engrave::toolpath::{PowerRange, Raster};
@@ -56,6 +60,14 @@ enum Command {
     /// The main job (with no arguments: the built-in sample): plan, solve, retime to the arm's limits,
     /// write the joint programs (program.csv/.npy, program_1khz.csv), report and excitation pictures
     Run(RunArgs),
+    /// Solve a job, then read commands on stdin (move, rotate, pose, solve, write, show, quit) that move
+    /// the part and re-solve warm from the previous solution, one line per solve. Re-solves stop once an
+    /// accepted step lowers the cost by less than --tol (default 1e-4)
+    Repose(ReposeArgs),
+    /// Solve a grid (or a file) of candidate poses around the job's pose as one batch and rank them;
+    /// writes search.csv and best.toml (the job at the best pose)
+    #[command(after_help = search::SCORE)]
+    SearchPose(SearchArgs),
     /// Time raster sizes x backends on the sample and print a table (and JSON)
     Bench(BenchArgs),
     /// Write the sample domed panel mesh (spherical cap) as OBJ and STL
@@ -263,6 +275,30 @@ struct RunArgs {
     job: JobArgs,
     #[command(flatten)]
     solver: SolverArgs,
+    #[command(flatten)]
+    program: ProgramArgs,
+    /// Write a rerun recording (workpiece, toolpath coloured by jerk, robot and tool over time, joint
+    /// curves) to FILE.rrd; needs a build with `--features rerun`
+    #[arg(long, value_name = "FILE.rrd")]
+    rerun: Option<PathBuf>,
+    /// No progress bars or summary
+    #[arg(long, short)]
+    quiet: bool,
+}
+
+impl RunArgs {
+    fn apply(&self, f: &mut Flags) -> Result<()> {
+        self.job.apply(f)?;
+        self.solver.apply(f)?;
+        self.program.apply(f)?;
+        f.set("rerun", "output.rerun", value(&self.rerun))?;
+        Ok(())
+    }
+}
+
+/// How `run` retimes a solution and where it writes the programs.
+#[derive(Args)]
+struct ProgramArgs {
     /// Tool speed inside the image in mm/s, held constant there [default: the nominal pace, one pixel per
     /// frame at --rate]; lowered for the whole job where the arm's limits do not allow it
     #[arg(long, value_name = "MM_PER_S")]
@@ -274,28 +310,105 @@ struct RunArgs {
     /// Also solve the per-frame IK baseline and draw compare_excitation.png and reversal.png
     #[arg(long)]
     compare: bool,
-    /// Write a rerun recording (workpiece, toolpath coloured by jerk, robot and tool over time, joint
-    /// curves) to FILE.rrd; needs a build with `--features rerun`
-    #[arg(long, value_name = "FILE.rrd")]
-    rerun: Option<PathBuf>,
     /// Output directory (created if missing; files are replaced atomically)
     #[arg(long, value_name = "DIR", default_value = SAMPLE_OUTPUT_DIR)]
     out: PathBuf,
-    /// No progress bars or summary
+}
+
+impl ProgramArgs {
+    fn apply(&self, f: &mut Flags) -> Result<()> {
+        f.set("feed", "process.feed_mm_s", value(self.feed))?;
+        f.set("dynamic_power", "process.dynamic_power", value(self.dynamic_power))?;
+        f.set("compare", "output.compare", value(self.compare))?;
+        f.set("out", "output.dir", value(&self.out))?;
+        Ok(())
+    }
+}
+
+#[derive(Args)]
+struct ReposeArgs {
+    /// Job file (TOML, as `run --write-job` writes it) [default: the built-in sample]; flags given on the
+    /// command line win over its keys
+    #[arg(value_name = "JOB.toml")]
+    job_file: Option<PathBuf>,
+    /// Override a key of the job (repeatable), as for `run`
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<String>,
+    #[command(flatten)]
+    job: JobArgs,
+    #[command(flatten)]
+    solver: SolverArgs,
+    #[command(flatten)]
+    program: ProgramArgs,
+    /// Record every solve in a rerun recording FILE.rrd, one step of the timeline "solve" each: the placed
+    /// part, the toolpath coloured by jerk, the robot along the program; needs a build with `--features rerun`
+    #[arg(long, value_name = "FILE.rrd")]
+    rerun: Option<PathBuf>,
+    /// No progress bars (the line of each solve is still printed)
     #[arg(long, short)]
     quiet: bool,
 }
 
-impl RunArgs {
+impl ReposeArgs {
     fn apply(&self, f: &mut Flags) -> Result<()> {
         self.job.apply(f)?;
         self.solver.apply(f)?;
-        f.set("feed", "process.feed_mm_s", value(self.feed))?;
-        f.set("dynamic_power", "process.dynamic_power", value(self.dynamic_power))?;
-        f.set("compare", "output.compare", value(self.compare))?;
-        f.set("rerun", "output.rerun", value(&self.rerun))?;
-        f.set("out", "output.dir", value(&self.out))?;
-        Ok(())
+        self.program.apply(f)
+    }
+}
+
+#[derive(Args)]
+struct SearchArgs {
+    /// Job file (TOML) whose pose is the nominal one [default: the built-in sample]
+    #[arg(value_name = "JOB.toml")]
+    job_file: Option<PathBuf>,
+    /// Override a key of the job (repeatable), as for `run`
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<String>,
+    #[command(flatten)]
+    job: JobArgs,
+    #[command(flatten)]
+    solver: SolverArgs,
+    /// Offsets from the nominal pose along the robot base x axis, mm (the grid is the product of all lists)
+    #[arg(long, value_name = "MM,...", value_delimiter = ',', allow_hyphen_values = true)]
+    dx: Vec<f64>,
+    /// Offsets along the base y axis, mm
+    #[arg(long, value_name = "MM,...", value_delimiter = ',', allow_hyphen_values = true)]
+    dy: Vec<f64>,
+    /// Offsets along the base z axis, mm
+    #[arg(long, value_name = "MM,...", value_delimiter = ',', allow_hyphen_values = true)]
+    dz: Vec<f64>,
+    /// Turns about the base z axis through the part origin, degrees (they add to the yaw)
+    #[arg(long, value_name = "DEG,...", value_delimiter = ',', allow_hyphen_values = true)]
+    dyaw: Vec<f64>,
+    /// Candidate poses from FILE instead of a grid, one per line: X Y Z (m) ROLL PITCH YAW (deg), as the
+    /// `repose` command `pose` takes them; `#` starts a comment
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["dx", "dy", "dz", "dyaw"])]
+    candidates: Option<PathBuf>,
+    /// Feasibility: the largest position error in the image, mm
+    #[arg(long, value_name = "MM", default_value_t = ScoreSettings::default().max_position_error_mm)]
+    max_position_error: f64,
+    /// Feasibility: the largest tool-axis error in the image, degrees
+    #[arg(long, value_name = "DEG", default_value_t = ScoreSettings::default().max_axis_error_deg)]
+    max_axis_error: f64,
+    /// Weights of the score's jerk, tracking and margin terms
+    #[arg(long, value_name = "J,T,M", value_delimiter = ',', default_value = "1,1,1")]
+    score_weights: Vec<f64>,
+    /// Also solve the best candidate alone and print the batch / single time ratio
+    #[arg(long)]
+    compare_single: bool,
+    /// Output directory for search.csv and best.toml [default: the job's output directory]
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// No progress bars
+    #[arg(long, short)]
+    quiet: bool,
+}
+
+impl SearchArgs {
+    fn apply(&self, f: &mut Flags) -> Result<()> {
+        self.job.apply(f)?;
+        self.solver.apply(f)
     }
 }
 
@@ -422,6 +535,8 @@ pub fn run() -> Result<ExitCode> {
         Command::Plan(args) => plan(args, given),
         Command::Solve(args) => solve(args, given),
         Command::Run(args) => run_job(args, given),
+        Command::Repose(args) => repose(args, given),
+        Command::SearchPose(args) => search_pose(args, given),
         Command::Bench(args) => bench(args, given),
         Command::MakeDome(args) => make_dome(args),
         Command::MakeImages(args) => make_images(args),
@@ -557,24 +672,8 @@ fn run_job(args: RunArgs, given: &ArgMatches) -> Result<ExitCode> {
     };
     report_device(&settings.solve, &pool, args.quiet)?;
     let result = pool.install(|| engrave::run::run(&plan, &settings, &progress)).map_err(run_error)?;
-    let mut out = OutputSet::new(out_dir).map_err(PlanError::from)?;
-    progress.start("writing programs and pictures", 0);
-    let files = Instant::now();
-    pool.install(|| engrave::run::stage_outputs(&mut out, &plan, &result)).map_err(run_error)?;
-    let s = &result.solution;
-    let mut report =
-        solve_report(&plan, &settings.solve, s, pool.current_num_threads(), plan_s, start.elapsed().as_secs_f64());
-    report["retime"] = serde_json::to_value(&result.retime)?;
-    report["feed_mm_s"] = serde_json::json!(result.nominal_feed_mm_s * result.retime.feed);
-    report["feed_nominal_mm_s"] = serde_json::json!(result.nominal_feed_mm_s);
-    report["time_s"]["retime"] = serde_json::json!(result.time_retime_s);
-    report["time_s"]["files"] = serde_json::json!(files.elapsed().as_secs_f64());
-    report["limits"] = serde_json::to_value(settings.limits)?;
-    if let Some(b) = &result.baseline {
-        report["baseline"] =
-            serde_json::json!({ "metrics": b.metrics, "device": b.device_name(), "time_s": b.time_solve_s });
-    }
-    let written = commit_solution(out, &mut plan, s, &report)?;
+    let out = OutputSet::new(out_dir).map_err(PlanError::from)?;
+    let written = write_run(out, &mut plan, &settings, &result, &pool, &progress, plan_s, start)?;
     #[cfg(feature = "rerun")]
     if let Some(path) = &settings.rerun {
         progress.start("writing the rerun recording", 0);
@@ -582,6 +681,7 @@ fn run_job(args: RunArgs, given: &ArgMatches) -> Result<ExitCode> {
     }
     progress.finish();
     if !args.quiet {
+        let s = &result.solution;
         let m = &s.metrics;
         let r = &result.retime;
         let feed_note = if r.feed_reduction > 0.0 {
@@ -615,6 +715,230 @@ fn run_job(args: RunArgs, given: &ArgMatches) -> Result<ExitCode> {
         for path in written {
             println!("  {}", path.display());
         }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Stages a run's programs, pictures, report and plan files beside what
+/// `out` already holds, and writes them all.
+#[allow(clippy::too_many_arguments)]
+fn write_run(
+    mut out: OutputSet,
+    plan: &mut Plan,
+    settings: &RunSettings,
+    result: &RunOutput,
+    pool: &rayon::ThreadPool,
+    progress: &Bars,
+    plan_s: f64,
+    start: Instant,
+) -> Result<Vec<PathBuf>> {
+    progress.start("writing programs and pictures", 0);
+    let files = Instant::now();
+    pool.install(|| engrave::run::stage_outputs(&mut out, plan, result)).map_err(run_error)?;
+    let s = &result.solution;
+    let mut report =
+        solve_report(plan, &settings.solve, s, pool.current_num_threads(), plan_s, start.elapsed().as_secs_f64());
+    report["retime"] = serde_json::to_value(&result.retime)?;
+    report["feed_mm_s"] = serde_json::json!(result.nominal_feed_mm_s * result.retime.feed);
+    report["feed_nominal_mm_s"] = serde_json::json!(result.nominal_feed_mm_s);
+    report["time_s"]["retime"] = serde_json::json!(result.time_retime_s);
+    report["time_s"]["files"] = serde_json::json!(files.elapsed().as_secs_f64());
+    report["limits"] = serde_json::to_value(settings.limits)?;
+    if let Some(b) = &result.baseline {
+        report["baseline"] =
+            serde_json::json!({ "metrics": b.metrics, "device": b.device_name(), "time_s": b.time_solve_s });
+    }
+    let written = commit_solution(out, plan, s, &report)?;
+    progress.finish();
+    Ok(written)
+}
+
+fn repose(args: ReposeArgs, given: &ArgMatches) -> Result<ExitCode> {
+    let job = effective_job(args.job_file.as_deref(), given, |f| args.apply(f), &args.set)?;
+    let mut settings = job.run_settings()?;
+    settings.solve = args.solver.tuned(settings.solve);
+    // `write` writes what `run` writes but the run's recording; --rerun records the session instead.
+    settings.rerun = None;
+    if args.rerun.is_some() && !cfg!(feature = "rerun") {
+        return Err(engrave::run::RunError::NoRerun.into());
+    }
+    let pool = args.solver.thread_pool()?;
+    let progress = Bars::new(args.quiet);
+    report_device(&settings.solve, &pool, args.quiet)?;
+    let mut session = pool.install(|| Session::start(job, settings.solve.clone(), &progress)).map_err(repose_error)?;
+    println!("{}", session.last());
+    #[cfg(feature = "rerun")]
+    let recording = match &args.rerun {
+        Some(path) => Some(engrave::repose::SessionRecording::create(path, &session).map_err(repose_error)?),
+        None => None,
+    };
+    let typed = std::io::stdin().is_terminal();
+    if typed {
+        eprintln!("type commands, one per line ('help' lists them, 'quit' or end of input ends)");
+    }
+    let prompt = || {
+        if typed {
+            eprint!("> ");
+        }
+    };
+    prompt();
+    for line in std::io::stdin().lock().lines() {
+        let line = line.context("reading commands from stdin")?;
+        let command = match RCommand::parse(&line) {
+            Ok(Some(command)) => command,
+            Ok(None) => {
+                prompt();
+                continue;
+            }
+            Err(e) => {
+                eprintln!("error: {e}");
+                prompt();
+                continue;
+            }
+        };
+        let solved = match command {
+            RCommand::Change(change) => {
+                Some(pool.install(|| session.change(&change, &progress)).map(|r| r.to_string()))
+            }
+            RCommand::Solve { cold } => Some(pool.install(|| session.resolve(cold, &progress)).map(|r| r.to_string())),
+            RCommand::Write(dir) => {
+                match write_session(&mut session, dir, &settings, &pool, &progress) {
+                    Ok((dir, count)) => println!("wrote {count} files to {}", dir.display()),
+                    Err(e) => eprintln!("error: write: {e:#}"),
+                }
+                None
+            }
+            RCommand::Show => {
+                println!("pose {} (x y z m, roll pitch yaw deg)", PoseText(&session.pose()));
+                println!("last {}", session.last());
+                None
+            }
+            RCommand::Help => {
+                println!("{}", engrave::repose::HELP);
+                None
+            }
+            RCommand::Quit => break,
+        };
+        match solved {
+            Some(Ok(line)) => {
+                println!("{line}");
+                #[cfg(feature = "rerun")]
+                if let Some(recording) = &recording {
+                    if let Err(e) = recording.log(&session) {
+                        eprintln!("error: rerun: {e}");
+                    }
+                }
+            }
+            // The session kept its pose and solution.
+            Some(Err(e)) => eprintln!("error: {e} (the pose stays {})", PoseText(&session.pose())),
+            None => {}
+        }
+        std::io::stdout().flush()?;
+        prompt();
+    }
+    #[cfg(feature = "rerun")]
+    if let Some(recording) = recording {
+        recording.finish().map_err(repose_error)?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Retimes the session's solution and writes what `run` writes, plus the
+/// job at the current pose as job.toml (whose output directory is `dir`,
+/// so that `engrave run DIR/job.toml` makes the same files).
+fn write_session(
+    session: &mut Session,
+    dir: Option<PathBuf>,
+    settings: &RunSettings,
+    pool: &rayon::ThreadPool,
+    progress: &Bars,
+) -> Result<(PathBuf, usize)> {
+    let start = Instant::now();
+    let dir = dir.unwrap_or_else(|| session.job().output.dir.clone());
+    let mut job = session.job().clone();
+    job.output.dir = dir.clone();
+    let solution = session.solution().clone();
+    let result =
+        pool.install(|| engrave::run::finish(session.plan(), settings, solution, progress)).map_err(run_error)?;
+    let mut out = OutputSet::new(&dir).map_err(PlanError::from)?;
+    out.stage("job.toml", |w| w.write_all(job.to_toml(&dir).as_bytes()))?;
+    let plan_s = session.last().plan_s;
+    let written = write_run(out, session.plan_mut(), settings, &result, pool, progress, plan_s, start)?;
+    Ok((dir, written.len()))
+}
+
+fn repose_error(e: ReposeError) -> anyhow::Error {
+    match e {
+        ReposeError::JobFile(e) => e.into(),
+        ReposeError::Plan(e) => e.into(),
+        ReposeError::Job(e) => e.into(),
+        #[cfg(feature = "rerun")]
+        e @ ReposeError::Recording(_) => e.into(),
+    }
+}
+
+fn search_pose(args: SearchArgs, given: &ArgMatches) -> Result<ExitCode> {
+    let job = effective_job(args.job_file.as_deref(), given, |f| args.apply(f), &args.set)?;
+    let settings = args.solver.tuned(job.run_settings()?.solve);
+    let &[jerk, track, margin] = args.score_weights.as_slice() else {
+        anyhow::bail!("--score-weights takes 3 numbers J,T,M, got {}", args.score_weights.len());
+    };
+    let score = ScoreSettings {
+        max_position_error_mm: args.max_position_error,
+        max_axis_error_deg: args.max_axis_error,
+        weights: [jerk, track, margin],
+    };
+    let nominal = job.part.pose;
+    let candidates = match &args.candidates {
+        Some(path) => {
+            let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+            search::parse_candidates(&text)?
+        }
+        None => search::grid(&nominal, &args.dx, &args.dy, &args.dz, &args.dyaw),
+    };
+    let pool = args.solver.thread_pool()?;
+    let progress = Bars::new(args.quiet);
+    report_device(&settings, &pool, args.quiet)?;
+    let plan = Plan::new(job.plan_settings()?, &progress)?;
+    let result =
+        pool.install(|| search::search(&plan, candidates, &settings, &score, args.compare_single, &progress))?;
+    let dir = args.out.clone().unwrap_or_else(|| job.output.dir.clone());
+    let mut out = OutputSet::new(&dir).map_err(PlanError::from)?;
+    out.stage("search.csv", |w| search::write_csv(w, &result))?;
+    let best = result
+        .best()
+        .map(|best| JobFile { part: PartKeys { pose: best.candidate.pose, ..job.part.clone() }, ..job.clone() });
+    if let Some(best) = &best {
+        out.stage("best.toml", |w| w.write_all(best.to_toml(&dir).as_bytes()))?;
+    }
+    let written = out.commit().map_err(PlanError::from)?;
+    println!("{}", search::SCORE);
+    print!("{}", search::table(&result));
+    let b = &result.batch;
+    println!(
+        "{} candidates planned, {} solved as one batch on {}: {:.3} s ({} LM iterations), initialization {:.3} s",
+        result.ranked.len(),
+        b.batch,
+        result.device,
+        b.solve_s,
+        b.iterations,
+        b.init_s
+    );
+    if let Some(single) = &result.single {
+        println!(
+            "the best candidate alone: {:.3} s ({} LM iterations); batch / single = {:.2} for B = {}",
+            single.solve_s,
+            single.iterations,
+            b.solve_s / single.solve_s,
+            b.batch
+        );
+    }
+    for path in &written {
+        println!("  {}", path.display());
+    }
+    if best.is_none() {
+        eprintln!("no feasible candidate: no best.toml");
+        return Ok(ExitCode::from(EXIT_INFEASIBLE));
     }
     Ok(ExitCode::SUCCESS)
 }
