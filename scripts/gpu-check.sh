@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # On the GPU machine, from the repository root, after scripts/gpu-build.sh
-# here: the GPU test set and the benchmarks of issue 4. Logs go to $OUT (the
-# device tool's result folder) or ./gpu-out. Each stage is time-boxed so a
-# short device lease still returns the most important numbers first.
-#   scripts/gpu-check.sh [tests|bench|sweep|resources|profile|all]...
+# here: the GPU test set and the benchmarks of issues 4 and 6. Logs go to
+# $OUT (the device tool's result folder) or ./gpu-out. Each command is
+# time-boxed and `all` runs the stages most important first, so a short
+# device lease still returns the main numbers.
+#   scripts/gpu-check.sh [tests|spike|repose|horizons|backends|batches|ceilings|resources|profile|all]...
 set -uo pipefail
 out=${OUT:-gpu-out}
 mkdir -p "$out"
@@ -12,31 +13,45 @@ nvidia-smi --query-gpu=name,driver_version,memory.total,clocks.max.sm --format=c
 e=./.gpu/engrave
 status=0
 run() { local limit=$1 log=$2; shift 2; timeout "$limit" "$@" 2>&1 | tee -a "$out/$log" || status=1; }
-for stage in "${@:-all}"; do
+sweep() { run "$@" --device gpu --iters 16 --repeats 5 --warmups 1 --sizes 1152x912; }
+stages=("$@")
+[ ${#stages[@]} -eq 0 ] || [ "${stages[0]}" = all ] &&
+  stages=(tests spike repose horizons backends batches ceilings profile)
+for stage in "${stages[@]}"; do
   case $stage in
-    bench|all)
-      run 25 card.txt python3 scripts/card-ceilings.py
+    tests)
+      run 40 tests.log ./.gpu/gpu-tests ;;
+    spike)
       # First-ever compile (empty cache), then the sample at 1152x912, 32 LM iterations, B = 1.
       rm -rf "$ENGRAVE_KERNEL_CACHE"
-      run 50 bench.log $e bench --device gpu --sizes 1152x912 --backends spike --json "$out/bench-spike.json"
-      # pcg (fewer replays: it is slower) and direct on one trajectory (serial: 2 iterations, per-iteration figure).
-      run 45 bench.log $e bench --device gpu --sizes 1152x912 --backends pcg --repeats 3 --warmups 1 --json "$out/bench-pcg.json"
-      run 30 bench.log $e bench --device gpu --sizes 1152x912 --backends direct --iters 2 --repeats 1 --warmups 0 --json "$out/bench-direct.json" ;;&
-    sweep|all)
+      run 50 bench.log $e bench --device gpu --sizes 1152x912 --backends spike --json "$out/bench-spike.json" ;;
+    repose)
+      # Warm re-solves after a 5 mm move and a 2 degree turn of the sample, each with a cold solve of the
+      # same pose; then search-pose, 16 candidates at 288x228, against the best one alone.
+      printf 'move 5 0 0\nsolve cold\nmove -5 0 0\nrotate z 2\nsolve cold\nquit\n' |
+        run 60 repose.log $e repose --device gpu -q --out /tmp/repose
+      run 45 repose.log $e search-pose --device gpu --raster 288x228 --dx=-5,5 --dy=-5,5 --dz=-5,5 --dyaw=-2,2 \
+        --compare-single --out /tmp/search -q ;;
+    horizons)
       # The reference paper's protocol for its sweeps: 16 LM iterations, steady state.
-      run 45 sweep.log $e bench --device gpu --iters 16 --repeats 5 --warmups 1 --sizes 1152x912 --horizons 120,960,7680,61440 --batches 4 --backends spike,pcg,direct --json "$out/sweep-horizon.json"
-      run 45 sweep.log $e bench --device gpu --iters 16 --repeats 5 --warmups 1 --sizes 1152x912 --horizons 120,960 --batches 1,16,64,256 --backends spike,pcg,direct --json "$out/sweep-batch.json"
-      # Short chains are latency-bound: shorter first-level segments (fewer serial steps per level).
-      run 30 sweep.log $e bench --device gpu --iters 16 --repeats 5 --warmups 1 --sizes 1152x912 --horizons 120,960,7680 --batches 4 --backends spike --segment-length 4 --json "$out/sweep-short-segments.json" ;;&
-    tests|all)
-      run 40 tests.log ./.gpu/gpu-tests ;;&
-    bench|all)
-      # The sequential per-frame baseline on the device: one thread walks the frames, so its time is linear
-      # in T; timed on a 61440-frame window of the sample (x 17.6 for the whole program).
+      sweep 45 sweep.log $e bench --horizons 120,960,7680,61440 --batches 4 --backends spike,pcg,direct \
+        --json "$out/sweep-horizon.json" ;;
+    backends)
+      # pcg (fewer replays: it is slower) and direct on one trajectory (serial: 2 iterations, per-iteration
+      # figure); the per-frame baseline, linear in T, on a 61440-frame window (x 17.6 for the program);
+      # spike with the band in f32 (what f64 buys).
+      run 45 bench.log $e bench --device gpu --sizes 1152x912 --backends pcg --repeats 3 --warmups 1 --json "$out/bench-pcg.json"
+      run 30 bench.log $e bench --device gpu --sizes 1152x912 --backends direct --iters 2 --repeats 1 --warmups 0 --json "$out/bench-direct.json"
       run 40 bench.log $e bench --device gpu --iters 16 --repeats 1 --warmups 0 --sizes 1152x912 --horizons 61440 --batches 1 --backends perframe --json "$out/bench-perframe.json"
-      # What f64 buys: the band and factors in f32.
       run 30 bench.log $e bench --device gpu --sizes 1152x912 --backends spike --gpu-precision f32 --json "$out/bench-spike-f32.json" ;;
-    sweep|tests) ;;
+    batches)
+      sweep 45 sweep.log $e bench --horizons 120,960 --batches 1,16,64,256 --backends spike,pcg,direct \
+        --json "$out/sweep-batch.json"
+      # Short chains are latency-bound: shorter first-level segments (fewer serial steps per level).
+      sweep 30 sweep.log $e bench --horizons 120,960,7680 --batches 4 --backends spike --segment-length 4 \
+        --json "$out/sweep-short-segments.json" ;;
+    ceilings)
+      run 25 card.txt python3 scripts/card-ceilings.py ;;
     resources)
       # Registers, spills and shared memory of every kernel of the sample's specialization (7 joints,
       # 2 frames per block, 2 stencils).
@@ -50,7 +65,7 @@ for stage in "${@:-all}"; do
       run 120 profile.log ncu --clock-control none --metrics gpu__time_duration.sum,launch__registers_per_thread \
         --csv -c 40 $e bench --device gpu --sizes 1152x912 --backends spike --iters 2 --repeats 1 --warmups 0 \
         --json /tmp/profile.json ;;
-    *) echo "unknown stage $stage (tests, bench, sweep, resources, profile, all)"; exit 2 ;;
+    *) echo "unknown stage $stage (tests, spike, repose, horizons, backends, batches, ceilings, resources, profile, all)"; exit 2 ;;
   esac
 done
 exit $status
