@@ -1,0 +1,78 @@
+#!/usr/bin/env python3
+"""Registers, spills and shared memory of every device kernel, on a machine
+without a GPU: NVRTC compiles kernels/ exactly as the registry does (the same
+prelude and sources) to PTX for sm_90, and ptxas reports each kernel's use.
+
+Needs NVRTC and ptxas from NVIDIA's pip wheels, once:
+    pip install --target "$CUDA_WHEELS" nvidia-cuda-nvrtc-cu12 nvidia-cuda-nvcc-cu12
+    scripts/kernel-resources.py [NDOF KFR [STENCILS [f32]]]   (default: the sample, 7 2 2)
+$CUDA_WHEELS defaults to /tmp/cu.
+"""
+import ctypes
+import os
+import re
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+root = Path(__file__).resolve().parent.parent
+wheels = Path(os.environ.get("CUDA_WHEELS", "/tmp/cu")) / "nvidia"
+nvrtc = ctypes.CDLL(str(wheels / "cuda_nvrtc/lib/libnvrtc.so.12"))
+ptxas = wheels / "cuda_nvcc/bin/ptxas"
+
+
+def prelude(ndof, kfr, stencils, single):
+    # The same specialization as Spec::prelude in src/solve/gpu/registry.rs.
+    team = 2
+    while team < ndof * kfr + 1:
+        team *= 2
+    tpb = 64 if team <= 16 else 32
+    real = "float" if single else "double"
+    return (f"#define NDOF {ndof}\n#define KFR {kfr}\n#define TEAM {team}\n#define TPB {tpb}\n"
+            f"#define REAL {real}\n#define NSTENCIL {stencils}\n")
+
+
+def compile_ptx(source, name):
+    prog = ctypes.c_void_p()
+    nvrtc.nvrtcCreateProgram(ctypes.byref(prog), source.encode(), name.encode(), 0, None, None)
+    options = [b"--gpu-architecture=compute_90", b"--std=c++17"]
+    result = nvrtc.nvrtcCompileProgram(prog, len(options), (ctypes.c_char_p * len(options))(*options))
+    size = ctypes.c_size_t()
+    nvrtc.nvrtcGetProgramLogSize(prog, ctypes.byref(size))
+    log = ctypes.create_string_buffer(size.value)
+    nvrtc.nvrtcGetProgramLog(prog, log)
+    if result != 0:
+        sys.exit(f"{name}: NVRTC failed\n{log.value.decode()}")
+    nvrtc.nvrtcGetPTXSize(prog, ctypes.byref(size))
+    ptx = ctypes.create_string_buffer(size.value)
+    nvrtc.nvrtcGetPTX(prog, ptx)
+    return ptx.value.decode()
+
+
+def main():
+    args = sys.argv[1:]
+    ndof, kfr = (int(args[0]), int(args[1])) if len(args) >= 2 else (7, 2)
+    stencils = int(args[2]) if len(args) >= 3 else 2
+    single = len(args) >= 4 and args[3] == "f32"
+    common = (root / "kernels/common.cuh").read_text()
+    print(f"{'kernel':18} {'regs':>5} {'stack B':>8} {'spill B':>8} {'smem B':>7}")
+    for module in ("lm", "segments", "pcg"):
+        source = prelude(ndof, kfr, stencils, single) + common + (root / f"kernels/{module}.cu").read_text()
+        with tempfile.NamedTemporaryFile("w", suffix=".ptx") as f:
+            f.write(compile_ptx(source, f"{module}.cu"))
+            f.flush()
+            info = subprocess.run([ptxas, "-arch=sm_90", "-v", "-o", "/dev/null", f.name],
+                                  capture_output=True, text=True, check=True).stderr
+        kernel, stack, spill = None, 0, 0
+        for line in info.splitlines():
+            if m := re.search(r"Compiling entry function '(\w+)'", line):
+                kernel = m.group(1)
+            elif m := re.search(r"(\d+) bytes stack frame, (\d+) bytes spill stores", line):
+                stack, spill = int(m.group(1)), int(m.group(2))
+            elif m := re.search(r"Used (\d+) registers", line):
+                smem = re.search(r"(\d+) bytes smem", line)
+                print(f"{kernel:18} {m.group(1):>5} {stack:>8} {spill:>8} {smem.group(1) if smem else 0:>7}")
+
+
+main()
