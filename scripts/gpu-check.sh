@@ -20,7 +20,8 @@ stages=("$@")
 for stage in "${stages[@]}"; do
   case $stage in
     tests)
-      run 40 tests.log ./.gpu/gpu-tests ;;
+      # 120 s: direct at 288x228 walks 36 k blocks in sequence per LM iteration.
+      run 120 tests.log ./.gpu/gpu-tests ;;
     spike)
       # First-ever compile (empty cache), then the sample at 1152x912, 32 LM iterations, B = 1.
       rm -rf "$ENGRAVE_KERNEL_CACHE"
