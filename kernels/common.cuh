@@ -197,8 +197,28 @@ __device__ void frame_system(const Params& p, long index, const double* qt, doub
     }
 }
 
-// Smoothing stencils' (constant) Hessian entry between frames fa and fb at joint j.
-__device__ inline double stencil_h(const Params& p, int fa, int fb, int j) {
+// The stencils' constants, for a copy in shared memory: read at
+// thread-dependent indices, they serialize when read from the parameter bank.
+struct Stencils {
+    int order[3];
+    int frames;
+    double coeff[3][4];
+    double sw2[3][NDOF];
+};
+
+__device__ inline void load_stencils(const Params& p, Stencils& s) {
+    for (int e = threadIdx.x; e < 3 * 4 + 3 * NDOF + 4; e += blockDim.x) {
+        if (e < 12) s.coeff[e / 4][e % 4] = p.coeff[e / 4][e % 4];
+        else if (e < 12 + 3 * NDOF) s.sw2[(e - 12) / NDOF][(e - 12) % NDOF] = p.sw2[(e - 12) / NDOF][(e - 12) % NDOF];
+        else if (e < 15 + 3 * NDOF) s.order[e - 12 - 3 * NDOF] = p.order[e - 12 - 3 * NDOF];
+        else s.frames = p.frames;
+    }
+}
+
+// Smoothing stencils' (constant) Hessian entry between frames fa and fb at
+// joint j; `p` is the Params or a Stencils copy.
+template <class S>
+__device__ inline double stencil_h(const S& p, int fa, int fb, int j) {
     double v = 0.0;
     for (int st = 0; st < NSTENCIL; ++st) {
         int o = p.order[st];
@@ -253,6 +273,7 @@ struct GlobalFrames {
     __device__ double hf(int f, int e) const { return a.hf[(index + f) * NP + e]; }
     __device__ double vstep(int f, int j) const { return a.vstep[(index + f) * NDOF + j]; }
     __device__ bool free(int f) const { return frame_free(p, f); }
+    __device__ const Params& stencils() const { return p; }
 };
 
 __device__ inline GlobalFrames global_frames(const Params& p, const Band& a, int b) {
@@ -268,7 +289,7 @@ __device__ inline double composed_entry(const Params& p, const Frames& d, int fr
         v += d.hf(fr, r * (r + 1) / 2 + c);
     }
     if (jr == jc) {
-        v += stencil_h(p, fr, fc, jr);
+        v += stencil_h(d.stencils(), fr, fc, jr);
         if (fr == fc) {
             v += d.vstep(fr, jr);
             if (fr > 0) v += d.vstep(fr - 1, jr);

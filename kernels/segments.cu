@@ -62,7 +62,7 @@ __device__ inline bool team_of(const Band& a, const Segments& sg, Team& tm) {
 #define STAGE_D (STAGE_HF + STAGE_V + M)  // and the block's right-hand side
 #define FETCH_D ((STAGE_D + TEAM - 1) / TEAM)
 #define FETCH_C ((MP + TEAM - 1) / TEAM)
-static_assert(3 * KFR <= 32, "free flags of three blocks in one word");
+#define FETCH_F ((3 * KFR + TEAM - 1) / TEAM)
 
 // Block i's inputs; read by diag_entry / lower_entry like GlobalFrames
 // (for L_{i-1} and L_i as well as D_i). FACTOR: with the block's factor.
@@ -70,18 +70,20 @@ template <bool FACTOR>
 struct Stage {
     double v[STAGE_D];
     real c[FACTOR ? MP : 1];
-    unsigned free_bits;  // frames f0 - KFR .. f0 + 2 KFR - 1
+    unsigned char free_[3 * KFR];  // frames f0 - KFR .. f0 + 2 KFR - 1
     int f0;
+    const Stencils* sten;  // the thread block's copy
     __device__ double hf(int f, int e) const { return v[(f - f0) * NP + e]; }
     __device__ double vstep(int f, int j) const { return v[STAGE_HF + (f - f0 + 1) * NDOF + j]; }
-    __device__ bool free(int f) const { return (free_bits >> (f - f0 + KFR)) & 1u; }
+    __device__ bool free(int f) const { return free_[f - f0 + KFR]; }
+    __device__ const Stencils& stencils() const { return *sten; }
     __device__ double rhs(int r) const { return v[STAGE_HF + STAGE_V + r]; }
 };
 
 struct Fetch {
     double v[FETCH_D];
     real c[FETCH_C];
-    unsigned free_bits;
+    unsigned char pinned[FETCH_F];  // 1 also for frames outside the trajectory
 };
 
 // Issues block i's loads: per-frame blocks (HF, composed band only),
@@ -115,13 +117,11 @@ __device__ inline void fetch(const Params& p, const Band& a, const Segments& sg,
             f.c[k] = e < MP ? sg.c[blk * MP + e] : (real)0;
         }
     }
-    unsigned bits = 0;
-    if (composed)
-        for (int k = 0; k < 3 * KFR; ++k) {
-            int fr = f0 - KFR + k;
-            if (fr >= 0 && frame_free(p, fr)) bits |= 1u << k;
-        }
-    f.free_bits = bits;
+#pragma unroll
+    for (int k = 0; k < FETCH_F; ++k) {
+        int e = k * TEAM + t, fr = f0 - KFR + e;
+        f.pinned[k] = composed && e < 3 * KFR && fr >= 0 && fr < p.frames ? p.pinned[fr] : (unsigned char)1;
+    }
 }
 
 template <bool FACTOR>
@@ -138,10 +138,20 @@ __device__ inline void stage_store(Stage<FACTOR>& s, const Fetch& f, int i, int 
             if (e < MP) s.c[e] = f.c[k];
         }
     }
-    if (t == 0) {
-        s.free_bits = f.free_bits;
-        s.f0 = i * KFR;
+#pragma unroll
+    for (int k = 0; k < FETCH_F; ++k) {
+        int e = k * TEAM + t;
+        if (e < 3 * KFR) s.free_[e] = !f.pinned[k];
     }
+    if (t == 0) s.f0 = i * KFR;
+}
+
+// The thread block's stencil constants, and each team's stage pointing at them.
+template <bool FACTOR>
+__device__ inline void stage_setup(const Params& p, Stencils& sten, Stage<FACTOR>* stages) {
+    load_stencils(p, sten);
+    if (threadIdx.x < TEAMS) stages[threadIdx.x].sten = &sten;
+    __syncthreads();
 }
 
 // One team per segment: block Cholesky of the interior (its factor kept for
@@ -158,6 +168,8 @@ extern "C" __global__ void __launch_bounds__(TPB)
     __shared__ real sm_sl[TEAMS][M][M + 1];     // -sum Z Z^T onto the left separator
     __shared__ real sm_inv[TEAMS][M];           // inverted pivots
     __shared__ double sm_carry[TEAMS][M];       // the eliminated right-hand side of the next block
+    __shared__ Stencils sm_sten;
+    stage_setup(p, sm_sten, sm_stage);
     Team tm;
     if (!team_of(a, sg, tm)) return;
     const int t = tm.t, b = tm.b;
@@ -185,6 +197,7 @@ extern "C" __global__ void __launch_bounds__(TPB)
     stage_store<false>(S, f, tm.first, t);
     __syncwarp(tm.mask);
     if (row && has_left) {
+#pragma unroll 1
         for (int r = 0; r < M; ++r) sm_z[tm.lt][0][t][r] = lower_entry(p, a, S, b, tm.first - 1, r, t);
     }
     for (int i = tm.first; i < tm.last; ++i) {
@@ -215,10 +228,14 @@ extern "C" __global__ void __launch_bounds__(TPB)
         }
         if (row)
             for (int c = 0; c <= t; ++c) sg.c[blk * MP + t * (t + 1) / 2 + c] = c == t ? inv[t] : D[t][c];
+        // Row t of L_i, built in W[t] (free until this block's W is stored) by
+        // a loop the compiler keeps rolled: unrolled, every entry inlines its
+        // stencil sums and the loop body outgrows the instruction cache.
+        if (row)
+            for (int r = 0; r < M; ++r) W[t][r] = next ? lower_entry(p, a, S, b, i, t, r) : (real)0;
         real w[M];
 #pragma unroll
-        for (int r = 0; r < M; ++r)
-            w[r] = row ? (next ? lower_entry(p, a, S, b, i, t, r) : (real)0) : (t == M ? (real)carry[r] : (real)0);
+        for (int r = 0; r < M; ++r) w[r] = row ? W[t][r] : (t == M ? (real)carry[r] : (real)0);
 #pragma unroll
         for (int c = 0; c < M; ++c) {
             real v = w[c];
@@ -355,6 +372,9 @@ extern "C" __global__ void __launch_bounds__(TPB)
                    const double* xs, double* x) {
     if (finished(st, iteration)) return;
     __shared__ Stage<true> sm_stage[TEAMS];
+    __shared__ real sm_l[TEAMS][M][M + 1];  // L_i of the current block, row t by thread t
+    __shared__ Stencils sm_sten;
+    stage_setup(p, sm_sten, sm_stage);
     Team tm;
     if (!team_of(a, sg, tm)) return;
     const int t = tm.t, b = tm.b, first = tm.first, last = tm.last;
@@ -366,20 +386,32 @@ extern "C" __global__ void __launch_bounds__(TPB)
     fetch<false, true>(p, a, sg, b, first, rhs, rhs_scale, t, f);
     stage_store<true>(S, f, first, t);
     __syncwarp(tm.mask);
+    real(*L)[M + 1] = sm_l[tm.lt];
+    // Row t of L_i into L[t] (rolled, as in factor_segments), visible to the team.
+    auto build_l = [&](int i) {
+        __syncwarp(tm.mask);
+        if (row) {
+#pragma unroll 1
+            for (int u = 0; u < M; ++u) L[t][u] = lower_entry(p, a, S, b, i, t, u);
+        }
+        __syncwarp(tm.mask);
+    };
     real carry = 0;
     for (int i = first; i < last; ++i) {
         long blk = (long)b * a.blocks + i;
         bool next = i + 1 < last;
         if (next) fetch<false, true>(p, a, sg, b, i + 1, rhs, rhs_scale, t, f);
+        build_l(i);
         load_factor(S.c, t, crow, ccol);
         real v = row ? (real)S.rhs(t) - carry : (real)0;
         if (row && i == first && tm.has_left) {
             const double* xl = xs + ((long)b * seps + tm.seg - 1) * M;
+#pragma unroll 1
             for (int c = 0; c < M; ++c) v -= lower_entry(p, a, S, b, first - 1, t, c) * (real)xl[c];
         }
         if (row && i == last - 1 && tm.has_right) {
             const double* xr = xs + ((long)b * seps + tm.seg) * M;
-            for (int c = 0; c < M; ++c) v -= lower_entry(p, a, S, b, i, c, t) * (real)xr[c];
+            for (int c = 0; c < M; ++c) v -= L[c][t] * (real)xr[c];
         }
         real y = forward_team(tm.mask, t, crow, v);
         if (row) x[blk * M + t] = y;
@@ -389,7 +421,7 @@ extern "C" __global__ void __launch_bounds__(TPB)
 #pragma unroll
             for (int u = 0; u < M; ++u) {
                 real zu = __shfl_sync(tm.mask, z, u, TEAM);
-                if (row) carry += lower_entry(p, a, S, b, i, t, u) * zu;
+                if (row) carry += L[t][u] * zu;
             }
             __syncwarp(tm.mask);
             stage_store<true>(S, f, i + 1, t);
@@ -410,11 +442,12 @@ extern "C" __global__ void __launch_bounds__(TPB)
         load_factor(S.c, t, crow, ccol);
         real v = xi;
         if (i < last - 1) {
+            build_l(i);
             real u = 0;
 #pragma unroll
             for (int r = 0; r < M; ++r) {
                 real xr = __shfl_sync(tm.mask, xnext, r, TEAM);
-                if (row) u += lower_entry(p, a, S, b, i, r, t) * xr;
+                if (row) u += L[r][t] * xr;
             }
             v -= forward_team(tm.mask, t, crow, u);
         }
