@@ -63,7 +63,9 @@ impl Spec {
         if self.single { 4 } else { 8 }
     }
 
-    fn prelude(&self) -> String {
+    /// The defines every module is compiled with (also used by the CPU
+    /// emulation test of the segment kernels).
+    pub fn prelude(&self) -> String {
         format!(
             "#define NDOF {}\n#define KFR {}\n#define TEAM {}\n#define TPB {}\n#define REAL {}\n#define NSTENCIL {}\n",
             self.dofs,

@@ -1,0 +1,47 @@
+// CPU emulation of the CUDA features the segment kernels use: one std::thread
+// per CUDA thread, blocks one after another, __syncwarp as a team barrier.
+#include <algorithm>
+#include <barrier>
+#include <cmath>
+#include <mutex>
+#include <thread>
+#include <vector>
+#define __global__
+#define __device__
+#define __shared__ static
+#define __launch_bounds__(x)
+struct dim3 { unsigned x = 0, y = 0, z = 0; };
+thread_local dim3 threadIdx, blockIdx;
+dim3 blockDim, gridDim;
+using std::isfinite; using std::sqrt; using std::fabs; using std::fmax; using std::fmin; using std::max; using std::min;
+inline void sincos(double a, double* s, double* c) { *s = std::sin(a); *c = std::cos(a); }
+static std::barrier<>* g_block;
+static std::vector<std::barrier<>*> g_team;
+static double g_slots[1024];
+static int g_team_size = 32;
+static std::mutex g_atomic;
+inline void __syncthreads() { g_block->arrive_and_wait(); }
+inline void __syncwarp(unsigned = 0xffffffffu) { g_team[threadIdx.x / g_team_size]->arrive_and_wait(); }
+template <class T> T __shfl_sync(unsigned, T v, int src, int width) {
+    int lane = threadIdx.x, base = lane / width * width;
+    g_slots[lane] = (double)v;
+    __syncwarp();
+    T r = (T)g_slots[base + src];
+    __syncwarp();
+    return r;
+}
+inline int atomicCAS(int* a, int cmp, int val) { std::lock_guard<std::mutex> l(g_atomic); int o = *a; if (o == cmp) *a = val; return o; }
+inline int atomicAnd(int* a, int v) { std::lock_guard<std::mutex> l(g_atomic); int o = *a; *a &= v; return o; }
+template <class F> void launch(unsigned grid, unsigned block, int team, F f) {
+    gridDim = {grid, 1, 1}; blockDim = {block, 1, 1}; g_team_size = team;
+    for (unsigned bx = 0; bx < grid; ++bx) {
+        std::barrier<> blk(block);
+        std::vector<std::barrier<>*> teams;
+        for (unsigned t = 0; t < block / team; ++t) teams.push_back(new std::barrier<>(team));
+        g_block = &blk; g_team = teams;
+        std::vector<std::thread> th;
+        for (unsigned tx = 0; tx < block; ++tx) th.emplace_back([=] { threadIdx = {tx, 0, 0}; blockIdx = {bx, 0, 0}; f(); });
+        for (auto& x : th) x.join();
+        for (auto* b : teams) delete b;
+    }
+}
