@@ -23,7 +23,8 @@ fn emulate(cxx: &str, dir: &Path, spec: Spec) {
         read("kernels/segments.cu").replace("extern \"C\" ", ""),
         read("tests/emulate/driver.cpp")
     );
-    let name = format!("segments_{}_{}_{}", spec.dofs, spec.frames_per_block, spec.stencils);
+    let precision = if spec.single { "f32" } else { "f64" };
+    let name = format!("segments_{}_{}_{}_{precision}", spec.dofs, spec.frames_per_block, spec.stencils);
     let (cpp, exe) = (dir.join(format!("{name}.cpp")), dir.join(&name));
     std::fs::write(&cpp, source).unwrap();
     let built = Command::new(cxx).args(["-std=c++20", "-O1", "-pthread", "-o"]).arg(&exe).arg(&cpp).output().unwrap();
@@ -42,8 +43,10 @@ fn segment_kernels_solve_random_bands_like_a_dense_cholesky() {
         return;
     }
     let dir = tempfile::tempdir().unwrap();
-    // Teams of 8 and 16; velocity + acceleration, and up to jerk.
-    for (dofs, frames_per_block, stencils) in [(3, 2, 2), (3, 3, 3), (7, 2, 2)] {
-        emulate(&cxx, dir.path(), Spec { dofs, frames_per_block, stencils, single: false });
+    // Teams of 8 and 16; velocity + acceleration, and up to jerk; f64 and f32.
+    for (dofs, frames_per_block, stencils, single) in
+        [(3, 2, 2, false), (3, 3, 3, false), (7, 2, 2, false), (3, 2, 2, true)]
+    {
+        emulate(&cxx, dir.path(), Spec { dofs, frames_per_block, stencils, single });
     }
 }

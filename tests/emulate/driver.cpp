@@ -137,6 +137,8 @@ int main() {
         printf("B=%d frames=%d L=%d/%d: max error / max |x| = %.2e\n", c[0], c[1], c[2], c[3], r);
         worst = std::max(worst, r);
     }
-    printf("worst %.2e -> %s\n", worst, worst < 1e-10 ? "ok" : "FAILED");
-    return worst < 1e-10 ? 0 : 1;
+    // f64 to rounding; an f32 band and factors to their precision.
+    double tolerance = sizeof(real) == 8 ? 1e-10 : 1e-3;
+    printf("worst %.2e (tolerance %.0e) -> %s\n", worst, tolerance, worst < tolerance ? "ok" : "FAILED");
+    return worst < tolerance ? 0 : 1;
 }
