@@ -672,7 +672,9 @@ fn run_job(args: RunArgs, given: &ArgMatches) -> Result<ExitCode> {
     };
     report_device(&settings.solve, &pool, args.quiet)?;
     let result = pool.install(|| engrave::run::run(&plan, &settings, &progress)).map_err(run_error)?;
-    let out = OutputSet::new(out_dir).map_err(PlanError::from)?;
+    let mut out = OutputSet::new(out_dir).map_err(PlanError::from)?;
+    // The effective job beside what it made: `engrave run OUT/job.toml` makes it again.
+    out.stage("job.toml", |w| w.write_all(job.to_toml(out_dir).as_bytes()))?;
     let written = write_run(out, &mut plan, &settings, &result, &pool, &progress, plan_s, start)?;
     #[cfg(feature = "rerun")]
     if let Some(path) = &settings.rerun {

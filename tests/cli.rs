@@ -325,6 +325,14 @@ fn run_writes_a_job_file_and_runs_it() {
     };
     assert!(use_of(&flagged) <= 1.0 + 1e-6, "within the derated limits: {}", use_of(&flagged));
 
+    // Every run leaves its effective job beside its outputs, and that job makes them again.
+    let kept = JobDocument::load(&dir.path().join("flagged/job.toml")).unwrap().job().unwrap();
+    assert_eq!((kept.solver.iterations, kept.limits.acceleration_scale), (3, 0.25));
+    assert_eq!(kept.output.dir, dir.path().join("flagged"));
+    let out = engrave(&["run", "flagged/job.toml", "--out", "again", "-q"], dir.path());
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert_eq!(duration(&report("again/report.json")), duration(&flagged));
+
     // Bad keys and values name the key, the value and what is allowed, and write nothing.
     std::fs::write(dir.path().join("bad.toml"), "[image]\nrastr = \"8x6\"\n").unwrap();
     let cases: [(&[&str], i32, &str); 3] = [
