@@ -154,6 +154,33 @@ __device__ inline void stage_setup(const Params& p, Stencils& sten, Stage<FACTOR
     __syncthreads();
 }
 
+// Row t of D_i added into `row` (entries r <= t), and row t of L_i into
+// `out`. An explicit band's loads are issued together (unrolled); a composed
+// band's entries go through one rolled loop: unrolled, each would inline its
+// stencil sums, and the loop body would outgrow the instruction cache.
+template <class Frames>
+__device__ inline void add_d_row(const Params& p, const Band& a, const Frames& d, int b, int i, int t, real* row) {
+    if (a.ed) {
+#pragma unroll
+        for (int r = 0; r < M; ++r)
+            if (r <= t) row[r] += diag_entry(p, a, d, b, i, t, r);
+    } else {
+#pragma unroll 1
+        for (int r = 0; r <= t; ++r) row[r] += diag_entry(p, a, d, b, i, t, r);
+    }
+}
+
+template <class Frames>
+__device__ inline void l_row(const Params& p, const Band& a, const Frames& d, int b, int i, int t, real* out) {
+    if (a.el) {
+#pragma unroll
+        for (int u = 0; u < M; ++u) out[u] = lower_entry(p, a, d, b, i, t, u);
+    } else {
+#pragma unroll 1
+        for (int u = 0; u < M; ++u) out[u] = lower_entry(p, a, d, b, i, t, u);
+    }
+}
+
 // One team per segment: block Cholesky of the interior (its factor kept for
 // the solve) and elimination of the interior onto its two separators. Row t
 // of each block belongs to thread t; thread M carries the right-hand side
@@ -205,7 +232,7 @@ extern "C" __global__ void __launch_bounds__(TPB)
         bool next = i + 1 < a.blocks;
         if (next) fetch<true, false>(p, a, sg, b, i + 1, rhs, rhs_scale, t, f);
         if (row) {
-            for (int r = 0; r <= t; ++r) D[t][r] += diag_entry(p, a, S, b, i, t, r);
+            add_d_row(p, a, S, b, i, t, D[t]);
             carry[t] += S.rhs(t);
         }
         __syncwarp(tm.mask);
@@ -228,11 +255,14 @@ extern "C" __global__ void __launch_bounds__(TPB)
         }
         if (row)
             for (int c = 0; c <= t; ++c) sg.c[blk * MP + t * (t + 1) / 2 + c] = c == t ? inv[t] : D[t][c];
-        // Row t of L_i, built in W[t] (free until this block's W is stored) by
-        // a loop the compiler keeps rolled: unrolled, every entry inlines its
-        // stencil sums and the loop body outgrows the instruction cache.
-        if (row)
-            for (int r = 0; r < M; ++r) W[t][r] = next ? lower_entry(p, a, S, b, i, t, r) : (real)0;
+        // Row t of L_i, built in W[t] (free until this block's W is stored).
+        if (row) {
+            if (next) {
+                l_row(p, a, S, b, i, t, W[t]);
+            } else {
+                for (int r = 0; r < M; ++r) W[t][r] = 0;
+            }
+        }
         real w[M];
 #pragma unroll
         for (int r = 0; r < M; ++r) w[r] = row ? W[t][r] : (t == M ? (real)carry[r] : (real)0);
@@ -387,13 +417,10 @@ extern "C" __global__ void __launch_bounds__(TPB)
     stage_store<true>(S, f, first, t);
     __syncwarp(tm.mask);
     real(*L)[M + 1] = sm_l[tm.lt];
-    // Row t of L_i into L[t] (rolled, as in factor_segments), visible to the team.
+    // Row t of L_i into L[t], visible to the team.
     auto build_l = [&](int i) {
         __syncwarp(tm.mask);
-        if (row) {
-#pragma unroll 1
-            for (int u = 0; u < M; ++u) L[t][u] = lower_entry(p, a, S, b, i, t, u);
-        }
+        if (row) l_row(p, a, S, b, i, t, L[t]);
         __syncwarp(tm.mask);
     };
     real carry = 0;
