@@ -35,18 +35,34 @@ fn emulate(cxx: &str, dir: &Path, spec: Spec) {
     assert!(ran.status.success(), "{name}: the emulated solve does not match the dense oracle\n{out}");
 }
 
-#[test]
-fn segment_kernels_solve_random_bands_like_a_dense_cholesky() {
+/// The C++ compiler, when it has C++20 threads and barriers (what the emulation needs).
+fn compiler(dir: &Path) -> Option<String> {
     let cxx = std::env::var("CXX").unwrap_or_else(|_| "c++".into());
-    if Command::new(&cxx).arg("--version").output().is_err() {
-        println!("skipped: no C++ compiler ({cxx})");
-        return;
-    }
+    let probe = dir.join("probe.cpp");
+    std::fs::write(
+        &probe,
+        "#include <barrier>\n#include <thread>\nint main() { std::barrier<> b(1); b.arrive_and_wait(); }\n",
+    )
+    .unwrap();
+    let probed = Command::new(&cxx).args(["-std=c++20", "-pthread", "-o"]).arg(dir.join("probe")).arg(&probe).output();
+    probed.is_ok_and(|o| o.status.success()).then_some(cxx)
+}
+
+// Own harness (as tests/gpu.rs): without a compiler the test says skipped, not ok.
+fn main() {
+    let name = "segment_kernels_solve_random_bands_like_a_dense_cholesky";
     let dir = tempfile::tempdir().unwrap();
+    let Some(cxx) = compiler(dir.path()) else {
+        println!("test {name} ... skipped: no C++20 compiler with <barrier> ($CXX, else c++)");
+        println!("\nkernel emulation: 0 passed, 0 failed, 1 skipped");
+        return;
+    };
     // Teams of 8 and 16; velocity + acceleration, and up to jerk; f64 and f32.
     for (dofs, frames_per_block, stencils, single) in
         [(3, 2, 2, false), (3, 3, 3, false), (7, 2, 2, false), (3, 2, 2, true)]
     {
         emulate(&cxx, dir.path(), Spec { dofs, frames_per_block, stencils, single });
     }
+    println!("test {name} ... ok");
+    println!("\nkernel emulation: 1 passed, 0 failed, 0 skipped");
 }
