@@ -257,9 +257,11 @@ struct SolveArgs {
     quiet: bool,
 }
 
+/// Where a command's job comes from: a job file (or the sample), then the
+/// flags, then `--set`.
 #[derive(Args)]
-struct RunArgs {
-    /// Job file (TOML, as --write-job writes it) [default: the built-in sample]; flags given on the
+struct JobSource {
+    /// Job file (TOML, as `run --write-job` writes it) [default: the built-in sample]; flags given on the
     /// command line win over its keys
     #[arg(value_name = "JOB.toml")]
     job_file: Option<PathBuf>,
@@ -267,6 +269,18 @@ struct RunArgs {
     /// the flags; VALUE is read as TOML, else taken as a string)
     #[arg(long = "set", value_name = "KEY=VALUE")]
     set: Vec<String>,
+}
+
+impl JobSource {
+    fn job(&self, given: &ArgMatches, apply: impl FnOnce(&mut Flags) -> Result<()>) -> Result<JobFile> {
+        effective_job(self.job_file.as_deref(), given, apply, &self.set)
+    }
+}
+
+#[derive(Args)]
+struct RunArgs {
+    #[command(flatten)]
+    source: JobSource,
     /// Write the job (the job file or the sample, with the flags and --set applied) to FILE as commented
     /// TOML and exit without solving
     #[arg(long, value_name = "FILE")]
@@ -327,13 +341,8 @@ impl ProgramArgs {
 
 #[derive(Args)]
 struct ReposeArgs {
-    /// Job file (TOML, as `run --write-job` writes it) [default: the built-in sample]; flags given on the
-    /// command line win over its keys
-    #[arg(value_name = "JOB.toml")]
-    job_file: Option<PathBuf>,
-    /// Override a key of the job (repeatable), as for `run`
-    #[arg(long = "set", value_name = "KEY=VALUE")]
-    set: Vec<String>,
+    #[command(flatten)]
+    source: JobSource,
     #[command(flatten)]
     job: JobArgs,
     #[command(flatten)]
@@ -359,12 +368,8 @@ impl ReposeArgs {
 
 #[derive(Args)]
 struct SearchArgs {
-    /// Job file (TOML) whose pose is the nominal one [default: the built-in sample]
-    #[arg(value_name = "JOB.toml")]
-    job_file: Option<PathBuf>,
-    /// Override a key of the job (repeatable), as for `run`
-    #[arg(long = "set", value_name = "KEY=VALUE")]
-    set: Vec<String>,
+    #[command(flatten)]
+    source: JobSource,
     #[command(flatten)]
     job: JobArgs,
     #[command(flatten)]
@@ -653,7 +658,7 @@ fn solve(args: SolveArgs, given: &ArgMatches) -> Result<ExitCode> {
 
 fn run_job(args: RunArgs, given: &ArgMatches) -> Result<ExitCode> {
     let start = Instant::now();
-    let job = effective_job(args.job_file.as_deref(), given, |f| args.apply(f), &args.set)?;
+    let job = args.source.job(given, |f| args.apply(f))?;
     if let Some(path) = &args.write_job {
         job.write(path)?;
         if !args.quiet {
@@ -756,7 +761,7 @@ fn write_run(
 }
 
 fn repose(args: ReposeArgs, given: &ArgMatches) -> Result<ExitCode> {
-    let job = effective_job(args.job_file.as_deref(), given, |f| args.apply(f), &args.set)?;
+    let job = args.source.job(given, |f| args.apply(f))?;
     let mut settings = job.run_settings()?;
     settings.solve = args.solver.tuned(settings.solve);
     // `write` writes what `run` writes but the run's recording; --rerun records the session instead.
@@ -880,7 +885,7 @@ fn repose_error(e: ReposeError) -> anyhow::Error {
 }
 
 fn search_pose(args: SearchArgs, given: &ArgMatches) -> Result<ExitCode> {
-    let job = effective_job(args.job_file.as_deref(), given, |f| args.apply(f), &args.set)?;
+    let job = args.source.job(given, |f| args.apply(f))?;
     let settings = args.solver.tuned(job.run_settings()?.solve);
     let &[jerk, track, margin] = args.score_weights.as_slice() else {
         anyhow::bail!("--score-weights takes 3 numbers J,T,M, got {}", args.score_weights.len());
@@ -1146,15 +1151,7 @@ fn bench_rasters(args: &BenchArgs, plan: &PlanSettings, settings: &SolveSettings
 fn bench_sweep(args: &BenchArgs, plan: &PlanSettings, settings: &SolveSettings) -> Result<Vec<serde_json::Value>> {
     let size = *args.sizes.first().context("--horizons needs a raster (--sizes)")?;
     let plan = Plan::new(PlanSettings { raster: Some(size), ..plan.clone() }, &engrave::progress::Silent)?;
-    macro_rules! dispatch {
-        ($($n:literal),*) => {
-            match plan.chain.dofs() {
-                $($n => sweep_fixed::<$n>(args, settings, &plan),)*
-                n => Err(JobError::Dofs(n).into()),
-            }
-        };
-    }
-    dispatch!(1, 2, 3, 4, 5, 6, 7, 8)
+    engrave::with_dofs!(plan.chain.dofs(), sweep_fixed(args, settings, &plan))
 }
 
 fn sweep_fixed<const N: usize>(

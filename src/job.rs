@@ -258,21 +258,28 @@ pub fn solve_plan_from(
     solve_dispatch(plan, settings, from, progress)
 }
 
+/// Calls `f::<N>(args)` with the chain's joint count as the const `N`
+/// (1 to 8); more joints are `JobError::Dofs`.
+#[macro_export]
+macro_rules! with_dofs {
+    ($dofs:expr, $f:ident $args:tt) => {
+        $crate::with_dofs!(@ $dofs, $f $args, 1, 2, 3, 4, 5, 6, 7, 8)
+    };
+    (@ $dofs:expr, $f:ident $args:tt, $($n:literal),*) => {
+        match $dofs {
+            $($n => $f::<$n> $args,)*
+            n => Err($crate::job::JobError::Dofs(n).into()),
+        }
+    };
+}
+
 fn solve_dispatch(
     plan: &Plan,
     settings: &SolveSettings,
     from: SolveFrom,
     progress: &dyn Progress,
 ) -> Result<Solution, JobError> {
-    macro_rules! dispatch {
-        ($($n:literal),*) => {
-            match plan.chain.dofs() {
-                $($n => solve_fixed::<$n>(plan, settings, from, progress),)*
-                n => Err(JobError::Dofs(n)),
-            }
-        };
-    }
-    dispatch!(1, 2, 3, 4, 5, 6, 7, 8)
+    crate::with_dofs!(plan.chain.dofs(), solve_fixed(plan, settings, from, progress))
 }
 
 /// The problem for a plan, with the rest pose set to the per-frame IK

@@ -268,15 +268,7 @@ fn solve_batch(
     settings: &SolveSettings,
     progress: &dyn Progress,
 ) -> Result<Batch, JobError> {
-    macro_rules! dispatch {
-        ($($n:literal),*) => {
-            match nominal.chain.dofs() {
-                $($n => solve_batch_fixed::<$n>(nominal, paths, settings, progress),)*
-                n => Err(JobError::Dofs(n)),
-            }
-        };
-    }
-    dispatch!(1, 2, 3, 4, 5, 6, 7, 8)
+    crate::with_dofs!(nominal.chain.dofs(), solve_batch_fixed(nominal, paths, settings, progress))
 }
 
 fn solve_batch_fixed<const N: usize>(
