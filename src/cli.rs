@@ -176,11 +176,19 @@ struct SolverArgs {
     segment_length: usize,
     /// spike on the GPU: superblocks per segment at the deeper levels (few blocks each, latency-bound:
     /// every level costs its segment length in serial steps)
-    #[arg(long, value_name = "N", default_value_t = SolveSettings::default().deep_segment_length)]
+    #[arg(long, value_name = "N", default_value_t = SolveSettings::default().deep_segment_length,
+          value_parser = parse_segment_length)]
     deep_segment_length: usize,
     /// GPU: arithmetic of the band and its factors (f64, or f32 to measure what f64 buys)
     #[arg(long, value_name = "P", default_value = "f64")]
     gpu_precision: Precision,
+}
+
+fn parse_segment_length(text: &str) -> Result<usize, String> {
+    match text.parse::<usize>() {
+        Ok(n) if n >= 2 => Ok(n),
+        _ => Err("must be at least 2 (a segment holds an interior and a separator)".into()),
+    }
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -198,12 +206,6 @@ enum Device {
 
 impl SolverArgs {
     fn apply(&self, f: &mut Flags) -> Result<()> {
-        if self.deep_segment_length < 2 {
-            anyhow::bail!(
-                "--deep-segment-length {} is too short: a segment holds an interior and a separator (at least 2)",
-                self.deep_segment_length
-            );
-        }
         f.set("backend", "solver.backend", value(self.backend))?;
         let device = match self.device {
             Device::Cpu => DeviceChoice::Cpu,
