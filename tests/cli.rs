@@ -17,6 +17,14 @@ fn stderr(out: &Output) -> String {
     String::from_utf8_lossy(&out.stderr).into_owned()
 }
 
+/// Runs `args` with `--out never` and checks it fails with `code` and a message containing `needle`.
+fn refused(args: &[&str], dir: &Path, code: i32, needle: &str) -> Output {
+    let out = engrave(&[args, &["--out", "never"]].concat(), dir);
+    assert_eq!(out.status.code(), Some(code), "{args:?}: {}", stderr(&out));
+    assert!(stderr(&out).contains(needle), "{args:?}: {}", stderr(&out));
+    out
+}
+
 fn read_npy(path: &Path) -> (Vec<u64>, Vec<f64>) {
     let bytes = std::fs::read(path).unwrap();
     let npy = npyz::NpyFile::new(&bytes[..]).unwrap();
@@ -124,11 +132,7 @@ fn bad_input_gets_a_clear_error_and_its_exit_code() {
         (&["plan", "--raster", "12by9"], 2, "WIDTHxHEIGHT"),
     ];
     for (args, code, needle) in cases {
-        let mut with_out = args.to_vec();
-        with_out.extend(["--out", "never"]);
-        let out = engrave(&with_out, dir.path());
-        assert_eq!(out.status.code(), Some(code), "{args:?}: {}", stderr(&out));
-        assert!(stderr(&out).contains(needle), "{args:?}: {}", stderr(&out));
+        let out = refused(args, dir.path(), code, needle);
         assert!(!stderr(&out).contains("panicked"), "{args:?}");
         assert!(!dir.path().join("never/targets.npy").exists(), "{args:?} wrote output");
     }
@@ -341,11 +345,7 @@ fn run_writes_a_job_file_and_runs_it() {
         (&["run", "jobs/tiny.toml", "--set", "part.pose.z=abc"], 2, "part.pose.z = \"abc\": expected a number"),
     ];
     for (args, code, needle) in cases {
-        let mut with_out = args.to_vec();
-        with_out.extend(["--out", "never"]);
-        let out = engrave(&with_out, dir.path());
-        assert_eq!(out.status.code(), Some(code), "{args:?}: {}", stderr(&out));
-        assert!(stderr(&out).contains(needle), "{args:?}: {}", stderr(&out));
+        refused(args, dir.path(), code, needle);
         assert!(!dir.path().join("never").exists(), "{args:?} wrote output");
     }
 }

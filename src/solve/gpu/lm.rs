@@ -216,8 +216,7 @@ impl Linear {
             });
         } else {
             let mut scale = 1i64;
-            for shape in segment_levels(blocks, settings) {
-                let LevelShape { blocks: level_blocks, length, count } = shape;
+            for LevelShape { blocks: level_blocks, length, count } in segment_levels(blocks, settings) {
                 let c = arena.zeros::<u8>(batch * level_blocks * spec.m() * (m + 1) / 2 * rb)?;
                 let g = arena.gpu;
                 let mut storage = vec![];
