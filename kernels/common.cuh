@@ -197,36 +197,60 @@ __device__ void frame_system(const Params& p, long index, const double* qt, doub
     }
 }
 
-// The stencils' constants, for a copy in shared memory: read at
-// thread-dependent indices, they serialize when read from the parameter bank.
-struct Stencils {
-    int order[3];
-    int frames;
-    double coeff[3][4];
-    double sw2[3][NDOF];
-};
-
-__device__ inline void load_stencils(const Params& p, Stencils& s) {
-    for (int e = threadIdx.x; e < 3 * 4 + 3 * NDOF + 4; e += blockDim.x) {
-        if (e < 12) s.coeff[e / 4][e % 4] = p.coeff[e / 4][e % 4];
-        else if (e < 12 + 3 * NDOF) s.sw2[(e - 12) / NDOF][(e - 12) % NDOF] = p.sw2[(e - 12) / NDOF][(e - 12) % NDOF];
-        else if (e < 15 + 3 * NDOF) s.order[e - 12 - 3 * NDOF] = p.order[e - 12 - 3 * NDOF];
-        else s.frames = p.frames;
-    }
-}
-
 // Smoothing stencils' (constant) Hessian entry between frames fa and fb at
-// joint j; `p` is the Params or a Stencils copy.
+// joint j of a trajectory of `frames` frames; `p` is the Params or a Stencils copy.
 template <class S>
-__device__ inline double stencil_h(const S& p, int fa, int fb, int j) {
+__device__ inline double stencil_sum(const S& p, int frames, int fa, int fb, int j) {
     double v = 0.0;
     for (int st = 0; st < NSTENCIL; ++st) {
         int o = p.order[st];
         int lo = max(max(fa, fb) - o, 0), hi = min(fa, fb);
         for (int s = lo; s <= hi; ++s)
-            if (s + o < p.frames) v += p.sw2[st][j] * p.coeff[st][fa - s] * p.coeff[st][fb - s];
+            if (s + o < frames) v += p.sw2[st][j] * p.coeff[st][fa - s] * p.coeff[st][fb - s];
     }
     return v;
+}
+
+__device__ inline double stencil_h(const Params& p, int fa, int fb, int j) {
+    return stencil_sum(p, p.frames, fa, fb, j);
+}
+
+// The stencils' constants, for a copy in shared memory: read at
+// thread-dependent indices, they serialize when read from the parameter bank.
+// `interior[d][j]`: the entry (fa, fb) for fa = fb + d, both at least
+// `reach` frames from either end (the same sum, so the same rounding).
+struct Stencils {
+    int order[3];
+    int frames, reach;
+    double coeff[3][4];
+    double sw2[3][NDOF];
+    double interior[4][NDOF];
+};
+
+__device__ inline void load_stencils(const Params& p, Stencils& s) {
+    int reach = 0;
+    for (int st = 0; st < NSTENCIL; ++st) reach = max(reach, p.order[st]);
+    for (int e = threadIdx.x; e < 3 * 4 + 3 * NDOF + 4 * NDOF + 5; e += blockDim.x) {
+        if (e < 12) {
+            s.coeff[e / 4][e % 4] = p.coeff[e / 4][e % 4];
+        } else if (e < 12 + 3 * NDOF) {
+            s.sw2[(e - 12) / NDOF][(e - 12) % NDOF] = p.sw2[(e - 12) / NDOF][(e - 12) % NDOF];
+        } else if (e < 12 + 7 * NDOF) {
+            int k = e - 12 - 3 * NDOF;
+            s.interior[k / NDOF][k % NDOF] = stencil_sum(p, 1 << 30, reach + k / NDOF, reach, k % NDOF);
+        } else if (e < 15 + 7 * NDOF) {
+            s.order[e - 12 - 7 * NDOF] = p.order[e - 12 - 7 * NDOF];
+        } else if (e == 15 + 7 * NDOF) {
+            s.frames = p.frames;
+        } else {
+            s.reach = reach;
+        }
+    }
+}
+
+__device__ inline double stencil_h(const Stencils& s, int fa, int fb, int j) {
+    if (fa >= fb && fb >= s.reach && fa + s.reach < s.frames) return fa - fb <= s.reach ? s.interior[fa - fb][j] : 0.0;
+    return stencil_sum(s, s.frames, fa, fb, j);
 }
 
 // Velocity-limit penalty residual of step s -> s+1 at joint j (0 when inside).
@@ -327,6 +351,53 @@ __device__ inline real lower_entry(const Params& p, const Band& a, const Frames&
     int fr = (i + 1) * KFR + t / NDOF, fc = i * KFR + u / NDOF;
     if (!d.free(fr) || !d.free(fc)) return 0;
     return (real)composed_entry(p, d, fr, fc, t % NDOF, u % NDOF);
+}
+
+// Row t of a composed D_i added into `row` (entries u <= t, damped) and row
+// t of a composed L_i into `out`: only the frame's own block and the same
+// joint's smoothing couplings are nonzero, so these touch just those entries
+// (what diag_entry / lower_entry give, term for term).
+template <class Frames>
+__device__ inline void composed_d_row(const Band& a, const Frames& d, int b, int i, int t, real* row) {
+    const int lr = t / NDOF, jr = t % NDOF, fr = i * KFR + lr;
+    const double damp = a.lambda ? 1.0 + a.lambda[b] : 1.0;
+    if (!d.free(fr)) {
+        row[t] += (real)damp;
+        return;
+    }
+    const int packed = jr * (jr + 1) / 2;
+#pragma unroll
+    for (int ju = 0; ju < NDOF - 1; ++ju)
+        if (ju < jr) row[lr * NDOF + ju] += (real)d.hf(fr, packed + ju);
+    double v = d.hf(fr, packed + jr) + stencil_h(d.stencils(), fr, fr, jr) + d.vstep(fr, jr);
+    if (fr > 0) v += d.vstep(fr - 1, jr);
+    row[t] += (real)(v * damp);
+#pragma unroll
+    for (int lc = 0; lc < KFR - 1; ++lc) {
+        int fc = i * KFR + lc;
+        if (lc < lr && d.free(fc)) {
+            double c = stencil_h(d.stencils(), fr, fc, jr);
+            if (fc + 1 == fr) c -= d.vstep(fc, jr);
+            row[lc * NDOF + jr] += (real)c;
+        }
+    }
+}
+
+template <class Frames>
+__device__ inline void composed_l_row(const Frames& d, int i, int t, real* out) {
+    const int jr = t % NDOF, fr = (i + 1) * KFR + t / NDOF;
+#pragma unroll
+    for (int u = 0; u < M; ++u) out[u] = 0;
+    if (!d.free(fr)) return;
+#pragma unroll
+    for (int lc = 0; lc < KFR; ++lc) {
+        int fc = i * KFR + lc;
+        if (d.free(fc)) {
+            double c = stencil_h(d.stencils(), fr, fc, jr);
+            if (fc + 1 == fr) c -= d.vstep(fc, jr);
+            out[lc * NDOF + jr] = (real)c;
+        }
+    }
 }
 
 __device__ inline real diag_entry(const Params& p, const Band& a, int b, int i, int t, int u) {

@@ -64,6 +64,10 @@ __device__ inline bool team_of(const Band& a, const Segments& sg, Team& tm) {
 #define FETCH_C ((MP + TEAM - 1) / TEAM)
 #define FETCH_F ((3 * KFR + TEAM - 1) / TEAM)
 
+// The thread block's copy of the stencil constants (file scope, so that
+// reads through the stage are known to be shared-memory reads).
+__shared__ Stencils block_stencils;
+
 // Block i's inputs; read by diag_entry / lower_entry like GlobalFrames
 // (for L_{i-1} and L_i as well as D_i). FACTOR: with the block's factor.
 template <bool FACTOR>
@@ -72,11 +76,10 @@ struct Stage {
     real c[FACTOR ? MP : 1];
     unsigned char free_[3 * KFR];  // frames f0 - KFR .. f0 + 2 KFR - 1
     int f0;
-    const Stencils* sten;  // the thread block's copy
     __device__ double hf(int f, int e) const { return v[(f - f0) * NP + e]; }
     __device__ double vstep(int f, int j) const { return v[STAGE_HF + (f - f0 + 1) * NDOF + j]; }
     __device__ bool free(int f) const { return free_[f - f0 + KFR]; }
-    __device__ const Stencils& stencils() const { return *sten; }
+    __device__ const Stencils& stencils() const { return block_stencils; }
     __device__ double rhs(int r) const { return v[STAGE_HF + STAGE_V + r]; }
 };
 
@@ -146,18 +149,8 @@ __device__ inline void stage_store(Stage<FACTOR>& s, const Fetch& f, int i, int 
     if (t == 0) s.f0 = i * KFR;
 }
 
-// The thread block's stencil constants, and each team's stage pointing at them.
-template <bool FACTOR>
-__device__ inline void stage_setup(const Params& p, Stencils& sten, Stage<FACTOR>* stages) {
-    load_stencils(p, sten);
-    if (threadIdx.x < TEAMS) stages[threadIdx.x].sten = &sten;
-    __syncthreads();
-}
-
 // Row t of D_i added into `row` (entries r <= t), and row t of L_i into
-// `out`. An explicit band's loads are issued together (unrolled); a composed
-// band's entries go through one rolled loop: unrolled, each would inline its
-// stencil sums, and the loop body would outgrow the instruction cache.
+// `out`. An explicit band's loads are issued together (unrolled).
 template <class Frames>
 __device__ inline void add_d_row(const Params& p, const Band& a, const Frames& d, int b, int i, int t, real* row) {
     if (a.ed) {
@@ -165,8 +158,7 @@ __device__ inline void add_d_row(const Params& p, const Band& a, const Frames& d
         for (int r = 0; r < M; ++r)
             if (r <= t) row[r] += diag_entry(p, a, d, b, i, t, r);
     } else {
-#pragma unroll 1
-        for (int r = 0; r <= t; ++r) row[r] += diag_entry(p, a, d, b, i, t, r);
+        composed_d_row(a, d, b, i, t, row);
     }
 }
 
@@ -176,8 +168,7 @@ __device__ inline void l_row(const Params& p, const Band& a, const Frames& d, in
 #pragma unroll
         for (int u = 0; u < M; ++u) out[u] = lower_entry(p, a, d, b, i, t, u);
     } else {
-#pragma unroll 1
-        for (int u = 0; u < M; ++u) out[u] = lower_entry(p, a, d, b, i, t, u);
+        composed_l_row(d, i, t, out);
     }
 }
 
@@ -195,8 +186,8 @@ extern "C" __global__ void __launch_bounds__(TPB)
     __shared__ real sm_sl[TEAMS][M][M + 1];     // -sum Z Z^T onto the left separator
     __shared__ real sm_inv[TEAMS][M];           // inverted pivots
     __shared__ double sm_carry[TEAMS][M];       // the eliminated right-hand side of the next block
-    __shared__ Stencils sm_sten;
-    stage_setup(p, sm_sten, sm_stage);
+    load_stencils(p, block_stencils);
+    __syncthreads();
     Team tm;
     if (!team_of(a, sg, tm)) return;
     const int t = tm.t, b = tm.b;
@@ -403,8 +394,8 @@ extern "C" __global__ void __launch_bounds__(TPB)
     if (finished(st, iteration)) return;
     __shared__ Stage<true> sm_stage[TEAMS];
     __shared__ real sm_l[TEAMS][M][M + 1];  // L_i of the current block, row t by thread t
-    __shared__ Stencils sm_sten;
-    stage_setup(p, sm_sten, sm_stage);
+    load_stencils(p, block_stencils);
+    __syncthreads();
     Team tm;
     if (!team_of(a, sg, tm)) return;
     const int t = tm.t, b = tm.b, first = tm.first, last = tm.last;

@@ -4,7 +4,7 @@
 # $OUT (the device tool's result folder) or ./gpu-out. Each command is
 # time-boxed and `all` runs the stages most important first, so a short
 # device lease still returns the main numbers.
-#   scripts/gpu-check.sh [tests|spike|repose|horizons|backends|batches|ceilings|resources|profile|all]...
+#   scripts/gpu-check.sh [tests|spike|repose|horizons|backends|batches|ceilings|resources|profile|stalls|all]...
 set -uo pipefail
 out=${OUT:-gpu-out}
 mkdir -p "$out"
@@ -66,6 +66,18 @@ for stage in "${stages[@]}"; do
       run 120 profile.log ncu --clock-control none --metrics gpu__time_duration.sum,launch__registers_per_thread \
         --csv -c 40 $e bench --device gpu --sizes 1152x912 --backends spike --iters 2 --repeats 1 --warmups 0 \
         --json /tmp/profile.json ;;
+    stalls)
+      # Where the first level's segment kernels stall (ncu sections + per-SASS-line samples).
+      for k in "factor_segments 0" "solve_segments 8"; do
+        set -- $k
+        run 150 "stalls-$1.log" ncu --clock-control none -k "regex:^$1\$" --launch-skip "$2" -c 1 \
+          --section SpeedOfLight --section Occupancy --section LaunchStats --section WarpStateStats \
+          --section SchedulerStats --section InstructionStats --section MemoryWorkloadAnalysis \
+          --section ComputeWorkloadAnalysis --section SourceCounters --import-source yes -o "/tmp/$1" \
+          $e bench --device gpu --sizes 1152x912 --backends spike --iters 1 --repeats 1 --warmups 0 --json /tmp/p.json
+        ncu -i "/tmp/$1.ncu-rep" --page details > "$out/stalls-$1-details.txt" 2>&1
+        ncu -i "/tmp/$1.ncu-rep" --page source --csv --print-source sass > "$out/stalls-$1-sass.csv" 2>&1
+      done ;;
     *) echo "unknown stage $stage (tests, spike, repose, horizons, backends, batches, ceilings, resources, profile, all)"; exit 2 ;;
   esac
 done
