@@ -182,7 +182,7 @@ extern "C" __global__ void __launch_bounds__(TPB)
     __shared__ Stage<false> sm_stage[TEAMS];
     __shared__ real sm_d[TEAMS][M][M + 1];      // the block, then its factor; then the next block's Schur term
     __shared__ real sm_w[TEAMS][M + 1][M + 1];  // rows of L C^-T, and C^-1 b as row M
-    __shared__ real sm_z[TEAMS][2][M][M + 1];   // the left separator's spike through the interior (this block, next)
+    __shared__ real sm_z[TEAMS][M][M + 1];      // the left separator's spike through the interior
     __shared__ real sm_sl[TEAMS][M][M + 1];     // -sum Z Z^T onto the left separator
     __shared__ real sm_inv[TEAMS][M];           // inverted pivots
     __shared__ double sm_carry[TEAMS][M];       // the eliminated right-hand side of the next block
@@ -200,7 +200,7 @@ extern "C" __global__ void __launch_bounds__(TPB)
     double* carry = sm_carry[tm.lt];
     // The spike lives in shared memory, not registers: row t is thread t's,
     // and keeping it in registers beside w spills.
-    int cur = 0;
+    real(*Z)[M + 1] = sm_z[tm.lt];
     real rl = 0;
 #pragma unroll
     for (int r = 0; r < M; ++r) {
@@ -216,7 +216,7 @@ extern "C" __global__ void __launch_bounds__(TPB)
     __syncwarp(tm.mask);
     if (row && has_left) {
 #pragma unroll 1
-        for (int r = 0; r < M; ++r) sm_z[tm.lt][0][t][r] = lower_entry(p, a, S, b, tm.first - 1, r, t);
+        for (int r = 0; r < M; ++r) Z[t][r] = lower_entry(p, a, S, b, tm.first - 1, r, t);
     }
     for (int i = tm.first; i < tm.last; ++i) {
         long blk = (long)b * a.blocks + i;
@@ -264,8 +264,6 @@ extern "C" __global__ void __launch_bounds__(TPB)
             for (int r = 0; r < c; ++r) v -= D[c][r] * w[r];
             w[c] = v * inv[c];
         }
-        real(*Z)[M + 1] = sm_z[tm.lt][cur];
-        real(*Znext)[M + 1] = sm_z[tm.lt][cur ^ 1];
         if (row && has_left) {
             // Not unrolled: unrolled beside w's solve, the two hoist D's loads and spill.
 #pragma unroll 1
@@ -289,22 +287,6 @@ extern "C" __global__ void __launch_bounds__(TPB)
                 for (int c = 0; c < M; ++c) acc += w[c] * W[r][c];
                 D[t][r] = -acc;
             }
-            if (has_left) {
-                for (int r = 0; r < M; ++r) {
-                    real acc = 0, zz = 0;
-#pragma unroll
-                    for (int c = 0; c < M; ++c) {
-                        acc += Z[t][c] * W[r][c];
-                        zz += Z[t][c] * Z[r][c];
-                    }
-                    Znext[t][r] = -acc;
-                    if (r <= t) SL[t][r] -= zz;
-                }
-                real zy = 0;
-#pragma unroll
-                for (int c = 0; c < M; ++c) zy += Z[t][c] * W[M][c];
-                rl -= zy;
-            }
         } else if (t == M) {
             for (int r = 0; r < M; ++r) {
                 real acc = 0;
@@ -313,7 +295,34 @@ extern "C" __global__ void __launch_bounds__(TPB)
                 carry[r] = -acc;
             }
         }
-        cur ^= 1;
+        if (has_left) {
+            // -Z Z^T onto the left separator while Z still holds this block's
+            // rows, then the spike moves on in place: Z <- -Z W^T.
+            real zt[M];
+#pragma unroll
+            for (int c = 0; c < M; ++c) zt[c] = row ? Z[t][c] : (real)0;
+            if (row) {
+                for (int r = 0; r <= t; ++r) {
+                    real zz = 0;
+#pragma unroll
+                    for (int c = 0; c < M; ++c) zz += zt[c] * Z[r][c];
+                    SL[t][r] -= zz;
+                }
+                real zy = 0;
+#pragma unroll
+                for (int c = 0; c < M; ++c) zy += zt[c] * W[M][c];
+                rl -= zy;
+            }
+            __syncwarp(tm.mask);
+            if (row) {
+                for (int r = 0; r < M; ++r) {
+                    real acc = 0;
+#pragma unroll
+                    for (int c = 0; c < M; ++c) acc += zt[c] * W[r][c];
+                    Z[t][r] = -acc;
+                }
+            }
+        }
         __syncwarp(tm.mask);
     }
     long s = (long)b * sg.count + tm.seg;
@@ -323,7 +332,7 @@ extern "C" __global__ void __launch_bounds__(TPB)
         sg.rr[s * M + t] = carry[t] + S.rhs(t);
         if (has_left) {
 #pragma unroll
-            for (int u = 0; u < M; ++u) sg.sc[s * M * M + t * M + u] = sm_z[tm.lt][cur][t][u];
+            for (int u = 0; u < M; ++u) sg.sc[s * M * M + t * M + u] = Z[t][u];
         }
     }
     if (has_left && row) {
