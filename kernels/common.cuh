@@ -260,6 +260,20 @@ __device__ inline double velocity_excess(const Params& p, double v, int j, doubl
     return (e > 0.0 && p.w_vlim > 0.0) ? e : 0.0;
 }
 
+__device__ inline double inv_sqrt(double x) { return rsqrt(x); }
+__device__ inline float inv_sqrt(float x) { return rsqrtf(x); }
+
+// x . y over M entries, x in registers; two partial sums halve the chain.
+__device__ inline real dot(const real (&x)[M], const real* y) {
+    real even = 0, odd = 0;
+#pragma unroll
+    for (int c = 0; c < M; c += 2) {
+        even += x[c] * y[c];
+        if (c + 1 < M) odd += x[c + 1] * y[c + 1];
+    }
+    return even + odd;
+}
+
 __device__ inline unsigned team_mask() {
     if (TEAM == 32) return 0xffffffffu;
     unsigned lane = threadIdx.x % 32;

@@ -182,9 +182,8 @@ extern "C" __global__ void __launch_bounds__(TPB)
     __shared__ Stage<false> sm_stage[TEAMS];
     __shared__ real sm_d[TEAMS][M][M + 1];      // the block, then its factor; then the next block's Schur term
     __shared__ real sm_w[TEAMS][M + 1][M + 1];  // rows of L C^-T, and C^-1 b as row M
-    __shared__ real sm_z[TEAMS][M][M + 1];      // the left separator's spike through the interior
+    __shared__ real sm_z[TEAMS][M][M + 1];      // the spike's rows, for Z Z^T
     __shared__ real sm_sl[TEAMS][M][M + 1];     // -sum Z Z^T onto the left separator
-    __shared__ real sm_inv[TEAMS][M];           // inverted pivots
     __shared__ double sm_carry[TEAMS][M];       // the eliminated right-hand side of the next block
     load_stencils(p, block_stencils);
     __syncthreads();
@@ -196,11 +195,8 @@ extern "C" __global__ void __launch_bounds__(TPB)
     real(*D)[M + 1] = sm_d[tm.lt];
     real(*W)[M + 1] = sm_w[tm.lt];
     real(*SL)[M + 1] = sm_sl[tm.lt];
-    real* inv = sm_inv[tm.lt];
-    double* carry = sm_carry[tm.lt];
-    // The spike lives in shared memory, not registers: row t is thread t's,
-    // and keeping it in registers beside w spills.
     real(*Z)[M + 1] = sm_z[tm.lt];
+    double* carry = sm_carry[tm.lt];
     real rl = 0;
 #pragma unroll
     for (int r = 0; r < M; ++r) {
@@ -214,10 +210,15 @@ extern "C" __global__ void __launch_bounds__(TPB)
     fetch<true, false>(p, a, sg, b, tm.first, rhs, rhs_scale, t, f);
     stage_store<false>(S, f, tm.first, t);
     __syncwarp(tm.mask);
-    if (row && has_left) {
+    // Row t of the left separator's spike through the interior, in registers
+    // (in Z only while the team forms Z Z^T).
+    real z[M];
+    if (row) {
 #pragma unroll 1
-        for (int r = 0; r < M; ++r) Z[t][r] = lower_entry(p, a, S, b, tm.first - 1, r, t);
+        for (int r = 0; r < M; ++r) W[t][r] = has_left ? lower_entry(p, a, S, b, tm.first - 1, r, t) : (real)0;
     }
+#pragma unroll
+    for (int r = 0; r < M; ++r) z[r] = row ? W[t][r] : (real)0;
     for (int i = tm.first; i < tm.last; ++i) {
         long blk = (long)b * a.blocks + i;
         bool next = i + 1 < a.blocks;
@@ -225,103 +226,91 @@ extern "C" __global__ void __launch_bounds__(TPB)
         if (row) {
             add_d_row(p, a, S, b, i, t, D[t]);
             carry[t] += S.rhs(t);
-        }
-        __syncwarp(tm.mask);
-        for (int c = 0; c < M; ++c) {
-            real dcc = D[c][c];
-            real ic = (real)1 / sqrt(dcc);
-            real ltc = 0;
-            if (row && t > c) {
-                ltc = D[t][c] * ic;
-                D[t][c] = ltc;
-            }
-            if (t == c) {
-                inv[c] = ic;
-                if (!(dcc > 0)) report_pivot(st, b, (i + 1) * sg.origin_scale - 1, c, (double)dcc);
-            }
-            __syncwarp(tm.mask);
-            if (row && t > c)
-                for (int r = c + 1; r <= t; ++r) D[t][r] -= ltc * D[r][c];
-            __syncwarp(tm.mask);
-        }
-        if (row)
-            for (int c = 0; c <= t; ++c) sg.c[blk * MP + t * (t + 1) / 2 + c] = c == t ? inv[t] : D[t][c];
-        // Row t of L_i, built in W[t] (free until this block's W is stored).
-        if (row) {
+            // Row t of L_i, in W[t] until this block's W replaces it.
             if (next) {
                 l_row(p, a, S, b, i, t, W[t]);
             } else {
                 for (int r = 0; r < M; ++r) W[t][r] = 0;
             }
         }
+        __syncwarp(tm.mask);
+        // Cholesky with row t in registers: column c's pivot and multipliers
+        // come by shuffle, so a column costs one round of shuffles, not two
+        // barriers and a pass through shared memory.
+        real d[M];
+#pragma unroll
+        for (int r = 0; r < M; ++r) d[r] = row ? D[t][r] : (real)0;
+        real inv[M], own_inv = 0;
+#pragma unroll
+        for (int c = 0; c < M; ++c) {
+            real dcc = __shfl_sync(tm.mask, d[c], c, TEAM);
+            inv[c] = inv_sqrt(dcc);
+            if (t == c) {
+                own_inv = inv[c];
+                if (!(dcc > 0)) report_pivot(st, b, (i + 1) * sg.origin_scale - 1, c, (double)dcc);
+            }
+            real ltc = t > c ? d[c] * inv[c] : (real)0;
+            if (t > c) d[c] = ltc;
+#pragma unroll
+            for (int r = c + 1; r < M; ++r) {
+                real lrc = __shfl_sync(tm.mask, ltc, r, TEAM);
+                if (t >= r) d[r] -= ltc * lrc;
+            }
+        }
+        if (row) {
+#pragma unroll
+            for (int c = 0; c < M; ++c) {
+                if (c < t) D[t][c] = d[c];
+                if (c <= t) sg.c[blk * MP + t * (t + 1) / 2 + c] = c == t ? own_inv : d[c];
+            }
+        }
+        __syncwarp(tm.mask);
+        // w C^T = (row t of L_i, or the carried rhs for thread M), and the
+        // spike's row likewise, column by column (short dependency chains).
         real w[M];
 #pragma unroll
         for (int r = 0; r < M; ++r) w[r] = row ? W[t][r] : (t == M ? (real)carry[r] : (real)0);
 #pragma unroll
         for (int c = 0; c < M; ++c) {
-            real v = w[c];
+            w[c] *= inv[c];
+            z[c] *= inv[c];
 #pragma unroll
-            for (int r = 0; r < c; ++r) v -= D[c][r] * w[r];
-            w[c] = v * inv[c];
-        }
-        if (row && has_left) {
-            // Not unrolled: unrolled beside w's solve, the two hoist D's loads and spill.
-#pragma unroll 1
-            for (int c = 0; c < M; ++c) {
-                real v = Z[t][c];
-                for (int r = 0; r < c; ++r) v -= D[c][r] * Z[t][r];
-                Z[t][c] = v * inv[c];
+            for (int r = c + 1; r < M; ++r) {
+                real drc = D[r][c];
+                w[r] -= drc * w[c];
+                z[r] -= drc * z[c];
             }
         }
         if (t <= M) {
 #pragma unroll
             for (int r = 0; r < M; ++r) W[t][r] = w[r];
         }
+        if (row && has_left) {
+#pragma unroll
+            for (int r = 0; r < M; ++r) Z[t][r] = z[r];
+        }
         __syncwarp(tm.mask);
         // Block i's stage has been read for the last time.
         if (next) stage_store<false>(S, f, i + 1, t);
         if (row) {
-            for (int r = 0; r <= t; ++r) {
-                real acc = 0;
 #pragma unroll
-                for (int c = 0; c < M; ++c) acc += w[c] * W[r][c];
-                D[t][r] = -acc;
-            }
+            for (int r = 0; r < M; ++r)
+                if (r <= t) D[t][r] = -dot(w, W[r]);
         } else if (t == M) {
-            for (int r = 0; r < M; ++r) {
-                real acc = 0;
 #pragma unroll
-                for (int c = 0; c < M; ++c) acc += w[c] * W[r][c];
-                carry[r] = -acc;
-            }
+            for (int r = 0; r < M; ++r) carry[r] = -dot(w, W[r]);
         }
-        if (has_left) {
-            // -Z Z^T onto the left separator while Z still holds this block's
-            // rows, then the spike moves on in place: Z <- -Z W^T.
-            real zt[M];
+        if (row && has_left) {
+            // -Z Z^T onto the left separator, then the spike moves on: Z <- -Z W^T.
 #pragma unroll
-            for (int c = 0; c < M; ++c) zt[c] = row ? Z[t][c] : (real)0;
-            if (row) {
-                for (int r = 0; r <= t; ++r) {
-                    real zz = 0;
+            for (int r = 0; r < M; ++r)
+                if (r <= t) SL[t][r] -= dot(z, Z[r]);
+            rl -= dot(z, W[M]);
+            real zn[M];
 #pragma unroll
-                    for (int c = 0; c < M; ++c) zz += zt[c] * Z[r][c];
-                    SL[t][r] -= zz;
-                }
-                real zy = 0;
+            for (int r = 0; r < M; ++r) zn[r] = -dot(z, W[r]);
 #pragma unroll
-                for (int c = 0; c < M; ++c) zy += zt[c] * W[M][c];
-                rl -= zy;
-            }
-            __syncwarp(tm.mask);
-            if (row) {
-                for (int r = 0; r < M; ++r) {
-                    real acc = 0;
-#pragma unroll
-                    for (int c = 0; c < M; ++c) acc += zt[c] * W[r][c];
-                    Z[t][r] = -acc;
-                }
-            }
+            for (int r = 0; r < M; ++r) z[r] = zn[r];
         }
         __syncwarp(tm.mask);
     }
@@ -332,7 +321,7 @@ extern "C" __global__ void __launch_bounds__(TPB)
         sg.rr[s * M + t] = carry[t] + S.rhs(t);
         if (has_left) {
 #pragma unroll
-            for (int u = 0; u < M; ++u) sg.sc[s * M * M + t * M + u] = Z[t][u];
+            for (int u = 0; u < M; ++u) sg.sc[s * M * M + t * M + u] = z[u];
         }
     }
     if (has_left && row) {

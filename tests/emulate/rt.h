@@ -14,6 +14,8 @@ struct dim3 { unsigned x = 0, y = 0, z = 0; };
 thread_local dim3 threadIdx, blockIdx;
 dim3 blockDim, gridDim;
 using std::isfinite; using std::sqrt; using std::fabs; using std::fmax; using std::fmin; using std::max; using std::min;
+inline double rsqrt(double x) { return 1.0 / std::sqrt(x); }
+inline float rsqrtf(float x) { return 1.0f / std::sqrt(x); }
 inline void sincos(double a, double* s, double* c) { *s = std::sin(a); *c = std::cos(a); }
 static std::barrier<>* g_block;
 static std::vector<std::barrier<>*> g_team;
