@@ -32,6 +32,7 @@ extern "C" __global__ void frame_systems(Params p, LmState s, int iteration, con
     double w2 = p.w_vlim * p.w_vlim;
     if (f < p.frames) {
         // Active velocity-limit steps f -> f+1, also from a pinned frame (its free neighbour keeps the term).
+#pragma unroll
         for (int j = 0; j < NDOF; ++j) {
             double sign, e = 0.0;
             if (f + 1 < p.frames) e = velocity_excess(p, (qb[(f + 1) * NDOF + j] - qb[f * NDOF + j]) / p.dt, j, &sign);
@@ -51,24 +52,40 @@ extern "C" __global__ void frame_systems(Params p, LmState s, int iteration, con
     for (int j = 0; j < NDOF; ++j) qt[j] = qb[f * NDOF + j];
     frame_system(p, index, qt, h, grad);
     for (int e = 0; e < NP; ++e) hf[index * NP + e] = h[e];
+    // The temporal terms read joint j of frames f - 3 .. f + 3 (stencils of
+    // order <= 3): loaded together once, not one dependent load per term.
     for (int j = 0; j < NDOF; ++j) {
+        double qw[7];
+#pragma unroll
+        for (int k = 0; k < 7; ++k) {
+            int fr = f - 3 + k;
+            qw[k] = fr >= 0 && fr < p.frames ? qb[fr * NDOF + j] : 0.0;
+        }
         double gj = grad[j];
+#pragma unroll
         for (int st = 0; st < NSTENCIL; ++st) {
             int o = p.order[st];
-            for (int s0 = max(f - o, 0); s0 <= f; ++s0) {
-                if (s0 + o >= p.frames) continue;
+            // Windows s0 = f - k, oldest first.
+#pragma unroll
+            for (int k = 3; k >= 0; --k) {
+                int s0 = f - k;
+                if (k > o || s0 < 0 || s0 + o >= p.frames) continue;
                 double r = 0.0;
-                for (int a = 0; a <= o; ++a) r += p.coeff[st][a] * qb[(s0 + a) * NDOF + j];
-                gj += p.sw2[st][j] * p.coeff[st][f - s0] * r;
+#pragma unroll
+                for (int a = 0; a <= 3; ++a)
+                    if (a <= o) r += p.coeff[st][a] * qw[3 - k + a];
+                gj += p.sw2[st][j] * p.coeff[st][k] * r;
             }
         }
         double hv = 0.0;
-        for (int s0 = max(f - 1, 0); s0 <= f; ++s0) {
-            if (s0 + 1 >= p.frames) continue;
-            double v = (qb[(s0 + 1) * NDOF + j] - qb[s0 * NDOF + j]) / p.dt, sign;
+#pragma unroll
+        for (int k = 1; k >= 0; --k) {
+            int s0 = f - k;
+            if (s0 < 0 || s0 + 1 >= p.frames) continue;
+            double v = (qw[4 - k] - qw[3 - k]) / p.dt, sign;
             double e = velocity_excess(p, v, j, &sign);
             if (e > 0.0) {
-                double c = (f == s0 + 1 ? sign : -sign) / p.dt;
+                double c = (k == 0 ? -sign : sign) / p.dt;
                 gj += w2 * c * e;
                 hv += w2 / (p.dt * p.dt);
             }
