@@ -214,8 +214,14 @@ extern "C" __global__ void __launch_bounds__(TPB)
     // (in Z only while the team forms Z Z^T).
     real z[M];
     if (row) {
+        // Column t of L_{first-1}: an explicit band's loads go out together.
+        if (a.el) {
+#pragma unroll
+            for (int r = 0; r < M; ++r) W[t][r] = has_left ? lower_entry(p, a, S, b, tm.first - 1, r, t) : (real)0;
+        } else {
 #pragma unroll 1
-        for (int r = 0; r < M; ++r) W[t][r] = has_left ? lower_entry(p, a, S, b, tm.first - 1, r, t) : (real)0;
+            for (int r = 0; r < M; ++r) W[t][r] = has_left ? lower_entry(p, a, S, b, tm.first - 1, r, t) : (real)0;
+        }
     }
 #pragma unroll
     for (int r = 0; r < M; ++r) z[r] = row ? W[t][r] : (real)0;
@@ -317,7 +323,8 @@ extern "C" __global__ void __launch_bounds__(TPB)
     long s = (long)b * sg.count + tm.seg;
     if (tm.has_right && row) {
         // The stage now holds the separator block `last`.
-        for (int r = 0; r <= t; ++r) sg.sr[s * M * M + r * M + t] = D[t][r] + diag_entry(p, a, S, b, tm.last, t, r);
+        add_d_row(p, a, S, b, tm.last, t, D[t]);
+        for (int r = 0; r <= t; ++r) sg.sr[s * M * M + r * M + t] = D[t][r];
         sg.rr[s * M + t] = carry[t] + S.rhs(t);
         if (has_left) {
 #pragma unroll
@@ -422,8 +429,13 @@ extern "C" __global__ void __launch_bounds__(TPB)
         real v = row ? (real)S.rhs(t) - carry : (real)0;
         if (row && i == first && tm.has_left) {
             const double* xl = xs + ((long)b * seps + tm.seg - 1) * M;
+            if (a.el) {
+#pragma unroll
+                for (int c = 0; c < M; ++c) v -= lower_entry(p, a, S, b, first - 1, t, c) * (real)xl[c];
+            } else {
 #pragma unroll 1
-            for (int c = 0; c < M; ++c) v -= lower_entry(p, a, S, b, first - 1, t, c) * (real)xl[c];
+                for (int c = 0; c < M; ++c) v -= lower_entry(p, a, S, b, first - 1, t, c) * (real)xl[c];
+            }
         }
         if (row && i == last - 1 && tm.has_right) {
             const double* xr = xs + ((long)b * seps + tm.seg) * M;
