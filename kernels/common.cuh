@@ -77,6 +77,7 @@ __device__ void forward(const Params& p, const double* q, Tool& tool, bool jac) 
     double r[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
     double pos[3] = {0, 0, 0};
     double axes[NDOF][3], origins[NDOF][3];
+#pragma unroll
     for (int i = 0; i < NDOF; ++i) {
         const Joint& j = p.joint[i];
         double d[3];
@@ -119,6 +120,7 @@ __device__ void forward(const Params& p, const double* q, Tool& tool, bool jac) 
         tool.axis[c] = r[3 * c + 2];
     }
     if (!jac) return;
+#pragma unroll
     for (int i = 0; i < NDOF; ++i) {
         double lin[3], ang[3];
         if (p.joint[i].revolute) {
@@ -174,7 +176,9 @@ __device__ void frame_system(const Params& p, long index, const double* qt, doub
         ep[c] = (tool.pos[c] - p.target_pos[3 * index + c]) * wp2;
         ea[c] = (tool.axis[c] - p.target_axis[3 * index + c]) * wa2;
     }
+#pragma unroll
     for (int r = 0; r < NDOF; ++r) {
+#pragma unroll
         for (int c = 0; c <= r; ++c) {
             double v = 0.0;
             for (int x = 0; x < 3; ++x) v += wp2 * tool.jp[x][r] * tool.jp[x][c] + wa2 * tool.ja[x][r] * tool.ja[x][c];
@@ -185,6 +189,7 @@ __device__ void frame_system(const Params& p, long index, const double* qt, doub
         g[r] = v;
     }
     double wl2 = p.w_limit * p.w_limit, wr2 = p.w_rest * p.w_rest;
+#pragma unroll
     for (int j = 0; j < NDOF; ++j) {
         double e = limit_excess(p, j, qt[j]);
         double* hjj = &h[j * (j + 1) / 2 + j];

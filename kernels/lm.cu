@@ -49,11 +49,14 @@ extern "C" __global__ void frame_systems(Params p, LmState s, int iteration, con
         return;
     }
     double qt[NDOF], h[NP], grad[NDOF];
+#pragma unroll
     for (int j = 0; j < NDOF; ++j) qt[j] = qb[f * NDOF + j];
     frame_system(p, index, qt, h, grad);
+#pragma unroll
     for (int e = 0; e < NP; ++e) hf[index * NP + e] = h[e];
     // The temporal terms read joint j of frames f - 3 .. f + 3 (stencils of
     // order <= 3): loaded together once, not one dependent load per term.
+#pragma unroll
     for (int j = 0; j < NDOF; ++j) {
         double qw[7];
 #pragma unroll
