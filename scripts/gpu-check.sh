@@ -46,11 +46,8 @@ for stage in "${stages[@]}"; do
       run 40 bench.log $e bench --device gpu --iters 16 --repeats 1 --warmups 0 --sizes 1152x912 --horizons 61440 --batches 1 --backends perframe --json "$out/bench-perframe.json"
       run 30 bench.log $e bench --device gpu --sizes 1152x912 --backends spike --gpu-precision f32 --json "$out/bench-spike-f32.json" ;;
     batches)
-      sweep 45 sweep.log $e bench --horizons 120,960 --batches 1,16,64,256 --backends spike,pcg,direct \
-        --json "$out/sweep-batch.json"
-      # Short chains are latency-bound: shorter first-level segments (fewer serial steps per level).
-      sweep 30 sweep.log $e bench --horizons 120,960,7680 --batches 4 --backends spike --segment-length 4 \
-        --json "$out/sweep-short-segments.json" ;;
+      sweep 60 sweep.log $e bench --horizons 120,960 --batches 1,16,64,256 --backends spike,pcg,direct \
+        --json "$out/sweep-batch.json" ;;
     ceilings)
       run 25 card.txt python3 scripts/card-ceilings.py ;;
     resources)

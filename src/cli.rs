@@ -171,7 +171,8 @@ struct SolverArgs {
     /// spike on the CPU: number of partitions [default: 4 per thread, interiors of at least 8 superblocks]
     #[arg(long, value_name = "P")]
     partitions: Option<usize>,
-    /// spike on the GPU: superblocks per segment at the first level of the recursion
+    /// spike on the GPU: superblocks per segment at the first level of the recursion, at most (halved
+    /// while the card still holds a team for every segment: short chains are latency-bound)
     #[arg(long, value_name = "N", default_value_t = SolveSettings::default().segment_length)]
     segment_length: usize,
     /// spike on the GPU: superblocks per segment at the deeper levels (few blocks each, latency-bound:

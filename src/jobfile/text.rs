@@ -131,7 +131,7 @@ const TABLES: &[(&str, &str, &[Key])] = &[
                 "Stop early once every accepted step lowers the cost by less than this fraction (left out: run every iteration)",
                 "1e-6",
             ),
-            key("segment_length", "spike on the GPU: superblocks per segment, at least 2"),
+            key("segment_length", "spike on the GPU: superblocks per first-level segment, at most (at least 2)"),
         ],
     ),
     (

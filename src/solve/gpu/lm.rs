@@ -145,6 +145,19 @@ fn segment_levels(blocks: usize, settings: &GpuSettings) -> Vec<LevelShape> {
     }
 }
 
+/// spike's first-level segment length: `settings.segment_length`, halved
+/// (not below the deeper levels' length) while every segment of the shorter
+/// length still gets a resident team: a chain too short to fill the card is
+/// latency-bound, and shorter segments walk fewer blocks in series.
+fn first_segment_length(settings: &GpuSettings, batch: usize, blocks: usize, resident_teams: usize) -> usize {
+    let floor = settings.deep_segment_length.max(2);
+    let mut length = settings.segment_length.max(2);
+    while length / 2 >= floor && batch * blocks.div_ceil(length / 2) <= resident_teams {
+        length /= 2;
+    }
+    length
+}
+
 /// One level of the segment recursion (level 0 is the LM's band).
 struct Level {
     blocks: usize,
@@ -545,6 +558,13 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
         let blocks = frames.div_ceil(k);
         let m = spec.m();
         let dim = blocks * m;
+        let settings = match settings.backend {
+            GpuBackend::Spike => {
+                let length = first_segment_length(&settings, batch, blocks, gpu.resident_teams(spec)?);
+                GpuSettings { segment_length: length, ..settings }
+            }
+            _ => settings,
+        };
         let need = estimate_bytes(spec, batch, frames, &settings);
         let free = gpu.free_memory()?;
         if need > free {
@@ -861,4 +881,23 @@ pub fn band_solve<const N: usize>(
         return Err(e.into());
     }
     gpu.stream.clone_dtoh(&x).map_err(GpuError::driver("download"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn short_chains_get_shorter_first_segments_while_the_card_holds_them() {
+        let settings = GpuSettings::new(GpuBackend::Spike);
+        // An H100 holds 3168 teams of the sample's specialization (132 SMs x 6 blocks x 4).
+        let length = |batch, blocks| first_segment_length(&settings, batch, blocks, 3168);
+        assert_eq!(length(4, 60), 4, "T = 120: 60 blocks each");
+        assert_eq!(length(4, 480), 4, "T = 960");
+        assert_eq!(length(4, 3840), 8, "T = 7680: 3840 teams of 4 would not fit, 1920 of 8 do");
+        assert_eq!(length(4, 30720), 16, "T = 61440: fills the card at the longest length");
+        assert_eq!(length(1, 539_904), 16, "the sample at 1152x912");
+        let short = GpuSettings { segment_length: 3, deep_segment_length: 2, ..settings };
+        assert_eq!(first_segment_length(&short, 1, 10, 3168), 3, "never below the deeper levels' length");
+    }
 }

@@ -89,6 +89,22 @@ impl Gpu {
         self.ctx.mem_get_info().map(|(free, _)| free).map_err(GpuError::driver("memory query"))
     }
 
+    /// How many segment teams of `spec` the card runs at once: its SMs times
+    /// the thread blocks of `factor_segments` one SM holds, times their teams.
+    pub(crate) fn resident_teams(&self, spec: Spec) -> Result<usize, GpuError> {
+        let sms = self
+            .ctx
+            .attribute(cudarc::driver::sys::CUdevice_attribute::CU_DEVICE_ATTRIBUTE_MULTIPROCESSOR_COUNT)
+            .map_err(GpuError::driver("device query"))?;
+        let tpb = spec.threads_per_block();
+        let per_sm = self
+            .registry
+            .function(spec, "factor_segments")?
+            .occupancy_max_active_blocks_per_multiprocessor(tpb as u32, 0, None)
+            .map_err(GpuError::driver("occupancy query"))?;
+        Ok(sms.max(1) as usize * per_sm.max(1) as usize * (tpb / spec.team()))
+    }
+
     pub fn compile_stats(&self, spec: Spec) -> Option<CompileStats> {
         self.registry.stats(spec)
     }
