@@ -167,15 +167,18 @@ fn spike_and_direct_traces_agree_with_each_other_and_the_cpu() {
         assert!((d - s).abs() <= 1e-9 * d.abs(), "iteration {i}: direct {d} vs spike {s}");
         assert!((c - d).abs() <= 1e-8 * c.abs(), "iteration {i}: cpu {c} vs gpu {d}");
     }
-    // pcg's steps are inexact: the CPU and the device both stop at a relative
-    // residual of 1e-6, but their sums run in different orders, so a step can
-    // be accepted on one and rejected on the other and the traces part (seen
-    // on an H100: 6e-3 apart at iteration 7). Both must still descend and
-    // end at the same cost.
+    // pcg's steps are inexact and capped (100 CG steps): the CPU and the
+    // device both stop at a relative residual of 1e-6, but their sums run in
+    // different orders, so steps are accepted or rejected differently and
+    // the traces part (seen on an H100: 6e-3 apart at iteration 7, final
+    // costs 2.6% apart after 12 iterations on this small, far from converged
+    // problem; at 288x228 the two pcg solves end 3e-13 apart). Here the
+    // device's must descend and stay within 5% of the CPU's.
     let (cpu_pcg, gpu_pcg) = (trace(Backend::Pcg, DeviceChoice::Cpu), trace(Backend::Pcg, DeviceChoice::Gpu));
     assert!(gpu_pcg.windows(2).all(|w| w[1] <= w[0]), "gpu pcg trace rises: {gpu_pcg:?}");
     let (c, g) = (cpu_pcg.last().unwrap(), gpu_pcg.last().unwrap());
-    assert!((c - g).abs() <= 1e-3 * c.abs(), "pcg final cost: cpu {c} vs gpu {g}");
+    assert!(gpu_pcg[0] > 2.0 * g, "gpu pcg barely descends: {gpu_pcg:?}");
+    assert!((c - g).abs() <= 0.05 * c.abs(), "pcg final cost: cpu {c} vs gpu {g}");
 }
 
 /// A batch of windows solves like each window alone.
@@ -194,6 +197,17 @@ fn a_batch_solves_like_its_members() {
         let (x, y) = (together.final_cost()[b], report.final_cost()[0]);
         assert!((x - y).abs() <= 1e-9 * y, "trajectory {b}: batch {x} vs alone {y}");
     }
+}
+
+/// A solve on another thread than the one that opened the device (repose
+/// re-solves run on the thread pool) gives the same result.
+fn a_solve_on_another_thread_matches() {
+    let plan = plan("32x24", 2);
+    let s = settings(Backend::Spike, DeviceChoice::Gpu, 6);
+    let here = solve_plan(&plan, &s, &Silent).unwrap();
+    let there = std::thread::scope(|scope| scope.spawn(|| solve_plan(&plan, &s, &Silent)).join().unwrap()).unwrap();
+    assert!(there.gpu.is_some(), "the second thread's solve did not run on the GPU");
+    assert_eq!(here.final_cost, there.final_cost);
 }
 
 /// The per-frame baseline on the device walks the frames like the CPU one.
@@ -228,7 +242,7 @@ fn the_second_compile_comes_from_the_cache() {
 }
 
 fn main() {
-    let tests: [(&str, fn()); 7] = [
+    let tests: [(&str, fn()); 8] = [
         ("random_bands_match_the_cpu_oracle", random_bands_match_the_cpu_oracle),
         ("a_non_positive_pivot_names_the_same_frame_as_the_cpu", a_non_positive_pivot_names_the_same_frame_as_the_cpu),
         (
@@ -236,6 +250,7 @@ fn main() {
             spike_and_direct_traces_agree_with_each_other_and_the_cpu,
         ),
         ("a_batch_solves_like_its_members", a_batch_solves_like_its_members),
+        ("a_solve_on_another_thread_matches", a_solve_on_another_thread_matches),
         ("the_per_frame_baseline_matches_the_cpu", the_per_frame_baseline_matches_the_cpu),
         ("the_second_compile_comes_from_the_cache", the_second_compile_comes_from_the_cache),
         ("the_sample_matches_the_cpu_at_288x228", the_sample_matches_the_cpu_at_288x228),

@@ -92,6 +92,9 @@ impl Gpu {
     /// How many segment teams of `spec` the card runs at once: its SMs times
     /// the thread blocks of `factor_segments` one SM holds, times their teams.
     pub(crate) fn resident_teams(&self, spec: Spec) -> Result<usize, GpuError> {
+        // The occupancy query, unlike cudarc's launches, does not make the
+        // context current itself (re-solves run on pool threads).
+        self.ctx.bind_to_thread().map_err(GpuError::driver("binding the context"))?;
         let sms = self
             .ctx
             .attribute(cudarc::driver::sys::CUdevice_attribute::CU_DEVICE_ATTRIBUTE_MULTIPROCESSOR_COUNT)
