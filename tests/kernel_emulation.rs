@@ -59,7 +59,7 @@ fn main() {
     };
     // Teams of 8 and 16; velocity + acceleration, and up to jerk; f64 and f32.
     for (dofs, frames_per_block, stencils, single) in
-        [(3, 2, 2, false), (3, 3, 3, false), (7, 2, 2, false), (3, 2, 2, true)]
+        [(3, 2, 2, false), (3, 3, 3, false), (7, 2, 2, false), (7, 3, 3, false), (3, 2, 2, true)]
     {
         emulate(&cxx, dir.path(), Spec { dofs, frames_per_block, stencils, single });
     }
