@@ -64,19 +64,26 @@ for stage in "${stages[@]}"; do
         --csv -c 40 $e bench --device gpu --sizes 1152x912 --backends spike --iters 2 --repeats 1 --warmups 0 \
         --json /tmp/profile.json ;;
     stalls)
-      # Where the first level's segment kernels, a deep level's factor (level 4) and the per-frame
-      # systems stall (ncu sections + per-SASS-line samples).
-      for k in "factor_segments 0" "factor_segments 4" "solve_segments 8" "frame_systems 0"; do
+      # Where kernels stall (ncu sections + per-SASS-line samples, packed in stalls.tgz): the sample's
+      # first-level segment kernels, a deep level's factor (level 4) and the per-frame systems
+      # (throughput), and direct at T = 120, B = 4 (one team per trajectory: latency).
+      sample="--sizes 1152x912 --backends spike"
+      short="--sizes 1152x912 --horizons 120 --batches 4 --backends direct"
+      for k in "factor_segments 0 sample" "factor_segments 4 sample" "solve_segments 8 sample" \
+        "frame_systems 0 sample" "factor_segments 0 short" "solve_segments 0 short"; do
         set -- $k
-        run 150 "stalls-$1-$2.log" ncu --clock-control none -k "regex:^$1\$" --launch-skip "$2" -c 1 \
+        name="stalls-$1-$2-$3"
+        run 150 "$name.log" ncu --clock-control none -k "regex:^$1\$" --launch-skip "$2" -c 1 \
           --section SpeedOfLight --section Occupancy --section LaunchStats --section WarpStateStats \
           --section SchedulerStats --section InstructionStats --section MemoryWorkloadAnalysis \
-          --section ComputeWorkloadAnalysis --section SourceCounters --import-source yes -f -o "/tmp/$1" \
-          $e bench --device gpu --sizes 1152x912 --backends spike --iters 1 --repeats 1 --warmups 0 --json /tmp/p.json
-        ncu -i "/tmp/$1.ncu-rep" --page details > "$out/stalls-$1-$2-details.txt" 2>&1
-        ncu -i "/tmp/$1.ncu-rep" --page source --csv --print-source sass > "$out/stalls-$1-$2-sass.csv" 2>&1
-      done ;;
-    *) echo "unknown stage $stage (tests, spike, repose, horizons, backends, batches, ceilings, resources, profile, all)"; exit 2 ;;
+          --section ComputeWorkloadAnalysis --section SourceCounters --import-source yes -f -o "/tmp/$name" \
+          $e bench --device gpu ${!3} --iters 1 --repeats 1 --warmups 0 --json /tmp/p.json
+        ncu -i "/tmp/$name.ncu-rep" --page details > "/tmp/$name-details.txt" 2>&1
+        ncu -i "/tmp/$name.ncu-rep" --page source --csv --print-source sass > "/tmp/$name-sass.csv" 2>&1
+      done
+      tar czf "$out/stalls.tgz" -C /tmp $(cd /tmp && ls stalls-*-details.txt stalls-*-sass.csv) \
+        -C "$out" $(cd "$out" && ls stalls-*.log) && rm -f "$out"/stalls-*.log ;;
+    *) echo "unknown stage $stage (tests, spike, repose, horizons, backends, batches, ceilings, resources, profile, stalls, all)"; exit 2 ;;
   esac
 done
 exit $status
