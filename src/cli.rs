@@ -1192,6 +1192,7 @@ fn sweep_fixed<const N: usize>(
                     "horizon": horizon, "batch": batch, "backend": backend, "device": row.device,
                     "steady_s": row.seconds, "iterations": row.iterations, "final_cost": row.final_cost,
                     "device_bytes_peak": row.device_bytes, "samples_s": row.samples,
+                    "spike_segments": row.spike_segments,
                 }));
             }
         }
@@ -1206,6 +1207,7 @@ struct SweepRow {
     final_cost: f64,
     device_bytes: Option<usize>,
     samples: Vec<f64>,
+    spike_segments: Option<[usize; 2]>,
 }
 
 fn sweep_case<const N: usize>(
@@ -1226,6 +1228,7 @@ fn sweep_case<const N: usize>(
                 final_cost: total(&costs),
                 device_bytes: None,
                 samples: vec![seconds],
+                spike_segments: None,
             });
         }
         let (_, report, run) = job::run_gpu(problem, q0, settings)?;
@@ -1236,6 +1239,7 @@ fn sweep_case<const N: usize>(
             final_cost: total(report.final_cost()),
             device_bytes: Some(run.device_bytes_peak),
             samples: run.steady_samples_s,
+            spike_segments: run.spike_segments,
         });
     }
     let start = Instant::now();
@@ -1255,7 +1259,15 @@ fn sweep_case<const N: usize>(
         (report.iterations, total(report.final_cost()))
     };
     let seconds = start.elapsed().as_secs_f64();
-    Ok(SweepRow { device: "cpu".into(), seconds, iterations, final_cost, device_bytes: None, samples: vec![seconds] })
+    Ok(SweepRow {
+        device: "cpu".into(),
+        seconds,
+        iterations,
+        final_cost,
+        device_bytes: None,
+        samples: vec![seconds],
+        spike_segments: None,
+    })
 }
 
 fn make_dome(args: DomeArgs) -> Result<ExitCode> {

@@ -122,6 +122,9 @@ pub struct GpuRun {
     pub device_bytes_peak: usize,
     /// pcg: CG iterations over the solve, per trajectory.
     pub cg_iterations: Option<Vec<i32>>,
+    /// spike: superblocks per segment at the first level (shortened for
+    /// chains too short to fill the card) and at the deeper levels.
+    pub spike_segments: Option<[usize; 2]>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -440,6 +443,7 @@ pub fn run_gpu<const N: usize>(
         steady_samples_s: samples,
         device_bytes_peak: solve.device_bytes(),
         cg_iterations: solve.pcg_iterations()?,
+        spike_segments: solve.spike_segments(),
     };
     Ok((q, report, run))
 }
@@ -474,6 +478,7 @@ fn solve_on_gpu<const N: usize>(
             steady_samples_s: vec![seconds],
             device_bytes_peak: q.len() * 8,
             cg_iterations: None,
+            spike_segments: None,
         };
         (q, LmReport::default(), 0.0, costs[0], run)
     } else {

@@ -57,7 +57,7 @@ fn main() {
         println!("\nkernel emulation: 0 passed, 0 failed, 1 skipped");
         return;
     };
-    // Teams of 8 and 16; velocity + acceleration, and up to jerk; f64 and f32.
+    // Teams of 8, 16 and 32; velocity + acceleration, and up to jerk; f64 and f32.
     for (dofs, frames_per_block, stencils, single) in
         [(3, 2, 2, false), (3, 3, 3, false), (7, 2, 2, false), (7, 3, 3, false), (3, 2, 2, true)]
     {

@@ -743,6 +743,13 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
         self.device_bytes
     }
 
+    /// spike: superblocks per segment at the first level (as chosen for
+    /// this problem, see [`first_segment_length`]) and at the deeper ones.
+    pub fn spike_segments(&self) -> Option<[usize; 2]> {
+        (self.settings.backend == GpuBackend::Spike)
+            .then_some([self.settings.segment_length, self.settings.deep_segment_length])
+    }
+
     pub fn spec(&self) -> Spec {
         self.spec
     }
