@@ -178,6 +178,18 @@ fn spike_and_direct_traces_agree_with_each_other_and_the_cpu() {
     let (c, g) = (cpu_pcg.last().unwrap(), gpu_pcg.last().unwrap());
     assert!(gpu_pcg[0] > 2.0 * g, "gpu pcg barely descends: {gpu_pcg:?}");
     assert!((c - g).abs() <= 0.05 * c.abs(), "pcg final cost: cpu {c} vs gpu {g}");
+    // With room to converge (2000 CG steps) both pcg solves are near exact
+    // and follow each other iteration by iteration (on the CPU: within 5e-4
+    // of direct's trace).
+    let converged = |device| -> Vec<f64> {
+        let mut s = settings(Backend::Pcg, device, 12);
+        s.pcg.max_iterations = 2000;
+        solve_plan(&plan, &s, &Silent).unwrap().lm.cost_trace.iter().map(|c| c[0]).collect()
+    };
+    let (cpu_pcg, gpu_pcg) = (converged(DeviceChoice::Cpu), converged(DeviceChoice::Gpu));
+    for (i, (c, g)) in cpu_pcg.iter().zip(&gpu_pcg).enumerate() {
+        assert!((c - g).abs() <= 1e-3 * c.abs(), "pcg with 2000 CG steps, iteration {i}: cpu {c} vs gpu {g}");
+    }
 }
 
 /// A batch of windows solves like each window alone.
