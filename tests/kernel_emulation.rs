@@ -3,16 +3,24 @@
 //! CUDA thread, __syncwarp as a team barrier, shuffles through shared slots)
 //! solves random composed bands (per-frame blocks, velocity steps, pins,
 //! stencils, damping) through every level of the spike recursion, against a
-//! dense Cholesky of the same matrix (tests/emulate/driver.cpp). It catches
-//! indexing and synchronization mistakes where there is no GPU; it needs a
-//! C++20 compiler ($CXX, else c++) and reports itself skipped without one.
+//! dense Cholesky of the same matrix (tests/emulate/driver.cpp); and
+//! frame_systems (kernels/lm.cu) assembles the sample's gradient, diag(H) and
+//! band like the CPU (tests/emulate/lm_driver.cpp). It catches indexing and
+//! synchronization mistakes where there is no GPU; it needs a C++20 compiler
+//! ($CXX, else c++) and reports itself skipped without one.
 
 use std::path::Path;
 use std::process::Command;
 
-use engrave::solve::gpu::Spec;
+use engrave::band::BlockTridiagonal;
+use engrave::job::{self, build_problem};
+use engrave::plan::{Plan, PlanSettings};
+use engrave::problem::Weights;
+use engrave::progress::Silent;
+use engrave::solve::{self, gpu::Spec};
 
-fn emulate(cxx: &str, dir: &Path, spec: Spec) {
+/// Compiles `module` (kernels/*.cu) of `spec` with `driver` into `dir/name`.
+fn build(cxx: &str, dir: &Path, spec: Spec, module: &str, driver: &str, name: &str) -> std::path::PathBuf {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let read = |p: &str| std::fs::read_to_string(root.join(p)).unwrap();
     let source = format!(
@@ -20,15 +28,20 @@ fn emulate(cxx: &str, dir: &Path, spec: Spec) {
         root.join("tests/emulate/rt.h").display(),
         spec.prelude(),
         read("kernels/common.cuh"),
-        read("kernels/segments.cu").replace("extern \"C\" ", ""),
-        read("tests/emulate/driver.cpp")
+        read(module).replace("extern \"C\" ", ""),
+        read(driver)
     );
-    let precision = if spec.single { "f32" } else { "f64" };
-    let name = format!("segments_{}_{}_{}_{precision}", spec.dofs, spec.frames_per_block, spec.stencils);
-    let (cpp, exe) = (dir.join(format!("{name}.cpp")), dir.join(&name));
+    let (cpp, exe) = (dir.join(format!("{name}.cpp")), dir.join(name));
     std::fs::write(&cpp, source).unwrap();
     let built = Command::new(cxx).args(["-std=c++20", "-O1", "-pthread", "-o"]).arg(&exe).arg(&cpp).output().unwrap();
     assert!(built.status.success(), "{name}: {}", String::from_utf8_lossy(&built.stderr));
+    exe
+}
+
+fn emulate(cxx: &str, dir: &Path, spec: Spec) {
+    let precision = if spec.single { "f32" } else { "f64" };
+    let name = format!("segments_{}_{}_{}_{precision}", spec.dofs, spec.frames_per_block, spec.stencils);
+    let exe = build(cxx, dir, spec, "kernels/segments.cu", "tests/emulate/driver.cpp", &name);
     let ran = Command::new(&exe).output().unwrap();
     let out = String::from_utf8_lossy(&ran.stdout);
     println!("{name}:\n{out}");
@@ -36,6 +49,76 @@ fn emulate(cxx: &str, dir: &Path, spec: Spec) {
 }
 
 /// The C++ compiler, when it has C++20 threads and barriers (what the emulation needs).
+/// The largest |a - b| over the largest |b|.
+fn relative_gap(a: &[f64], b: &[f64]) -> f64 {
+    assert_eq!(a.len(), b.len());
+    let scale = b.iter().fold(0.0f64, |s, v| s.max(v.abs())).max(1e-300);
+    a.iter().zip(b).fold(0.0f64, |s, (x, y)| s.max((x - y).abs())) / scale
+}
+
+/// frame_systems on the sample (16x12, jerk-free default smoothing, some
+/// joints pushed past their limits and velocities beyond theirs so that
+/// every term is active) against the CPU's assembly of the same problem.
+fn frame_systems_assemble_like_the_cpu(cxx: &str, dir: &Path) {
+    let settings = PlanSettings { raster: Some("16x12".parse().unwrap()), overscan: 2, ..PlanSettings::sample() };
+    let plan = Plan::new(settings, &Silent).unwrap();
+    let (problem, rest) = build_problem::<7>(&plan, &Weights::default()).unwrap();
+    let mut q = solve::initialize(&problem, job::layout(&plan), &rest);
+    for (f, frame) in q.chunks_mut(7).enumerate() {
+        // Beyond the limits every 7th frame, fast back-and-forth every 5th.
+        if f % 7 == 3 {
+            frame[3] = problem.limit_lo[3] - 0.05;
+            frame[5] = problem.limit_hi[5] + 0.02;
+        }
+        if f % 5 == 1 {
+            frame[0] += 0.5;
+        }
+    }
+    let spec = Spec { dofs: 7, frames_per_block: problem.k, stencils: problem.stencils.len(), single: false };
+    let exe = build(cxx, dir, spec, "kernels/lm.cu", "tests/emulate/lm_driver.cpp", "frame_systems");
+    let t = &problem.targets;
+    let mut input = Vec::new();
+    let mut put = |bytes: &[u8], count: usize| {
+        input.extend_from_slice(&(count as u64).to_ne_bytes());
+        input.extend_from_slice(bytes);
+    };
+    let f64s = |v: &[f64]| v.iter().flat_map(|x| x.to_ne_bytes()).collect::<Vec<u8>>();
+    let params = engrave::solve::gpu::kernel_params_bytes(&problem);
+    put(&params, params.len());
+    let pos: Vec<f64> = t.position.iter().flat_map(|p| p.coords.iter().copied()).collect();
+    let axis: Vec<f64> = t.axis.iter().flat_map(|a| a.iter().copied()).collect();
+    for v in [&pos, &axis, &t.w_position, &t.w_axis] {
+        put(&f64s(v), v.len());
+    }
+    let pinned: Vec<u8> = problem.pinned.iter().map(|&p| p as u8).collect();
+    put(&pinned, pinned.len());
+    put(&f64s(&q), q.len());
+    let (input_path, output_path) = (dir.join("frame_systems.in"), dir.join("frame_systems.out"));
+    std::fs::write(&input_path, input).unwrap();
+    let ran = Command::new(&exe).arg(&input_path).arg(&output_path).output().unwrap();
+    assert!(ran.status.success(), "frame_systems driver: {}", String::from_utf8_lossy(&ran.stderr));
+    let bytes = std::fs::read(&output_path).unwrap();
+    let mut at = 0;
+    let mut take = || {
+        let n = u64::from_ne_bytes(bytes[at..at + 8].try_into().unwrap()) as usize;
+        let v = bytes[at + 8..at + 8 + 8 * n].chunks(8).map(|c| f64::from_ne_bytes(c.try_into().unwrap())).collect();
+        at += 8 + 8 * n;
+        v
+    };
+    let (g, h_diag, diag, lower): (Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>) = (take(), take(), take(), take());
+    let blocks = problem.frames().div_ceil(problem.k);
+    let mut band = BlockTridiagonal::zeros(problem.batch(), blocks, 7, problem.k);
+    let (mut cpu_g, mut cpu_h) = (vec![0.0; band.dim()], vec![0.0; band.dim()]);
+    problem.assemble(&q, &mut band, &mut cpu_g, &mut cpu_h);
+    for (what, emulated, cpu) in
+        [("gradient", &g, &cpu_g), ("diag(H)", &h_diag, &cpu_h), ("D", &diag, &band.diag), ("L", &lower, &band.lower)]
+    {
+        let gap = relative_gap(emulated, cpu);
+        println!("frame_systems {what}: max gap / max |cpu| = {gap:.2e}");
+        assert!(gap <= 1e-10, "frame_systems: {what} differs from the CPU's by {gap:e} of its largest entry");
+    }
+}
+
 fn compiler(dir: &Path) -> Option<String> {
     let cxx = std::env::var("CXX").unwrap_or_else(|_| "c++".into());
     let probe = dir.join("probe.cpp");
@@ -54,7 +137,8 @@ fn main() {
     let dir = tempfile::tempdir().unwrap();
     let Some(cxx) = compiler(dir.path()) else {
         println!("test {name} ... skipped: no C++20 compiler with <barrier> ($CXX, else c++)");
-        println!("\nkernel emulation: 0 passed, 0 failed, 1 skipped");
+        println!("test frame_systems_assembles_like_the_cpu ... skipped: no C++20 compiler");
+        println!("\nkernel emulation: 0 passed, 0 failed, 2 skipped");
         return;
     };
     // Teams of 8, 16 and 32; velocity + acceleration, and up to jerk; f64 and f32.
@@ -64,5 +148,7 @@ fn main() {
         emulate(&cxx, dir.path(), Spec { dofs, frames_per_block, stencils, single });
     }
     println!("test {name} ... ok");
-    println!("\nkernel emulation: 1 passed, 0 failed, 0 skipped");
+    frame_systems_assemble_like_the_cpu(&cxx, dir.path());
+    println!("test frame_systems_assembles_like_the_cpu ... ok");
+    println!("\nkernel emulation: 2 passed, 0 failed, 0 skipped");
 }

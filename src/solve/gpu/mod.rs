@@ -9,6 +9,18 @@ mod registry;
 pub use lm::{DeviceSolve, GpuBackend, GpuSettings, band_solve, per_frame_baseline};
 pub use registry::{CompileStats, Spec, cache_dir};
 
+/// The kernels' parameter block for `problem` as bytes, its buffer pointers
+/// null: for running the kernels on the CPU (`tests/kernel_emulation.rs`),
+/// which supplies the buffers itself.
+pub fn kernel_params_bytes<const N: usize>(problem: &crate::problem::Problem<N>) -> Vec<u8> {
+    let blocks = problem.frames().div_ceil(problem.k);
+    let none = abi::ProblemPointers { target_pos: 0, target_axis: 0, w_pos: 0, w_axis: 0, pinned: 0 };
+    let params = abi::Params::<N>::new(problem, blocks, problem.k * N, none);
+    // SAFETY: Params is repr(C) plain data (numbers and integer addresses).
+    unsafe { std::slice::from_raw_parts((&params as *const abi::Params<N>).cast::<u8>(), size_of::<abi::Params<N>>()) }
+        .to_vec()
+}
+
 use std::sync::Arc;
 
 use cudarc::driver::{CudaContext, CudaStream, DriverError};

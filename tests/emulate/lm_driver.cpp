@@ -1,0 +1,59 @@
+// Runs frame_systems on a problem written by tests/kernel_emulation.rs and
+// writes what the LM's level 0 reads: the gradient, diag(H) and the band
+// composed by diag_entry / lower_entry (undamped), for the test to compare
+// with the CPU's assembly. argv: input file, output file.
+#include <cstdint>
+#include <cstdio>
+#include <cstring>
+
+template <class T> static std::vector<T> take(FILE* f) {
+    uint64_t n = 0;
+    if (fread(&n, 8, 1, f) != 1) { fprintf(stderr, "short input\n"); exit(2); }
+    std::vector<T> v(n);
+    if (n && fread(v.data(), sizeof(T), n, f) != n) { fprintf(stderr, "short input\n"); exit(2); }
+    return v;
+}
+
+template <class T> static void put(FILE* f, const std::vector<T>& v) {
+    uint64_t n = v.size();
+    fwrite(&n, 8, 1, f);
+    fwrite(v.data(), sizeof(T), n, f);
+}
+
+int main(int argc, char** argv) {
+    if (argc != 3) return 2;
+    FILE* in = fopen(argv[1], "rb");
+    auto raw = take<unsigned char>(in);
+    if (raw.size() != sizeof(Params)) { fprintf(stderr, "Params: %zu bytes from the host, %zu here\n", raw.size(), sizeof(Params)); return 2; }
+    Params p;
+    memcpy(&p, raw.data(), sizeof p);
+    auto target_pos = take<double>(in), target_axis = take<double>(in), w_pos = take<double>(in), w_axis = take<double>(in);
+    auto pinned = take<unsigned char>(in);
+    auto q = take<double>(in);
+    fclose(in);
+    p.target_pos = target_pos.data(); p.target_axis = target_axis.data();
+    p.w_pos = w_pos.data(); p.w_axis = w_axis.data(); p.pinned = pinned.data();
+    const int batch = p.batch, frames = p.frames, blocks = p.blocks, dim = p.dim;
+    std::vector<double> hf((size_t)batch * frames * NP), vstep((size_t)batch * frames * NDOF);
+    std::vector<double> g((size_t)batch * dim), hdiag((size_t)batch * dim);
+    int done = 0;
+    LmState s{};
+    s.done = &done;
+    const unsigned threads = 128, grid = (unsigned)((batch * blocks * KFR + threads - 1) / threads);
+    launch(grid, threads, 32, [&] { frame_systems(p, s, 0, q.data(), hf.data(), vstep.data(), g.data(), hdiag.data()); });
+    Band a{};
+    a.hf = hf.data(); a.vstep = vstep.data(); a.batch = batch; a.blocks = blocks;
+    std::vector<double> d((size_t)batch * blocks * M * M), l(d.size());
+    for (int b = 0; b < batch; ++b)
+        for (int i = 0; i < blocks; ++i)
+            for (int u = 0; u < M; ++u)
+                for (int t = 0; t < M; ++t) {
+                    size_t e = ((size_t)b * blocks + i) * M * M + (size_t)u * M + t;
+                    d[e] = diag_entry(p, a, b, i, t, u);
+                    l[e] = i + 1 < blocks ? lower_entry(p, a, b, i, t, u) : 0.0;
+                }
+    FILE* out = fopen(argv[2], "wb");
+    put(out, g); put(out, hdiag); put(out, d); put(out, l);
+    fclose(out);
+    return 0;
+}
