@@ -4,8 +4,8 @@
 //! solves random composed bands (per-frame blocks, velocity steps, pins,
 //! stencils, damping) through every level of the spike recursion, against a
 //! dense Cholesky of the same matrix (tests/emulate/driver.cpp); and
-//! frame_systems (kernels/lm.cu) assembles the sample's gradient, diag(H) and
-//! band like the CPU (tests/emulate/lm_driver.cpp). It catches indexing and
+//! frame_systems and evaluate (kernels/lm.cu) assemble the sample's gradient,
+//! diag(H), band and cost like the CPU (tests/emulate/lm_driver.cpp). It catches indexing and
 //! synchronization mistakes where there is no GPU; it needs a C++20 compiler
 //! ($CXX, else c++) and reports itself skipped without one.
 
@@ -56,10 +56,11 @@ fn relative_gap(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).fold(0.0f64, |s, (x, y)| s.max((x - y).abs())) / scale
 }
 
-/// frame_systems on the sample (16x12, jerk-free default smoothing, some
-/// joints pushed past their limits and velocities beyond theirs so that
-/// every term is active) against the CPU's assembly of the same problem.
-fn frame_systems_assemble_like_the_cpu(cxx: &str, dir: &Path) {
+/// frame_systems and evaluate on the sample (16x12, the default smoothing,
+/// some joints pushed past their limits and velocities beyond theirs so that
+/// every term is active) against the CPU's assembly and cost of the same
+/// problem.
+fn lm_kernels_assemble_and_evaluate_like_the_cpu(cxx: &str, dir: &Path) {
     let settings = PlanSettings { raster: Some("16x12".parse().unwrap()), overscan: 2, ..PlanSettings::sample() };
     let plan = Plan::new(settings, &Silent).unwrap();
     let (problem, rest) = build_problem::<7>(&plan, &Weights::default()).unwrap();
@@ -105,17 +106,24 @@ fn frame_systems_assemble_like_the_cpu(cxx: &str, dir: &Path) {
         at += 8 + 8 * n;
         v
     };
-    let (g, h_diag, diag, lower): (Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>) = (take(), take(), take(), take());
+    let (g, h_diag, diag, lower, cost): (Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>) =
+        (take(), take(), take(), take(), take());
     let blocks = problem.frames().div_ceil(problem.k);
     let mut band = BlockTridiagonal::zeros(problem.batch(), blocks, 7, problem.k);
     let (mut cpu_g, mut cpu_h) = (vec![0.0; band.dim()], vec![0.0; band.dim()]);
     problem.assemble(&q, &mut band, &mut cpu_g, &mut cpu_h);
-    for (what, emulated, cpu) in
-        [("gradient", &g, &cpu_g), ("diag(H)", &h_diag, &cpu_h), ("D", &diag, &band.diag), ("L", &lower, &band.lower)]
-    {
+    let mut cpu_cost = vec![0.0];
+    problem.cost(&q, &mut cpu_cost);
+    for (what, emulated, cpu) in [
+        ("gradient", &g, &cpu_g),
+        ("diag(H)", &h_diag, &cpu_h),
+        ("D", &diag, &band.diag),
+        ("L", &lower, &band.lower),
+        ("cost (evaluate)", &cost, &cpu_cost),
+    ] {
         let gap = relative_gap(emulated, cpu);
-        println!("frame_systems {what}: max gap / max |cpu| = {gap:.2e}");
-        assert!(gap <= 1e-10, "frame_systems: {what} differs from the CPU's by {gap:e} of its largest entry");
+        println!("lm kernels, {what}: max gap / max |cpu| = {gap:.2e}");
+        assert!(gap <= 1e-10, "lm kernels: {what} differs from the CPU's by {gap:e} of its largest entry");
     }
 }
 
@@ -137,7 +145,7 @@ fn main() {
     let dir = tempfile::tempdir().unwrap();
     let Some(cxx) = compiler(dir.path()) else {
         println!("test {name} ... skipped: no C++20 compiler with <barrier> ($CXX, else c++)");
-        println!("test frame_systems_assembles_like_the_cpu ... skipped: no C++20 compiler");
+        println!("test lm_kernels_assemble_and_evaluate_like_the_cpu ... skipped: no C++20 compiler");
         println!("\nkernel emulation: 0 passed, 0 failed, 2 skipped");
         return;
     };
@@ -148,7 +156,7 @@ fn main() {
         emulate(&cxx, dir.path(), Spec { dofs, frames_per_block, stencils, single });
     }
     println!("test {name} ... ok");
-    frame_systems_assemble_like_the_cpu(&cxx, dir.path());
-    println!("test frame_systems_assembles_like_the_cpu ... ok");
+    lm_kernels_assemble_and_evaluate_like_the_cpu(&cxx, dir.path());
+    println!("test lm_kernels_assemble_and_evaluate_like_the_cpu ... ok");
     println!("\nkernel emulation: 2 passed, 0 failed, 0 skipped");
 }

@@ -1,7 +1,7 @@
-// Runs frame_systems on a problem written by tests/kernel_emulation.rs and
-// writes what the LM's level 0 reads: the gradient, diag(H) and the band
-// composed by diag_entry / lower_entry (undamped), for the test to compare
-// with the CPU's assembly. argv: input file, output file.
+// Runs frame_systems and evaluate on a problem (one trajectory) written by
+// tests/kernel_emulation.rs and writes what the LM reads: the gradient,
+// diag(H), the band composed by diag_entry / lower_entry (undamped) and the
+// cost, for the test to compare with the CPU's. argv: input file, output file.
 #include <cstdint>
 #include <cstdio>
 #include <cstring>
@@ -34,6 +34,7 @@ int main(int argc, char** argv) {
     p.target_pos = target_pos.data(); p.target_axis = target_axis.data();
     p.w_pos = w_pos.data(); p.w_axis = w_axis.data(); p.pinned = pinned.data();
     const int batch = p.batch, frames = p.frames, blocks = p.blocks, dim = p.dim;
+    if (batch != 1) { fprintf(stderr, "one trajectory only (the emulated grids are 1-D)\n"); return 2; }
     std::vector<double> hf((size_t)batch * frames * NP), vstep((size_t)batch * frames * NDOF);
     std::vector<double> g((size_t)batch * dim), hdiag((size_t)batch * dim);
     int done = 0;
@@ -52,8 +53,12 @@ int main(int argc, char** argv) {
                     d[e] = diag_entry(p, a, b, i, t, u);
                     l[e] = i + 1 < blocks ? lower_entry(p, a, b, i, t, u) : 0.0;
                 }
+    const unsigned per = 256, eval_blocks = (unsigned)((frames + per - 1) / per);
+    std::vector<double> partial(3 * eval_blocks), cost(1, 0.0);
+    launch(eval_blocks, per, 32, [&] { evaluate(p, s, 0, q.data(), nullptr, g.data(), hdiag.data(), partial.data()); });
+    for (unsigned i = 0; i < eval_blocks; ++i) cost[0] += partial[3 * i];
     FILE* out = fopen(argv[2], "wb");
-    put(out, g); put(out, hdiag); put(out, d); put(out, l);
+    put(out, g); put(out, hdiag); put(out, d); put(out, l); put(out, cost);
     fclose(out);
     return 0;
 }
