@@ -5,7 +5,8 @@
 //! stencils, damping) through every level of the spike recursion, against a
 //! dense Cholesky of the same matrix (tests/emulate/driver.cpp); and
 //! frame_systems and evaluate (kernels/lm.cu) assemble the sample's gradient,
-//! diag(H), band and cost like the CPU (tests/emulate/lm_driver.cpp). It catches indexing and
+//! diag(H), band and cost like the CPU, and cg_fused (kernels/pcg.cu) solves
+//! its damped system like the CPU's direct solve (tests/emulate/lm_driver.cpp). It catches indexing and
 //! synchronization mistakes where there is no GPU; it needs a C++20 compiler
 //! ($CXX, else c++) and reports itself skipped without one.
 
@@ -17,18 +18,19 @@ use engrave::job::{self, build_problem};
 use engrave::plan::{Plan, PlanSettings};
 use engrave::problem::Weights;
 use engrave::progress::Silent;
-use engrave::solve::{self, gpu::Spec};
+use engrave::solve::{self, Direct, LinearSolver, gpu::Spec};
 
-/// Compiles `module` (kernels/*.cu) of `spec` with `driver` into `dir/name`.
-fn build(cxx: &str, dir: &Path, spec: Spec, module: &str, driver: &str, name: &str) -> std::path::PathBuf {
+/// Compiles `modules` (kernels/*.cu) of `spec` with `driver` into `dir/name`.
+fn build(cxx: &str, dir: &Path, spec: Spec, modules: &[&str], driver: &str, name: &str) -> std::path::PathBuf {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let read = |p: &str| std::fs::read_to_string(root.join(p)).unwrap();
+    let kernels: String = modules.iter().map(|m| read(m).replace("extern \"C\" ", "") + "\n").collect();
     let source = format!(
-        "#include \"{}\"\n{}{}\n{}\n{}",
+        "#include \"{}\"\n{}{}\n{}{}",
         root.join("tests/emulate/rt.h").display(),
         spec.prelude(),
         read("kernels/common.cuh"),
-        read(module).replace("extern \"C\" ", ""),
+        kernels,
         read(driver)
     );
     let (cpp, exe) = (dir.join(format!("{name}.cpp")), dir.join(name));
@@ -41,7 +43,7 @@ fn build(cxx: &str, dir: &Path, spec: Spec, module: &str, driver: &str, name: &s
 fn emulate(cxx: &str, dir: &Path, spec: Spec) {
     let precision = if spec.single { "f32" } else { "f64" };
     let name = format!("segments_{}_{}_{}_{precision}", spec.dofs, spec.frames_per_block, spec.stencils);
-    let exe = build(cxx, dir, spec, "kernels/segments.cu", "tests/emulate/driver.cpp", &name);
+    let exe = build(cxx, dir, spec, &["kernels/segments.cu"], "tests/emulate/driver.cpp", &name);
     let ran = Command::new(&exe).output().unwrap();
     let out = String::from_utf8_lossy(&ran.stdout);
     println!("{name}:\n{out}");
@@ -56,11 +58,11 @@ fn relative_gap(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).fold(0.0f64, |s, (x, y)| s.max((x - y).abs())) / scale
 }
 
-/// frame_systems and evaluate on the sample (16x12, the default smoothing,
-/// some joints pushed past their limits and velocities beyond theirs so that
-/// every term is active) against the CPU's assembly and cost of the same
-/// problem.
-fn lm_kernels_assemble_and_evaluate_like_the_cpu(cxx: &str, dir: &Path) {
+/// frame_systems, evaluate and cg_fused on the sample (16x12, the default
+/// smoothing, some joints pushed past their limits and velocities beyond
+/// theirs so that every term is active) against the CPU's assembly, cost
+/// and direct solve of the same problem.
+fn lm_and_pcg_kernels_match_the_cpu(cxx: &str, dir: &Path) {
     let settings = PlanSettings { raster: Some("16x12".parse().unwrap()), overscan: 2, ..PlanSettings::sample() };
     let plan = Plan::new(settings, &Silent).unwrap();
     let (problem, rest) = build_problem::<7>(&plan, &Weights::default()).unwrap();
@@ -76,7 +78,7 @@ fn lm_kernels_assemble_and_evaluate_like_the_cpu(cxx: &str, dir: &Path) {
         }
     }
     let spec = Spec { dofs: 7, frames_per_block: problem.k, stencils: problem.stencils.len(), single: false };
-    let exe = build(cxx, dir, spec, "kernels/lm.cu", "tests/emulate/lm_driver.cpp", "frame_systems");
+    let exe = build(cxx, dir, spec, &["kernels/lm.cu", "kernels/pcg.cu"], "tests/emulate/lm_driver.cpp", "lm_pcg");
     let t = &problem.targets;
     let mut input = Vec::new();
     let mut put = |bytes: &[u8], count: usize| {
@@ -96,8 +98,10 @@ fn lm_kernels_assemble_and_evaluate_like_the_cpu(cxx: &str, dir: &Path) {
     put(&f64s(&q), q.len());
     let (input_path, output_path) = (dir.join("frame_systems.in"), dir.join("frame_systems.out"));
     std::fs::write(&input_path, input).unwrap();
-    let ran = Command::new(&exe).arg(&input_path).arg(&output_path).output().unwrap();
-    assert!(ran.status.success(), "frame_systems driver: {}", String::from_utf8_lossy(&ran.stderr));
+    let lambda = 1e-3;
+    let ran = Command::new(&exe).arg(&input_path).arg(&output_path).arg(lambda.to_string()).output().unwrap();
+    assert!(ran.status.success(), "lm / pcg driver: {}", String::from_utf8_lossy(&ran.stderr));
+    print!("{}", String::from_utf8_lossy(&ran.stdout));
     let bytes = std::fs::read(&output_path).unwrap();
     let mut at = 0;
     let mut take = || {
@@ -106,8 +110,8 @@ fn lm_kernels_assemble_and_evaluate_like_the_cpu(cxx: &str, dir: &Path) {
         at += 8 + 8 * n;
         v
     };
-    let (g, h_diag, diag, lower, cost): (Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>) =
-        (take(), take(), take(), take(), take());
+    let (g, h_diag, diag, lower, cost, x): (Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>) =
+        (take(), take(), take(), take(), take(), take());
     let blocks = problem.frames().div_ceil(problem.k);
     let mut band = BlockTridiagonal::zeros(problem.batch(), blocks, 7, problem.k);
     let (mut cpu_g, mut cpu_h) = (vec![0.0; band.dim()], vec![0.0; band.dim()]);
@@ -125,6 +129,39 @@ fn lm_kernels_assemble_and_evaluate_like_the_cpu(cxx: &str, dir: &Path) {
         println!("lm kernels, {what}: max gap / max |cpu| = {gap:.2e}");
         assert!(gap <= 1e-10, "lm kernels: {what} differs from the CPU's by {gap:e} of its largest entry");
     }
+    // pcg's answer: its true residual in the CPU's band, and the CPU's direct solve.
+    let rhs: Vec<f64> = cpu_g.iter().map(|v| -v).collect();
+    let residual = damped_residual(&band, lambda, &x, &rhs);
+    let norm = |v: &[f64]| v.iter().map(|a| a * a).sum::<f64>().sqrt();
+    let relative = norm(&residual) / norm(&rhs);
+    let mut exact = vec![0.0; rhs.len()];
+    Direct::default().solve(&mut band.clone(), &[lambda], &rhs, &mut exact).unwrap();
+    let gap = relative_gap(&x, &exact);
+    println!("pcg (cg_fused): residual / |rhs| = {relative:.2e}, max gap to the direct solve / max |x| = {gap:.2e}");
+    assert!(relative <= 1e-9, "pcg: residual {relative:e} of the right-hand side");
+    assert!(gap <= 1e-6, "pcg: differs from the direct solve by {gap:e} of its largest entry");
+}
+
+/// rhs - (A + lambda diag(A)) x on trajectory 0 of `band`.
+fn damped_residual(band: &BlockTridiagonal, lambda: f64, x: &[f64], rhs: &[f64]) -> Vec<f64> {
+    let m = band.m;
+    let mut r = rhs.to_vec();
+    for i in 0..band.blocks {
+        let (d, row) = (&band.diag[band.block_range(0, i)], i * m);
+        for c in 0..m {
+            for t in 0..m {
+                let damp = if t == c { 1.0 + lambda } else { 1.0 };
+                r[row + t] -= damp * d[c * m + t] * x[row + c];
+                if i > 0 {
+                    r[row + t] -= band.lower[band.block_range(0, i - 1)][c * m + t] * x[row - m + c];
+                }
+                if i + 1 < band.blocks {
+                    r[row + t] -= band.lower[band.block_range(0, i)][t * m + c] * x[row + m + c];
+                }
+            }
+        }
+    }
+    r
 }
 
 fn compiler(dir: &Path) -> Option<String> {
@@ -145,7 +182,7 @@ fn main() {
     let dir = tempfile::tempdir().unwrap();
     let Some(cxx) = compiler(dir.path()) else {
         println!("test {name} ... skipped: no C++20 compiler with <barrier> ($CXX, else c++)");
-        println!("test lm_kernels_assemble_and_evaluate_like_the_cpu ... skipped: no C++20 compiler");
+        println!("test lm_and_pcg_kernels_match_the_cpu ... skipped: no C++20 compiler");
         println!("\nkernel emulation: 0 passed, 0 failed, 2 skipped");
         return;
     };
@@ -156,7 +193,7 @@ fn main() {
         emulate(&cxx, dir.path(), Spec { dofs, frames_per_block, stencils, single });
     }
     println!("test {name} ... ok");
-    lm_kernels_assemble_and_evaluate_like_the_cpu(&cxx, dir.path());
-    println!("test lm_kernels_assemble_and_evaluate_like_the_cpu ... ok");
+    lm_and_pcg_kernels_match_the_cpu(&cxx, dir.path());
+    println!("test lm_and_pcg_kernels_match_the_cpu ... ok");
     println!("\nkernel emulation: 2 passed, 0 failed, 0 skipped");
 }

@@ -1,7 +1,9 @@
-// Runs frame_systems and evaluate on a problem (one trajectory) written by
-// tests/kernel_emulation.rs and writes what the LM reads: the gradient,
-// diag(H), the band composed by diag_entry / lower_entry (undamped) and the
-// cost, for the test to compare with the CPU's. argv: input file, output file.
+// Runs frame_systems, evaluate and cg_fused on a problem (one trajectory)
+// written by tests/kernel_emulation.rs and writes what the LM reads: the
+// gradient, diag(H), the band composed by diag_entry / lower_entry
+// (undamped), the cost, and pcg's solution of the damped system
+// (A + lambda diag A) x = -g, for the test to check against the CPU's.
+// argv: input file, output file, damping lambda.
 #include <cstdint>
 #include <cstdio>
 #include <cstring>
@@ -21,7 +23,8 @@ template <class T> static void put(FILE* f, const std::vector<T>& v) {
 }
 
 int main(int argc, char** argv) {
-    if (argc != 3) return 2;
+    if (argc != 4) return 2;
+    const double lambda = atof(argv[3]);
     FILE* in = fopen(argv[1], "rb");
     auto raw = take<unsigned char>(in);
     if (raw.size() != sizeof(Params)) { fprintf(stderr, "Params: %zu bytes from the host, %zu here\n", raw.size(), sizeof(Params)); return 2; }
@@ -57,8 +60,23 @@ int main(int argc, char** argv) {
     std::vector<double> partial(3 * eval_blocks), cost(1, 0.0);
     launch(eval_blocks, per, 32, [&] { evaluate(p, s, 0, q.data(), nullptr, g.data(), hdiag.data(), partial.data()); });
     for (unsigned i = 0; i < eval_blocks; ++i) cost[0] += partial[3 * i];
+    // pcg (one thread block per trajectory), run to a tight residual.
+    const size_t n = (size_t)batch * dim;
+    std::vector<double> r(n), z(n), dir(n), ad(n), x(n, 0.0), lam(1, lambda);
+    std::vector<real> pc((size_t)batch * blocks * KFR * NP);
+    std::vector<int> cg_iterations(batch, 0);
+    Cg cg{};
+    cg.pc = pc.data(); cg.r = r.data(); cg.z = z.data(); cg.dir = dir.data(); cg.ad = ad.data();
+    cg.iterations = cg_iterations.data(); cg.max_iterations = 20000; cg.tolerance = 1e-11;
+    int error[4] = {0, 0, 0, 0};
+    double error_pivot = 0;
+    s.error = error; s.error_pivot = &error_pivot;
+    a.lambda = lam.data();
+    launch(1, 256, 32, [&] { cg_fused(p, s, 0, a, cg, g.data(), -1.0, x.data()); });
+    if (error[0]) { fprintf(stderr, "pcg: not positive definite at frame %d joint %d\n", error[2], error[3]); return 1; }
+    printf("cg_fused: %d CG steps\n", cg_iterations[0]);
     FILE* out = fopen(argv[2], "wb");
-    put(out, g); put(out, hdiag); put(out, d); put(out, l); put(out, cost);
+    put(out, g); put(out, hdiag); put(out, d); put(out, l); put(out, cost); put(out, x);
     fclose(out);
     return 0;
 }
