@@ -4,11 +4,12 @@
 //! solves random composed bands (per-frame blocks, velocity steps, pins,
 //! stencils, damping) through every level of the spike recursion, against a
 //! dense Cholesky of the same matrix (tests/emulate/driver.cpp); and
-//! frame_systems and evaluate (kernels/lm.cu) assemble the sample's gradient,
-//! diag(H), band and cost like the CPU, and cg_fused (kernels/pcg.cu) solves
-//! its damped system like the CPU's direct solve (tests/emulate/lm_driver.cpp). It catches indexing and
-//! synchronization mistakes where there is no GPU; it needs a C++20 compiler
-//! ($CXX, else c++) and reports itself skipped without one.
+//! frame_systems and evaluate (kernels/lm.cu) assemble the sample's
+//! gradient, diag(H), band and cost like the CPU, and cg_fused
+//! (kernels/pcg.cu) solves its damped system like the CPU's direct solve
+//! (tests/emulate/lm_driver.cpp). It catches indexing and synchronization
+//! mistakes where there is no GPU; it needs a C++20 compiler ($CXX, else
+//! c++) and reports itself skipped without one.
 
 use std::path::Path;
 use std::process::Command;
