@@ -97,7 +97,7 @@ fn lm_and_pcg_kernels_match_the_cpu(cxx: &str, dir: &Path) {
     let pinned: Vec<u8> = problem.pinned.iter().map(|&p| p as u8).collect();
     put(&pinned, pinned.len());
     put(&f64s(&q), q.len());
-    let (input_path, output_path) = (dir.join("frame_systems.in"), dir.join("frame_systems.out"));
+    let (input_path, output_path) = (dir.join("lm_pcg.in"), dir.join("lm_pcg.out"));
     std::fs::write(&input_path, input).unwrap();
     let lambda = 1e-3;
     let ran = Command::new(&exe).arg(&input_path).arg(&output_path).arg(lambda.to_string()).output().unwrap();
@@ -105,14 +105,13 @@ fn lm_and_pcg_kernels_match_the_cpu(cxx: &str, dir: &Path) {
     print!("{}", String::from_utf8_lossy(&ran.stdout));
     let bytes = std::fs::read(&output_path).unwrap();
     let mut at = 0;
-    let mut take = || {
+    let mut take = || -> Vec<f64> {
         let n = u64::from_ne_bytes(bytes[at..at + 8].try_into().unwrap()) as usize;
         let v = bytes[at + 8..at + 8 + 8 * n].chunks(8).map(|c| f64::from_ne_bytes(c.try_into().unwrap())).collect();
         at += 8 + 8 * n;
         v
     };
-    let (g, h_diag, diag, lower, cost, x): (Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>) =
-        (take(), take(), take(), take(), take(), take());
+    let (g, h_diag, diag, lower, cost, x) = (take(), take(), take(), take(), take(), take());
     let blocks = problem.frames().div_ceil(problem.k);
     let mut band = BlockTridiagonal::zeros(problem.batch(), blocks, 7, problem.k);
     let (mut cpu_g, mut cpu_h) = (vec![0.0; band.dim()], vec![0.0; band.dim()]);
