@@ -180,7 +180,8 @@ struct SolverArgs {
     #[arg(long, value_name = "N", default_value_t = SolveSettings::default().deep_segment_length,
           value_parser = parse_segment_length)]
     deep_segment_length: usize,
-    /// GPU: arithmetic of the band and its factors (f64, or f32 to measure what f64 buys)
+    /// GPU: arithmetic of the band and its factors: f64, or f32 (on the sample the first factorization is then
+    /// not positive definite)
     #[arg(long, value_name = "P", default_value = "f64")]
     gpu_precision: Precision,
 }
