@@ -5,8 +5,8 @@
 //! stencils, damping) through every level of the spike recursion, against a
 //! dense Cholesky of the same matrix (tests/emulate/driver.cpp); and
 //! frame_systems and evaluate (kernels/lm.cu) assemble the sample's
-//! gradient, diag(H), band and cost like the CPU, and cg_fused
-//! (kernels/pcg.cu) solves its damped system like the CPU's direct solve
+//! gradient, diag(H), band and cost like the CPU, and pcg (kernels/pcg.cu,
+//! fused and per step) solves its damped system like the CPU's direct solve
 //! (tests/emulate/lm_driver.cpp). It catches indexing and synchronization
 //! mistakes where there is no GPU; it needs a C++20 compiler ($CXX, else
 //! c++) and reports itself skipped without one.
@@ -59,10 +59,10 @@ fn relative_gap(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).fold(0.0f64, |s, (x, y)| s.max((x - y).abs())) / scale
 }
 
-/// frame_systems, evaluate and cg_fused on the sample (16x12, the default
-/// smoothing, some joints pushed past their limits and velocities beyond
-/// theirs so that every term is active) against the CPU's assembly, cost
-/// and direct solve of the same problem.
+/// frame_systems, evaluate and pcg (fused and per step) on the sample
+/// (16x12, the default smoothing, some joints pushed past their limits and
+/// velocities beyond theirs so that every term is active) against the CPU's
+/// assembly, cost and direct solve of the same problem.
 fn lm_and_pcg_kernels_match_the_cpu(cxx: &str, dir: &Path) {
     let settings = PlanSettings { raster: Some("16x12".parse().unwrap()), overscan: 2, ..PlanSettings::sample() };
     let plan = Plan::new(settings, &Silent).unwrap();
@@ -111,7 +111,8 @@ fn lm_and_pcg_kernels_match_the_cpu(cxx: &str, dir: &Path) {
         at += 8 + 8 * n;
         v
     };
-    let (g, h_diag, diag, lower, cost, x) = (take(), take(), take(), take(), take(), take());
+    let (g, h_diag, diag, lower, cost) = (take(), take(), take(), take(), take());
+    let (fused, steps) = (take(), take());
     let blocks = problem.frames().div_ceil(problem.k);
     let mut band = BlockTridiagonal::zeros(problem.batch(), blocks, 7, problem.k);
     let (mut cpu_g, mut cpu_h) = (vec![0.0; band.dim()], vec![0.0; band.dim()]);
@@ -129,17 +130,20 @@ fn lm_and_pcg_kernels_match_the_cpu(cxx: &str, dir: &Path) {
         println!("lm kernels, {what}: max gap / max |cpu| = {gap:.2e}");
         assert!(gap <= 1e-10, "lm kernels: {what} differs from the CPU's by {gap:e} of its largest entry");
     }
-    // pcg's answer: its true residual in the CPU's band, and the CPU's direct solve.
+    // pcg's answers: their true residuals in the CPU's band, and the CPU's direct solve.
     let rhs: Vec<f64> = cpu_g.iter().map(|v| -v).collect();
-    let residual = damped_residual(&band, lambda, &x, &rhs);
-    let norm = |v: &[f64]| v.iter().map(|a| a * a).sum::<f64>().sqrt();
-    let relative = norm(&residual) / norm(&rhs);
     let mut exact = vec![0.0; rhs.len()];
     Direct::default().solve(&mut band.clone(), &[lambda], &rhs, &mut exact).unwrap();
-    let gap = relative_gap(&x, &exact);
-    println!("pcg (cg_fused): residual / |rhs| = {relative:.2e}, max gap to the direct solve / max |x| = {gap:.2e}");
-    assert!(relative <= 1e-9, "pcg: residual {relative:e} of the right-hand side");
-    assert!(gap <= 1e-6, "pcg: differs from the direct solve by {gap:e} of its largest entry");
+    let norm = |v: &[f64]| v.iter().map(|a| a * a).sum::<f64>().sqrt();
+    for (kernels, x) in [("cg_fused", &fused), ("cg_* steps", &steps)] {
+        let relative = norm(&damped_residual(&band, lambda, x, &rhs)) / norm(&rhs);
+        let gap = relative_gap(x, &exact);
+        println!(
+            "pcg ({kernels}): residual / |rhs| = {relative:.2e}, max gap to the direct solve / max |x| = {gap:.2e}"
+        );
+        assert!(relative <= 1e-9, "pcg ({kernels}): residual {relative:e} of the right-hand side");
+        assert!(gap <= 1e-6, "pcg ({kernels}): differs from the direct solve by {gap:e} of its largest entry");
+    }
 }
 
 /// rhs - (A + lambda diag(A)) x on trajectory 0 of `band`.

@@ -1,8 +1,9 @@
-// Runs frame_systems, evaluate and cg_fused on a problem (one trajectory)
-// written by tests/kernel_emulation.rs and writes what the LM reads: the
-// gradient, diag(H), the band composed by diag_entry / lower_entry
-// (undamped), the cost, and pcg's solution of the damped system
-// (A + lambda diag A) x = -g, for the test to check against the CPU's.
+// Runs frame_systems, evaluate and pcg (cg_fused, and the per-step cg_*
+// kernels) on a problem (one trajectory) written by tests/kernel_emulation.rs
+// and writes what the LM reads: the gradient, diag(H), the band composed by
+// diag_entry / lower_entry (undamped), the cost, and both pcg solutions of
+// the damped system (A + lambda diag A) x = -g, for the test to check
+// against the CPU's.
 // argv: input file, output file, damping lambda.
 #include <cstdint>
 #include <cstdio>
@@ -75,8 +76,29 @@ int main(int argc, char** argv) {
     launch(1, 256, 32, [&] { cg_fused(p, s, 0, a, cg, g.data(), -1.0, x.data()); });
     if (error[0]) { fprintf(stderr, "pcg: not positive definite at frame %d joint %d\n", error[2], error[3]); return 1; }
     printf("cg_fused: %d CG steps\n", cg_iterations[0]);
+    // The same solve by the per-step kernels (long trajectories), launched as
+    // the host does, until the trajectory stops.
+    const unsigned vblocks = (unsigned)((blocks * KFR + per - 1) / per);
+    std::vector<double> x_steps(n, 0.0), cg_partial(4 * vblocks), rz(1), alpha(1), target(1);
+    std::vector<int> active(1), steps(1, 0);
+    Cg c2 = cg;
+    c2.partial = cg_partial.data(); c2.rz = rz.data(); c2.alpha = alpha.data(); c2.target = target.data();
+    c2.active = active.data(); c2.iterations = steps.data(); c2.blocks_x = (int)vblocks;
+    launch(vblocks, per, 32, [&] { cg_start(p, s, 0, a, c2, g.data(), -1.0, x_steps.data()); });
+    launch(vblocks, per, 32, [&] { cg_norm(s, 0, a, c2, g.data()); });
+    launch(1, per, 32, [&] { cg_init(s, 0, c2, batch); });
+    int k = 0;
+    for (; k < c2.max_iterations && active[0]; ++k) {
+        launch(vblocks, per, 32, [&] { cg_matvec(p, s, 0, a, c2); });
+        launch(1, per, 32, [&] { cg_alpha(s, 0, c2); });
+        launch(vblocks, per, 32, [&] { cg_update(s, 0, a, c2, x_steps.data()); });
+        launch(1, per, 32, [&] { cg_beta(s, 0, c2); });
+        launch(vblocks, per, 32, [&] { cg_direction(s, 0, a, c2); });
+        launch(1, 64, 32, [&] { cg_close(s, 0, c2, batch, k); });
+    }
+    printf("cg_* kernels: %d CG steps\n", steps[0]);
     FILE* out = fopen(argv[2], "wb");
-    put(out, g); put(out, hdiag); put(out, d); put(out, l); put(out, cost); put(out, x);
+    put(out, g); put(out, hdiag); put(out, d); put(out, l); put(out, cost); put(out, x); put(out, x_steps);
     fclose(out);
     return 0;
 }
