@@ -2,7 +2,7 @@
 // termination, batched over trajectories.
 
 struct Cg {
-    real* pc;        // per-frame Cholesky factor of the damped diagonal block, NP each
+    real* pc;        // Cholesky factor of each superblock's damped diagonal block, MP each
     double* r;
     double* z;
     double* dir;
@@ -92,38 +92,38 @@ __device__ inline double band_row(const Params& p, const Band& a, int b, int i, 
     return v;
 }
 
-// z = P^-1 r for one frame (NDOF unknowns starting at `o`).
-__device__ inline void precondition_frame(const real* pc, long frame, const double* r, double* z, long o) {
-    const real* l = pc + frame * NP;
-    double y[NDOF];
-    for (int i = 0; i < NDOF; ++i) {
+// z = P^-1 r for one superblock (M unknowns starting at `o`).
+__device__ inline void precondition_block(const real* pc, long block, const double* r, double* z, long o) {
+    const real* l = pc + block * MP;
+    double y[M];
+    for (int i = 0; i < M; ++i) {
         double v = r[o + i];
         for (int k = 0; k < i; ++k) v -= l[i * (i + 1) / 2 + k] * y[k];
         y[i] = v / l[i * (i + 1) / 2 + i];
     }
-    for (int i = NDOF - 1; i >= 0; --i) {
+    for (int i = M - 1; i >= 0; --i) {
         double v = y[i];
-        for (int k = i + 1; k < NDOF; ++k) v -= l[k * (k + 1) / 2 + i] * y[k];
+        for (int k = i + 1; k < M; ++k) v -= l[k * (k + 1) / 2 + i] * y[k];
         y[i] = v / l[i * (i + 1) / 2 + i];
     }
-    for (int i = 0; i < NDOF; ++i) z[o + i] = y[i];
+    for (int i = 0; i < M; ++i) z[o + i] = y[i];
 }
 
-// The preconditioner of padded frame f of trajectory b: Cholesky of its
-// damped diagonal block into cg.pc (slot `frame`).
-__device__ inline void factor_frame(const Params& p, const LmState& st, const Band& a, const Cg& cg, int b, int f,
-                                    long frame) {
-    int i = f / KFR, k = f % KFR;
-    real* l = cg.pc + frame * NP;
-    for (int c = 0; c < NDOF; ++c) {
-        for (int r = c; r < NDOF; ++r) {
-            double v = diag_entry(p, a, b, i, k * NDOF + r, k * NDOF + c);
+// The preconditioner of superblock i of trajectory b: Cholesky of its damped
+// diagonal block (all of its frames: half the CG steps of per-frame blocks)
+// into cg.pc (slot `block`).
+__device__ inline void factor_block(const Params& p, const LmState& st, const Band& a, const Cg& cg, int b, int i,
+                                    long block) {
+    real* l = cg.pc + block * MP;
+    for (int c = 0; c < M; ++c) {
+        for (int r = c; r < M; ++r) {
+            double v = diag_entry(p, a, b, i, r, c);
             for (int q = 0; q < c; ++q) v -= (double)l[r * (r + 1) / 2 + q] * l[c * (c + 1) / 2 + q];
             if (r == c) {
                 if (!(v > 0) && atomicCAS(st.error, 0, 1) == 0) {
                     st.error[1] = b;
-                    st.error[2] = f;
-                    st.error[3] = c;
+                    st.error[2] = i * KFR + c / NDOF;
+                    st.error[3] = c % NDOF;
                     *st.error_pivot = v;
                 }
                 l[c * (c + 1) / 2 + c] = (real)sqrt(v);
@@ -134,27 +134,26 @@ __device__ inline void factor_frame(const Params& p, const LmState& st, const Ba
     }
 }
 
-// Grid: x over padded frames of a trajectory, y over trajectories. Factors
-// the preconditioner, forms r = rhs - A x (x warm from the last solve),
-// z = P^-1 r, dir = z; partials of r.z and r.r.
+// Grid: x over padded frames of a trajectory (a thread per superblock
+// works), y over trajectories. Factors the preconditioner, forms
+// r = rhs - A x (x warm from the last solve), z = P^-1 r, dir = z; partials
+// of r.z and r.r.
 extern "C" __global__ void cg_start(Params p, LmState st, int iteration, Band a, Cg cg, const double* rhs,
                                     double rhs_scale, const double* x) {
     if (finished(st, iteration)) return;
     int b = blockIdx.y;
-    int f = blockIdx.x * blockDim.x + threadIdx.x;
+    int i = blockIdx.x * blockDim.x + threadIdx.x;
     double rz = 0, rr = 0;
-    if (f < a.blocks * KFR) {
-        int i = f / KFR, k = f % KFR;
-        long frame = (long)b * a.blocks * KFR + f;
-        factor_frame(p, st, a, cg, b, f, frame);
-        long o = (long)b * a.blocks * M + (long)f * NDOF;
-        for (int j = 0; j < NDOF; ++j)
-            cg.r[o + j] = rhs_scale * rhs[o + j] - band_row(p, a, b, i, k * NDOF + j, x);
-        precondition_frame(cg.pc, frame, cg.r, cg.z, o);
-        for (int j = 0; j < NDOF; ++j) {
-            cg.dir[o + j] = cg.z[o + j];
-            rz += cg.r[o + j] * cg.z[o + j];
-            rr += cg.r[o + j] * cg.r[o + j];
+    if (i < a.blocks) {
+        long block = (long)b * a.blocks + i;
+        factor_block(p, st, a, cg, b, i, block);
+        long o = block * M;
+        for (int t = 0; t < M; ++t) cg.r[o + t] = rhs_scale * rhs[o + t] - band_row(p, a, b, i, t, x);
+        precondition_block(cg.pc, block, cg.r, cg.z, o);
+        for (int t = 0; t < M; ++t) {
+            cg.dir[o + t] = cg.z[o + t];
+            rz += cg.r[o + t] * cg.z[o + t];
+            rr += cg.r[o + t] * cg.r[o + t];
         }
     }
     block_sum2(rz, rr, cg.partial);
@@ -226,24 +225,25 @@ extern "C" __global__ void cg_alpha(LmState st, int iteration, Cg cg) {
     }
 }
 
-// x += alpha dir, r -= alpha ad, z = P^-1 r; partials of r.z and r.r.
+// x += alpha dir, r -= alpha ad, z = P^-1 r (a thread per superblock);
+// partials of r.z and r.r.
 extern "C" __global__ void cg_update(LmState st, int iteration, Band a, Cg cg, double* x) {
     if (finished(st, iteration)) return;
     int b = blockIdx.y;
     if (!cg.active[b]) return;
-    int f = blockIdx.x * blockDim.x + threadIdx.x;
+    int i = blockIdx.x * blockDim.x + threadIdx.x;
     double rz = 0, rr = 0;
-    if (f < a.blocks * KFR) {
+    if (i < a.blocks) {
         double alpha = cg.alpha[b];
-        long o = (long)b * a.blocks * M + (long)f * NDOF;
-        for (int j = 0; j < NDOF; ++j) {
-            x[o + j] += alpha * cg.dir[o + j];
-            cg.r[o + j] -= alpha * cg.ad[o + j];
+        long block = (long)b * a.blocks + i, o = block * M;
+        for (int t = 0; t < M; ++t) {
+            x[o + t] += alpha * cg.dir[o + t];
+            cg.r[o + t] -= alpha * cg.ad[o + t];
         }
-        precondition_frame(cg.pc, (long)b * a.blocks * KFR + f, cg.r, cg.z, o);
-        for (int j = 0; j < NDOF; ++j) {
-            rz += cg.r[o + j] * cg.z[o + j];
-            rr += cg.r[o + j] * cg.r[o + j];
+        precondition_block(cg.pc, block, cg.r, cg.z, o);
+        for (int t = 0; t < M; ++t) {
+            rz += cg.r[o + t] * cg.z[o + t];
+            rr += cg.r[o + t] * cg.r[o + t];
         }
     }
     block_sum2(rz, rr, cg.partial);
@@ -309,18 +309,17 @@ extern "C" __global__ void cg_fused(Params p, LmState st, int iteration, Band a,
     int frames = a.blocks * KFR;
     long base = (long)b * a.blocks * M;
     double acc[3] = {0, 0, 0};
-    for (int f = threadIdx.x; f < frames; f += blockDim.x) {
-        int i = f / KFR, k = f % KFR;
-        long frame = (long)b * frames + f;
-        factor_frame(p, st, a, cg, b, f, frame);
-        long o = base + (long)f * NDOF;
-        for (int j = 0; j < NDOF; ++j) cg.r[o + j] = rhs_scale * rhs[o + j] - band_row(p, a, b, i, k * NDOF + j, x);
-        precondition_frame(cg.pc, frame, cg.r, cg.z, o);
-        for (int j = 0; j < NDOF; ++j) {
-            cg.dir[o + j] = cg.z[o + j];
-            acc[0] += cg.r[o + j] * cg.z[o + j];
-            acc[1] += cg.r[o + j] * cg.r[o + j];
-            acc[2] += rhs[o + j] * rhs[o + j];
+    // Per superblock (the preconditioner's unit) where a step needs one.
+    for (int i = threadIdx.x; i < a.blocks; i += blockDim.x) {
+        long block = (long)b * a.blocks + i, o = block * M;
+        factor_block(p, st, a, cg, b, i, block);
+        for (int t = 0; t < M; ++t) cg.r[o + t] = rhs_scale * rhs[o + t] - band_row(p, a, b, i, t, x);
+        precondition_block(cg.pc, block, cg.r, cg.z, o);
+        for (int t = 0; t < M; ++t) {
+            cg.dir[o + t] = cg.z[o + t];
+            acc[0] += cg.r[o + t] * cg.z[o + t];
+            acc[1] += cg.r[o + t] * cg.r[o + t];
+            acc[2] += rhs[o + t] * rhs[o + t];
         }
     }
     block_reduce3(acc);
@@ -342,16 +341,16 @@ extern "C" __global__ void cg_fused(Params p, LmState st, int iteration, Band a,
         if (!(pap[0] > 0)) break;
         double alpha = rz / pap[0];
         double next[3] = {0, 0, 0};
-        for (int f = threadIdx.x; f < frames; f += blockDim.x) {
-            long o = base + (long)f * NDOF;
-            for (int j = 0; j < NDOF; ++j) {
-                x[o + j] += alpha * cg.dir[o + j];
-                cg.r[o + j] -= alpha * cg.ad[o + j];
+        for (int i = threadIdx.x; i < a.blocks; i += blockDim.x) {
+            long block = (long)b * a.blocks + i, o = block * M;
+            for (int t = 0; t < M; ++t) {
+                x[o + t] += alpha * cg.dir[o + t];
+                cg.r[o + t] -= alpha * cg.ad[o + t];
             }
-            precondition_frame(cg.pc, (long)b * frames + f, cg.r, cg.z, o);
-            for (int j = 0; j < NDOF; ++j) {
-                next[0] += cg.r[o + j] * cg.z[o + j];
-                next[1] += cg.r[o + j] * cg.r[o + j];
+            precondition_block(cg.pc, block, cg.r, cg.z, o);
+            for (int t = 0; t < M; ++t) {
+                next[0] += cg.r[o + t] * cg.z[o + t];
+                next[1] += cg.r[o + t] * cg.r[o + t];
             }
         }
         block_reduce3(next);

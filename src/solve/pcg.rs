@@ -1,7 +1,9 @@
 //! pcg: block-Jacobi preconditioned conjugate gradients. The preconditioner
-//! is the Cholesky factor of every per-frame (n x n) diagonal block; the
-//! iteration is warm-started from the previous solution of each trajectory
-//! and stops per trajectory at a relative residual tolerance.
+//! is the Cholesky factor of every superblock's (m x m) damped diagonal
+//! block: it holds the couplings between a superblock's frames, and takes
+//! half the CG steps of per-frame (n x n) blocks on the sample's windows.
+//! The iteration is warm-started from the previous solution of each
+//! trajectory and stops per trajectory at a relative residual tolerance.
 
 use rayon::prelude::*;
 
@@ -73,32 +75,26 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 
 impl Pcg {
     fn factor_preconditioner(&mut self, a: &BlockTridiagonal, b: usize, lambda: f64) -> Result<(), SolveError> {
-        let (m, n) = (a.m, a.dofs);
-        let per_block = m / n;
-        let frames = a.blocks * per_block;
-        self.preconditioner.resize(frames * n * n, 0.0);
-        self.preconditioner.par_chunks_mut(n * n).with_min_len(2048).enumerate().try_for_each(|(f, pc)| {
-            let (i, k) = (f / per_block, f % per_block);
-            let d = &a.diag[a.block_range(b, i)];
-            for c in 0..n {
-                for r in 0..n {
-                    pc[c * n + r] = d[(k * n + c) * m + k * n + r];
-                }
-                pc[c * n + c] *= 1.0 + lambda;
+        let m = a.m;
+        self.preconditioner.resize(a.blocks * m * m, 0.0);
+        self.preconditioner.par_chunks_mut(m * m).with_min_len(256).enumerate().try_for_each(|(i, pc)| {
+            pc.copy_from_slice(&a.diag[a.block_range(b, i)]);
+            for c in 0..m {
+                pc[c * m + c] *= 1.0 + lambda;
             }
-            kernels::cholesky(n, pc).map_err(|p| SolveError::pivot(a, b, i, k * n + p.row, p.value))
+            kernels::cholesky(m, pc).map_err(|p| SolveError::pivot(a, b, i, p.row, p.value))
         })
     }
 
-    fn precondition(&self, n: usize, r: &[f64], z: &mut [f64]) {
-        z.par_chunks_mut(n)
-            .zip(r.par_chunks(n))
-            .zip(self.preconditioner.par_chunks(n * n))
-            .with_min_len(2048)
-            .for_each(|((zf, rf), pc)| {
-                zf.copy_from_slice(rf);
-                kernels::solve_lower(n, pc, zf);
-                kernels::solve_lower_t(n, pc, zf);
+    fn precondition(&self, m: usize, r: &[f64], z: &mut [f64]) {
+        z.par_chunks_mut(m)
+            .zip(r.par_chunks(m))
+            .zip(self.preconditioner.par_chunks(m * m))
+            .with_min_len(256)
+            .for_each(|((zb, rb), pc)| {
+                zb.copy_from_slice(rb);
+                kernels::solve_lower(m, pc, zb);
+                kernels::solve_lower_t(m, pc, zb);
             });
     }
 }
@@ -127,7 +123,7 @@ impl LinearSolver for Pcg {
             self.ap = ax;
             let target = self.settings.tolerance * dot(rb, rb).sqrt();
             let mut z = std::mem::take(&mut self.z);
-            self.precondition(a.dofs, &self.r, &mut z);
+            self.precondition(a.m, &self.r, &mut z);
             self.p.copy_from_slice(&z);
             let mut rz = dot(&self.r, &z);
             let mut iterations = 0;
@@ -140,7 +136,7 @@ impl LinearSolver for Pcg {
                 let alpha = rz / pap;
                 xb.par_iter_mut().zip(&self.p).for_each(|(x, &p)| *x += alpha * p);
                 self.r.par_iter_mut().zip(&self.ap).for_each(|(r, &q)| *r -= alpha * q);
-                self.precondition(a.dofs, &self.r, &mut z);
+                self.precondition(a.m, &self.r, &mut z);
                 let rz_next = dot(&self.r, &z);
                 let beta = rz_next / rz;
                 rz = rz_next;

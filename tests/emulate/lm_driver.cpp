@@ -64,7 +64,7 @@ int main(int argc, char** argv) {
     // pcg (one thread block per trajectory), run to a tight residual.
     const size_t n = (size_t)batch * dim;
     std::vector<double> r(n), z(n), dir(n), ad(n), x(n, 0.0), lam(1, lambda);
-    std::vector<real> pc((size_t)batch * blocks * KFR * NP);
+    std::vector<real> pc((size_t)batch * blocks * MP);
     std::vector<int> cg_iterations(batch, 0);
     Cg cg{};
     cg.pc = pc.data(); cg.r = r.data(); cg.z = z.data(); cg.dir = dir.data(); cg.ad = ad.data();

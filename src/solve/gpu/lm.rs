@@ -204,7 +204,7 @@ impl Linear {
             let partial = arena.zeros::<f64>(4 * batch * blocks_x)?;
             let scalars: Vec<CudaSlice<f64>> = (0..3).map(|_| arena.zeros::<f64>(batch)).collect::<Result<_, _>>()?;
             let counters: Vec<CudaSlice<i32>> = (0..2).map(|_| arena.zeros::<i32>(batch)).collect::<Result<_, _>>()?;
-            let pc = arena.zeros::<u8>(batch * frames * spec.dofs * (spec.dofs + 1) / 2 * rb)?;
+            let pc = arena.zeros::<u8>(batch * blocks * m * (m + 1) / 2 * rb)?;
             let g = arena.gpu;
             cg = Some(CgBuffers {
                 cg: Cg {
@@ -817,7 +817,7 @@ fn estimate_bytes(spec: Spec, batch: usize, frames: usize, settings: &GpuSetting
     let per_frame = 8 * (8 + 2 * n + n * (n + 1) / 2 + n) + 1;
     let vectors = 3 * blocks * m * 8;
     let linear = match settings.backend {
-        GpuBackend::Pcg => 4 * blocks * m * 8 + frames * n * (n + 1) / 2 * rb,
+        GpuBackend::Pcg => 4 * blocks * m * 8 + blocks * m * (m + 1) / 2 * rb,
         _ => segment_levels(blocks, settings)
             .iter()
             .enumerate()
