@@ -87,15 +87,13 @@ impl Pcg {
     }
 
     fn precondition(&self, m: usize, r: &[f64], z: &mut [f64]) {
-        z.par_chunks_mut(m)
-            .zip(r.par_chunks(m))
-            .zip(self.preconditioner.par_chunks(m * m))
-            .with_min_len(256)
-            .for_each(|((zb, rb), pc)| {
+        z.par_chunks_mut(m).zip(r.par_chunks(m)).zip(self.preconditioner.par_chunks(m * m)).with_min_len(256).for_each(
+            |((zb, rb), pc)| {
                 zb.copy_from_slice(rb);
                 kernels::solve_lower(m, pc, zb);
                 kernels::solve_lower_t(m, pc, zb);
-            });
+            },
+        );
     }
 }
 
