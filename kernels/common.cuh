@@ -372,6 +372,15 @@ __device__ inline real lower_entry(const Params& p, const Band& a, const Frames&
     return (real)composed_entry(p, d, fr, fc, t % NDOF, u % NDOF);
 }
 
+// The composed band's coupling of frame fr to an earlier frame fc at joint
+// j: the stencils' entry, less the velocity-limit step between neighbours.
+template <class Frames>
+__device__ inline double frame_coupling(const Frames& d, int fr, int fc, int j) {
+    double c = stencil_h(d.stencils(), fr, fc, j);
+    if (fc + 1 == fr) c -= d.vstep(fc, j);
+    return c;
+}
+
 // Row t of a composed D_i added into `row` (entries u <= t, damped) and row
 // t of a composed L_i into `out`: only the frame's own block and the same
 // joint's smoothing couplings are nonzero, so these touch just those entries
@@ -394,11 +403,7 @@ __device__ inline void composed_d_row(const Band& a, const Frames& d, int b, int
 #pragma unroll
     for (int lc = 0; lc < KFR - 1; ++lc) {
         int fc = i * KFR + lc;
-        if (lc < lr && d.free(fc)) {
-            double c = stencil_h(d.stencils(), fr, fc, jr);
-            if (fc + 1 == fr) c -= d.vstep(fc, jr);
-            row[lc * NDOF + jr] += (real)c;
-        }
+        if (lc < lr && d.free(fc)) row[lc * NDOF + jr] += (real)frame_coupling(d, fr, fc, jr);
     }
 }
 
@@ -411,11 +416,7 @@ __device__ inline void composed_l_row(const Frames& d, int i, int t, real* out) 
 #pragma unroll
     for (int lc = 0; lc < KFR; ++lc) {
         int fc = i * KFR + lc;
-        if (d.free(fc)) {
-            double c = stencil_h(d.stencils(), fr, fc, jr);
-            if (fc + 1 == fr) c -= d.vstep(fc, jr);
-            out[lc * NDOF + jr] = (real)c;
-        }
+        if (d.free(fc)) out[lc * NDOF + jr] = (real)frame_coupling(d, fr, fc, jr);
     }
 }
 

@@ -134,6 +134,36 @@ __device__ inline void factor_block(const Params& p, const LmState& st, const Ba
     }
 }
 
+// Starts CG on superblock i of trajectory b: factors its preconditioner,
+// r = rhs_scale rhs - A x, z = P^-1 r, dir = z; adds r.z and r.r into rz, rr.
+__device__ inline void start_block(const Params& p, const LmState& st, const Band& a, const Cg& cg, int b, int i,
+                                   const double* rhs, double rhs_scale, const double* x, double& rz, double& rr) {
+    long block = (long)b * a.blocks + i, o = block * M;
+    factor_block(p, st, a, cg, b, i, block);
+    for (int t = 0; t < M; ++t) cg.r[o + t] = rhs_scale * rhs[o + t] - band_row(p, a, b, i, t, x);
+    precondition_block(cg.pc, block, cg.r, cg.z, o);
+    for (int t = 0; t < M; ++t) {
+        cg.dir[o + t] = cg.z[o + t];
+        rz += cg.r[o + t] * cg.z[o + t];
+        rr += cg.r[o + t] * cg.r[o + t];
+    }
+}
+
+// One CG update of superblock `block`: x += alpha dir, r -= alpha ad,
+// z = P^-1 r; adds r.z and r.r into rz, rr.
+__device__ inline void update_block(const Cg& cg, long block, double alpha, double* x, double& rz, double& rr) {
+    long o = block * M;
+    for (int t = 0; t < M; ++t) {
+        x[o + t] += alpha * cg.dir[o + t];
+        cg.r[o + t] -= alpha * cg.ad[o + t];
+    }
+    precondition_block(cg.pc, block, cg.r, cg.z, o);
+    for (int t = 0; t < M; ++t) {
+        rz += cg.r[o + t] * cg.z[o + t];
+        rr += cg.r[o + t] * cg.r[o + t];
+    }
+}
+
 // Grid: x over padded frames of a trajectory (a thread per superblock
 // works), y over trajectories. Factors the preconditioner, forms
 // r = rhs - A x (x warm from the last solve), z = P^-1 r, dir = z; partials
@@ -144,18 +174,7 @@ extern "C" __global__ void cg_start(Params p, LmState st, int iteration, Band a,
     int b = blockIdx.y;
     int i = blockIdx.x * blockDim.x + threadIdx.x;
     double rz = 0, rr = 0;
-    if (i < a.blocks) {
-        long block = (long)b * a.blocks + i;
-        factor_block(p, st, a, cg, b, i, block);
-        long o = block * M;
-        for (int t = 0; t < M; ++t) cg.r[o + t] = rhs_scale * rhs[o + t] - band_row(p, a, b, i, t, x);
-        precondition_block(cg.pc, block, cg.r, cg.z, o);
-        for (int t = 0; t < M; ++t) {
-            cg.dir[o + t] = cg.z[o + t];
-            rz += cg.r[o + t] * cg.z[o + t];
-            rr += cg.r[o + t] * cg.r[o + t];
-        }
-    }
+    if (i < a.blocks) start_block(p, st, a, cg, b, i, rhs, rhs_scale, x, rz, rr);
     block_sum2(rz, rr, cg.partial);
 }
 
@@ -233,19 +252,7 @@ extern "C" __global__ void cg_update(LmState st, int iteration, Band a, Cg cg, d
     if (!cg.active[b]) return;
     int i = blockIdx.x * blockDim.x + threadIdx.x;
     double rz = 0, rr = 0;
-    if (i < a.blocks) {
-        double alpha = cg.alpha[b];
-        long block = (long)b * a.blocks + i, o = block * M;
-        for (int t = 0; t < M; ++t) {
-            x[o + t] += alpha * cg.dir[o + t];
-            cg.r[o + t] -= alpha * cg.ad[o + t];
-        }
-        precondition_block(cg.pc, block, cg.r, cg.z, o);
-        for (int t = 0; t < M; ++t) {
-            rz += cg.r[o + t] * cg.z[o + t];
-            rr += cg.r[o + t] * cg.r[o + t];
-        }
-    }
+    if (i < a.blocks) update_block(cg, (long)b * a.blocks + i, cg.alpha[b], x, rz, rr);
     block_sum2(rz, rr, cg.partial);
 }
 
@@ -311,16 +318,8 @@ extern "C" __global__ void cg_fused(Params p, LmState st, int iteration, Band a,
     double acc[3] = {0, 0, 0};
     // Per superblock (the preconditioner's unit) where a step needs one.
     for (int i = threadIdx.x; i < a.blocks; i += blockDim.x) {
-        long block = (long)b * a.blocks + i, o = block * M;
-        factor_block(p, st, a, cg, b, i, block);
-        for (int t = 0; t < M; ++t) cg.r[o + t] = rhs_scale * rhs[o + t] - band_row(p, a, b, i, t, x);
-        precondition_block(cg.pc, block, cg.r, cg.z, o);
-        for (int t = 0; t < M; ++t) {
-            cg.dir[o + t] = cg.z[o + t];
-            acc[0] += cg.r[o + t] * cg.z[o + t];
-            acc[1] += cg.r[o + t] * cg.r[o + t];
-            acc[2] += rhs[o + t] * rhs[o + t];
-        }
+        start_block(p, st, a, cg, b, i, rhs, rhs_scale, x, acc[0], acc[1]);
+        for (long e = base + (long)i * M; e < base + (long)(i + 1) * M; ++e) acc[2] += rhs[e] * rhs[e];
     }
     block_reduce3(acc);
     double rz = acc[0], rr = acc[1], target = cg.tolerance * sqrt(acc[2]);
@@ -341,18 +340,8 @@ extern "C" __global__ void cg_fused(Params p, LmState st, int iteration, Band a,
         if (!(pap[0] > 0)) break;
         double alpha = rz / pap[0];
         double next[3] = {0, 0, 0};
-        for (int i = threadIdx.x; i < a.blocks; i += blockDim.x) {
-            long block = (long)b * a.blocks + i, o = block * M;
-            for (int t = 0; t < M; ++t) {
-                x[o + t] += alpha * cg.dir[o + t];
-                cg.r[o + t] -= alpha * cg.ad[o + t];
-            }
-            precondition_block(cg.pc, block, cg.r, cg.z, o);
-            for (int t = 0; t < M; ++t) {
-                next[0] += cg.r[o + t] * cg.z[o + t];
-                next[1] += cg.r[o + t] * cg.r[o + t];
-            }
-        }
+        for (int i = threadIdx.x; i < a.blocks; i += blockDim.x)
+            update_block(cg, (long)b * a.blocks + i, alpha, x, next[0], next[1]);
         block_reduce3(next);
         double beta = next[0] / rz;
         rz = next[0];
