@@ -234,7 +234,7 @@ pub struct SolveFrom<'a> {
     /// [`Solution::rest`]); `None`: the per-frame IK at the raster centre.
     pub rest: Option<&'a [f64]>,
     /// Start from a previous solution instead of the initialization: a warm
-    /// start (see [`warm_start`]); with an LM tolerance the solve stops once
+    /// start (see [`lm_start`]); with an LM tolerance the solve stops once
     /// it has converged. The per-frame baseline has no warm start.
     pub warm: Option<WarmStart<'a>>,
 }
@@ -345,10 +345,7 @@ fn solve_fixed<const N: usize>(
         let (q, costs) = solve::per_frame_baseline(&problem, &rest, progress);
         (q, LmReport::default(), 0.0, costs[0], None)
     } else {
-        let mut q = match warm {
-            Some(warm) => warm_start(&problem, &settings.weights, plan, warm),
-            None => solve::initialize(&problem, layout(plan), &rest),
-        };
+        let mut q = lm_start(&problem, &settings.weights, plan, warm);
         let time_init = start.elapsed().as_secs_f64();
         let mut solver = cpu_solver(settings, &problem)?;
         let report = solve::levenberg_marquardt(&problem, &mut q, solver.as_mut(), &settings.lm, progress)?;
@@ -482,10 +479,7 @@ fn solve_on_gpu<const N: usize>(
         };
         (q, LmReport::default(), 0.0, costs[0], run)
     } else {
-        let q0 = match warm {
-            Some(warm) => warm_start(problem, &settings.weights, plan, warm),
-            None => solve::initialize(problem, layout(plan), rest),
-        };
+        let q0 = lm_start(problem, &settings.weights, plan, warm);
         let time_init = start.elapsed().as_secs_f64();
         let (q, report, run) = run_gpu(problem, &q0, settings)?;
         let cost = report.final_cost()[0];
@@ -493,9 +487,9 @@ fn solve_on_gpu<const N: usize>(
     })
 }
 
-/// The start of a warm solve: this plan's initialization plus what LM
-/// changed in the previous plan's (both seeded by this problem's rest
-/// pose). The initialization's per-frame IK carries the new targets,
+/// Where LM starts: the plan's initialization (seeded by the problem's rest
+/// pose), plus, warm, what LM changed in the previous plan's (seeded
+/// alike). The initialization's per-frame IK carries the new targets,
 /// including the change of the weakly held null-space motion (elbow, spin
 /// about the tool axis) that LM, damped there, is slowest to make; the
 /// previous solve's correction carries the smoothing. (Sample at 1152x912,
@@ -503,12 +497,14 @@ fn solve_on_gpu<const N: usize>(
 /// one LM iteration against 29.816; the previous solution itself starts at
 /// 1.3e7, and moved with the part by per-frame least-norm steps at 48 but
 /// then needs more iterations than a cold start.)
-fn warm_start<const N: usize>(problem: &Problem<N>, weights: &Weights, plan: &Plan, warm: WarmStart) -> Vec<f64> {
+fn lm_start<const N: usize>(problem: &Problem<N>, weights: &Weights, plan: &Plan, warm: Option<WarmStart>) -> Vec<f64> {
     let layout = layout(plan);
     let mut q = solve::initialize(problem, layout, &problem.rest);
-    let before = problem.with_targets(Targets::from_toolpaths(&[&warm.plan.toolpath], weights));
-    let q_before = solve::initialize(&before, layout, &problem.rest);
-    q.par_iter_mut().zip(warm.q).zip(&q_before).for_each(|((v, old), init)| *v += old - init);
+    if let Some(warm) = warm {
+        let before = problem.with_targets(Targets::from_toolpaths(&[&warm.plan.toolpath], weights));
+        let q_before = solve::initialize(&before, layout, &problem.rest);
+        q.par_iter_mut().zip(warm.q).zip(&q_before).for_each(|((v, old), init)| *v += old - init);
+    }
     q
 }
 

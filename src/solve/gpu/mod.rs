@@ -9,6 +9,10 @@ mod registry;
 pub use lm::{DeviceSolve, GpuBackend, GpuSettings, band_solve, per_frame_baseline};
 pub use registry::{CompileStats, Spec, cache_dir};
 
+use std::sync::Arc;
+
+use cudarc::driver::{CudaContext, CudaStream, DriverError};
+
 /// The kernels' parameter block for `problem` as bytes, its buffer pointers
 /// null: for running the kernels on the CPU (`tests/kernel_emulation.rs`),
 /// which supplies the buffers itself.
@@ -20,10 +24,6 @@ pub fn kernel_params_bytes<const N: usize>(problem: &crate::problem::Problem<N>)
     unsafe { std::slice::from_raw_parts((&params as *const abi::Params<N>).cast::<u8>(), size_of::<abi::Params<N>>()) }
         .to_vec()
 }
-
-use std::sync::Arc;
-
-use cudarc::driver::{CudaContext, CudaStream, DriverError};
 
 #[derive(Debug, thiserror::Error)]
 pub enum GpuError {

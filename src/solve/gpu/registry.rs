@@ -64,7 +64,7 @@ impl Spec {
     }
 
     /// The defines every module is compiled with (also used by the CPU
-    /// emulation test of the segment kernels).
+    /// emulation test of the kernels).
     pub fn prelude(&self) -> String {
         format!(
             "#define NDOF {}\n#define KFR {}\n#define TEAM {}\n#define TPB {}\n#define REAL {}\n#define NSTENCIL {}\n",
