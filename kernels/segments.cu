@@ -149,6 +149,21 @@ __device__ inline void stage_store(Stage<FACTOR>& s, const Fetch& f, int i, int 
     if (t == 0) s.f0 = i * KFR;
 }
 
+// f(u) for u < M where each call reads one band entry: unrolled for an
+// explicit band (its loads go out together), rolled for a composed one
+// (unrolled, each call inlines its stencil sums and the code outgrows the
+// instruction cache).
+template <class F>
+__device__ inline void each_entry(const Band& a, F f) {
+    if (a.el) {
+#pragma unroll
+        for (int u = 0; u < M; ++u) f(u);
+    } else {
+#pragma unroll 1
+        for (int u = 0; u < M; ++u) f(u);
+    }
+}
+
 // Row t of D_i added into `row` (entries r <= t), and row t of L_i into
 // `out`. An explicit band's loads are issued together (unrolled).
 template <class Frames>
@@ -214,14 +229,8 @@ extern "C" __global__ void __launch_bounds__(TPB)
     // (in Z only while the team forms Z Z^T).
     real z[M];
     if (row) {
-        // Column t of L_{first-1}: an explicit band's loads go out together.
-        if (a.el) {
-#pragma unroll
-            for (int r = 0; r < M; ++r) W[t][r] = has_left ? lower_entry(p, a, S, b, tm.first - 1, r, t) : (real)0;
-        } else {
-#pragma unroll 1
-            for (int r = 0; r < M; ++r) W[t][r] = has_left ? lower_entry(p, a, S, b, tm.first - 1, r, t) : (real)0;
-        }
+        // Column t of L_{first-1}.
+        each_entry(a, [&](int r) { W[t][r] = has_left ? lower_entry(p, a, S, b, tm.first - 1, r, t) : (real)0; });
     }
 #pragma unroll
     for (int r = 0; r < M; ++r) z[r] = row ? W[t][r] : (real)0;
@@ -429,13 +438,7 @@ extern "C" __global__ void __launch_bounds__(TPB)
         real v = row ? (real)S.rhs(t) - carry : (real)0;
         if (row && i == first && tm.has_left) {
             const double* xl = xs + ((long)b * seps + tm.seg - 1) * M;
-            if (a.el) {
-#pragma unroll
-                for (int c = 0; c < M; ++c) v -= lower_entry(p, a, S, b, first - 1, t, c) * (real)xl[c];
-            } else {
-#pragma unroll 1
-                for (int c = 0; c < M; ++c) v -= lower_entry(p, a, S, b, first - 1, t, c) * (real)xl[c];
-            }
+            each_entry(a, [&](int c) { v -= lower_entry(p, a, S, b, first - 1, t, c) * (real)xl[c]; });
         }
         if (row && i == last - 1 && tm.has_right) {
             const double* xr = xs + ((long)b * seps + tm.seg) * M;
