@@ -23,8 +23,8 @@ use engrave::report::OutputSet;
 use engrave::repose::{Command as RCommand, PoseText, ReposeError, Session};
 use engrave::run::{RunOutput, RunSettings};
 use engrave::search::{self, ScoreSettings};
-use engrave::solve::LmSettings;
 use engrave::solve::gpu::GpuError;
+use engrave::solve::{LmSettings, PcgSettings};
 use engrave::toolpath::{PowerRange, Raster};
 use toml::Value;
 
@@ -180,6 +180,12 @@ struct SolverArgs {
     #[arg(long, value_name = "N", default_value_t = SolveSettings::default().deep_segment_length,
           value_parser = parse_segment_length)]
     deep_segment_length: usize,
+    /// pcg: CG steps per Levenberg-Marquardt iteration, at most (fewer: faster, inexact steps)
+    #[arg(long, value_name = "N", default_value_t = PcgSettings::default().max_iterations)]
+    cg_steps: usize,
+    /// pcg: stop CG once the residual is this fraction of the right-hand side
+    #[arg(long, value_name = "REL", default_value_t = PcgSettings::default().tolerance)]
+    cg_tol: f64,
     /// GPU: arithmetic of the band and its factors: f64, or f32 (on the sample the first factorization is then
     /// not positive definite)
     #[arg(long, value_name = "P", default_value = "f64")]
@@ -218,6 +224,8 @@ impl SolverArgs {
         f.set("iters", "solver.iterations", value(self.iters))?;
         f.set("tol", "solver.tolerance", value(self.tol))?;
         f.set("segment_length", "solver.segment_length", value(self.segment_length))?;
+        f.set("cg_steps", "solver.cg_steps", value(self.cg_steps))?;
+        f.set("cg_tol", "solver.cg_tolerance", value(self.cg_tol))?;
         if let Some(path) = &self.weights {
             f.set("weights", "weights", value(Weights::from_file(path)?))?;
         }

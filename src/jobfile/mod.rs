@@ -17,7 +17,7 @@ use crate::part::Pose;
 use crate::plan::{PlanSettings, SAMPLE_POSE};
 use crate::problem::{WeightError, Weights};
 use crate::run::{LimitScale, RunSettings};
-use crate::solve::LmSettings;
+use crate::solve::{LmSettings, PcgSettings};
 use crate::toolpath::{PowerRange, Raster};
 
 pub use document::{JobDocument, JobFileError, Origin};
@@ -108,6 +108,8 @@ pub struct SolverKeys {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub tolerance: Option<f64>,
     pub segment_length: usize,
+    pub cg_steps: usize,
+    pub cg_tolerance: f64,
 }
 
 /// `[output]`
@@ -156,6 +158,8 @@ impl Default for SolverKeys {
             iterations: LmSettings::default().iterations,
             tolerance: None,
             segment_length: solve.segment_length,
+            cg_steps: solve.pcg.max_iterations,
+            cg_tolerance: solve.pcg.tolerance,
         }
     }
 }
@@ -212,6 +216,11 @@ impl JobFile {
             let why = "must be at least 2 (a segment holds an interior and a separator)";
             return Err(invalid("solver.segment_length", solver.segment_length as i64, why));
         }
+        if solver.cg_steps < 1 {
+            return Err(invalid("solver.cg_steps", solver.cg_steps as i64, "must be at least 1"));
+        }
+        let tol = solver.cg_tolerance;
+        check(tol > 0.0 && tol < 1.0, "solver.cg_tolerance", tol, "must be a fraction of |rhs|, 0 < value < 1")?;
         Ok(())
     }
 
@@ -246,6 +255,7 @@ impl JobFile {
             lm: LmSettings { iterations: s.iterations, tolerance: s.tolerance, ..LmSettings::default() },
             weights: self.weights.clone(),
             segment_length: s.segment_length,
+            pcg: PcgSettings { tolerance: s.cg_tolerance, max_iterations: s.cg_steps },
             ..SolveSettings::default()
         };
         Ok(RunSettings {

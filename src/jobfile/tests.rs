@@ -45,6 +45,8 @@ fn everything_set(dir: &Path) -> JobFile {
             iterations: 7,
             tolerance: Some(1e-5),
             segment_length: 8,
+            cg_steps: 30,
+            cg_tolerance: 1e-4,
         },
         output: OutputKeys { dir: dir.join("results"), compare: true, rerun: Some(dir.join("job.rrd")) },
     }
@@ -174,6 +176,8 @@ fn errors_name_the_key_the_value_and_what_is_allowed() {
         ("[solver]\ndevice = 1", "solver.device = 1: expected one of cpu, gpu, auto"),
         ("[solver]\nsegment_length = 1", "solver.segment_length = 1: must be at least 2"),
         ("[solver]\ntolerance = 2.0", "solver.tolerance = 2.0: must be a fraction of the cost, 0 < value < 1"),
+        ("[solver]\ncg_steps = 0", "solver.cg_steps = 0: must be at least 1"),
+        ("[solver]\ncg_tolerance = 0.0", "solver.cg_tolerance = 0.0: must be a fraction of |rhs|, 0 < value < 1"),
         ("[output]\ncompare = \"yes\"", "output.compare = \"yes\": expected a boolean"),
         ("image = 3", "image = 3: expected a table"),
         ("[robot]\nurdf = 3", "robot.urdf = 3: expected a path (a string)"),

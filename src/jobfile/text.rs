@@ -132,6 +132,8 @@ const TABLES: &[(&str, &str, &[Key])] = &[
                 "1e-6",
             ),
             key("segment_length", "spike on the GPU: superblocks per first-level segment, at most (at least 2)"),
+            key("cg_steps", "pcg: CG steps per Levenberg-Marquardt iteration, at most (at least 1)"),
+            key("cg_tolerance", "pcg: stop CG once |r| <= this fraction of |rhs| (0 < value < 1)"),
         ],
     ),
     (

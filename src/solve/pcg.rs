@@ -3,7 +3,8 @@
 //! block: it holds the couplings between a superblock's frames, and takes
 //! half the CG steps of per-frame (n x n) blocks on the sample's windows.
 //! The iteration is warm-started from the previous solution of each
-//! trajectory and stops per trajectory at a relative residual tolerance.
+//! trajectory, scaled to its best multiple, and stops per trajectory at a
+//! relative residual tolerance or a step cap.
 
 use rayon::prelude::*;
 
@@ -117,6 +118,12 @@ impl LinearSolver for Pcg {
             xb.copy_from_slice(&self.previous[b * dim..(b + 1) * dim]);
             let mut ax = std::mem::take(&mut self.ap);
             damped_matvec(a, b, lambda[b], xb, &mut ax);
+            // The best multiple of the last solution (in A's norm): never a
+            // worse start than zero, which the unscaled one can be.
+            let (xax, xb_dot) = (dot(xb, &ax), dot(xb, rb));
+            let scale = if xax > 0.0 { xb_dot / xax } else { 0.0 };
+            xb.par_iter_mut().for_each(|x| *x *= scale);
+            ax.par_iter_mut().for_each(|x| *x *= scale);
             self.r.iter_mut().zip(rb).zip(&ax).for_each(|((r, &bb), &q)| *r = bb - q);
             self.ap = ax;
             let target = self.settings.tolerance * dot(rb, rb).sqrt();
