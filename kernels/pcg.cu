@@ -1,242 +1,324 @@
 // pcg on the device: block-Jacobi preconditioned CG with device-side
-// termination, batched over trajectories.
+// termination, batched over trajectories. Once per solve the composed band
+// is written out row by row (its nonzeros only: the frame's own block and
+// the same joint's couplings to the `reach` frames either side) and every
+// superblock's damped diagonal block is inverted, so a CG step is a short
+// sparse row product and a dense M x M product per row: no band entry is
+// recomposed inside the iteration.
 
 struct Cg {
-    real* pc;        // Cholesky factor of each superblock's damped diagonal block, MP each
-    double* r;
-    double* z;
-    double* dir;
-    double* ad;      // A dir
-    double* partial;  // 2 per thread block
+    real* pc;        // inverse of each superblock's damped diagonal block, lower-packed, MP each
+    double* rows;    // composed band rows: entry e of global row g at e * n + g (NDOF + 2 reach entries)
+    double* r;       // residual, two buffers of n (current and next, by step parity)
+    double* dir;     // search direction, two buffers of n likewise
+    double* z;       // P^-1 r
+    double* ad;      // A dir (A x at the start)
+    double* partial;  // 3 per thread block
     double* rz;       // per trajectory
-    double* alpha;
+    double* alpha;    // step length; the warm start's scale at the start
+    double* beta;
     double* target;
     int* active;
     int* iterations;  // CG iterations summed over the solve (reset at LM iteration 0), per trajectory
     int max_iterations;
     double tolerance;
-    int blocks_x;  // thread blocks per trajectory in the vector kernels
+    int blocks_x;  // thread blocks per trajectory in the row kernels
+    int reach;     // frames a composed row couples to on either side
+    long n;        // unknowns over the batch
 };
 
-__device__ inline void block_sum2(double a, double c, double* partial) {
-    __shared__ double red[2][256];
-    red[0][threadIdx.x] = a;
-    red[1][threadIdx.x] = c;
+// Sums K values over the thread block; every thread gets the sums.
+template <int K>
+__device__ inline void block_sum(double (&v)[K]) {
+    __shared__ double red[K][32];
+#pragma unroll
+    for (int c = 0; c < K; ++c)
+        for (int o = 16; o > 0; o /= 2) v[c] += __shfl_xor_sync(0xffffffffu, v[c], o);
+    __syncthreads();  // the previous sum's reads are done
+    if (threadIdx.x % 32 == 0)
+        for (int c = 0; c < K; ++c) red[c][threadIdx.x / 32] = v[c];
     __syncthreads();
-    for (int w = blockDim.x / 2; w > 0; w /= 2) {
-        if (threadIdx.x < w) {
-            red[0][threadIdx.x] += red[0][threadIdx.x + w];
-            red[1][threadIdx.x] += red[1][threadIdx.x + w];
-        }
-        __syncthreads();
-    }
-    if (threadIdx.x == 0) {
-        long slot = ((long)blockIdx.y * gridDim.x + blockIdx.x) * 2;
-        partial[slot] = red[0][0];
-        partial[slot + 1] = red[1][0];
+    for (int c = 0; c < K; ++c) {
+        double s = 0;
+        for (int w = 0; w < (int)blockDim.x / 32; ++w) s += red[c][w];
+        v[c] = s;
     }
 }
 
-__device__ inline void trajectory_sum2(const Cg& cg, int b, double* out0, double* out1) {
-    __shared__ double red[2][256];
-    double a = 0, c = 0;
-    for (int i = threadIdx.x; i < cg.blocks_x; i += blockDim.x) {
-        a += cg.partial[((long)b * cg.blocks_x + i) * 2];
-        c += cg.partial[((long)b * cg.blocks_x + i) * 2 + 1];
-    }
-    red[0][threadIdx.x] = a;
-    red[1][threadIdx.x] = c;
-    __syncthreads();
-    for (int w = blockDim.x / 2; w > 0; w /= 2) {
-        if (threadIdx.x < w) {
-            red[0][threadIdx.x] += red[0][threadIdx.x + w];
-            red[1][threadIdx.x] += red[1][threadIdx.x + w];
-        }
-        __syncthreads();
-    }
-    *out0 = red[0][0];
-    *out1 = red[1][0];
+// Thread block partials of the row kernels, summed per trajectory (one
+// thread block per trajectory); every thread gets the sums.
+template <int K>
+__device__ inline void trajectory_sum(const Cg& cg, int b, double (&v)[K]) {
+    for (int c = 0; c < K; ++c) v[c] = 0;
+    for (int i = threadIdx.x; i < cg.blocks_x; i += blockDim.x)
+        for (int c = 0; c < K; ++c) v[c] += cg.partial[((long)b * cg.blocks_x + i) * 3 + c];
+    block_sum(v);
 }
 
-// (A x) at row t of block i of trajectory b, damped. A composed band is
-// read in its frame form: the per-frame block plus the joint-diagonal
-// stencil and velocity-limit couplings of the neighbouring frames.
-__device__ inline double band_row(const Params& p, const Band& a, int b, int i, int t, const double* x) {
-    const double* xb = x + (long)b * a.blocks * M;
-    double v = 0;
-    if (!a.ed) {
-        int f = i * KFR + t / NDOF, j = t % NDOF;
-        double lam = a.lambda ? a.lambda[b] : 0.0;
-        GlobalFrames d = global_frames(p, a, b);
-        if (!frame_free(p, f)) return (1.0 + lam) * xb[(long)f * NDOF + j];
-        int o = 1;
-        for (int st = 0; st < NSTENCIL; ++st) o = max(o, p.order[st]);
-        for (int fc = max(f - o, 0); fc <= min(f + o, p.frames - 1); ++fc) {
-            if (!frame_free(p, fc)) continue;
-            if (fc == f) {
-                for (int u = 0; u < NDOF; ++u) {
-                    double e = composed_entry(p, d, f, f, j, u);
-                    v += (u == j ? (1.0 + lam) * e : e) * xb[(long)f * NDOF + u];
-                }
-            } else {
-                v += composed_entry(p, d, f, fc, j, j) * xb[(long)fc * NDOF + j];
-            }
-        }
-        return v;
-    }
-    for (int u = 0; u < M; ++u) v += diag_entry(p, a, b, i, t, u) * xb[(long)i * M + u];
-    if (i > 0)
-        for (int u = 0; u < M; ++u) v += lower_entry(p, a, b, i - 1, t, u) * xb[(long)(i - 1) * M + u];
-    if (i + 1 < a.blocks)
-        for (int u = 0; u < M; ++u) v += lower_entry(p, a, b, i, u, t) * xb[(long)(i + 1) * M + u];
-    return v;
+template <int K>
+__device__ inline void store_partial(const Cg& cg, double (&v)[K]) {
+    block_sum(v);
+    if (threadIdx.x == 0)
+        for (int c = 0; c < K; ++c) cg.partial[((long)blockIdx.y * gridDim.x + blockIdx.x) * 3 + c] = v[c];
 }
 
-// z = P^-1 r for one superblock (M unknowns starting at `o`).
-__device__ inline void precondition_block(const real* pc, long block, const double* r, double* z, long o) {
-    const real* l = pc + block * MP;
-    double y[M];
-    for (int i = 0; i < M; ++i) {
-        double v = r[o + i];
-        for (int k = 0; k < i; ++k) v -= l[i * (i + 1) / 2 + k] * y[k];
-        y[i] = v / l[i * (i + 1) / 2 + i];
+// Row k (frame f = k / NDOF, joint j) of trajectory b of the damped
+// composed band into cg.rows: the frame's own entries, then the couplings
+// to frames f - 1 .. f - reach and f + 1 .. f + reach (0 past either end
+// and at pinned frames, whose rows are the identity).
+__device__ inline void write_row(const Params& p, const Band& a, const Cg& cg, int b, int k) {
+    long g = (long)b * a.blocks * M + k;
+    int f = k / NDOF, j = k % NDOF;
+    double damp = a.lambda ? 1.0 + a.lambda[b] : 1.0;
+    GlobalFrames d = global_frames(p, a, b);
+    bool free = frame_free(p, f);
+    for (int u = 0; u < NDOF; ++u) {
+        double v = free ? composed_entry(p, d, f, f, j, u) : (u == j ? 1.0 : 0.0);
+        cg.rows[u * cg.n + g] = u == j ? v * damp : v;
     }
-    for (int i = M - 1; i >= 0; --i) {
-        double v = y[i];
-        for (int k = i + 1; k < M; ++k) v -= l[k * (k + 1) / 2 + i] * y[k];
-        y[i] = v / l[i * (i + 1) / 2 + i];
+    for (int o = 1; o <= cg.reach; ++o) {
+        int before = f - o, after = f + o;
+        cg.rows[(NDOF + o - 1) * cg.n + g] =
+            free && before >= 0 && frame_free(p, before) ? composed_entry(p, d, f, before, j, j) : 0.0;
+        cg.rows[(NDOF + cg.reach + o - 1) * cg.n + g] =
+            free && frame_free(p, after) ? composed_entry(p, d, f, after, j, j) : 0.0;
     }
-    for (int i = 0; i < M; ++i) z[o + i] = y[i];
 }
 
-// The preconditioner of superblock i of trajectory b: Cholesky of its damped
-// diagonal block (all of its frames: half the CG steps of per-frame blocks)
-// into cg.pc (slot `block`).
-__device__ inline void factor_block(const Params& p, const LmState& st, const Band& a, const Cg& cg, int b, int i,
-                                    long block) {
-    real* l = cg.pc + block * MP;
+// (A v) at row k of trajectory b; v(kk) gives the trajectory's entry kk.
+// Explicit bands (tests, deeper levels) are read as blocks.
+template <class V>
+__device__ inline double band_times(const Params& p, const Band& a, const Cg& cg, int b, int k, V v) {
+    long g = (long)b * a.blocks * M + k;
+    double y = 0;
+    if (a.ed) {
+        int i = k / M, t = k % M;
+        for (int u = 0; u < M; ++u) y += diag_entry(p, a, b, i, t, u) * v(i * M + u);
+        if (i > 0)
+            for (int u = 0; u < M; ++u) y += lower_entry(p, a, b, i - 1, t, u) * v((i - 1) * M + u);
+        if (i + 1 < a.blocks)
+            for (int u = 0; u < M; ++u) y += lower_entry(p, a, b, i, u, t) * v((i + 1) * M + u);
+        return y;
+    }
+    int f = k / NDOF, frames = a.blocks * KFR;
+    for (int u = 0; u < NDOF; ++u) y += cg.rows[u * cg.n + g] * v(k - k % NDOF + u);
+    for (int o = 1; o <= cg.reach; ++o) {
+        if (f - o >= 0) y += cg.rows[(NDOF + o - 1) * cg.n + g] * v(k - o * NDOF);
+        if (f + o < frames) y += cg.rows[(NDOF + cg.reach + o - 1) * cg.n + g] * v(k + o * NDOF);
+    }
+    return y;
+}
+
+// D_i(t, u) of the damped band, from the written rows (composed) or the
+// explicit blocks.
+__device__ inline double block_entry(const Params& p, const Band& a, const Cg& cg, int b, int i, int t, int u) {
+    if (a.ed) return diag_entry(p, a, b, i, t, u);
+    long g = (long)b * a.blocks * M + (long)i * M + t;
+    int o = t / NDOF - u / NDOF;
+    if (o == 0) return cg.rows[(u % NDOF) * cg.n + g];
+    if (t % NDOF != u % NDOF) return 0.0;
+    if (o > 0) return o <= cg.reach ? cg.rows[(NDOF + o - 1) * cg.n + g] : 0.0;
+    return -o <= cg.reach ? cg.rows[(NDOF + cg.reach - o - 1) * cg.n + g] : 0.0;
+}
+
+// One team (row t of the block per thread) inverts superblock i's damped
+// diagonal block into cg.pc: Cholesky L with row t in registers (pivot
+// and multipliers by shuffle), Y = L^-1 row by row, then P^-1 = Y^T Y.
+__device__ inline void invert_block(const Params& p, const LmState& st, const Band& a, const Cg& cg, int b, int i,
+                                    int t, unsigned mask) {
+    real d[M];
+#pragma unroll
+    for (int u = 0; u < M; ++u) d[u] = t < M && u <= t ? (real)block_entry(p, a, cg, b, i, t, u) : (real)0;
+    real own_inv = 0;
+#pragma unroll
     for (int c = 0; c < M; ++c) {
-        for (int r = c; r < M; ++r) {
-            double v = diag_entry(p, a, b, i, r, c);
-            for (int q = 0; q < c; ++q) v -= (double)l[r * (r + 1) / 2 + q] * l[c * (c + 1) / 2 + q];
-            if (r == c) {
-                if (!(v > 0) && atomicCAS(st.error, 0, 1) == 0) {
-                    st.error[1] = b;
-                    st.error[2] = i * KFR + c / NDOF;
-                    st.error[3] = c % NDOF;
-                    *st.error_pivot = v;
-                }
-                l[c * (c + 1) / 2 + c] = (real)sqrt(v);
-            } else {
-                l[r * (r + 1) / 2 + c] = (real)(v / l[c * (c + 1) / 2 + c]);
+        real dcc = __shfl_sync(mask, d[c], c, TEAM);
+        real inv = inv_sqrt(dcc);
+        if (t == c) {
+            own_inv = inv;
+            if (!(dcc > 0) && atomicCAS(st.error, 0, 1) == 0) {
+                st.error[1] = b;
+                st.error[2] = i * KFR + c / NDOF;
+                st.error[3] = c % NDOF;
+                *st.error_pivot = (double)dcc;
             }
         }
+        real ltc = t > c ? d[c] * inv : (real)0;
+        if (t > c) d[c] = ltc;
+#pragma unroll
+        for (int r = c + 1; r < M; ++r) {
+            real lrc = __shfl_sync(mask, ltc, r, TEAM);
+            if (t >= r) d[r] -= ltc * lrc;
+        }
+    }
+    // Row t of Y: y accumulates sum_k L(t, k) Y(k, .) over the finished rows k < t.
+    real y[M];
+#pragma unroll
+    for (int c = 0; c < M; ++c) y[c] = 0;
+#pragma unroll
+    for (int k = 0; k < M; ++k) {
+        if (t == k) {
+#pragma unroll
+            for (int c = 0; c <= k; ++c) y[c] = ((c == k ? (real)1 : (real)0) - y[c]) * own_inv;
+        }
+#pragma unroll
+        for (int c = 0; c <= k; ++c) {
+            real ykc = __shfl_sync(mask, y[c], k, TEAM);
+            if (t > k) y[c] += d[k] * ykc;
+        }
+    }
+    // Row t of P^-1: sum over k >= t of Y(k, t) Y(k, .).
+#pragma unroll
+    for (int c = 0; c < M; ++c) d[c] = 0;
+#pragma unroll
+    for (int k = 0; k < M; ++k) {
+        real yk[M];
+        real ykt = 0;
+#pragma unroll
+        for (int c = 0; c <= k; ++c) {
+            yk[c] = __shfl_sync(mask, y[c], k, TEAM);
+            if (c == t) ykt = yk[c];
+        }
+#pragma unroll
+        for (int c = 0; c <= k; ++c) d[c] += ykt * yk[c];
+    }
+    if (t < M) {
+        real* out = cg.pc + ((long)b * a.blocks + i) * MP + t * (t + 1) / 2;
+#pragma unroll
+        for (int c = 0; c < M; ++c)
+            if (c <= t) out[c] = d[c];
     }
 }
 
-// Starts CG on superblock i of trajectory b: factors its preconditioner,
-// r = rhs_scale rhs - A x, z = P^-1 r, dir = z; adds r.z and r.r into rz, rr.
-__device__ inline void start_block(const Params& p, const LmState& st, const Band& a, const Cg& cg, int b, int i,
-                                   const double* rhs, double rhs_scale, const double* x, double& rz, double& rr) {
-    long block = (long)b * a.blocks + i, o = block * M;
-    factor_block(p, st, a, cg, b, i, block);
-    for (int t = 0; t < M; ++t) cg.r[o + t] = rhs_scale * rhs[o + t] - band_row(p, a, b, i, t, x);
-    precondition_block(cg.pc, block, cg.r, cg.z, o);
-    for (int t = 0; t < M; ++t) {
-        cg.dir[o + t] = cg.z[o + t];
-        rz += cg.r[o + t] * cg.z[o + t];
-        rr += cg.r[o + t] * cg.r[o + t];
-    }
+// (P^-1 r) at row t of superblock `block`; r(u) gives the block's entry u.
+template <class R>
+__device__ inline double precondition(const Cg& cg, long block, int t, R r) {
+    const real* l = cg.pc + block * MP;
+    double z = 0;
+#pragma unroll
+    for (int u = 0; u < M; ++u) z += (double)l[u <= t ? t * (t + 1) / 2 + u : u * (u + 1) / 2 + t] * r(u);
+    return z;
 }
 
-// One CG update of superblock `block`: x += alpha dir, r -= alpha ad,
-// z = P^-1 r; adds r.z and r.r into rz, rr.
-__device__ inline void update_block(const Cg& cg, long block, double alpha, double* x, double& rz, double& rr) {
-    long o = block * M;
-    for (int t = 0; t < M; ++t) {
-        x[o + t] += alpha * cg.dir[o + t];
-        cg.r[o + t] -= alpha * cg.ad[o + t];
-    }
-    precondition_block(cg.pc, block, cg.r, cg.z, o);
-    for (int t = 0; t < M; ++t) {
-        rz += cg.r[o + t] * cg.z[o + t];
-        rr += cg.r[o + t] * cg.r[o + t];
-    }
+// ---- Long trajectories: one kernel per phase, rows across the grid
+// (x: a thread per row of a trajectory, y: trajectories).
+
+__device__ inline bool row_of(const Band& a, int& b, int& k) {
+    b = blockIdx.y;
+    k = blockIdx.x * blockDim.x + threadIdx.x;
+    return k < a.blocks * M;
 }
 
-// Grid: x over padded frames of a trajectory (a thread per superblock
-// works), y over trajectories. Factors the preconditioner, forms
-// r = rhs - A x (x warm from the last solve), z = P^-1 r, dir = z; partials
-// of r.z and r.r.
+extern "C" __global__ void cg_rows(Params p, LmState st, int iteration, Band a, Cg cg) {
+    if (finished(st, iteration)) return;
+    int b, k;
+    if (row_of(a, b, k) && !a.ed) write_row(p, a, cg, b, k);
+}
+
+// x: a team per superblock.
+extern "C" __global__ void cg_invert(Params p, LmState st, int iteration, Band a, Cg cg) {
+    if (finished(st, iteration)) return;
+    int i = (blockIdx.x * blockDim.x + threadIdx.x) / TEAM;
+    if (i < a.blocks) invert_block(p, st, a, cg, blockIdx.y, i, threadIdx.x % TEAM, team_mask());
+}
+
+// A x (x warm from the last solve) into ad; partials of x.Ax, x.b, b.b
+// with b = rhs_scale rhs.
 extern "C" __global__ void cg_start(Params p, LmState st, int iteration, Band a, Cg cg, const double* rhs,
                                     double rhs_scale, const double* x) {
     if (finished(st, iteration)) return;
-    int b = blockIdx.y;
-    int i = blockIdx.x * blockDim.x + threadIdx.x;
-    double rz = 0, rr = 0;
-    if (i < a.blocks) start_block(p, st, a, cg, b, i, rhs, rhs_scale, x, rz, rr);
-    block_sum2(rz, rr, cg.partial);
-}
-
-// |rhs|^2 per trajectory, for the stopping target (same grid as cg_start).
-extern "C" __global__ void cg_norm(LmState st, int iteration, Band a, Cg cg, const double* rhs) {
-    if (finished(st, iteration)) return;
-    int b = blockIdx.y;
-    int f = blockIdx.x * blockDim.x + threadIdx.x;
-    double s = 0;
-    if (f < a.blocks * KFR) {
-        long o = (long)b * a.blocks * M + (long)f * NDOF;
-        for (int j = 0; j < NDOF; ++j) s += rhs[o + j] * rhs[o + j];
+    int b, k;
+    double v[3] = {0, 0, 0};
+    if (row_of(a, b, k)) {
+        long base = (long)b * a.blocks * M;
+        double y = band_times(p, a, cg, b, k, [&](int kk) { return x[base + kk]; });
+        double bk = rhs_scale * rhs[base + k];
+        cg.ad[base + k] = y;
+        v[0] = x[base + k] * y;
+        v[1] = x[base + k] * bk;
+        v[2] = bk * bk;
     }
-    block_sum2(s, 0, cg.partial + (long)a.batch * cg.blocks_x * 2);
+    store_partial(cg, v);
 }
 
-// One block per trajectory: target and first rz; active while |r| > target.
-extern "C" __global__ void cg_init(LmState st, int iteration, Cg cg, int batch) {
+// One block per trajectory: the warm start's scale s = x.b / x.Ax (the
+// best multiple of the last solution) and the stopping target.
+extern "C" __global__ void cg_scale(LmState st, int iteration, Cg cg) {
     if (finished(st, iteration)) return;
     int b = blockIdx.x;
-    double rz, rr, bb, unused;
-    trajectory_sum2(cg, b, &rz, &rr);
-    Cg shifted = cg;
-    shifted.partial = cg.partial + (long)batch * cg.blocks_x * 2;
-    __syncthreads();
-    trajectory_sum2(shifted, b, &bb, &unused);
+    double v[3];
+    trajectory_sum(cg, b, v);
     if (threadIdx.x == 0) {
-        if (iteration == 0) cg.iterations[b] = 0;
-        cg.rz[b] = rz;
-        cg.target[b] = cg.tolerance * sqrt(bb);
-        cg.active[b] = sqrt(rr) > cg.target[b] && cg.max_iterations > 0;
+        cg.alpha[b] = v[0] > 0 ? v[1] / v[0] : 0.0;
+        cg.target[b] = cg.tolerance * sqrt(v[2]);
     }
 }
 
-// ad = A dir; partial dir.ad.
-extern "C" __global__ void cg_matvec(Params p, LmState st, int iteration, Band a, Cg cg) {
+// x = s x, r = b - s A x, z = P^-1 r; partials of r.z and r.r.
+extern "C" __global__ void cg_residual(LmState st, int iteration, Band a, Cg cg, const double* rhs,
+                                       double rhs_scale, double* x) {
     if (finished(st, iteration)) return;
-    int b = blockIdx.y;
-    if (!cg.active[b]) return;
-    int f = blockIdx.x * blockDim.x + threadIdx.x;
-    double pap = 0;
-    if (f < a.blocks * KFR) {
-        int i = f / KFR, k = f % KFR;
-        long o = (long)b * a.blocks * M + (long)f * NDOF;
-        for (int j = 0; j < NDOF; ++j) {
-            double v = band_row(p, a, b, i, k * NDOF + j, cg.dir);
-            cg.ad[o + j] = v;
-            pap += cg.dir[o + j] * v;
-        }
+    int b, k;
+    double v[2] = {0, 0};
+    if (row_of(a, b, k)) {
+        long base = (long)b * a.blocks * M, block = (long)b * a.blocks + k / M;
+        double s = cg.alpha[b];
+        auto r = [&](long e) { return rhs_scale * rhs[e] - s * cg.ad[e]; };
+        double rk = r(base + k);
+        double zk = precondition(cg, block, k % M, [&](int u) { return r(block * M + u); });
+        x[base + k] *= s;
+        cg.r[base + k] = rk;
+        cg.z[base + k] = zk;
+        v[0] = rk * zk;
+        v[1] = rk * rk;
     }
-    block_sum2(pap, 0, cg.partial);
+    store_partial(cg, v);
+}
+
+// One block per trajectory: first r.z; active while |r| > target.
+extern "C" __global__ void cg_init(LmState st, int iteration, Cg cg) {
+    if (finished(st, iteration)) return;
+    int b = blockIdx.x;
+    double v[2];
+    trajectory_sum(cg, b, v);
+    if (threadIdx.x == 0) {
+        if (iteration == 0) cg.iterations[b] = 0;
+        cg.rz[b] = v[0];
+        cg.beta[b] = 0;
+        cg.active[b] = sqrt(v[1]) > cg.target[b] && cg.max_iterations > 0;
+    }
+}
+
+// Step `step`: dir = z + beta dir (new buffer), ad = A dir; partial dir.ad.
+extern "C" __global__ void cg_matvec(Params p, LmState st, int iteration, Band a, Cg cg, int step) {
+    if (finished(st, iteration)) return;
+    int b, k;
+    double v[1] = {0};
+    bool in = row_of(a, b, k);
+    if (!cg.active[b]) return;
+    if (in) {
+        long base = (long)b * a.blocks * M;
+        const double* old_dir = cg.dir + (step % 2) * cg.n;
+        double beta = cg.beta[b];
+        auto dir = [&](int kk) { return step == 0 ? cg.z[base + kk] : cg.z[base + kk] + beta * old_dir[base + kk]; };
+        double y = band_times(p, a, cg, b, k, dir);
+        double dk = dir(k);
+        cg.dir[((step + 1) % 2) * cg.n + base + k] = dk;
+        cg.ad[base + k] = y;
+        v[0] = dk * y;
+    }
+    store_partial(cg, v);
 }
 
 extern "C" __global__ void cg_alpha(LmState st, int iteration, Cg cg) {
     if (finished(st, iteration)) return;
     int b = blockIdx.x;
     if (!cg.active[b]) return;
-    double pap, unused;
-    trajectory_sum2(cg, b, &pap, &unused);
+    double v[1];
+    trajectory_sum(cg, b, v);
     if (threadIdx.x == 0) {
-        if (pap > 0) {
-            cg.alpha[b] = cg.rz[b] / pap;
+        if (v[0] > 0) {
+            cg.alpha[b] = cg.rz[b] / v[0];
         } else {
             cg.alpha[b] = 0;
             cg.active[b] = 0;
@@ -244,113 +326,118 @@ extern "C" __global__ void cg_alpha(LmState st, int iteration, Cg cg) {
     }
 }
 
-// x += alpha dir, r -= alpha ad, z = P^-1 r (a thread per superblock);
-// partials of r.z and r.r.
-extern "C" __global__ void cg_update(LmState st, int iteration, Band a, Cg cg, double* x) {
+// x += alpha dir, r -= alpha ad (new buffer), z = P^-1 r; partials of r.z, r.r.
+extern "C" __global__ void cg_update(LmState st, int iteration, Band a, Cg cg, double* x, int step) {
     if (finished(st, iteration)) return;
-    int b = blockIdx.y;
+    int b, k;
+    double v[2] = {0, 0};
+    bool in = row_of(a, b, k);
     if (!cg.active[b]) return;
-    int i = blockIdx.x * blockDim.x + threadIdx.x;
-    double rz = 0, rr = 0;
-    if (i < a.blocks) update_block(cg, (long)b * a.blocks + i, cg.alpha[b], x, rz, rr);
-    block_sum2(rz, rr, cg.partial);
+    if (in) {
+        long base = (long)b * a.blocks * M, block = (long)b * a.blocks + k / M;
+        const double* old_r = cg.r + (step % 2) * cg.n;
+        double alpha = cg.alpha[b];
+        auto r = [&](long e) { return old_r[e] - alpha * cg.ad[e]; };
+        double rk = r(base + k);
+        double zk = precondition(cg, block, k % M, [&](int u) { return r(block * M + u); });
+        x[base + k] += alpha * cg.dir[((step + 1) % 2) * cg.n + base + k];
+        cg.r[((step + 1) % 2) * cg.n + base + k] = rk;
+        cg.z[base + k] = zk;
+        v[0] = rk * zk;
+        v[1] = rk * rk;
+    }
+    store_partial(cg, v);
 }
 
-// beta, and the device-side stopping test.
-extern "C" __global__ void cg_beta(LmState st, int iteration, Cg cg) {
+// beta, and the device-side stopping test (residual or the step cap).
+extern "C" __global__ void cg_beta(LmState st, int iteration, Cg cg, int step) {
     if (finished(st, iteration)) return;
     int b = blockIdx.x;
     if (!cg.active[b]) return;
-    double rz, rr;
-    trajectory_sum2(cg, b, &rz, &rr);
+    double v[2];
+    trajectory_sum(cg, b, v);
     if (threadIdx.x == 0) {
-        cg.alpha[b] = rz / cg.rz[b];  // beta, kept in alpha's slot until cg_direction
-        cg.rz[b] = rz;
+        cg.beta[b] = v[0] / cg.rz[b];
+        cg.rz[b] = v[0];
         cg.iterations[b] += 1;
-        cg.active[b] = 2 * (sqrt(rr) > cg.target[b]);  // 2: direction update pending
+        cg.active[b] = sqrt(v[1]) > cg.target[b] && step + 1 < cg.max_iterations;
     }
 }
 
-// dir = z + beta dir while the trajectory continues.
-extern "C" __global__ void cg_direction(LmState st, int iteration, Band a, Cg cg) {
+// ---- Short trajectories: the whole solve of one trajectory in one thread
+// block (no launch per CG step), the same phases as the kernels above.
+extern "C" __global__ void __launch_bounds__(CG_THREADS)
+    cg_fused(Params p, LmState st, int iteration, Band a, Cg cg, const double* rhs, double rhs_scale, double* x) {
     if (finished(st, iteration)) return;
-    int b = blockIdx.y;
-    int state = cg.active[b];
-    if (state == 0) return;
-    int f = blockIdx.x * blockDim.x + threadIdx.x;
-    if (f < a.blocks * KFR) {
-        double beta = cg.alpha[b];
-        long o = (long)b * a.blocks * M + (long)f * NDOF;
-        for (int j = 0; j < NDOF; ++j) cg.dir[o + j] = cg.z[o + j] + beta * cg.dir[o + j];
-    }
-}
-
-// Closes one CG iteration: active trajectories stay active below the cap.
-extern "C" __global__ void cg_close(LmState st, int iteration, Cg cg, int batch, int cg_iteration) {
-    if (finished(st, iteration)) return;
-    int b = blockIdx.x * blockDim.x + threadIdx.x;
-    if (b >= batch) return;
-    if (cg.active[b] == 2) cg.active[b] = cg_iteration + 1 < cg.max_iterations;
-}
-
-// Sums three values over the thread block; every thread gets the sums.
-__device__ inline void block_reduce3(double* v) {
-    __shared__ double red[3][256];
+    const int b = blockIdx.x, rows = a.blocks * M;
+    const long base = (long)b * rows;
+    if (!a.ed)
+        for (int k = threadIdx.x; k < rows; k += blockDim.x) write_row(p, a, cg, b, k);
     __syncthreads();
-    for (int c = 0; c < 3; ++c) red[c][threadIdx.x] = v[c];
+    for (int i0 = 0; i0 < a.blocks; i0 += CG_THREADS / TEAM) {
+        int i = i0 + threadIdx.x / TEAM;
+        if (i < a.blocks) invert_block(p, st, a, cg, b, i, threadIdx.x % TEAM, team_mask());
+    }
     __syncthreads();
-    for (int w = blockDim.x / 2; w > 0; w /= 2) {
-        if (threadIdx.x < w)
-            for (int c = 0; c < 3; ++c) red[c][threadIdx.x] += red[c][threadIdx.x + w];
-        __syncthreads();
+    double s3[3] = {0, 0, 0};
+    for (int k = threadIdx.x; k < rows; k += blockDim.x) {
+        double y = band_times(p, a, cg, b, k, [&](int kk) { return x[base + kk]; });
+        double bk = rhs_scale * rhs[base + k];
+        cg.ad[base + k] = y;
+        s3[0] += x[base + k] * y;
+        s3[1] += x[base + k] * bk;
+        s3[2] += bk * bk;
     }
-    for (int c = 0; c < 3; ++c) v[c] = red[c][0];
-}
-
-// The whole CG solve of one trajectory in one thread block (short
-// trajectories: no launch per CG step). Same arithmetic as the cg_* chain.
-extern "C" __global__ void cg_fused(Params p, LmState st, int iteration, Band a, Cg cg, const double* rhs,
-                                    double rhs_scale, double* x) {
-    if (finished(st, iteration)) return;
-    int b = blockIdx.x;
-    int frames = a.blocks * KFR;
-    long base = (long)b * a.blocks * M;
-    double acc[3] = {0, 0, 0};
-    // Per superblock (the preconditioner's unit) where a step needs one.
-    for (int i = threadIdx.x; i < a.blocks; i += blockDim.x) {
-        start_block(p, st, a, cg, b, i, rhs, rhs_scale, x, acc[0], acc[1]);
-        for (long e = base + (long)i * M; e < base + (long)(i + 1) * M; ++e) acc[2] += rhs[e] * rhs[e];
+    block_sum(s3);
+    const double scale = s3[0] > 0 ? s3[1] / s3[0] : 0.0, target = cg.tolerance * sqrt(s3[2]);
+    double s2[2] = {0, 0};
+    for (int k = threadIdx.x; k < rows; k += blockDim.x) {
+        long block = (long)b * a.blocks + k / M;
+        auto r = [&](long e) { return rhs_scale * rhs[e] - scale * cg.ad[e]; };
+        double rk = r(base + k);
+        double zk = precondition(cg, block, k % M, [&](int u) { return r(block * M + u); });
+        x[base + k] *= scale;
+        cg.r[base + k] = rk;
+        cg.z[base + k] = zk;
+        s2[0] += rk * zk;
+        s2[1] += rk * rk;
     }
-    block_reduce3(acc);
-    double rz = acc[0], rr = acc[1], target = cg.tolerance * sqrt(acc[2]);
-    int it = 0;
-    while (sqrt(rr) > target && it < cg.max_iterations) {
-        __syncthreads();
-        double pap[3] = {0, 0, 0};
-        for (int f = threadIdx.x; f < frames; f += blockDim.x) {
-            int i = f / KFR, k = f % KFR;
-            long o = base + (long)f * NDOF;
-            for (int j = 0; j < NDOF; ++j) {
-                double v = band_row(p, a, b, i, k * NDOF + j, cg.dir);
-                cg.ad[o + j] = v;
-                pap[0] += cg.dir[o + j] * v;
-            }
+    block_sum(s2);
+    double rz = s2[0], rr = s2[1], beta = 0;
+    int step = 0;
+    for (; sqrt(rr) > target && step < cg.max_iterations; ++step) {
+        const double* old_dir = cg.dir + (step % 2) * cg.n;
+        double* new_dir = cg.dir + ((step + 1) % 2) * cg.n;
+        auto dir = [&](int kk) { return step == 0 ? cg.z[base + kk] : cg.z[base + kk] + beta * old_dir[base + kk]; };
+        double s1[1] = {0};
+        for (int k = threadIdx.x; k < rows; k += blockDim.x) {
+            double y = band_times(p, a, cg, b, k, dir);
+            double dk = dir(k);
+            new_dir[base + k] = dk;
+            cg.ad[base + k] = y;
+            s1[0] += dk * y;
         }
-        block_reduce3(pap);
-        if (!(pap[0] > 0)) break;
-        double alpha = rz / pap[0];
-        double next[3] = {0, 0, 0};
-        for (int i = threadIdx.x; i < a.blocks; i += blockDim.x)
-            update_block(cg, (long)b * a.blocks + i, alpha, x, next[0], next[1]);
-        block_reduce3(next);
-        double beta = next[0] / rz;
-        rz = next[0];
-        rr = next[1];
-        ++it;
-        for (int f = threadIdx.x; f < frames; f += blockDim.x) {
-            long o = base + (long)f * NDOF;
-            for (int j = 0; j < NDOF; ++j) cg.dir[o + j] = cg.z[o + j] + beta * cg.dir[o + j];
+        block_sum(s1);
+        if (!(s1[0] > 0)) break;
+        const double alpha = rz / s1[0];
+        const double* old_r = cg.r + (step % 2) * cg.n;
+        double* new_r = cg.r + ((step + 1) % 2) * cg.n;
+        s2[0] = s2[1] = 0;
+        for (int k = threadIdx.x; k < rows; k += blockDim.x) {
+            long block = (long)b * a.blocks + k / M;
+            auto r = [&](long e) { return old_r[e] - alpha * cg.ad[e]; };
+            double rk = r(base + k);
+            double zk = precondition(cg, block, k % M, [&](int u) { return r(block * M + u); });
+            x[base + k] += alpha * new_dir[base + k];
+            new_r[base + k] = rk;
+            cg.z[base + k] = zk;
+            s2[0] += rk * zk;
+            s2[1] += rk * rk;
         }
+        block_sum(s2);
+        beta = s2[0] / rz;
+        rz = s2[0];
+        rr = s2[1];
     }
-    if (threadIdx.x == 0) cg.iterations[b] = (iteration == 0 ? 0 : cg.iterations[b]) + it;
+    if (threadIdx.x == 0) cg.iterations[b] = (iteration == 0 ? 0 : cg.iterations[b]) + step;
 }

@@ -191,8 +191,11 @@ __device__ inline void l_row(const Params& p, const Band& a, const Frames& d, in
 // the solve) and elimination of the interior onto its two separators. Row t
 // of each block belongs to thread t; thread M carries the right-hand side
 // as an extra row, so y = C^-1 b is the same triangular solve as W = L C^-T.
+// A level of one segment (no separators: direct, spike's last level) keeps
+// each block's y in `y` (else null): its solve then only walks back.
 extern "C" __global__ void __launch_bounds__(TPB)
-    factor_segments(Params p, LmState st, int iteration, Band a, Segments sg, const double* rhs, double rhs_scale) {
+    factor_segments(Params p, LmState st, int iteration, Band a, Segments sg, const double* rhs, double rhs_scale,
+                    double* y) {
     if (finished(st, iteration)) return;
     __shared__ Stage<false> sm_stage[TEAMS];
     __shared__ real sm_d[TEAMS][M][M + 1];      // the block, then its factor; then the next block's Schur term
@@ -305,6 +308,7 @@ extern "C" __global__ void __launch_bounds__(TPB)
             for (int r = 0; r < M; ++r) Z[t][r] = z[r];
         }
         __syncwarp(tm.mask);
+        if (y && row) y[blk * M + t] = W[M][t];
         // Block i's stage has been read for the last time.
         if (next) stage_store<false>(S, f, i + 1, t);
         if (row) {
@@ -417,9 +421,12 @@ extern "C" __global__ void __launch_bounds__(TPB)
     Stage<true>& S = sm_stage[tm.lt];
     long seps = sg.count - 1;
     real crow[M], ccol[M];
+    // One segment: factor_segments left y = C^-1 b in x, so only the walk
+    // back remains (it starts at the last block).
+    const bool forward = sg.count > 1;
     Fetch f;
-    fetch<false, true>(p, a, sg, b, first, rhs, rhs_scale, t, f);
-    stage_store<true>(S, f, first, t);
+    fetch<false, true>(p, a, sg, b, forward ? first : last - 1, rhs, rhs_scale, t, f);
+    stage_store<true>(S, f, forward ? first : last - 1, t);
     __syncwarp(tm.mask);
     real(*L)[M + 1] = sm_l[tm.lt];
     // Row t of L_i into L[t], visible to the team.
@@ -429,7 +436,7 @@ extern "C" __global__ void __launch_bounds__(TPB)
         __syncwarp(tm.mask);
     };
     real carry = 0;
-    for (int i = first; i < last; ++i) {
+    for (int i = first; forward && i < last; ++i) {
         long blk = (long)b * a.blocks + i;
         bool next = i + 1 < last;
         if (next) fetch<false, true>(p, a, sg, b, i + 1, rhs, rhs_scale, t, f);

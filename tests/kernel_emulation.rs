@@ -112,7 +112,7 @@ fn lm_and_pcg_kernels_match_the_cpu(cxx: &str, dir: &Path) {
         v
     };
     let (g, h_diag, diag, lower, cost) = (take(), take(), take(), take(), take());
-    let (fused, steps) = (take(), take());
+    let (fused, steps, warm, warm_steps) = (take(), take(), take(), take());
     let blocks = problem.frames().div_ceil(problem.k);
     let mut band = BlockTridiagonal::zeros(problem.batch(), blocks, 7, problem.k);
     let (mut cpu_g, mut cpu_h) = (vec![0.0; band.dim()], vec![0.0; band.dim()]);
@@ -135,7 +135,8 @@ fn lm_and_pcg_kernels_match_the_cpu(cxx: &str, dir: &Path) {
     let mut exact = vec![0.0; rhs.len()];
     Direct::default().solve(&mut band.clone(), &[lambda], &rhs, &mut exact).unwrap();
     let norm = |v: &[f64]| v.iter().map(|a| a * a).sum::<f64>().sqrt();
-    for (kernels, x) in [("cg_fused", &fused), ("cg_* steps", &steps)] {
+    assert_eq!(warm_steps, [0.0], "pcg warm from half the answer: its scaled start is the answer, no step needed");
+    for (kernels, x) in [("cg_fused", &fused), ("cg_* steps", &steps), ("cg_fused, warm", &warm)] {
         let relative = norm(&damped_residual(&band, lambda, x, &rhs)) / norm(&rhs);
         let gap = relative_gap(x, &exact);
         println!(

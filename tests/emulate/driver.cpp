@@ -104,7 +104,8 @@ static double run_case(Rng& rng, int batch, int frames, int L0, int Ld) {
         double sc = k == 0 ? -1.0 : 1.0;
         int teams = batch * l.count;
         Band band = l.band; Segments sg = l.sg;
-        launch((teams + TEAMS - 1) / TEAMS, TPB, TEAM, [&] { factor_segments(p, st, 0, band, sg, r, sc); });
+        double* y = l.count == 1 ? (k == 0 ? x0.data() : l.x.data()) : nullptr;
+        launch((teams + TEAMS - 1) / TEAMS, TPB, TEAM, [&] { factor_segments(p, st, 0, band, sg, r, sc, y); });
         if (k + 1 < lv.size()) {
             Lv& n = lv[k + 1];
             long entries = (long)batch * n.blocks * M * M;

@@ -63,42 +63,52 @@ int main(int argc, char** argv) {
     for (unsigned i = 0; i < eval_blocks; ++i) cost[0] += partial[3 * i];
     // pcg (one thread block per trajectory), run to a tight residual.
     const size_t n = (size_t)batch * dim;
-    std::vector<double> r(n), z(n), dir(n), ad(n), x(n, 0.0), lam(1, lambda);
+    const int reach = 2;
+    std::vector<double> r(2 * n), z(n), dir(2 * n), ad(n), rows((NDOF + 2 * reach) * n), x(n, 0.0), lam(1, lambda);
     std::vector<real> pc((size_t)batch * blocks * MP);
     std::vector<int> cg_iterations(batch, 0);
     Cg cg{};
-    cg.pc = pc.data(); cg.r = r.data(); cg.z = z.data(); cg.dir = dir.data(); cg.ad = ad.data();
-    cg.iterations = cg_iterations.data(); cg.max_iterations = 20000; cg.tolerance = 1e-11;
+    cg.pc = pc.data(); cg.rows = rows.data(); cg.r = r.data(); cg.z = z.data(); cg.dir = dir.data(); cg.ad = ad.data();
+    cg.iterations = cg_iterations.data(); cg.max_iterations = 20000; cg.tolerance = 1e-11; cg.reach = reach; cg.n = (long)n;
     int error[4] = {0, 0, 0, 0};
     double error_pivot = 0;
     s.error = error; s.error_pivot = &error_pivot;
     a.lambda = lam.data();
-    launch(1, 256, 32, [&] { cg_fused(p, s, 0, a, cg, g.data(), -1.0, x.data()); });
+    launch(1, CG_THREADS, TEAM, [&] { cg_fused(p, s, 0, a, cg, g.data(), -1.0, x.data()); });
     if (error[0]) { fprintf(stderr, "pcg: not positive definite at frame %d joint %d\n", error[2], error[3]); return 1; }
     printf("cg_fused: %d CG steps\n", cg_iterations[0]);
+    // Warm from half the answer: the start's scale (x.b / x.Ax) restores it,
+    // so the solve needs no step.
+    std::vector<double> warm(n);
+    for (size_t e = 0; e < n; ++e) warm[e] = 0.5 * x[e];
+    cg.tolerance = 1e-9;
+    launch(1, CG_THREADS, TEAM, [&] { cg_fused(p, s, 0, a, cg, g.data(), -1.0, warm.data()); });
+    std::vector<double> warm_steps(1, cg_iterations[0]);
+    printf("cg_fused from half the answer: %d CG steps\n", cg_iterations[0]);
+    cg.tolerance = 1e-11;
     // The same solve by the per-step kernels (long trajectories), launched as
     // the host does, until the trajectory stops.
-    const unsigned vblocks = (unsigned)((blocks * KFR + per - 1) / per);
-    std::vector<double> x_steps(n, 0.0), cg_partial(4 * vblocks), rz(1), alpha(1), target(1);
+    const unsigned rgrid = (unsigned)((blocks * M + per - 1) / per), tgrid = (unsigned)((blocks * TEAM + per - 1) / per);
+    std::vector<double> x_steps(n, 0.0), cg_partial(3 * rgrid), rz(1), alpha(1), beta(1), target(1);
     std::vector<int> active(1), steps(1, 0);
     Cg c2 = cg;
-    c2.partial = cg_partial.data(); c2.rz = rz.data(); c2.alpha = alpha.data(); c2.target = target.data();
-    c2.active = active.data(); c2.iterations = steps.data(); c2.blocks_x = (int)vblocks;
-    launch(vblocks, per, 32, [&] { cg_start(p, s, 0, a, c2, g.data(), -1.0, x_steps.data()); });
-    launch(vblocks, per, 32, [&] { cg_norm(s, 0, a, c2, g.data()); });
-    launch(1, per, 32, [&] { cg_init(s, 0, c2, batch); });
-    int k = 0;
-    for (; k < c2.max_iterations && active[0]; ++k) {
-        launch(vblocks, per, 32, [&] { cg_matvec(p, s, 0, a, c2); });
-        launch(1, per, 32, [&] { cg_alpha(s, 0, c2); });
-        launch(vblocks, per, 32, [&] { cg_update(s, 0, a, c2, x_steps.data()); });
-        launch(1, per, 32, [&] { cg_beta(s, 0, c2); });
-        launch(vblocks, per, 32, [&] { cg_direction(s, 0, a, c2); });
-        launch(1, 64, 32, [&] { cg_close(s, 0, c2, batch, k); });
+    c2.partial = cg_partial.data(); c2.rz = rz.data(); c2.alpha = alpha.data(); c2.beta = beta.data();
+    c2.target = target.data(); c2.active = active.data(); c2.iterations = steps.data(); c2.blocks_x = (int)rgrid;
+    launch(rgrid, per, TEAM, [&] { cg_rows(p, s, 0, a, c2); });
+    launch(tgrid, per, TEAM, [&] { cg_invert(p, s, 0, a, c2); });
+    launch(rgrid, per, TEAM, [&] { cg_start(p, s, 0, a, c2, g.data(), -1.0, x_steps.data()); });
+    launch(1, per, TEAM, [&] { cg_scale(s, 0, c2); });
+    launch(rgrid, per, TEAM, [&] { cg_residual(s, 0, a, c2, g.data(), -1.0, x_steps.data()); });
+    launch(1, per, TEAM, [&] { cg_init(s, 0, c2); });
+    for (int k = 0; k < c2.max_iterations && active[0]; ++k) {
+        launch(rgrid, per, TEAM, [&] { cg_matvec(p, s, 0, a, c2, k); });
+        launch(1, per, TEAM, [&] { cg_alpha(s, 0, c2); });
+        launch(rgrid, per, TEAM, [&] { cg_update(s, 0, a, c2, x_steps.data(), k); });
+        launch(1, per, TEAM, [&] { cg_beta(s, 0, c2, k); });
     }
     printf("cg_* kernels: %d CG steps\n", steps[0]);
     FILE* out = fopen(argv[2], "wb");
-    put(out, g); put(out, hdiag); put(out, d); put(out, l); put(out, cost); put(out, x); put(out, x_steps);
+    put(out, g); put(out, hdiag); put(out, d); put(out, l); put(out, cost); put(out, x); put(out, x_steps); put(out, warm); put(out, warm_steps);
     fclose(out);
     return 0;
 }

@@ -1,5 +1,6 @@
-// CPU emulation of the CUDA features the segment kernels use: one std::thread
-// per CUDA thread, blocks one after another, __syncwarp as a team barrier.
+// CPU emulation of the CUDA features the kernels use: one std::thread per
+// CUDA thread, blocks one after another, __syncwarp as a team barrier
+// (__shfl_xor_sync: whole warps).
 #include <algorithm>
 #include <barrier>
 #include <cmath>
@@ -18,7 +19,7 @@ inline double rsqrt(double x) { return 1.0 / std::sqrt(x); }
 inline float rsqrtf(float x) { return 1.0f / std::sqrt(x); }
 inline void sincos(double a, double* s, double* c) { *s = std::sin(a); *c = std::cos(a); }
 static std::barrier<>* g_block;
-static std::vector<std::barrier<>*> g_team;
+static std::vector<std::barrier<>*> g_team, g_warp;
 static double g_slots[1024];
 static int g_team_size = 32;
 static std::mutex g_atomic;
@@ -32,6 +33,14 @@ template <class T> T __shfl_sync(unsigned, T v, int src, int width) {
     __syncwarp();
     return r;
 }
+template <class T> T __shfl_xor_sync(unsigned, T v, int mask) {
+    int lane = threadIdx.x;
+    g_slots[lane] = (double)v;
+    g_warp[lane / 32]->arrive_and_wait();
+    T r = (T)g_slots[lane ^ mask];
+    g_warp[lane / 32]->arrive_and_wait();
+    return r;
+}
 inline int atomicCAS(int* a, int cmp, int val) { std::lock_guard<std::mutex> l(g_atomic); int o = *a; if (o == cmp) *a = val; return o; }
 inline int atomicAnd(int* a, int v) { std::lock_guard<std::mutex> l(g_atomic); int o = *a; *a &= v; return o; }
 template <class F> void launch(unsigned grid, unsigned block, int team, F f) {
@@ -39,11 +48,14 @@ template <class F> void launch(unsigned grid, unsigned block, int team, F f) {
     for (unsigned bx = 0; bx < grid; ++bx) {
         std::barrier<> blk(block);
         std::vector<std::barrier<>*> teams;
+        std::vector<std::barrier<>*> warps;
         for (unsigned t = 0; t < block / team; ++t) teams.push_back(new std::barrier<>(team));
-        g_block = &blk; g_team = teams;
+        for (unsigned w = 0; w < block / 32; ++w) warps.push_back(new std::barrier<>(32));
+        g_block = &blk; g_team = teams; g_warp = warps;
         std::vector<std::thread> th;
         for (unsigned tx = 0; tx < block; ++tx) th.emplace_back([=] { threadIdx = {tx, 0, 0}; blockIdx = {bx, 0, 0}; f(); });
         for (auto& x : th) x.join();
         for (auto* b : teams) delete b;
+        for (auto* b : warps) delete b;
     }
 }

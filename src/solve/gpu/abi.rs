@@ -145,19 +145,23 @@ pub struct Segments {
 #[derive(Clone, Copy)]
 pub struct Cg {
     pub pc: u64,
+    pub rows: u64,
     pub r: u64,
-    pub z: u64,
     pub dir: u64,
+    pub z: u64,
     pub ad: u64,
     pub partial: u64,
     pub rz: u64,
     pub alpha: u64,
+    pub beta: u64,
     pub target: u64,
     pub active: u64,
     pub iterations: u64,
     pub max_iterations: i32,
     pub tolerance: f64,
     pub blocks_x: i32,
+    pub reach: i32,
+    pub n: i64,
 }
 
 unsafe impl<const N: usize> DeviceRepr for Params<N> {}

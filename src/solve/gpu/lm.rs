@@ -9,7 +9,7 @@ use cudarc::driver::sys::{CUevent_flags, CUgraphInstantiate_flags, CUstreamCaptu
 use cudarc::driver::{CudaGraph, CudaSlice, DevicePtr, DeviceRepr, LaunchConfig, PushKernelArg, ValidAsZeroBits};
 
 use super::abi::{Band, Cg, LmState, Params, ProblemPointers, Segments};
-use super::registry::Spec;
+use super::registry::{CG_THREADS, Spec};
 use super::{Gpu, GpuError};
 use crate::band::BlockTridiagonal;
 use crate::problem::Problem;
@@ -69,7 +69,7 @@ macro_rules! launch {
     }};
 }
 
-const KERNELS: [&str; 18] = [
+const KERNELS: [&str; 20] = [
     "lm_reset",
     "frame_systems",
     "evaluate",
@@ -80,14 +80,16 @@ const KERNELS: [&str; 18] = [
     "factor_segments",
     "combine",
     "solve_segments",
+    "cg_rows",
+    "cg_invert",
     "cg_start",
-    "cg_norm",
+    "cg_scale",
+    "cg_residual",
     "cg_init",
     "cg_matvec",
     "cg_alpha",
     "cg_update",
     "cg_beta",
-    "cg_direction",
 ];
 
 /// Allocations with a running total (the report's device bytes).
@@ -191,18 +193,20 @@ impl Linear {
         spec: Spec,
         batch: usize,
         blocks: usize,
+        reach: usize,
         settings: &GpuSettings,
     ) -> Result<Self, GpuError> {
         let (m, rb) = (spec.m(), spec.real_bytes());
         let mut levels = Vec::new();
         let mut cg = None;
         if settings.backend == GpuBackend::Pcg {
-            let frames = blocks * spec.frames_per_block;
             let n = batch * blocks * m;
-            let blocks_x = frames.div_ceil(VECTOR_THREADS as usize);
-            let vectors: Vec<CudaSlice<f64>> = (0..4).map(|_| arena.zeros::<f64>(n)).collect::<Result<_, _>>()?;
-            let partial = arena.zeros::<f64>(4 * batch * blocks_x)?;
-            let scalars: Vec<CudaSlice<f64>> = (0..3).map(|_| arena.zeros::<f64>(batch)).collect::<Result<_, _>>()?;
+            let blocks_x = (blocks * m).div_ceil(VECTOR_THREADS as usize);
+            // r and dir twice (this step's and the next), z, A dir; the composed band's rows.
+            let lengths = [2 * n, 2 * n, n, n, 3 * batch * blocks_x, (spec.dofs + 2 * reach) * n];
+            let vectors: Vec<CudaSlice<f64>> =
+                lengths.iter().map(|&len| arena.zeros::<f64>(len.max(1))).collect::<Result<_, _>>()?;
+            let scalars: Vec<CudaSlice<f64>> = (0..4).map(|_| arena.zeros::<f64>(batch)).collect::<Result<_, _>>()?;
             let counters: Vec<CudaSlice<i32>> = (0..2).map(|_| arena.zeros::<i32>(batch)).collect::<Result<_, _>>()?;
             let pc = arena.zeros::<u8>(batch * blocks * m * (m + 1) / 2 * rb)?;
             let g = arena.gpu;
@@ -210,20 +214,24 @@ impl Linear {
                 cg: Cg {
                     pc: ptr(g, &pc),
                     r: ptr(g, &vectors[0]),
-                    z: ptr(g, &vectors[1]),
-                    dir: ptr(g, &vectors[2]),
+                    dir: ptr(g, &vectors[1]),
+                    z: ptr(g, &vectors[2]),
                     ad: ptr(g, &vectors[3]),
-                    partial: ptr(g, &partial),
+                    partial: ptr(g, &vectors[4]),
+                    rows: ptr(g, &vectors[5]),
                     rz: ptr(g, &scalars[0]),
                     alpha: ptr(g, &scalars[1]),
-                    target: ptr(g, &scalars[2]),
+                    beta: ptr(g, &scalars[2]),
+                    target: ptr(g, &scalars[3]),
                     active: ptr(g, &counters[0]),
                     iterations: ptr(g, &counters[1]),
                     max_iterations: settings.pcg.max_iterations as i32,
                     tolerance: settings.pcg.tolerance,
                     blocks_x: blocks_x as i32,
+                    reach: reach as i32,
+                    n: n as i64,
                 },
-                _f64: vectors.into_iter().chain([partial]).chain(scalars).collect(),
+                _f64: vectors.into_iter().chain(scalars).collect(),
                 _i32: counters,
                 _pc: pc,
             });
@@ -304,50 +312,29 @@ impl Linear {
             let frames = band0.blocks as usize * spec.frames_per_block;
             if frames <= FUSED_CG_FRAMES {
                 let grid = (self.batch as u32, 1, 1);
+                let threads = CG_THREADS as u32;
                 launch!(
-                    gpu,
-                    spec,
-                    "cg_fused",
-                    grid,
-                    VECTOR_THREADS,
-                    params,
-                    state,
-                    &iteration,
-                    &band0,
-                    &cg,
-                    &rhs,
-                    &rhs_scale,
-                    &x
+                    gpu, spec, "cg_fused", grid, threads, params, state, &iteration, &band0, &cg, &rhs, &rhs_scale, &x
                 );
                 return Ok(());
             }
-            let vgrid = (frames.div_ceil(VECTOR_THREADS as usize) as u32, self.batch as u32, 1);
+            let rows = band0.blocks as usize * spec.m();
+            let rgrid = (rows.div_ceil(VECTOR_THREADS as usize) as u32, self.batch as u32, 1);
+            let tgrid =
+                ((band0.blocks as usize * spec.team()).div_ceil(VECTOR_THREADS as usize) as u32, self.batch as u32, 1);
             let bgrid = (self.batch as u32, 1, 1);
-            launch!(
-                gpu,
-                spec,
-                "cg_start",
-                vgrid,
-                VECTOR_THREADS,
-                params,
-                state,
-                &iteration,
-                &band0,
-                &cg,
-                &rhs,
-                &rhs_scale,
-                &x
-            );
-            launch!(gpu, spec, "cg_norm", vgrid, VECTOR_THREADS, state, &iteration, &band0, &cg, &rhs);
-            let batch = self.batch as i32;
-            launch!(gpu, spec, "cg_init", bgrid, VECTOR_THREADS, state, &iteration, &cg, &batch);
-            for k in 0..self.pcg_iterations as i32 {
-                launch!(gpu, spec, "cg_matvec", vgrid, VECTOR_THREADS, params, state, &iteration, &band0, &cg);
-                launch!(gpu, spec, "cg_alpha", bgrid, VECTOR_THREADS, state, &iteration, &cg);
-                launch!(gpu, spec, "cg_update", vgrid, VECTOR_THREADS, state, &iteration, &band0, &cg, &x);
-                launch!(gpu, spec, "cg_beta", bgrid, VECTOR_THREADS, state, &iteration, &cg);
-                launch!(gpu, spec, "cg_direction", vgrid, VECTOR_THREADS, state, &iteration, &band0, &cg);
-                launch!(gpu, spec, "cg_close", grid(self.batch, 64), 64, state, &iteration, &cg, &batch, &k);
+            let v = VECTOR_THREADS;
+            launch!(gpu, spec, "cg_rows", rgrid, v, params, state, &iteration, &band0, &cg);
+            launch!(gpu, spec, "cg_invert", tgrid, v, params, state, &iteration, &band0, &cg);
+            launch!(gpu, spec, "cg_start", rgrid, v, params, state, &iteration, &band0, &cg, &rhs, &rhs_scale, &x);
+            launch!(gpu, spec, "cg_scale", bgrid, v, state, &iteration, &cg);
+            launch!(gpu, spec, "cg_residual", rgrid, v, state, &iteration, &band0, &cg, &rhs, &rhs_scale, &x);
+            launch!(gpu, spec, "cg_init", bgrid, v, state, &iteration, &cg);
+            for step in 0..self.pcg_iterations as i32 {
+                launch!(gpu, spec, "cg_matvec", rgrid, v, params, state, &iteration, &band0, &cg, &step);
+                launch!(gpu, spec, "cg_alpha", bgrid, v, state, &iteration, &cg);
+                launch!(gpu, spec, "cg_update", rgrid, v, state, &iteration, &band0, &cg, &x, &step);
+                launch!(gpu, spec, "cg_beta", bgrid, v, state, &iteration, &cg, &step);
             }
             return Ok(());
         }
@@ -360,6 +347,7 @@ impl Linear {
             let (r, scale) = rhss[l];
             let teams = self.batch * level.segments.count as usize;
             let sg = level.segments;
+            let y = if sg.count == 1 { level.x.as_ref().map_or(x, |b| ptr(gpu, b)) } else { 0 };
             launch!(
                 gpu,
                 spec,
@@ -372,7 +360,8 @@ impl Linear {
                 &band,
                 &sg,
                 &r,
-                &scale
+                &scale,
+                &y
             );
             if let Some(next) = self.levels.get(l + 1) {
                 let (ed, el, rhs_next) = next.explicit.as_ref().expect("deeper levels are explicit");
@@ -493,7 +482,7 @@ fn spec_of<const N: usize>(problem: &Problem<N>, single: bool) -> Result<Spec, G
 }
 
 fn preload(gpu: &Gpu, spec: Spec) -> Result<(), GpuError> {
-    for name in KERNELS.iter().chain(&["cg_close", "cg_fused"]) {
+    for name in KERNELS.iter().chain(&["cg_fused"]) {
         gpu.registry.function(spec, name)?;
     }
     Ok(())
@@ -583,7 +572,8 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
         let eval_blocks = frames.div_ceil(VECTOR_THREADS as usize);
         let partial = arena.zeros::<f64>(3 * batch * eval_blocks)?;
         let state = StateBuffers::new(&mut arena, batch, settings.lm.iterations)?;
-        let linear = Linear::new(&mut arena, spec, batch, blocks, &settings)?;
+        let reach = problem.stencils.iter().map(|s| s.order()).max().unwrap_or(0).max(1);
+        let linear = Linear::new(&mut arena, spec, batch, blocks, reach, &settings)?;
         let params = targets.params;
         let p = |s: &CudaSlice<f64>| ptr(gpu, s);
         let (pq, pdelta, pg, phd, phf, pvs, ppart) =
@@ -817,7 +807,8 @@ fn estimate_bytes(spec: Spec, batch: usize, frames: usize, settings: &GpuSetting
     let per_frame = 8 * (8 + 2 * n + n * (n + 1) / 2 + n) + 1;
     let vectors = 3 * blocks * m * 8;
     let linear = match settings.backend {
-        GpuBackend::Pcg => 4 * blocks * m * 8 + blocks * m * (m + 1) / 2 * rb,
+        // r and dir twice, z, A dir and the composed rows (reach 3 at most); the preconditioner.
+        GpuBackend::Pcg => (6 + n + 6) * blocks * m * 8 + blocks * m * (m + 1) / 2 * rb,
         _ => segment_levels(blocks, settings)
             .iter()
             .enumerate()
@@ -862,7 +853,7 @@ pub fn band_solve<const N: usize>(
     let b = arena.upload(rhs)?;
     let x = arena.zeros::<f64>(rhs.len())?;
     let state = StateBuffers::new(&mut arena, a.batch, 1)?;
-    let linear = Linear::new(&mut arena, spec, a.batch, a.blocks, &settings)?;
+    let linear = Linear::new(&mut arena, spec, a.batch, a.blocks, 0, &settings)?;
     let pinned = arena.zeros::<u8>(a.blocks * spec.frames_per_block)?;
     let mut params: Params<N> = unsafe { std::mem::zeroed() };
     params.batch = a.batch as i32;

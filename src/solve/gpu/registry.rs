@@ -41,6 +41,9 @@ pub struct Spec {
     pub single: bool,
 }
 
+/// Threads of the one-block-per-trajectory pcg kernel (cg_fused).
+pub const CG_THREADS: usize = 512;
+
 impl Spec {
     pub fn m(&self) -> usize {
         self.dofs * self.frames_per_block
@@ -67,7 +70,7 @@ impl Spec {
     /// emulation test of the kernels).
     pub fn prelude(&self) -> String {
         format!(
-            "#define NDOF {}\n#define KFR {}\n#define TEAM {}\n#define TPB {}\n#define REAL {}\n#define NSTENCIL {}\n",
+            "#define NDOF {}\n#define KFR {}\n#define TEAM {}\n#define TPB {}\n#define CG_THREADS {CG_THREADS}\n#define REAL {}\n#define NSTENCIL {}\n",
             self.dofs,
             self.frames_per_block,
             self.team(),
