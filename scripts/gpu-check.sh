@@ -4,7 +4,7 @@
 # $OUT (the device tool's result folder) or ./gpu-out. Each command is
 # time-boxed and `all` runs the stages most important first, so a short
 # device lease still returns the main numbers.
-#   scripts/gpu-check.sh [tests|spike|repose|horizons|backends|batches|ceilings|resources|profile|stalls|all]...
+#   scripts/gpu-check.sh [tests|spike|repose|horizons|pcgcap|backends|profile120|batches|ceilings|resources|profile|stalls|all]...
 set -uo pipefail
 out=${OUT:-gpu-out}
 mkdir -p "$out"
@@ -37,6 +37,12 @@ for stage in "${stages[@]}"; do
       # The reference paper's protocol for its sweeps: 16 LM iterations, steady state.
       sweep 45 sweep.log $e bench --horizons 120,960,7680,61440 --batches 4 --backends spike,pcg,direct \
         --json "$out/sweep-horizon.json" ;;
+    pcgcap)
+      # pcg capped at 20 CG steps per LM iteration (the sweeps' other figures: --cg-steps 100).
+      sweep 45 sweep.log $e bench --horizons 120,960,7680,61440 --batches 4 --backends pcg --cg-steps 20 \
+        --json "$out/sweep-horizon-pcg20.json"
+      run 45 bench.log $e bench --device gpu --sizes 1152x912 --backends pcg --cg-steps 20 --repeats 3 --warmups 1 \
+        --json "$out/bench-pcg20.json" ;;
     backends)
       # pcg (fewer replays: it is slower) and direct on one trajectory (serial: 2 iterations, per-iteration
       # figure); the per-frame baseline, linear in T, on a 61440-frame window (x 17.6 for the program);
@@ -54,7 +60,7 @@ for stage in "${stages[@]}"; do
       # Registers, spills and shared memory of every kernel of the sample's specialization (7 joints,
       # 2 frames per block, 2 stencils).
       for module in lm segments pcg; do
-        { printf '#define NDOF 7\n#define KFR 2\n#define TEAM 16\n#define TPB 64\n#define REAL double\n#define NSTENCIL 2\n'
+        { printf '#define NDOF 7\n#define KFR 2\n#define TEAM 16\n#define TPB 64\n#define CG_THREADS 512\n#define REAL double\n#define NSTENCIL 2\n'
           cat kernels/common.cuh "kernels/$module.cu"; } > "/tmp/$module.cu"
         run 60 resources.log nvcc --cubin -arch=sm_90 -Xptxas -v -o /dev/null "/tmp/$module.cu"
       done ;;
@@ -63,14 +69,22 @@ for stage in "${stages[@]}"; do
       run 120 profile.log ncu --clock-control none --metrics gpu__time_duration.sum,launch__registers_per_thread \
         --csv -c 40 $e bench --device gpu --sizes 1152x912 --backends spike --iters 2 --repeats 1 --warmups 0 \
         --json /tmp/profile.json ;;
+    profile120)
+      # Each kernel's time in the first LM iterations at T = 120, B = 4, per backend (ncu).
+      for backend in spike direct pcg; do
+        run 90 profile120.log ncu --clock-control none --metrics gpu__time_duration.sum --csv -c 60 \
+          $e bench --device gpu --sizes 1152x912 --horizons 120 --batches 4 --backends $backend --iters 2 \
+          --repeats 1 --warmups 0 --json /tmp/profile.json
+      done ;;
     stalls)
       # Where kernels stall (ncu sections + per-SASS-line samples, packed in stalls.tgz): the sample's
       # first-level segment kernels, a deep level's factor (level 4) and the per-frame systems
       # (throughput), and direct at T = 120, B = 4 (one team per trajectory: latency).
       sample="--sizes 1152x912 --backends spike"
       short="--sizes 1152x912 --horizons 120 --batches 4 --backends direct"
-      for k in "factor_segments 0 sample" "factor_segments 4 sample" "solve_segments 8 sample" \
-        "frame_systems 0 sample" "factor_segments 0 short" "solve_segments 0 short"; do
+      # STALLS="kernel skip sample|short;..." picks other launches.
+      IFS=';' read -ra picks <<< "${STALLS:-factor_segments 0 sample;factor_segments 4 sample;solve_segments 8 sample;frame_systems 0 sample;factor_segments 0 short;solve_segments 0 short}"
+      for k in "${picks[@]}"; do
         set -- $k
         name="stalls-$1-$2-$3"
         run 150 "$name.log" ncu --clock-control none -k "regex:^$1\$" --launch-skip "$2" -c 1 \
@@ -83,7 +97,7 @@ for stage in "${stages[@]}"; do
       done
       tar czf "$out/stalls.tgz" -C /tmp $(cd /tmp && ls stalls-*-details.txt stalls-*-sass.csv) \
         -C "$out" $(cd "$out" && ls stalls-*.log) && rm -f "$out"/stalls-*.log ;;
-    *) echo "unknown stage $stage (tests, spike, repose, horizons, backends, batches, ceilings, resources, profile, stalls, all)"; exit 2 ;;
+    *) echo "unknown stage $stage (tests, spike, repose, horizons, pcgcap, backends, profile120, batches, ceilings, resources, profile, stalls, all)"; exit 2 ;;
   esac
 done
 exit $status
