@@ -62,15 +62,23 @@ __device__ inline void store_partial(const Cg& cg, double (&v)[K]) {
         for (int c = 0; c < K; ++c) cg.partial[((long)blockIdx.y * gridDim.x + blockIdx.x) * 3 + c] = v[c];
 }
 
+// The thread block's copy of the stencil constants, and the composed
+// band's per-frame data read from global memory with them.
+__shared__ Stencils cg_stencils;
+
+struct CgFrames : GlobalFrames {
+    __device__ const Stencils& stencils() const { return cg_stencils; }
+};
+
 // Row k (frame f = k / NDOF, joint j) of trajectory b of the damped
 // composed band into cg.rows: the frame's own entries, then the couplings
 // to frames f - 1 .. f - reach and f + 1 .. f + reach (0 past either end
-// and at pinned frames, whose rows are the identity).
+// and at pinned frames, whose rows are the identity). Needs cg_stencils.
 __device__ inline void write_row(const Params& p, const Band& a, const Cg& cg, int b, int k) {
     long g = (long)b * a.blocks * M + k;
     int f = k / NDOF, j = k % NDOF;
     double damp = a.lambda ? 1.0 + a.lambda[b] : 1.0;
-    GlobalFrames d = global_frames(p, a, b);
+    CgFrames d{global_frames(p, a, b)};
     bool free = frame_free(p, f);
     for (int u = 0; u < NDOF; ++u) {
         double v = free ? composed_entry(p, d, f, f, j, u) : (u == j ? 1.0 : 0.0);
@@ -211,6 +219,8 @@ __device__ inline bool row_of(const Band& a, int& b, int& k) {
 
 extern "C" __global__ void cg_rows(Params p, LmState st, int iteration, Band a, Cg cg) {
     if (finished(st, iteration)) return;
+    load_stencils(p, cg_stencils);
+    __syncthreads();
     int b, k;
     if (row_of(a, b, k) && !a.ed) write_row(p, a, cg, b, k);
 }
@@ -371,6 +381,8 @@ extern "C" __global__ void __launch_bounds__(CG_THREADS)
     if (finished(st, iteration)) return;
     const int b = blockIdx.x, rows = a.blocks * M;
     const long base = (long)b * rows;
+    load_stencils(p, cg_stencils);
+    __syncthreads();
     if (!a.ed)
         for (int k = threadIdx.x; k < rows; k += blockDim.x) write_row(p, a, cg, b, k);
     __syncthreads();
