@@ -311,13 +311,19 @@ extern "C" __global__ void __launch_bounds__(TPB)
         if (y && row) y[blk * M + t] = W[M][t];
         // Block i's stage has been read for the last time.
         if (next) stage_store<false>(S, f, i + 1, t);
-        if (row) {
+        // The next block's Schur term (rows) and eliminated rhs (thread M) in
+        // one loop: as two branches they would run one after the other.
+        if (t <= M) {
 #pragma unroll
-            for (int r = 0; r < M; ++r)
-                if (r <= t) D[t][r] = -dot(w, W[r]);
-        } else if (t == M) {
-#pragma unroll
-            for (int r = 0; r < M; ++r) carry[r] = -dot(w, W[r]);
+            for (int r = 0; r < M; ++r) {
+                if (r <= t) {
+                    real v = -dot(w, W[r]);
+                    if (row)
+                        D[t][r] = v;
+                    else
+                        carry[r] = v;
+                }
+            }
         }
         if (row && has_left) {
             // -Z Z^T onto the left separator, then the spike moves on: Z <- -Z W^T.
