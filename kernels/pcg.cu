@@ -208,6 +208,63 @@ __device__ inline double precondition(const Cg& cg, long block, int t, R r) {
     return z;
 }
 
+// ---- The phases of a solve, per row k of trajectory b (b = rhs_scale rhs):
+// each adds its row's share of the dot products the next step needs into v.
+
+// A x (x warm from the last solve) into ad; x.Ax, x.b, b.b.
+__device__ inline void start_row(const Params& p, const Band& a, const Cg& cg, int b, int k, const double* rhs,
+                                 double rhs_scale, const double* x, double (&v)[3]) {
+    long base = (long)b * a.blocks * M;
+    double y = band_times(p, a, cg, b, k, [&](int kk) { return x[base + kk]; });
+    double bk = rhs_scale * rhs[base + k];
+    cg.ad[base + k] = y;
+    v[0] += x[base + k] * y;
+    v[1] += x[base + k] * bk;
+    v[2] += bk * bk;
+}
+
+// With the warm start's scale s: x = s x, r = b - s A x, z = P^-1 r; r.z, r.r.
+__device__ inline void residual_row(const Band& a, const Cg& cg, int b, int k, const double* rhs, double rhs_scale,
+                                    double s, double* x, double (&v)[2]) {
+    long base = (long)b * a.blocks * M, block = (long)b * a.blocks + k / M;
+    auto r = [&](long e) { return rhs_scale * rhs[e] - s * cg.ad[e]; };
+    double rk = r(base + k);
+    double zk = precondition(cg, block, k % M, [&](int u) { return r(block * M + u); });
+    x[base + k] *= s;
+    cg.r[base + k] = rk;
+    cg.z[base + k] = zk;
+    v[0] += rk * zk;
+    v[1] += rk * rk;
+}
+
+// Step `step`: dir = z + beta dir (into the other buffer), ad = A dir; dir.ad.
+__device__ inline void direction_row(const Params& p, const Band& a, const Cg& cg, int b, int k, int step,
+                                     double beta, double (&v)[1]) {
+    long base = (long)b * a.blocks * M;
+    const double* old_dir = cg.dir + (step % 2) * cg.n;
+    auto dir = [&](int kk) { return step == 0 ? cg.z[base + kk] : cg.z[base + kk] + beta * old_dir[base + kk]; };
+    double y = band_times(p, a, cg, b, k, dir);
+    double dk = dir(k);
+    cg.dir[((step + 1) % 2) * cg.n + base + k] = dk;
+    cg.ad[base + k] = y;
+    v[0] += dk * y;
+}
+
+// Step `step`: x += alpha dir, r -= alpha ad (into the other buffer), z = P^-1 r; r.z, r.r.
+__device__ inline void update_row(const Band& a, const Cg& cg, int b, int k, int step, double alpha, double* x,
+                                  double (&v)[2]) {
+    long base = (long)b * a.blocks * M, block = (long)b * a.blocks + k / M;
+    const double* old_r = cg.r + (step % 2) * cg.n;
+    auto r = [&](long e) { return old_r[e] - alpha * cg.ad[e]; };
+    double rk = r(base + k);
+    double zk = precondition(cg, block, k % M, [&](int u) { return r(block * M + u); });
+    x[base + k] += alpha * cg.dir[((step + 1) % 2) * cg.n + base + k];
+    cg.r[((step + 1) % 2) * cg.n + base + k] = rk;
+    cg.z[base + k] = zk;
+    v[0] += rk * zk;
+    v[1] += rk * rk;
+}
+
 // ---- Long trajectories: one kernel per phase, rows across the grid
 // (x: a thread per row of a trajectory, y: trajectories).
 
@@ -232,22 +289,12 @@ extern "C" __global__ void cg_invert(Params p, LmState st, int iteration, Band a
     if (i < a.blocks) invert_block(p, st, a, cg, blockIdx.y, i, threadIdx.x % TEAM, team_mask());
 }
 
-// A x (x warm from the last solve) into ad; partials of x.Ax, x.b, b.b
-// with b = rhs_scale rhs.
 extern "C" __global__ void cg_start(Params p, LmState st, int iteration, Band a, Cg cg, const double* rhs,
                                     double rhs_scale, const double* x) {
     if (finished(st, iteration)) return;
     int b, k;
     double v[3] = {0, 0, 0};
-    if (row_of(a, b, k)) {
-        long base = (long)b * a.blocks * M;
-        double y = band_times(p, a, cg, b, k, [&](int kk) { return x[base + kk]; });
-        double bk = rhs_scale * rhs[base + k];
-        cg.ad[base + k] = y;
-        v[0] = x[base + k] * y;
-        v[1] = x[base + k] * bk;
-        v[2] = bk * bk;
-    }
+    if (row_of(a, b, k)) start_row(p, a, cg, b, k, rhs, rhs_scale, x, v);
     store_partial(cg, v);
 }
 
@@ -264,24 +311,12 @@ extern "C" __global__ void cg_scale(LmState st, int iteration, Cg cg) {
     }
 }
 
-// x = s x, r = b - s A x, z = P^-1 r; partials of r.z and r.r.
 extern "C" __global__ void cg_residual(LmState st, int iteration, Band a, Cg cg, const double* rhs,
                                        double rhs_scale, double* x) {
     if (finished(st, iteration)) return;
     int b, k;
     double v[2] = {0, 0};
-    if (row_of(a, b, k)) {
-        long base = (long)b * a.blocks * M, block = (long)b * a.blocks + k / M;
-        double s = cg.alpha[b];
-        auto r = [&](long e) { return rhs_scale * rhs[e] - s * cg.ad[e]; };
-        double rk = r(base + k);
-        double zk = precondition(cg, block, k % M, [&](int u) { return r(block * M + u); });
-        x[base + k] *= s;
-        cg.r[base + k] = rk;
-        cg.z[base + k] = zk;
-        v[0] = rk * zk;
-        v[1] = rk * rk;
-    }
+    if (row_of(a, b, k)) residual_row(a, cg, b, k, rhs, rhs_scale, cg.alpha[b], x, v);
     store_partial(cg, v);
 }
 
@@ -299,24 +334,13 @@ extern "C" __global__ void cg_init(LmState st, int iteration, Cg cg) {
     }
 }
 
-// Step `step`: dir = z + beta dir (new buffer), ad = A dir; partial dir.ad.
 extern "C" __global__ void cg_matvec(Params p, LmState st, int iteration, Band a, Cg cg, int step) {
     if (finished(st, iteration)) return;
     int b, k;
     double v[1] = {0};
     bool in = row_of(a, b, k);
     if (!cg.active[b]) return;
-    if (in) {
-        long base = (long)b * a.blocks * M;
-        const double* old_dir = cg.dir + (step % 2) * cg.n;
-        double beta = cg.beta[b];
-        auto dir = [&](int kk) { return step == 0 ? cg.z[base + kk] : cg.z[base + kk] + beta * old_dir[base + kk]; };
-        double y = band_times(p, a, cg, b, k, dir);
-        double dk = dir(k);
-        cg.dir[((step + 1) % 2) * cg.n + base + k] = dk;
-        cg.ad[base + k] = y;
-        v[0] = dk * y;
-    }
+    if (in) direction_row(p, a, cg, b, k, step, cg.beta[b], v);
     store_partial(cg, v);
 }
 
@@ -336,26 +360,13 @@ extern "C" __global__ void cg_alpha(LmState st, int iteration, Cg cg) {
     }
 }
 
-// x += alpha dir, r -= alpha ad (new buffer), z = P^-1 r; partials of r.z, r.r.
 extern "C" __global__ void cg_update(LmState st, int iteration, Band a, Cg cg, double* x, int step) {
     if (finished(st, iteration)) return;
     int b, k;
     double v[2] = {0, 0};
     bool in = row_of(a, b, k);
     if (!cg.active[b]) return;
-    if (in) {
-        long base = (long)b * a.blocks * M, block = (long)b * a.blocks + k / M;
-        const double* old_r = cg.r + (step % 2) * cg.n;
-        double alpha = cg.alpha[b];
-        auto r = [&](long e) { return old_r[e] - alpha * cg.ad[e]; };
-        double rk = r(base + k);
-        double zk = precondition(cg, block, k % M, [&](int u) { return r(block * M + u); });
-        x[base + k] += alpha * cg.dir[((step + 1) % 2) * cg.n + base + k];
-        cg.r[((step + 1) % 2) * cg.n + base + k] = rk;
-        cg.z[base + k] = zk;
-        v[0] = rk * zk;
-        v[1] = rk * rk;
-    }
+    if (in) update_row(a, cg, b, k, step, cg.alpha[b], x, v);
     store_partial(cg, v);
 }
 
@@ -380,7 +391,6 @@ extern "C" __global__ void __launch_bounds__(CG_THREADS)
     cg_fused(Params p, LmState st, int iteration, Band a, Cg cg, const double* rhs, double rhs_scale, double* x) {
     if (finished(st, iteration)) return;
     const int b = blockIdx.x, rows = a.blocks * M;
-    const long base = (long)b * rows;
     load_stencils(p, cg_stencils);
     __syncthreads();
     if (!a.ed)
@@ -392,60 +402,22 @@ extern "C" __global__ void __launch_bounds__(CG_THREADS)
     }
     __syncthreads();
     double s3[3] = {0, 0, 0};
-    for (int k = threadIdx.x; k < rows; k += blockDim.x) {
-        double y = band_times(p, a, cg, b, k, [&](int kk) { return x[base + kk]; });
-        double bk = rhs_scale * rhs[base + k];
-        cg.ad[base + k] = y;
-        s3[0] += x[base + k] * y;
-        s3[1] += x[base + k] * bk;
-        s3[2] += bk * bk;
-    }
+    for (int k = threadIdx.x; k < rows; k += blockDim.x) start_row(p, a, cg, b, k, rhs, rhs_scale, x, s3);
     block_sum(s3);
     const double scale = s3[0] > 0 ? s3[1] / s3[0] : 0.0, target = cg.tolerance * sqrt(s3[2]);
     double s2[2] = {0, 0};
-    for (int k = threadIdx.x; k < rows; k += blockDim.x) {
-        long block = (long)b * a.blocks + k / M;
-        auto r = [&](long e) { return rhs_scale * rhs[e] - scale * cg.ad[e]; };
-        double rk = r(base + k);
-        double zk = precondition(cg, block, k % M, [&](int u) { return r(block * M + u); });
-        x[base + k] *= scale;
-        cg.r[base + k] = rk;
-        cg.z[base + k] = zk;
-        s2[0] += rk * zk;
-        s2[1] += rk * rk;
-    }
+    for (int k = threadIdx.x; k < rows; k += blockDim.x) residual_row(a, cg, b, k, rhs, rhs_scale, scale, x, s2);
     block_sum(s2);
     double rz = s2[0], rr = s2[1], beta = 0;
     int step = 0;
     for (; sqrt(rr) > target && step < cg.max_iterations; ++step) {
-        const double* old_dir = cg.dir + (step % 2) * cg.n;
-        double* new_dir = cg.dir + ((step + 1) % 2) * cg.n;
-        auto dir = [&](int kk) { return step == 0 ? cg.z[base + kk] : cg.z[base + kk] + beta * old_dir[base + kk]; };
         double s1[1] = {0};
-        for (int k = threadIdx.x; k < rows; k += blockDim.x) {
-            double y = band_times(p, a, cg, b, k, dir);
-            double dk = dir(k);
-            new_dir[base + k] = dk;
-            cg.ad[base + k] = y;
-            s1[0] += dk * y;
-        }
+        for (int k = threadIdx.x; k < rows; k += blockDim.x) direction_row(p, a, cg, b, k, step, beta, s1);
         block_sum(s1);
         if (!(s1[0] > 0)) break;
         const double alpha = rz / s1[0];
-        const double* old_r = cg.r + (step % 2) * cg.n;
-        double* new_r = cg.r + ((step + 1) % 2) * cg.n;
         s2[0] = s2[1] = 0;
-        for (int k = threadIdx.x; k < rows; k += blockDim.x) {
-            long block = (long)b * a.blocks + k / M;
-            auto r = [&](long e) { return old_r[e] - alpha * cg.ad[e]; };
-            double rk = r(base + k);
-            double zk = precondition(cg, block, k % M, [&](int u) { return r(block * M + u); });
-            x[base + k] += alpha * new_dir[base + k];
-            new_r[base + k] = rk;
-            cg.z[base + k] = zk;
-            s2[0] += rk * zk;
-            s2[1] += rk * rk;
-        }
+        for (int k = threadIdx.x; k < rows; k += blockDim.x) update_row(a, cg, b, k, step, alpha, x, s2);
         block_sum(s2);
         beta = s2[0] / rz;
         rz = s2[0];
