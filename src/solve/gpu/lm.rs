@@ -56,8 +56,11 @@ impl GpuSettings {
 const VECTOR_THREADS: u32 = 256;
 
 /// pcg on trajectories up to this many frames runs as one kernel per
-/// solve (a thread block per trajectory), not one launch per CG step.
-const FUSED_CG_FRAMES: usize = 4096;
+/// solve (a thread block per trajectory), not four launches per CG step.
+/// One thread block's step time grows with its rows (H100, 16 LM
+/// iterations, B = 4: about 6 us per step at T = 120, 53 us at T = 960),
+/// the launches' does not until the card fills (31 us at T = 7680).
+const FUSED_CG_FRAMES: usize = 512;
 
 macro_rules! launch {
     ($gpu:expr, $spec:expr, $name:literal, $grid:expr, $block:expr $(, $arg:expr)*) => {{
