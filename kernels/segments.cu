@@ -187,6 +187,24 @@ __device__ inline void l_row(const Params& p, const Band& a, const Frames& d, in
     }
 }
 
+// x C^T = x for the team's rows x = w (and z with SPIKE) in registers, C
+// the block's factor (rows in D, inverted diagonal in inv), column by
+// column (short dependency chains).
+template <bool SPIKE>
+__device__ inline void column_solve(const real (*D)[M + 1], const real (&inv)[M], real (&w)[M], real (&z)[M]) {
+#pragma unroll
+    for (int c = 0; c < M; ++c) {
+        w[c] *= inv[c];
+        if (SPIKE) z[c] *= inv[c];
+#pragma unroll
+        for (int r = c + 1; r < M; ++r) {
+            real drc = D[r][c];
+            w[r] -= drc * w[c];
+            if (SPIKE) z[r] -= drc * z[c];
+        }
+    }
+}
+
 // One team per segment: block Cholesky of the interior (its factor kept for
 // the solve) and elimination of the interior onto its two separators. Row t
 // of each block belongs to thread t; thread M carries the right-hand side
@@ -284,21 +302,14 @@ extern "C" __global__ void __launch_bounds__(TPB)
         }
         __syncwarp(tm.mask);
         // w C^T = (row t of L_i, or the carried rhs for thread M), and the
-        // spike's row likewise, column by column (short dependency chains).
+        // spike's row likewise where there is a left separator.
         real w[M];
 #pragma unroll
         for (int r = 0; r < M; ++r) w[r] = row ? W[t][r] : (t == M ? (real)carry[r] : (real)0);
-#pragma unroll
-        for (int c = 0; c < M; ++c) {
-            w[c] *= inv[c];
-            z[c] *= inv[c];
-#pragma unroll
-            for (int r = c + 1; r < M; ++r) {
-                real drc = D[r][c];
-                w[r] -= drc * w[c];
-                z[r] -= drc * z[c];
-            }
-        }
+        if (has_left)
+            column_solve<true>(D, inv, w, z);
+        else
+            column_solve<false>(D, inv, w, z);
         if (t <= M) {
 #pragma unroll
             for (int r = 0; r < M; ++r) W[t][r] = w[r];
