@@ -70,26 +70,35 @@ struct CgFrames : GlobalFrames {
     __device__ const Stencils& stencils() const { return cg_stencils; }
 };
 
+// Row k of trajectory b is global row row_base(a, b) + k.
+__device__ inline long row_base(const Band& a, int b) { return (long)b * a.blocks * M; }
+
+// Where global row g's entries lie in cg.rows: the frame's own joint u,
+// and the same joint's coupling to the frame o away (o = +-1 .. +-reach).
+__device__ inline long own_slot(const Cg& cg, int u, long g) { return u * cg.n + g; }
+__device__ inline long coupling_slot(const Cg& cg, int o, long g) {
+    return (NDOF + (o < 0 ? -o - 1 : cg.reach + o - 1)) * cg.n + g;
+}
+
 // Row k (frame f = k / NDOF, joint j) of trajectory b of the damped
 // composed band into cg.rows: the frame's own entries, then the couplings
 // to frames f - 1 .. f - reach and f + 1 .. f + reach (0 past either end
 // and at pinned frames, whose rows are the identity). Needs cg_stencils.
 __device__ inline void write_row(const Params& p, const Band& a, const Cg& cg, int b, int k) {
-    long g = (long)b * a.blocks * M + k;
+    long g = row_base(a, b) + k;
     int f = k / NDOF, j = k % NDOF;
     double damp = a.lambda ? 1.0 + a.lambda[b] : 1.0;
     CgFrames d{global_frames(p, a, b)};
     bool free = frame_free(p, f);
     for (int u = 0; u < NDOF; ++u) {
         double v = free ? composed_entry(p, d, f, f, j, u) : (u == j ? 1.0 : 0.0);
-        cg.rows[u * cg.n + g] = u == j ? v * damp : v;
+        cg.rows[own_slot(cg, u, g)] = u == j ? v * damp : v;
     }
     for (int o = 1; o <= cg.reach; ++o) {
         int before = f - o, after = f + o;
-        cg.rows[(NDOF + o - 1) * cg.n + g] =
+        cg.rows[coupling_slot(cg, -o, g)] =
             free && before >= 0 && frame_free(p, before) ? composed_entry(p, d, f, before, j, j) : 0.0;
-        cg.rows[(NDOF + cg.reach + o - 1) * cg.n + g] =
-            free && frame_free(p, after) ? composed_entry(p, d, f, after, j, j) : 0.0;
+        cg.rows[coupling_slot(cg, o, g)] = free && frame_free(p, after) ? composed_entry(p, d, f, after, j, j) : 0.0;
     }
 }
 
@@ -97,7 +106,7 @@ __device__ inline void write_row(const Params& p, const Band& a, const Cg& cg, i
 // Explicit bands (tests, deeper levels) are read as blocks.
 template <class V>
 __device__ inline double band_times(const Params& p, const Band& a, const Cg& cg, int b, int k, V v) {
-    long g = (long)b * a.blocks * M + k;
+    long g = row_base(a, b) + k;
     double y = 0;
     if (a.ed) {
         int i = k / M, t = k % M;
@@ -109,10 +118,10 @@ __device__ inline double band_times(const Params& p, const Band& a, const Cg& cg
         return y;
     }
     int f = k / NDOF, frames = a.blocks * KFR;
-    for (int u = 0; u < NDOF; ++u) y += cg.rows[u * cg.n + g] * v(k - k % NDOF + u);
+    for (int u = 0; u < NDOF; ++u) y += cg.rows[own_slot(cg, u, g)] * v(k - k % NDOF + u);
     for (int o = 1; o <= cg.reach; ++o) {
-        if (f - o >= 0) y += cg.rows[(NDOF + o - 1) * cg.n + g] * v(k - o * NDOF);
-        if (f + o < frames) y += cg.rows[(NDOF + cg.reach + o - 1) * cg.n + g] * v(k + o * NDOF);
+        if (f - o >= 0) y += cg.rows[coupling_slot(cg, -o, g)] * v(k - o * NDOF);
+        if (f + o < frames) y += cg.rows[coupling_slot(cg, o, g)] * v(k + o * NDOF);
     }
     return y;
 }
@@ -121,12 +130,11 @@ __device__ inline double band_times(const Params& p, const Band& a, const Cg& cg
 // explicit blocks.
 __device__ inline double block_entry(const Params& p, const Band& a, const Cg& cg, int b, int i, int t, int u) {
     if (a.ed) return diag_entry(p, a, b, i, t, u);
-    long g = (long)b * a.blocks * M + (long)i * M + t;
-    int o = t / NDOF - u / NDOF;
-    if (o == 0) return cg.rows[(u % NDOF) * cg.n + g];
-    if (t % NDOF != u % NDOF) return 0.0;
-    if (o > 0) return o <= cg.reach ? cg.rows[(NDOF + o - 1) * cg.n + g] : 0.0;
-    return -o <= cg.reach ? cg.rows[(NDOF + cg.reach - o - 1) * cg.n + g] : 0.0;
+    long g = row_base(a, b) + (long)i * M + t;
+    int o = u / NDOF - t / NDOF;  // u's frame, from t's
+    if (o == 0) return cg.rows[own_slot(cg, u % NDOF, g)];
+    if (t % NDOF != u % NDOF || abs(o) > cg.reach) return 0.0;
+    return cg.rows[coupling_slot(cg, o, g)];
 }
 
 // One team (row t of the block per thread) inverts superblock i's damped
@@ -214,7 +222,7 @@ __device__ inline double precondition(const Cg& cg, long block, int t, R r) {
 // A x (x warm from the last solve) into ad; x.Ax, x.b, b.b.
 __device__ inline void start_row(const Params& p, const Band& a, const Cg& cg, int b, int k, const double* rhs,
                                  double rhs_scale, const double* x, double (&v)[3]) {
-    long base = (long)b * a.blocks * M;
+    long base = row_base(a, b);
     double y = band_times(p, a, cg, b, k, [&](int kk) { return x[base + kk]; });
     double bk = rhs_scale * rhs[base + k];
     cg.ad[base + k] = y;
@@ -226,7 +234,7 @@ __device__ inline void start_row(const Params& p, const Band& a, const Cg& cg, i
 // With the warm start's scale s: x = s x, r = b - s A x, z = P^-1 r; r.z, r.r.
 __device__ inline void residual_row(const Band& a, const Cg& cg, int b, int k, const double* rhs, double rhs_scale,
                                     double s, double* x, double (&v)[2]) {
-    long base = (long)b * a.blocks * M, block = (long)b * a.blocks + k / M;
+    long base = row_base(a, b), block = (long)b * a.blocks + k / M;
     auto r = [&](long e) { return rhs_scale * rhs[e] - s * cg.ad[e]; };
     double rk = r(base + k);
     double zk = precondition(cg, block, k % M, [&](int u) { return r(block * M + u); });
@@ -240,7 +248,7 @@ __device__ inline void residual_row(const Band& a, const Cg& cg, int b, int k, c
 // Step `step`: dir = z + beta dir (into the other buffer), ad = A dir; dir.ad.
 __device__ inline void direction_row(const Params& p, const Band& a, const Cg& cg, int b, int k, int step,
                                      double beta, double (&v)[1]) {
-    long base = (long)b * a.blocks * M;
+    long base = row_base(a, b);
     const double* old_dir = cg.dir + (step % 2) * cg.n;
     auto dir = [&](int kk) { return step == 0 ? cg.z[base + kk] : cg.z[base + kk] + beta * old_dir[base + kk]; };
     double y = band_times(p, a, cg, b, k, dir);
@@ -253,7 +261,7 @@ __device__ inline void direction_row(const Params& p, const Band& a, const Cg& c
 // Step `step`: x += alpha dir, r -= alpha ad (into the other buffer), z = P^-1 r; r.z, r.r.
 __device__ inline void update_row(const Band& a, const Cg& cg, int b, int k, int step, double alpha, double* x,
                                   double (&v)[2]) {
-    long base = (long)b * a.blocks * M, block = (long)b * a.blocks + k / M;
+    long base = row_base(a, b), block = (long)b * a.blocks + k / M;
     const double* old_r = cg.r + (step % 2) * cg.n;
     auto r = [&](long e) { return old_r[e] - alpha * cg.ad[e]; };
     double rk = r(base + k);

@@ -123,8 +123,7 @@ impl LinearSolver for Pcg {
             let (xax, xb_dot) = (dot(xb, &ax), dot(xb, rb));
             let scale = if xax > 0.0 { xb_dot / xax } else { 0.0 };
             xb.par_iter_mut().for_each(|x| *x *= scale);
-            ax.par_iter_mut().for_each(|x| *x *= scale);
-            self.r.iter_mut().zip(rb).zip(&ax).for_each(|((r, &bb), &q)| *r = bb - q);
+            self.r.par_iter_mut().zip(rb).zip(&ax).for_each(|((r, &bb), &q)| *r = bb - scale * q);
             self.ap = ax;
             let target = self.settings.tolerance * dot(rb, rb).sqrt();
             let mut z = std::mem::take(&mut self.z);

@@ -63,7 +63,8 @@ int main(int argc, char** argv) {
     for (unsigned i = 0; i < eval_blocks; ++i) cost[0] += partial[3 * i];
     // pcg (one thread block per trajectory), run to a tight residual.
     const size_t n = (size_t)batch * dim;
-    const int reach = 2;
+    int reach = 1;  // as the host sizes it: the longest stencil, at least the velocity-limit neighbours
+    for (int st = 0; st < NSTENCIL; ++st) reach = std::max(reach, p.order[st]);
     std::vector<double> r(2 * n), z(n), dir(2 * n), ad(n), rows((NDOF + 2 * reach) * n), x(n, 0.0), lam(1, lambda);
     std::vector<real> pc((size_t)batch * blocks * MP);
     std::vector<int> cg_iterations(batch, 0);
