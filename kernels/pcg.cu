@@ -1,14 +1,14 @@
 // pcg on the device: block-Jacobi preconditioned CG with device-side
 // termination, batched over trajectories. Once per solve the composed band
 // is written out row by row (its nonzeros only: the frame's own block and
-// the same joint's couplings to the `reach` frames either side) and every
+// the same joint's couplings to the KFR frames either side) and every
 // superblock's damped diagonal block is inverted, so a CG step is a short
 // sparse row product and a dense M x M product per row: no band entry is
 // recomposed inside the iteration.
 
 struct Cg {
     real* pc;        // inverse of each superblock's damped diagonal block, lower-packed, MP each
-    double* rows;    // composed band rows: entry e of global row g at e * n + g (NDOF + 2 reach entries)
+    double* rows;    // composed band rows: nonzero e (ROW_NZ of them) of global row g at e * n + g
     double* r;       // residual, two buffers of n (current and next, by step parity)
     double* dir;     // search direction, two buffers of n likewise
     double* z;       // P^-1 r
@@ -23,7 +23,6 @@ struct Cg {
     int max_iterations;
     double tolerance;
     int blocks_x;  // thread blocks per trajectory in the row kernels
-    int reach;     // frames a composed row couples to on either side
     long n;        // unknowns over the batch
 };
 
@@ -73,43 +72,68 @@ struct CgFrames : GlobalFrames {
 // Row k of trajectory b is global row row_base(a, b) + k.
 __device__ inline long row_base(const Band& a, int b) { return (long)b * a.blocks * M; }
 
-// Where global row g's entries lie in cg.rows: the frame's own joint u,
-// and the same joint's coupling to the frame o away (o = +-1 .. +-reach).
-__device__ inline long own_slot(const Cg& cg, int u, long g) { return u * cg.n + g; }
-__device__ inline long coupling_slot(const Cg& cg, int o, long g) {
-    return (NDOF + (o < 0 ? -o - 1 : cg.reach + o - 1)) * cg.n + g;
-}
+// A composed row's nonzeros: the frame's own joints, then the same joint's
+// couplings to frames f - 1 .. f - KFR and f + 1 .. f + KFR (a frame
+// couples to at most KFR frames either side: the blocks are KFR frames
+// because the longest stencil spans as many). 0 past either end and at
+// pinned frames, whose rows are the identity.
+#define ROW_NZ (NDOF + 2 * KFR)
+
+// The coupling to the frame o away (o = +-1 .. +-KFR).
+__device__ inline int nz_slot(int o) { return NDOF + (o < 0 ? -o - 1 : KFR + o - 1); }
 
 // Row k (frame f = k / NDOF, joint j) of trajectory b of the damped
-// composed band into cg.rows: the frame's own entries, then the couplings
-// to frames f - 1 .. f - reach and f + 1 .. f + reach (0 past either end
-// and at pinned frames, whose rows are the identity). Needs cg_stencils.
-__device__ inline void write_row(const Params& p, const Band& a, const Cg& cg, int b, int k) {
-    long g = row_base(a, b) + k;
+// composed band. Needs cg_stencils.
+__device__ inline void compose_row(const Params& p, const Band& a, int b, int k, double (&e)[ROW_NZ]) {
     int f = k / NDOF, j = k % NDOF;
     double damp = a.lambda ? 1.0 + a.lambda[b] : 1.0;
     CgFrames d{global_frames(p, a, b)};
     bool free = frame_free(p, f);
+#pragma unroll
     for (int u = 0; u < NDOF; ++u) {
         double v = free ? composed_entry(p, d, f, f, j, u) : (u == j ? 1.0 : 0.0);
-        cg.rows[own_slot(cg, u, g)] = u == j ? v * damp : v;
+        e[u] = u == j ? v * damp : v;
     }
-    for (int o = 1; o <= cg.reach; ++o) {
+#pragma unroll
+    for (int o = 1; o <= KFR; ++o) {
         int before = f - o, after = f + o;
-        cg.rows[coupling_slot(cg, -o, g)] =
-            free && before >= 0 && frame_free(p, before) ? composed_entry(p, d, f, before, j, j) : 0.0;
-        cg.rows[coupling_slot(cg, o, g)] = free && frame_free(p, after) ? composed_entry(p, d, f, after, j, j) : 0.0;
+        e[nz_slot(-o)] = free && before >= 0 && frame_free(p, before) ? composed_entry(p, d, f, before, j, j) : 0.0;
+        e[nz_slot(o)] = free && frame_free(p, after) ? composed_entry(p, d, f, after, j, j) : 0.0;
     }
+}
+
+// Row k of trajectory b into cg.rows.
+__device__ inline void write_row(const Params& p, const Band& a, const Cg& cg, int b, int k) {
+    long g = row_base(a, b) + k;
+    double e[ROW_NZ];
+    compose_row(p, a, b, k, e);
+#pragma unroll
+    for (int c = 0; c < ROW_NZ; ++c) cg.rows[c * cg.n + g] = e[c];
+}
+
+// (A v) at composed row k of a trajectory of `frames` frames, from its
+// nonzeros e; v(kk) gives the trajectory's entry kk.
+template <class V>
+__device__ inline double row_times(const double (&e)[ROW_NZ], int k, int frames, V v) {
+    int f = k / NDOF;
+    double y = 0;
+#pragma unroll
+    for (int u = 0; u < NDOF; ++u) y += e[u] * v(k - k % NDOF + u);
+#pragma unroll
+    for (int o = 1; o <= KFR; ++o) {
+        if (f - o >= 0) y += e[nz_slot(-o)] * v(k - o * NDOF);
+        if (f + o < frames) y += e[nz_slot(o)] * v(k + o * NDOF);
+    }
+    return y;
 }
 
 // (A v) at row k of trajectory b; v(kk) gives the trajectory's entry kk.
 // Explicit bands (tests, deeper levels) are read as blocks.
 template <class V>
 __device__ inline double band_times(const Params& p, const Band& a, const Cg& cg, int b, int k, V v) {
-    long g = row_base(a, b) + k;
-    double y = 0;
     if (a.ed) {
         int i = k / M, t = k % M;
+        double y = 0;
         for (int u = 0; u < M; ++u) y += diag_entry(p, a, b, i, t, u) * v(i * M + u);
         if (i > 0)
             for (int u = 0; u < M; ++u) y += lower_entry(p, a, b, i - 1, t, u) * v((i - 1) * M + u);
@@ -117,13 +141,11 @@ __device__ inline double band_times(const Params& p, const Band& a, const Cg& cg
             for (int u = 0; u < M; ++u) y += lower_entry(p, a, b, i, u, t) * v((i + 1) * M + u);
         return y;
     }
-    int f = k / NDOF, frames = a.blocks * KFR;
-    for (int u = 0; u < NDOF; ++u) y += cg.rows[own_slot(cg, u, g)] * v(k - k % NDOF + u);
-    for (int o = 1; o <= cg.reach; ++o) {
-        if (f - o >= 0) y += cg.rows[coupling_slot(cg, -o, g)] * v(k - o * NDOF);
-        if (f + o < frames) y += cg.rows[coupling_slot(cg, o, g)] * v(k + o * NDOF);
-    }
-    return y;
+    long g = row_base(a, b) + k;
+    double e[ROW_NZ];
+#pragma unroll
+    for (int c = 0; c < ROW_NZ; ++c) e[c] = cg.rows[c * cg.n + g];
+    return row_times(e, k, a.blocks * KFR, v);
 }
 
 // D_i(t, u) of the damped band, from the written rows (composed) or the
@@ -132,19 +154,21 @@ __device__ inline double block_entry(const Params& p, const Band& a, const Cg& c
     if (a.ed) return diag_entry(p, a, b, i, t, u);
     long g = row_base(a, b) + (long)i * M + t;
     int o = u / NDOF - t / NDOF;  // u's frame, from t's
-    if (o == 0) return cg.rows[own_slot(cg, u % NDOF, g)];
-    if (t % NDOF != u % NDOF || abs(o) > cg.reach) return 0.0;
-    return cg.rows[coupling_slot(cg, o, g)];
+    if (o == 0) return cg.rows[(u % NDOF) * cg.n + g];
+    if (t % NDOF != u % NDOF) return 0.0;
+    return cg.rows[nz_slot(o) * cg.n + g];
 }
 
 // One team (row t of the block per thread) inverts superblock i's damped
 // diagonal block into cg.pc: Cholesky L with row t in registers (pivot
 // and multipliers by shuffle), Y = L^-1 row by row, then P^-1 = Y^T Y.
-__device__ inline void invert_block(const Params& p, const LmState& st, const Band& a, const Cg& cg, int b, int i,
-                                    int t, unsigned mask) {
+// entry(t, u) gives D_i(t, u).
+template <class E>
+__device__ inline void invert_block(const LmState& st, const Band& a, const Cg& cg, int b, int i, int t, unsigned mask,
+                                    E entry) {
     real d[M];
 #pragma unroll
-    for (int u = 0; u < M; ++u) d[u] = t < M && u <= t ? (real)block_entry(p, a, cg, b, i, t, u) : (real)0;
+    for (int u = 0; u < M; ++u) d[u] = t < M && u <= t ? (real)entry(t, u) : (real)0;
     real own_inv = 0;
 #pragma unroll
     for (int c = 0; c < M; ++c) {
@@ -206,14 +230,20 @@ __device__ inline void invert_block(const Params& p, const LmState& st, const Ba
     }
 }
 
-// (P^-1 r) at row t of superblock `block`; r(u) gives the block's entry u.
-template <class R>
-__device__ inline double precondition(const Cg& cg, long block, int t, R r) {
+// (P^-1 r) at rows t[0 .. R) of superblock `block` into z; r(u) gives the
+// block's entry u, loaded once for all R rows.
+template <int R, class F>
+__device__ inline void precondition(const Cg& cg, long block, const int (&t)[R], F r, double (&z)[R]) {
     const real* l = cg.pc + block * MP;
-    double z = 0;
 #pragma unroll
-    for (int u = 0; u < M; ++u) z += (double)l[u <= t ? t * (t + 1) / 2 + u : u * (u + 1) / 2 + t] * r(u);
-    return z;
+    for (int j = 0; j < R; ++j) z[j] = 0;
+#pragma unroll
+    for (int u = 0; u < M; ++u) {
+        double ru = r(u);
+#pragma unroll
+        for (int j = 0; j < R; ++j)
+            z[j] += (double)l[u <= t[j] ? t[j] * (t[j] + 1) / 2 + u : u * (u + 1) / 2 + t[j]] * ru;
+    }
 }
 
 // ---- The phases of a solve, per row k of trajectory b (b = rhs_scale rhs):
@@ -237,11 +267,13 @@ __device__ inline void residual_row(const Band& a, const Cg& cg, int b, int k, c
     long base = row_base(a, b), block = (long)b * a.blocks + k / M;
     auto r = [&](long e) { return rhs_scale * rhs[e] - s * cg.ad[e]; };
     double rk = r(base + k);
-    double zk = precondition(cg, block, k % M, [&](int u) { return r(block * M + u); });
+    const int t[1] = {k % M};
+    double zk[1];
+    precondition(cg, block, t, [&](int u) { return r(block * M + u); }, zk);
     x[base + k] *= s;
     cg.r[base + k] = rk;
-    cg.z[base + k] = zk;
-    v[0] += rk * zk;
+    cg.z[base + k] = zk[0];
+    v[0] += rk * zk[0];
     v[1] += rk * rk;
 }
 
@@ -265,11 +297,13 @@ __device__ inline void update_row(const Band& a, const Cg& cg, int b, int k, int
     const double* old_r = cg.r + (step % 2) * cg.n;
     auto r = [&](long e) { return old_r[e] - alpha * cg.ad[e]; };
     double rk = r(base + k);
-    double zk = precondition(cg, block, k % M, [&](int u) { return r(block * M + u); });
+    const int t[1] = {k % M};
+    double zk[1];
+    precondition(cg, block, t, [&](int u) { return r(block * M + u); }, zk);
     x[base + k] += alpha * cg.dir[((step + 1) % 2) * cg.n + base + k];
     cg.r[((step + 1) % 2) * cg.n + base + k] = rk;
-    cg.z[base + k] = zk;
-    v[0] += rk * zk;
+    cg.z[base + k] = zk[0];
+    v[0] += rk * zk[0];
     v[1] += rk * rk;
 }
 
@@ -294,7 +328,10 @@ extern "C" __global__ void cg_rows(Params p, LmState st, int iteration, Band a, 
 extern "C" __global__ void cg_invert(Params p, LmState st, int iteration, Band a, Cg cg) {
     if (finished(st, iteration)) return;
     int i = (blockIdx.x * blockDim.x + threadIdx.x) / TEAM;
-    if (i < a.blocks) invert_block(p, st, a, cg, blockIdx.y, i, threadIdx.x % TEAM, team_mask());
+    int b = blockIdx.y;
+    if (i < a.blocks)
+        invert_block(st, a, cg, b, i, threadIdx.x % TEAM, team_mask(),
+                     [&](int t, int u) { return block_entry(p, a, cg, b, i, t, u); });
 }
 
 extern "C" __global__ void cg_start(Params p, LmState st, int iteration, Band a, Cg cg, const double* rhs,
@@ -393,43 +430,144 @@ extern "C" __global__ void cg_beta(LmState st, int iteration, Cg cg, int step) {
     }
 }
 
-// ---- Short trajectories: the whole solve of one trajectory in one thread
-// block (no launch per CG step), the same phases as the kernels above.
+// ---- Short trajectories of a composed band (at most CG_THREADS * CG_ROWS
+// / M blocks): the whole solve of one trajectory in one thread block, no
+// launch per CG step (explicit bands take the kernels above). Each thread
+// keeps its CG_ROWS rows' nonzeros and vector entries in registers; only
+// the vectors whose neighbours a row reads (x, then dir; r) go through
+// shared memory, and the preconditioner blocks are read from global memory
+// (the L1 keeps them), so a CG step touches no other memory. Where M allows,
+// a thread's rows lie in one block and share their preconditioner's loads.
+#define CG_SAME_BLOCK (M % CG_ROWS == 0)
+
+// Thread threadIdx.x's block and row j (a row past the trajectory when none).
+__device__ inline void fused_rows(int (&block)[CG_ROWS], int (&row)[CG_ROWS]) {
+#pragma unroll
+    for (int j = 0; j < CG_ROWS; ++j) {
+        if (CG_SAME_BLOCK) {
+            const int per = M / CG_ROWS;
+            block[j] = threadIdx.x / per;
+            row[j] = threadIdx.x % per + j * per;
+        } else {
+            int k = threadIdx.x + j * CG_THREADS;
+            block[j] = k / M;
+            row[j] = k % M;
+        }
+    }
+}
+
 extern "C" __global__ void __launch_bounds__(CG_THREADS)
     cg_fused(Params p, LmState st, int iteration, Band a, Cg cg, const double* rhs, double rhs_scale, double* x) {
     if (finished(st, iteration)) return;
-    const int b = blockIdx.x, rows = a.blocks * M;
+    __shared__ double sh_v[CG_ROWS * CG_THREADS];  // x at the start, then dir
+    __shared__ double sh_r[CG_ROWS * CG_THREADS];
+    const int b = blockIdx.x, frames = a.blocks * KFR;
+    const long base = row_base(a, b);
     load_stencils(p, cg_stencils);
     __syncthreads();
-    if (!a.ed)
-        for (int k = threadIdx.x; k < rows; k += blockDim.x) write_row(p, a, cg, b, k);
-    __syncthreads();
+    const CgFrames frame_data{global_frames(p, a, b)};
     for (int i0 = 0; i0 < a.blocks; i0 += CG_THREADS / TEAM) {
         int i = i0 + threadIdx.x / TEAM;
-        if (i < a.blocks) invert_block(p, st, a, cg, b, i, threadIdx.x % TEAM, team_mask());
+        if (i < a.blocks)
+            invert_block(st, a, cg, b, i, threadIdx.x % TEAM, team_mask(),
+                         [&](int t, int u) { return diag_entry(p, a, frame_data, b, i, t, u); });
     }
-    __syncthreads();
-    double s3[3] = {0, 0, 0};
-    for (int k = threadIdx.x; k < rows; k += blockDim.x) start_row(p, a, cg, b, k, rhs, rhs_scale, x, s3);
+    int blk[CG_ROWS], t[CG_ROWS], k[CG_ROWS];
+    bool in[CG_ROWS];
+    fused_rows(blk, t);
+#pragma unroll
+    for (int j = 0; j < CG_ROWS; ++j) {
+        k[j] = blk[j] * M + t[j];
+        in[j] = blk[j] < a.blocks;
+    }
+    double e[CG_ROWS][ROW_NZ], xo[CG_ROWS], ro[CG_ROWS], zo[CG_ROWS] = {}, dir[CG_ROWS] = {}, ad[CG_ROWS];
+    // ad = A sh_v at the thread's rows; dir.ad (x.Ax at the start).
+    auto times = [&](const double (&w)[CG_ROWS]) {
+        double sum = 0;
+#pragma unroll
+        for (int j = 0; j < CG_ROWS; ++j) {
+            ad[j] = in[j] ? row_times(e[j], k[j], frames, [&](int kk) { return sh_v[kk]; }) : 0.0;
+            sum += w[j] * ad[j];
+        }
+        return sum;
+    };
+    // zo = P^-1 r at the thread's rows (r in sh_r); r.z, r.r.
+    auto precondition_rows = [&](double (&v)[2]) {
+        if (CG_SAME_BLOCK) {
+            if (in[0])
+                precondition(cg, (long)b * a.blocks + blk[0], t, [&](int u) { return sh_r[blk[0] * M + u]; }, zo);
+        } else {
+#pragma unroll
+            for (int j = 0; j < CG_ROWS; ++j) {
+                const int tj[1] = {t[j]};
+                double z[1] = {0};
+                if (in[j])
+                    precondition(cg, (long)b * a.blocks + blk[j], tj, [&](int u) { return sh_r[blk[j] * M + u]; }, z);
+                zo[j] = z[0];
+            }
+        }
+#pragma unroll
+        for (int j = 0; j < CG_ROWS; ++j) {
+            v[0] += ro[j] * zo[j];
+            v[1] += ro[j] * ro[j];
+        }
+    };
+    double s3[3] = {0, 0, 0}, s2[2] = {0, 0}, s1[1];
+#pragma unroll
+    for (int j = 0; j < CG_ROWS; ++j) {
+        if (in[j]) compose_row(p, a, b, k[j], e[j]);
+        xo[j] = in[j] ? x[base + k[j]] : 0.0;
+        ro[j] = in[j] ? rhs_scale * rhs[base + k[j]] : 0.0;
+        if (in[j]) sh_v[k[j]] = xo[j];
+    }
+    __syncthreads();  // x, and the preconditioner's blocks
+    // The warm start's scale s = x.b / x.Ax, then r = b - s A x.
+    s3[0] = times(xo);
+#pragma unroll
+    for (int j = 0; j < CG_ROWS; ++j) {
+        s3[1] += xo[j] * ro[j];
+        s3[2] += ro[j] * ro[j];
+    }
     block_sum(s3);
     const double scale = s3[0] > 0 ? s3[1] / s3[0] : 0.0, target = cg.tolerance * sqrt(s3[2]);
-    double s2[2] = {0, 0};
-    for (int k = threadIdx.x; k < rows; k += blockDim.x) residual_row(a, cg, b, k, rhs, rhs_scale, scale, x, s2);
+#pragma unroll
+    for (int j = 0; j < CG_ROWS; ++j) {
+        xo[j] *= scale;
+        ro[j] -= scale * ad[j];
+        if (in[j]) sh_r[k[j]] = ro[j];
+    }
+    __syncthreads();
+    precondition_rows(s2);
     block_sum(s2);
     double rz = s2[0], rr = s2[1], beta = 0;
     int step = 0;
     for (; sqrt(rr) > target && step < cg.max_iterations; ++step) {
-        double s1[1] = {0};
-        for (int k = threadIdx.x; k < rows; k += blockDim.x) direction_row(p, a, cg, b, k, step, beta, s1);
+#pragma unroll
+        for (int j = 0; j < CG_ROWS; ++j) {
+            dir[j] = step == 0 ? zo[j] : zo[j] + beta * dir[j];
+            if (in[j]) sh_v[k[j]] = dir[j];
+        }
+        __syncthreads();
+        s1[0] = times(dir);
         block_sum(s1);
         if (!(s1[0] > 0)) break;
         const double alpha = rz / s1[0];
+#pragma unroll
+        for (int j = 0; j < CG_ROWS; ++j) {
+            xo[j] += alpha * dir[j];
+            ro[j] -= alpha * ad[j];
+            if (in[j]) sh_r[k[j]] = ro[j];
+        }
+        __syncthreads();
         s2[0] = s2[1] = 0;
-        for (int k = threadIdx.x; k < rows; k += blockDim.x) update_row(a, cg, b, k, step, alpha, x, s2);
+        precondition_rows(s2);
         block_sum(s2);
         beta = s2[0] / rz;
         rz = s2[0];
         rr = s2[1];
     }
+#pragma unroll
+    for (int j = 0; j < CG_ROWS; ++j)
+        if (in[j]) x[base + k[j]] = xo[j];
     if (threadIdx.x == 0) cg.iterations[b] = (iteration == 0 ? 0 : cg.iterations[b]) + step;
 }

@@ -29,7 +29,7 @@ def prelude(ndof, kfr, stencils, single):
         team *= 2
     tpb = 64 if team <= 16 else 32
     real = "float" if single else "double"
-    return (f"#define NDOF {ndof}\n#define KFR {kfr}\n#define TEAM {team}\n#define TPB {tpb}\n#define CG_THREADS 512\n"
+    return (f"#define NDOF {ndof}\n#define KFR {kfr}\n#define TEAM {team}\n#define TPB {tpb}\n#define CG_THREADS 512\n#define CG_ROWS 2\n"
             f"#define REAL {real}\n#define NSTENCIL {stencils}\n")
 
 

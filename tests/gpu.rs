@@ -210,6 +210,32 @@ fn a_batch_solves_like_its_members() {
     }
 }
 
+/// pcg on short trajectories (one thread block each: cg_fused) with room
+/// to converge follows the exact direct solve of the same batch; with the
+/// default cap (100 CG steps) it ends within 1e-4.
+fn pcg_on_short_trajectories_follows_direct() {
+    let plan = plan("48x38", 4);
+    let (problem, rest) = build_problem::<7>(&plan, &Weights::default()).unwrap();
+    let q = solve::initialize(&problem, layout(&plan), &rest);
+    let (batch, q0) = job::windows(&problem, &q, 120, 3).unwrap();
+    let run = |backend, converge: bool| {
+        let mut s = settings(backend, DeviceChoice::Gpu, 10);
+        if converge {
+            s.pcg.max_iterations = 2000;
+            s.pcg.tolerance = 1e-10;
+        }
+        job::run_gpu(&batch, &q0, &s).unwrap().1.final_cost().to_vec()
+    };
+    let direct = run(Backend::Direct, false);
+    for (converge, tolerance) in [(true, 1e-8), (false, 1e-4)] {
+        let pcg = run(Backend::Pcg, converge);
+        for (b, (p, d)) in pcg.iter().zip(&direct).enumerate() {
+            println!("    trajectory {b}, converged {converge}: pcg {p:.9e}, direct {d:.9e}");
+            assert!((p - d).abs() <= tolerance * d, "trajectory {b} (converged {converge}): pcg {p} vs direct {d}");
+        }
+    }
+}
+
 /// A solve on another thread than the one that opened the device (repose
 /// re-solves run on the thread pool) gives the same result.
 fn a_solve_on_another_thread_matches() {
@@ -253,7 +279,7 @@ fn the_second_compile_comes_from_the_cache() {
 }
 
 fn main() {
-    let tests: [(&str, fn()); 8] = [
+    let tests: [(&str, fn()); 9] = [
         ("random_bands_match_the_cpu_oracle", random_bands_match_the_cpu_oracle),
         ("a_non_positive_pivot_names_the_same_frame_as_the_cpu", a_non_positive_pivot_names_the_same_frame_as_the_cpu),
         (
@@ -261,6 +287,7 @@ fn main() {
             spike_and_direct_traces_agree_with_each_other_and_the_cpu,
         ),
         ("a_batch_solves_like_its_members", a_batch_solves_like_its_members),
+        ("pcg_on_short_trajectories_follows_direct", pcg_on_short_trajectories_follows_direct),
         ("a_solve_on_another_thread_matches", a_solve_on_another_thread_matches),
         ("the_per_frame_baseline_matches_the_cpu", the_per_frame_baseline_matches_the_cpu),
         ("the_second_compile_comes_from_the_cache", the_second_compile_comes_from_the_cache),

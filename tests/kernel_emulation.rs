@@ -60,11 +60,11 @@ fn relative_gap(a: &[f64], b: &[f64]) -> f64 {
 }
 
 /// frame_systems, evaluate and pcg (fused and per step) on the sample
-/// (16x12, the default smoothing, some joints pushed past their limits and
+/// (12x8: one thread block holds it; the default smoothing, some joints pushed past their limits and
 /// velocities beyond theirs so that every term is active) against the CPU's
 /// assembly, cost and direct solve of the same problem.
 fn lm_and_pcg_kernels_match_the_cpu(cxx: &str, dir: &Path) {
-    let settings = PlanSettings { raster: Some("16x12".parse().unwrap()), overscan: 2, ..PlanSettings::sample() };
+    let settings = PlanSettings { raster: Some("12x8".parse().unwrap()), overscan: 2, ..PlanSettings::sample() };
     let plan = Plan::new(settings, &Silent).unwrap();
     let (problem, rest) = build_problem::<7>(&plan, &Weights::default()).unwrap();
     let mut q = solve::initialize(&problem, job::layout(&plan), &rest);

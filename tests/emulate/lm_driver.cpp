@@ -62,22 +62,21 @@ int main(int argc, char** argv) {
     launch(eval_blocks, per, 32, [&] { evaluate(p, s, 0, q.data(), nullptr, g.data(), hdiag.data(), partial.data()); });
     for (unsigned i = 0; i < eval_blocks; ++i) cost[0] += partial[3 * i];
     // pcg (one thread block per trajectory), run to a tight residual.
-    const size_t n = (size_t)batch * dim;
-    int reach = 1;  // as the host sizes it: the longest stencil, at least the velocity-limit neighbours
-    for (int st = 0; st < NSTENCIL; ++st) reach = std::max(reach, p.order[st]);
-    std::vector<double> r(2 * n), z(n), dir(2 * n), ad(n), rows((NDOF + 2 * reach) * n), x(n, 0.0), lam(1, lambda);
+    // The host's test for cg_fused: the trajectory's blocks fit one thread block.
+    if (blocks > CG_ROWS * CG_THREADS / M) { fprintf(stderr, "cg_fused: %d blocks, at most %d\n", blocks, CG_ROWS * CG_THREADS / M); return 2; }
+    std::vector<double> r(2 * n), z(n), dir(2 * n), ad(n), rows(ROW_NZ * n), x(n, 0.0), lam(1, lambda);
     std::vector<real> pc((size_t)batch * blocks * MP);
     std::vector<int> cg_iterations(batch, 0);
     Cg cg{};
     cg.pc = pc.data(); cg.rows = rows.data(); cg.r = r.data(); cg.z = z.data(); cg.dir = dir.data(); cg.ad = ad.data();
-    cg.iterations = cg_iterations.data(); cg.max_iterations = 20000; cg.tolerance = 1e-11; cg.reach = reach; cg.n = (long)n;
+    cg.iterations = cg_iterations.data(); cg.max_iterations = 20000; cg.tolerance = 1e-11; cg.n = (long)n;
     int error[4] = {0, 0, 0, 0};
     double error_pivot = 0;
     s.error = error; s.error_pivot = &error_pivot;
     a.lambda = lam.data();
     launch(1, CG_THREADS, TEAM, [&] { cg_fused(p, s, 0, a, cg, g.data(), -1.0, x.data()); });
     if (error[0]) { fprintf(stderr, "pcg: not positive definite at frame %d joint %d\n", error[2], error[3]); return 1; }
-    printf("cg_fused: %d CG steps\n", cg_iterations[0]);
+    printf("cg_fused: %d CG steps, %d rows\n", cg_iterations[0], blocks * M);
     // Warm from half the answer: the start's scale (x.b / x.Ax) restores it,
     // so the solve needs no step.
     std::vector<double> warm(n);

@@ -160,7 +160,6 @@ pub struct Cg {
     pub max_iterations: i32,
     pub tolerance: f64,
     pub blocks_x: i32,
-    pub reach: i32,
     pub n: i64,
 }
 

@@ -9,7 +9,7 @@ use cudarc::driver::sys::{CUevent_flags, CUgraphInstantiate_flags, CUstreamCaptu
 use cudarc::driver::{CudaGraph, CudaSlice, DevicePtr, DeviceRepr, LaunchConfig, PushKernelArg, ValidAsZeroBits};
 
 use super::abi::{Band, Cg, LmState, Params, ProblemPointers, Segments};
-use super::registry::{CG_THREADS, Spec};
+use super::registry::{CG_ROWS, CG_THREADS, Spec};
 use super::{Gpu, GpuError};
 use crate::band::BlockTridiagonal;
 use crate::problem::Problem;
@@ -54,13 +54,6 @@ impl GpuSettings {
 }
 
 const VECTOR_THREADS: u32 = 256;
-
-/// pcg on trajectories up to this many frames runs as one kernel per
-/// solve (a thread block per trajectory), not four launches per CG step.
-/// One thread block's step time grows with its rows (H100, 16 LM
-/// iterations, B = 4: about 6 us per step at T = 120, 53 us at T = 960),
-/// the launches' does not until the card fills (31 us at T = 7680).
-const FUSED_CG_FRAMES: usize = 512;
 
 macro_rules! launch {
     ($gpu:expr, $spec:expr, $name:literal, $grid:expr, $block:expr $(, $arg:expr)*) => {{
@@ -196,7 +189,6 @@ impl Linear {
         spec: Spec,
         batch: usize,
         blocks: usize,
-        reach: usize,
         settings: &GpuSettings,
     ) -> Result<Self, GpuError> {
         let (m, rb) = (spec.m(), spec.real_bytes());
@@ -205,8 +197,9 @@ impl Linear {
         if settings.backend == GpuBackend::Pcg {
             let n = batch * blocks * m;
             let blocks_x = (blocks * m).div_ceil(VECTOR_THREADS as usize);
-            // r and dir twice (this step's and the next), z, A dir; the composed band's rows.
-            let lengths = [2 * n, 2 * n, n, n, 3 * batch * blocks_x, (spec.dofs + 2 * reach) * n];
+            // r and dir twice (this step's and the next), z, A dir; the composed band's rows (a
+            // frame's joints and its joint's couplings to the frames_per_block frames either side).
+            let lengths = [2 * n, 2 * n, n, n, 3 * batch * blocks_x, (spec.dofs + 2 * spec.frames_per_block) * n];
             let vectors: Vec<CudaSlice<f64>> =
                 lengths.iter().map(|&len| arena.zeros::<f64>(len.max(1))).collect::<Result<_, _>>()?;
             let scalars: Vec<CudaSlice<f64>> = (0..4).map(|_| arena.zeros::<f64>(batch)).collect::<Result<_, _>>()?;
@@ -231,7 +224,6 @@ impl Linear {
                     max_iterations: settings.pcg.max_iterations as i32,
                     tolerance: settings.pcg.tolerance,
                     blocks_x: blocks_x as i32,
-                    reach: reach as i32,
                     n: n as i64,
                 },
                 _f64: vectors.into_iter().chain(scalars).collect(),
@@ -312,8 +304,9 @@ impl Linear {
         let spec = self.spec;
         if let Some(c) = &self.cg {
             let cg = c.cg;
-            let frames = band0.blocks as usize * spec.frames_per_block;
-            if frames <= FUSED_CG_FRAMES {
+            // Short trajectories of a composed band: one kernel per solve (a
+            // thread block per trajectory, on chip), not four launches per CG step.
+            if band0.ed == 0 && band0.blocks as usize <= CG_ROWS * CG_THREADS / spec.m() {
                 let grid = (self.batch as u32, 1, 1);
                 let threads = CG_THREADS as u32;
                 launch!(
@@ -575,8 +568,7 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
         let eval_blocks = frames.div_ceil(VECTOR_THREADS as usize);
         let partial = arena.zeros::<f64>(3 * batch * eval_blocks)?;
         let state = StateBuffers::new(&mut arena, batch, settings.lm.iterations)?;
-        let reach = problem.stencils.iter().map(|s| s.order()).max().unwrap_or(0).max(1);
-        let linear = Linear::new(&mut arena, spec, batch, blocks, reach, &settings)?;
+        let linear = Linear::new(&mut arena, spec, batch, blocks, &settings)?;
         let params = targets.params;
         let p = |s: &CudaSlice<f64>| ptr(gpu, s);
         let (pq, pdelta, pg, phd, phf, pvs, ppart) =
@@ -810,8 +802,8 @@ fn estimate_bytes(spec: Spec, batch: usize, frames: usize, settings: &GpuSetting
     let per_frame = 8 * (8 + 2 * n + n * (n + 1) / 2 + n) + 1;
     let vectors = 3 * blocks * m * 8;
     let linear = match settings.backend {
-        // r and dir twice, z, A dir and the composed rows (reach 3 at most); the preconditioner.
-        GpuBackend::Pcg => (6 + n + 6) * blocks * m * 8 + blocks * m * (m + 1) / 2 * rb,
+        // r and dir twice, z, A dir and the composed rows; the preconditioner.
+        GpuBackend::Pcg => (6 + n + 2 * spec.frames_per_block) * blocks * m * 8 + blocks * m * (m + 1) / 2 * rb,
         _ => segment_levels(blocks, settings)
             .iter()
             .enumerate()
@@ -856,7 +848,7 @@ pub fn band_solve<const N: usize>(
     let b = arena.upload(rhs)?;
     let x = arena.zeros::<f64>(rhs.len())?;
     let state = StateBuffers::new(&mut arena, a.batch, 1)?;
-    let linear = Linear::new(&mut arena, spec, a.batch, a.blocks, 0, &settings)?;
+    let linear = Linear::new(&mut arena, spec, a.batch, a.blocks, &settings)?;
     let pinned = arena.zeros::<u8>(a.blocks * spec.frames_per_block)?;
     let mut params: Params<N> = unsafe { std::mem::zeroed() };
     params.batch = a.batch as i32;

@@ -41,8 +41,11 @@ pub struct Spec {
     pub single: bool,
 }
 
-/// Threads of the one-block-per-trajectory pcg kernel (cg_fused).
+/// Threads of the one-block-per-trajectory pcg kernel (cg_fused), and the
+/// rows each keeps in registers: trajectories of up to CG_THREADS * CG_ROWS
+/// / m blocks are solved by it.
 pub const CG_THREADS: usize = 512;
+pub const CG_ROWS: usize = 2;
 
 impl Spec {
     pub fn m(&self) -> usize {
@@ -70,7 +73,7 @@ impl Spec {
     /// emulation test of the kernels).
     pub fn prelude(&self) -> String {
         format!(
-            "#define NDOF {}\n#define KFR {}\n#define TEAM {}\n#define TPB {}\n#define CG_THREADS {CG_THREADS}\n#define REAL {}\n#define NSTENCIL {}\n",
+            "#define NDOF {}\n#define KFR {}\n#define TEAM {}\n#define TPB {}\n#define CG_THREADS {CG_THREADS}\n#define CG_ROWS {CG_ROWS}\n#define REAL {}\n#define NSTENCIL {}\n",
             self.dofs,
             self.frames_per_block,
             self.team(),
