@@ -16,9 +16,15 @@ struct Segments {
     real* sc;           // S(right separator, left separator)
     double* rr;
     double* rl;
+    // A level of one segment (direct, spike's last level): per block G_i =
+    // D_i^-1 L_i^T (column t at gt[t M ..]) and u_i = D_i^-1 b_i, D_i and b_i
+    // after elimination, so that its solve is the walk x_i = u_i - G_i x_{i+1}.
+    // Null on levels with separators.
+    real* gt;
+    double* u;
 };
 
-__device__ void report_pivot(const LmState& s, int b, long block0, int row, double pivot) {
+__device__ inline void report_pivot(const LmState& s, int b, long block0, int row, double pivot) {
     if (atomicCAS(s.error, 0, 1) == 0) {
         s.error[1] = b;
         s.error[2] = (int)(block0 * KFR + row / NDOF);
@@ -209,30 +215,14 @@ __device__ inline void column_solve(const real (*D)[M + 1], const real (&inv)[M]
 // the solve) and elimination of the interior onto its two separators. Row t
 // of each block belongs to thread t; thread M carries the right-hand side
 // as an extra row, so y = C^-1 b is the same triangular solve as W = L C^-T.
-// A level of one segment (no separators: direct, spike's last level) keeps
-// each block's y in `y` (else null): its solve then only walks back.
-extern "C" __global__ void __launch_bounds__(TPB)
-    factor_segments(Params p, LmState st, int iteration, Band a, Segments sg, const double* rhs, double rhs_scale,
-                    double* y) {
-    if (finished(st, iteration)) return;
-    __shared__ Stage<false> sm_stage[TEAMS];
-    __shared__ real sm_d[TEAMS][M][M + 1];      // the block, then its factor; then the next block's Schur term
-    __shared__ real sm_w[TEAMS][M + 1][M + 1];  // rows of L C^-T, and C^-1 b as row M
-    __shared__ real sm_z[TEAMS][M][M + 1];      // the spike's rows, for Z Z^T
-    __shared__ real sm_sl[TEAMS][M][M + 1];     // -sum Z Z^T onto the left separator
-    __shared__ double sm_carry[TEAMS][M];       // the eliminated right-hand side of the next block
-    load_stencils(p, block_stencils);
-    __syncthreads();
-    Team tm;
-    if (!team_of(a, sg, tm)) return;
+// A level of one segment has no spike rows and keeps G and u (ONE_SEGMENT).
+template <bool ONE_SEGMENT>
+__device__ inline void factor_walk(const Params& p, const LmState& st, const Band& a, const Segments& sg,
+                                   const double* rhs, double rhs_scale, const Team& tm, Stage<false>& S,
+                                   real (*D)[M + 1], real (*W)[M + 1], real (*SL)[M + 1], real (*Z)[M + 1],
+                                   double* carry) {
     const int t = tm.t, b = tm.b;
-    const bool row = tm.row, has_left = tm.has_left;
-    Stage<false>& S = sm_stage[tm.lt];
-    real(*D)[M + 1] = sm_d[tm.lt];
-    real(*W)[M + 1] = sm_w[tm.lt];
-    real(*SL)[M + 1] = sm_sl[tm.lt];
-    real(*Z)[M + 1] = sm_z[tm.lt];
-    double* carry = sm_carry[tm.lt];
+    const bool row = tm.row, has_left = !ONE_SEGMENT && tm.has_left;
     real rl = 0;
 #pragma unroll
     for (int r = 0; r < M; ++r) {
@@ -276,15 +266,18 @@ extern "C" __global__ void __launch_bounds__(TPB)
         real d[M];
 #pragma unroll
         for (int r = 0; r < M; ++r) d[r] = row ? D[t][r] : (real)0;
-        real inv[M], own_inv = 0;
+        // Every thread sees each pivot, so the first bad one is known team-wide
+        // without a branch in the loop (a bad pivot makes all later ones NaN).
+        real inv[M], own_inv = 0, bad_pivot = 0;
+        int bad = -1;
 #pragma unroll
         for (int c = 0; c < M; ++c) {
             real dcc = __shfl_sync(tm.mask, d[c], c, TEAM);
             inv[c] = inv_sqrt(dcc);
-            if (t == c) {
-                own_inv = inv[c];
-                if (!(dcc > 0)) report_pivot(st, b, (i + 1) * sg.origin_scale - 1, c, (double)dcc);
-            }
+            own_inv = t == c ? inv[c] : own_inv;
+            bool first_bad = !(dcc > 0) && bad < 0;
+            bad = first_bad ? c : bad;
+            bad_pivot = first_bad ? dcc : bad_pivot;
             real ltc = t > c ? d[c] * inv[c] : (real)0;
             if (t > c) d[c] = ltc;
 #pragma unroll
@@ -293,11 +286,14 @@ extern "C" __global__ void __launch_bounds__(TPB)
                 if (t >= r) d[r] -= ltc * lrc;
             }
         }
+        if (t == 0 && bad >= 0) report_pivot(st, b, (i + 1) * sg.origin_scale - 1, bad, (double)bad_pivot);
         if (row) {
 #pragma unroll
             for (int c = 0; c < M; ++c) {
                 if (c < t) D[t][c] = d[c];
                 if (c <= t) sg.c[blk * MP + t * (t + 1) / 2 + c] = c == t ? own_inv : d[c];
+                // A copy of the factor for G and u, which come after D holds the Schur term.
+                if (ONE_SEGMENT && c <= t) Z[t][c] = c == t ? own_inv : d[c];
             }
         }
         __syncwarp(tm.mask);
@@ -319,21 +315,23 @@ extern "C" __global__ void __launch_bounds__(TPB)
             for (int r = 0; r < M; ++r) Z[t][r] = z[r];
         }
         __syncwarp(tm.mask);
-        if (y && row) y[blk * M + t] = W[M][t];
         // Block i's stage has been read for the last time.
         if (next) stage_store<false>(S, f, i + 1, t);
         // The next block's Schur term (rows) and eliminated rhs (thread M) in
-        // one loop: as two branches they would run one after the other.
+        // one loop: as two branches they would run one after the other. All
+        // dots are formed (the team runs the longest row's anyway) and the
+        // stores predicated, so the loops do not branch.
         if (t <= M) {
+            real v[M];
 #pragma unroll
-            for (int r = 0; r < M; ++r) {
-                if (r <= t) {
-                    real v = -dot(w, W[r]);
-                    if (row)
-                        D[t][r] = v;
-                    else
-                        carry[r] = v;
-                }
+            for (int r = 0; r < M; ++r) v[r] = -dot(w, W[r]);
+            if (row) {
+#pragma unroll
+                for (int r = 0; r < M; ++r)
+                    if (r <= t) D[t][r] = v[r];
+            } else {
+#pragma unroll
+                for (int r = 0; r < M; ++r) carry[r] = v[r];
             }
         }
         if (row && has_left) {
@@ -347,6 +345,23 @@ extern "C" __global__ void __launch_bounds__(TPB)
             for (int r = 0; r < M; ++r) zn[r] = -dot(z, W[r]);
 #pragma unroll
             for (int r = 0; r < M; ++r) z[r] = zn[r];
+        }
+        if (ONE_SEGMENT) {
+            // g C = w (row vectors, w's last use), last column first: g^T = C^-T C^-1 (row t of
+            // L_i)^T is column t of G_i; for the rhs row (thread M), u_i.
+#pragma unroll
+            for (int c = M - 1; c >= 0; --c) {
+                w[c] *= Z[c][c];
+#pragma unroll
+                for (int r = 0; r < c; ++r) w[r] -= w[c] * Z[c][r];
+            }
+            if (row) {
+#pragma unroll
+                for (int c = 0; c < M; ++c) sg.gt[blk * M * M + t * M + c] = w[c];
+            } else if (t == M) {
+#pragma unroll
+                for (int c = 0; c < M; ++c) sg.u[blk * M + c] = w[c];
+            }
         }
         __syncwarp(tm.mask);
     }
@@ -365,6 +380,42 @@ extern "C" __global__ void __launch_bounds__(TPB)
         for (int r = 0; r <= t; ++r) sg.sl[s * M * M + r * M + t] = SL[t][r];
         sg.rl[s * M + t] = rl;
     }
+}
+
+// The thread block's shared memory for factor_walk.
+#define FACTOR_SHARED                                                                           \
+    __shared__ Stage<false> sm_stage[TEAMS];                                                    \
+    __shared__ real sm_d[TEAMS][M][M + 1];     /* the block, its factor, the next Schur term */ \
+    __shared__ real sm_w[TEAMS][M + 1][M + 1]; /* rows of L C^-T, and C^-1 b as row M */        \
+    __shared__ real sm_z[TEAMS][M][M + 1];     /* the spike's rows (or the factor's copy) */    \
+    __shared__ real sm_sl[TEAMS][M][M + 1];    /* -sum Z Z^T onto the left separator */         \
+    __shared__ double sm_carry[TEAMS][M];      /* the eliminated rhs of the next block */
+
+// Levels with separators (spike). Separate kernels for the two kinds of
+// level: one holding both walks needs far more registers than either.
+extern "C" __global__ void __launch_bounds__(TPB)
+    factor_segments(Params p, LmState st, int iteration, Band a, Segments sg, const double* rhs, double rhs_scale) {
+    if (finished(st, iteration)) return;
+    FACTOR_SHARED
+    load_stencils(p, block_stencils);
+    __syncthreads();
+    Team tm;
+    if (!team_of(a, sg, tm)) return;
+    factor_walk<false>(p, st, a, sg, rhs, rhs_scale, tm, sm_stage[tm.lt], sm_d[tm.lt], sm_w[tm.lt], sm_sl[tm.lt],
+                       sm_z[tm.lt], sm_carry[tm.lt]);
+}
+
+// A level of one segment per trajectory (direct, spike's last level).
+extern "C" __global__ void __launch_bounds__(TPB)
+    factor_chain(Params p, LmState st, int iteration, Band a, Segments sg, const double* rhs, double rhs_scale) {
+    if (finished(st, iteration)) return;
+    FACTOR_SHARED
+    load_stencils(p, block_stencils);
+    __syncthreads();
+    Team tm;
+    if (!team_of(a, sg, tm)) return;
+    factor_walk<true>(p, st, a, sg, rhs, rhs_scale, tm, sm_stage[tm.lt], sm_d[tm.lt], sm_w[tm.lt], sm_sl[tm.lt],
+                      sm_z[tm.lt], sm_carry[tm.lt]);
 }
 
 // The reduced system on the separators (block tridiagonal, SPD: a Schur
@@ -420,6 +471,47 @@ __device__ inline void load_factor(const real* c, int t, real* crow, real* ccol)
     }
 }
 
+// A level of one segment: x_i = u_i - G_i x_{i+1} from the last block back
+// (factor_chain left G and u), the next block's G and u loaded while this
+// block's product runs.
+extern "C" __global__ void __launch_bounds__(TPB)
+    solve_chain(LmState st, int iteration, Band a, Segments sg, double* x) {
+    if (finished(st, iteration)) return;
+    __shared__ real sm_x[TEAMS][M];  // x_{i+1}, across the team
+    Team tm;
+    if (!team_of(a, sg, tm)) return;
+    const int t = tm.t;
+    const bool row = tm.row;
+    real* xn = sm_x[tm.lt];
+    const long base = (long)tm.b * a.blocks;
+    real gn[M], un = 0;
+    auto load = [&](int i) {
+#pragma unroll
+        for (int r = 0; r < M; ++r) gn[r] = row ? sg.gt[(base + i) * M * M + r * M + t] : (real)0;
+        un = row ? (real)sg.u[(base + i) * M + t] : (real)0;
+    };
+    load(tm.last - 1);
+    if (row) xn[t] = 0;
+    for (int i = tm.last - 1; i >= tm.first; --i) {
+        real g[M], even = un, odd = 0;
+#pragma unroll
+        for (int r = 0; r < M; ++r) g[r] = gn[r];
+        if (i > tm.first) load(i - 1);
+        __syncwarp(tm.mask);
+#pragma unroll
+        for (int r = 0; r < M; r += 2) {
+            even -= g[r] * xn[r];
+            if (r + 1 < M) odd -= g[r + 1] * xn[r + 1];
+        }
+        const real v = even + odd;
+        __syncwarp(tm.mask);
+        if (row) {
+            xn[t] = v;
+            x[(base + i) * M + t] = v;
+        }
+    }
+}
+
 // One team per segment: solves its interior with the separators' values
 // (from the reduced solve, `xs`) moved to the right-hand side, and copies
 // the separator values into x. Level-0 rhs is -g (rhs_scale = -1).
@@ -436,16 +528,13 @@ extern "C" __global__ void __launch_bounds__(TPB)
     const int t = tm.t, b = tm.b, first = tm.first, last = tm.last;
     const bool row = tm.row;
     Stage<true>& S = sm_stage[tm.lt];
+    real(*L)[M + 1] = sm_l[tm.lt];
     long seps = sg.count - 1;
     real crow[M], ccol[M];
-    // One segment: factor_segments left y = C^-1 b in x, so only the walk
-    // back remains (it starts at the last block).
-    const bool forward = sg.count > 1;
     Fetch f;
-    fetch<false, true>(p, a, sg, b, forward ? first : last - 1, rhs, rhs_scale, t, f);
-    stage_store<true>(S, f, forward ? first : last - 1, t);
+    fetch<false, true>(p, a, sg, b, first, rhs, rhs_scale, t, f);
+    stage_store<true>(S, f, first, t);
     __syncwarp(tm.mask);
-    real(*L)[M + 1] = sm_l[tm.lt];
     // Row t of L_i into L[t], visible to the team.
     auto build_l = [&](int i) {
         __syncwarp(tm.mask);
@@ -453,7 +542,7 @@ extern "C" __global__ void __launch_bounds__(TPB)
         __syncwarp(tm.mask);
     };
     real carry = 0;
-    for (int i = first; forward && i < last; ++i) {
+    for (int i = first; i < last; ++i) {
         long blk = (long)b * a.blocks + i;
         bool next = i + 1 < last;
         if (next) fetch<false, true>(p, a, sg, b, i + 1, rhs, rhs_scale, t, f);

@@ -74,7 +74,7 @@ static double run_case(Rng& rng, int batch, int frames, int L0, int Ld) {
     double pivot = 0;
     LmState st{};
     st.done = &done; st.error = err; st.error_pivot = &pivot;
-    struct Lv { int blocks, length, count; std::vector<real> c, sr, sl, sc, ed, el; std::vector<double> rr, rl, rhs, x; Segments sg; Band band; };
+    struct Lv { int blocks, length, count; std::vector<real> c, sr, sl, sc, ed, el, gt; std::vector<double> rr, rl, rhs, x, u; Segments sg; Band band; };
     std::vector<Lv> lv;
     int lb = blocks, len = L0;
     long scale = 1;
@@ -82,7 +82,8 @@ static double run_case(Rng& rng, int batch, int frames, int L0, int Ld) {
         Lv l; l.blocks = lb; l.length = len; l.count = std::max(1, (lb + len - 1) / len);
         l.c.resize((size_t)batch * lb * MP); l.sr.resize((size_t)batch * l.count * M * M); l.sl = l.sr; l.sc = l.sr;
         l.rr.resize((size_t)batch * l.count * M); l.rl = l.rr;
-        l.sg = Segments{len, l.count, scale, l.c.data(), l.sr.data(), l.sl.data(), l.sc.data(), l.rr.data(), l.rl.data()};
+        if (l.count == 1) { l.gt.resize((size_t)batch * lb * M * M); l.u.resize((size_t)batch * lb * M); }
+        l.sg = Segments{len, l.count, scale, l.c.data(), l.sr.data(), l.sl.data(), l.sc.data(), l.rr.data(), l.rl.data(), nullptr, nullptr};
         lv.push_back(std::move(l));
         if (lv.back().count == 1) break;
         scale *= len; lb = lv.back().count - 1; len = Ld;
@@ -90,6 +91,7 @@ static double run_case(Rng& rng, int batch, int frames, int L0, int Ld) {
     for (size_t k = 0; k < lv.size(); ++k) {
         Lv& l = lv[k];
         l.sg.c = l.c.data(); l.sg.sr = l.sr.data(); l.sg.sl = l.sl.data(); l.sg.sc = l.sc.data(); l.sg.rr = l.rr.data(); l.sg.rl = l.rl.data();
+        if (l.count == 1) { l.sg.gt = l.gt.data(); l.sg.u = l.u.data(); }
         if (k > 0) {
             l.ed.resize((size_t)batch * l.blocks * M * M); l.el = l.ed; l.rhs.resize((size_t)batch * l.blocks * M); l.x = l.rhs;
             l.band = Band{l.ed.data(), l.el.data(), nullptr, nullptr, nullptr, batch, l.blocks};
@@ -104,8 +106,12 @@ static double run_case(Rng& rng, int batch, int frames, int L0, int Ld) {
         double sc = k == 0 ? -1.0 : 1.0;
         int teams = batch * l.count;
         Band band = l.band; Segments sg = l.sg;
-        double* y = l.count == 1 ? (k == 0 ? x0.data() : l.x.data()) : nullptr;
-        launch((teams + TEAMS - 1) / TEAMS, TPB, TEAM, [&] { factor_segments(p, st, 0, band, sg, r, sc, y); });
+        launch((teams + TEAMS - 1) / TEAMS, TPB, TEAM, [&] {
+            if (l.count == 1)
+                factor_chain(p, st, 0, band, sg, r, sc);
+            else
+                factor_segments(p, st, 0, band, sg, r, sc);
+        });
         if (k + 1 < lv.size()) {
             Lv& n = lv[k + 1];
             long entries = (long)batch * n.blocks * M * M;
@@ -121,7 +127,12 @@ static double run_case(Rng& rng, int batch, int frames, int L0, int Ld) {
         int teams = batch * l.count;
         Band band = l.band; Segments sg = l.sg;
         double sc = k == 0 ? -1.0 : 1.0;
-        launch((teams + TEAMS - 1) / TEAMS, TPB, TEAM, [&] { solve_segments(p, st, 0, band, sg, r, sc, xs, xo); });
+        launch((teams + TEAMS - 1) / TEAMS, TPB, TEAM, [&] {
+            if (l.count == 1)
+                solve_chain(st, 0, band, sg, xo);
+            else
+                solve_segments(p, st, 0, band, sg, r, sc, xs, xo);
+        });
     }
     if (err[0]) { printf("pivot error reported: traj %d frame %d joint %d (%g)\n", err[1], err[2], err[3], pivot); return 1e9; }
     double e = 0, s = 0;
@@ -132,7 +143,8 @@ static double run_case(Rng& rng, int batch, int frames, int L0, int Ld) {
 int main() {
     Rng rng{std::mt19937_64(7)};
     double worst = 0;
-    int cases[][4] = {{1, 3, 16, 4}, {2, 9, 2, 2}, {1, 40, 3, 5}, {3, 131, 16, 4}, {2, 77, 4, 2}, {1, 250, 2, 3}};
+    // The last case is direct: one segment of the whole chain.
+    int cases[][4] = {{1, 3, 16, 4}, {2, 9, 2, 2}, {1, 40, 3, 5}, {3, 131, 16, 4}, {2, 77, 4, 2}, {1, 250, 2, 3}, {2, 61, 1000, 4}};
     for (auto& c : cases) {
         double r = run_case(rng, c[0], c[1], c[2], c[3]);
         printf("B=%d frames=%d L=%d/%d: max error / max |x| = %.2e\n", c[0], c[1], c[2], c[3], r);

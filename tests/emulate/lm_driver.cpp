@@ -64,6 +64,7 @@ int main(int argc, char** argv) {
     // pcg (one thread block per trajectory), run to a tight residual.
     // The host's test for cg_fused: the trajectory's blocks fit one thread block.
     if (blocks > CG_ROWS * CG_THREADS / M) { fprintf(stderr, "cg_fused: %d blocks, at most %d\n", blocks, CG_ROWS * CG_THREADS / M); return 2; }
+    const size_t n = (size_t)batch * dim;
     std::vector<double> r(2 * n), z(n), dir(2 * n), ad(n), rows(ROW_NZ * n), x(n, 0.0), lam(1, lambda);
     std::vector<real> pc((size_t)batch * blocks * MP);
     std::vector<int> cg_iterations(batch, 0);

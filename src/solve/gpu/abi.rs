@@ -139,6 +139,8 @@ pub struct Segments {
     pub sc: u64,
     pub rr: u64,
     pub rl: u64,
+    pub gt: u64,
+    pub u: u64,
 }
 
 #[repr(C)]

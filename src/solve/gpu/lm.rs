@@ -56,7 +56,7 @@ impl GpuSettings {
 const VECTOR_THREADS: u32 = 256;
 
 macro_rules! launch {
-    ($gpu:expr, $spec:expr, $name:literal, $grid:expr, $block:expr $(, $arg:expr)*) => {{
+    ($gpu:expr, $spec:expr, $name:expr, $grid:expr, $block:expr $(, $arg:expr)*) => {{
         let f = $gpu.registry.function($spec, $name)?;
         let mut builder = $gpu.stream.launch_builder(&f);
         $( builder.arg($arg); )*
@@ -65,7 +65,7 @@ macro_rules! launch {
     }};
 }
 
-const KERNELS: [&str; 20] = [
+const KERNELS: [&str; 22] = [
     "lm_reset",
     "frame_systems",
     "evaluate",
@@ -74,8 +74,10 @@ const KERNELS: [&str; 20] = [
     "apply_step",
     "per_frame",
     "factor_segments",
+    "factor_chain",
     "combine",
     "solve_segments",
+    "solve_chain",
     "cg_rows",
     "cg_invert",
     "cg_start",
@@ -247,8 +249,18 @@ impl Linear {
                     sc: 0,
                     rr: 0,
                     rl: 0,
+                    gt: 0,
+                    u: 0,
                 };
-                if count > 1 {
+                if count == 1 {
+                    // The walk back's G_i and u_i per block.
+                    let gt = arena.zeros::<u8>(batch * level_blocks * m * m * rb)?;
+                    let u = arena.zeros::<f64>(batch * level_blocks * m)?;
+                    segments.gt = ptr(arena.gpu, &gt);
+                    segments.u = ptr(arena.gpu, &u);
+                    storage.push(gt);
+                    reduced.push(u);
+                } else {
                     let mats: Vec<CudaSlice<u8>> =
                         (0..3).map(|_| arena.zeros::<u8>(batch * count * m * m * rb)).collect::<Result<_, _>>()?;
                     let vecs: Vec<CudaSlice<f64>> =
@@ -343,11 +355,12 @@ impl Linear {
             let (r, scale) = rhss[l];
             let teams = self.batch * level.segments.count as usize;
             let sg = level.segments;
-            let y = if sg.count == 1 { level.x.as_ref().map_or(x, |b| ptr(gpu, b)) } else { 0 };
+            // One segment per trajectory (no separators): its own kernels.
+            let factor = if sg.count == 1 { "factor_chain" } else { "factor_segments" };
             launch!(
                 gpu,
                 spec,
-                "factor_segments",
+                factor,
                 grid(teams, teams_per_block),
                 tpb,
                 params,
@@ -356,8 +369,7 @@ impl Linear {
                 &band,
                 &sg,
                 &r,
-                &scale,
-                &y
+                &scale
             );
             if let Some(next) = self.levels.get(l + 1) {
                 let (ed, el, rhs_next) = next.explicit.as_ref().expect("deeper levels are explicit");
@@ -388,6 +400,21 @@ impl Linear {
             let xs = self.levels.get(l + 1).map_or(0, |n| ptr(gpu, n.x.as_ref().expect("deeper levels own x")));
             let xl = level.x.as_ref().map_or(x, |b| ptr(gpu, b));
             let (band, sg, (r, scale)) = (bands[l], level.segments, rhss[l]);
+            if sg.count == 1 {
+                launch!(
+                    gpu,
+                    spec,
+                    "solve_chain",
+                    grid(teams, teams_per_block),
+                    tpb,
+                    state,
+                    &iteration,
+                    &band,
+                    &sg,
+                    &xl
+                );
+                continue;
+            }
             launch!(
                 gpu,
                 spec,
@@ -808,9 +835,11 @@ fn estimate_bytes(spec: Spec, batch: usize, frames: usize, settings: &GpuSetting
             .iter()
             .enumerate()
             .map(|(l, s)| {
-                // Factors; 3 m x m blocks and 2 vectors per segment; deeper levels' explicit band, rhs and x.
+                // Factors; 3 m x m blocks and 2 vectors per segment (one segment: G and u per block);
+                // deeper levels' explicit band, rhs and x.
                 let factors = s.blocks * m * (m + 1) / 2 * rb;
-                let reduced = if s.count > 1 { s.count * (3 * m * m * rb + 2 * m * 8) } else { 0 };
+                let reduced =
+                    if s.count > 1 { s.count * (3 * m * m * rb + 2 * m * 8) } else { s.blocks * (m * m * rb + m * 8) };
                 let explicit = if l > 0 { s.blocks * (2 * m * m * rb + 2 * m * 8) } else { 0 };
                 factors + reduced + explicit
             })

@@ -27,7 +27,7 @@ const MODULES: [(&str, &str); 3] = [
 fn module_of(name: &str) -> usize {
     match name {
         n if n.starts_with("cg_") => 2,
-        "factor_segments" | "combine" | "solve_segments" => 1,
+        "factor_segments" | "factor_chain" | "combine" | "solve_segments" | "solve_chain" => 1,
         _ => 0,
     }
 }
