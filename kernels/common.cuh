@@ -420,6 +420,21 @@ __device__ inline void composed_l_row(const Frames& d, int i, int t, real* out) 
     }
 }
 
+// Column t of a composed L_i into `out`: the same joint's couplings of
+// block i's frame to block i + 1's frames.
+template <class Frames>
+__device__ inline void composed_l_col(const Frames& d, int i, int t, real* out) {
+    const int jc = t % NDOF, fc = i * KFR + t / NDOF;
+#pragma unroll
+    for (int u = 0; u < M; ++u) out[u] = 0;
+    if (!d.free(fc)) return;
+#pragma unroll
+    for (int lr = 0; lr < KFR; ++lr) {
+        int fr = (i + 1) * KFR + lr;
+        if (d.free(fr)) out[lr * NDOF + jc] = (real)frame_coupling(d, fr, fc, jc);
+    }
+}
+
 __device__ inline real diag_entry(const Params& p, const Band& a, int b, int i, int t, int u) {
     return diag_entry(p, a, global_frames(p, a, b), b, i, t, u);
 }

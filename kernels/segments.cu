@@ -193,6 +193,18 @@ __device__ inline void l_row(const Params& p, const Band& a, const Frames& d, in
     }
 }
 
+// Column t of L_i into `out` (row t of L_i^T, the coupling of block i's row
+// t to block i + 1, for a walk down the chain).
+template <class Frames>
+__device__ inline void l_col(const Params& p, const Band& a, const Frames& d, int b, int i, int t, real* out) {
+    if (a.el) {
+#pragma unroll
+        for (int u = 0; u < M; ++u) out[u] = lower_entry(p, a, d, b, i, u, t);
+    } else {
+        composed_l_col(d, i, t, out);
+    }
+}
+
 // x C^T = x for the team's rows x = w (and z with SPIKE) in registers, C
 // the block's factor (rows in D, inverted diagonal in inv), column by
 // column (short dependency chains).
@@ -215,14 +227,17 @@ __device__ inline void column_solve(const real (*D)[M + 1], const real (&inv)[M]
 // the solve) and elimination of the interior onto its two separators. Row t
 // of each block belongs to thread t; thread M carries the right-hand side
 // as an extra row, so y = C^-1 b is the same triangular solve as W = L C^-T.
-// A level of one segment has no spike rows and keeps G and u (ONE_SEGMENT).
+// A chain level (direct, spike's last level) has no spike rows and keeps G
+// and u (ONE_SEGMENT); `reverse` walks its segment from the end down onto
+// its left separator (the second team of a twisted level).
 template <bool ONE_SEGMENT>
 __device__ inline void factor_walk(const Params& p, const LmState& st, const Band& a, const Segments& sg,
                                    const double* rhs, double rhs_scale, const Team& tm, Stage<false>& S,
                                    real (*D)[M + 1], real (*W)[M + 1], real (*SL)[M + 1], real (*Z)[M + 1],
-                                   double* carry) {
+                                   double* carry, bool reverse) {
     const int t = tm.t, b = tm.b;
     const bool row = tm.row, has_left = !ONE_SEGMENT && tm.has_left;
+    const int start = reverse ? tm.last - 1 : tm.first, step = reverse ? -1 : 1;
     real rl = 0;
 #pragma unroll
     for (int r = 0; r < M; ++r) {
@@ -233,8 +248,8 @@ __device__ inline void factor_walk(const Params& p, const LmState& st, const Ban
     }
     if (row) carry[t] = 0;
     Fetch f;
-    fetch<true, false>(p, a, sg, b, tm.first, rhs, rhs_scale, t, f);
-    stage_store<false>(S, f, tm.first, t);
+    fetch<true, false>(p, a, sg, b, start, rhs, rhs_scale, t, f);
+    stage_store<false>(S, f, start, t);
     __syncwarp(tm.mask);
     // Row t of the left separator's spike through the interior, in registers
     // (in Z only while the team forms Z Z^T).
@@ -245,15 +260,19 @@ __device__ inline void factor_walk(const Params& p, const LmState& st, const Ban
     }
 #pragma unroll
     for (int r = 0; r < M; ++r) z[r] = row ? W[t][r] : (real)0;
-    for (int i = tm.first; i < tm.last; ++i) {
+    for (int i = start; i >= tm.first && i < tm.last; i += step) {
         long blk = (long)b * a.blocks + i;
-        bool next = i + 1 < a.blocks;
-        if (next) fetch<true, false>(p, a, sg, b, i + 1, rhs, rhs_scale, t, f);
+        // The next block walked (or the separator): i + 1, or i - 1 in reverse.
+        bool next = reverse || i + 1 < a.blocks;
+        if (next) fetch<true, false>(p, a, sg, b, i + step, rhs, rhs_scale, t, f);
         if (row) {
             add_d_row(p, a, S, b, i, t, D[t]);
             carry[t] += S.rhs(t);
-            // Row t of L_i, in W[t] until this block's W replaces it.
-            if (next) {
+            // Row t of the coupling to the next block (L_i, or L_{i-1}^T in
+            // reverse), in W[t] until this block's W replaces it.
+            if (reverse) {
+                l_col(p, a, S, b, i - 1, t, W[t]);
+            } else if (next) {
                 l_row(p, a, S, b, i, t, W[t]);
             } else {
                 for (int r = 0; r < M; ++r) W[t][r] = 0;
@@ -316,7 +335,7 @@ __device__ inline void factor_walk(const Params& p, const LmState& st, const Ban
         }
         __syncwarp(tm.mask);
         // Block i's stage has been read for the last time.
-        if (next) stage_store<false>(S, f, i + 1, t);
+        if (next) stage_store<false>(S, f, i + step, t);
         // The next block's Schur term (rows) and eliminated rhs (thread M) in
         // one loop: as two branches they would run one after the other. All
         // dots are formed (the team runs the longest row's anyway) and the
@@ -380,6 +399,11 @@ __device__ inline void factor_walk(const Params& p, const LmState& st, const Ban
         for (int r = 0; r <= t; ++r) sg.sl[s * M * M + r * M + t] = SL[t][r];
         sg.rl[s * M + t] = rl;
     }
+    if (reverse && row) {
+        // The left separator's share: the last Schur term and eliminated rhs.
+        for (int r = 0; r <= t; ++r) sg.sl[s * M * M + r * M + t] = D[t][r];
+        sg.rl[s * M + t] = carry[t];
+    }
 }
 
 // The thread block's shared memory for factor_walk.
@@ -402,10 +426,12 @@ extern "C" __global__ void __launch_bounds__(TPB)
     Team tm;
     if (!team_of(a, sg, tm)) return;
     factor_walk<false>(p, st, a, sg, rhs, rhs_scale, tm, sm_stage[tm.lt], sm_d[tm.lt], sm_w[tm.lt], sm_sl[tm.lt],
-                       sm_z[tm.lt], sm_carry[tm.lt]);
+                       sm_z[tm.lt], sm_carry[tm.lt], false);
 }
 
-// A level of one segment per trajectory (direct, spike's last level).
+// A chain level: one segment per trajectory (direct on short chains,
+// spike's last level), or two walking towards their separator, the middle
+// block (direct: block Thomas from both ends, the twisted factorization).
 extern "C" __global__ void __launch_bounds__(TPB)
     factor_chain(Params p, LmState st, int iteration, Band a, Segments sg, const double* rhs, double rhs_scale) {
     if (finished(st, iteration)) return;
@@ -415,7 +441,7 @@ extern "C" __global__ void __launch_bounds__(TPB)
     Team tm;
     if (!team_of(a, sg, tm)) return;
     factor_walk<true>(p, st, a, sg, rhs, rhs_scale, tm, sm_stage[tm.lt], sm_d[tm.lt], sm_w[tm.lt], sm_sl[tm.lt],
-                      sm_z[tm.lt], sm_carry[tm.lt]);
+                      sm_z[tm.lt], sm_carry[tm.lt], tm.seg == 1);
 }
 
 // The reduced system on the separators (block tridiagonal, SPD: a Schur
@@ -471,32 +497,36 @@ __device__ inline void load_factor(const real* c, int t, real* crow, real* ccol)
     }
 }
 
-// A level of one segment: x_i = u_i - G_i x_{i+1} from the last block back
-// (factor_chain left G and u), the next block's G and u loaded while this
-// block's product runs.
+// A chain level: x_i = u_i - G_i x_{i+1} from the last block back (the
+// second team of a twisted level: x_i = u_i - G_i x_{i-1} up from the
+// separator), the next block's G and u loaded while this block's product
+// runs. xs: the separator's value (twisted levels), x: this level's answer.
 extern "C" __global__ void __launch_bounds__(TPB)
-    solve_chain(LmState st, int iteration, Band a, Segments sg, double* x) {
+    solve_chain(LmState st, int iteration, Band a, Segments sg, const double* xs, double* x) {
     if (finished(st, iteration)) return;
-    __shared__ real sm_x[TEAMS][M];  // x_{i+1}, across the team
+    __shared__ real sm_x[TEAMS][M];  // the last block's x, across the team
     Team tm;
     if (!team_of(a, sg, tm)) return;
     const int t = tm.t;
-    const bool row = tm.row;
+    const bool row = tm.row, up = tm.seg == 1;
+    const int start = up ? tm.first : tm.last - 1, step = up ? 1 : -1;
     real* xn = sm_x[tm.lt];
     const long base = (long)tm.b * a.blocks;
+    const double* sep = xs + (long)tm.b * (sg.count - 1) * M;
     real gn[M], un = 0;
     auto load = [&](int i) {
 #pragma unroll
         for (int r = 0; r < M; ++r) gn[r] = row ? sg.gt[(base + i) * M * M + r * M + t] : (real)0;
         un = row ? (real)sg.u[(base + i) * M + t] : (real)0;
     };
-    load(tm.last - 1);
-    if (row) xn[t] = 0;
-    for (int i = tm.last - 1; i >= tm.first; --i) {
+    load(start);
+    if (row) xn[t] = sg.count > 1 ? (real)sep[t] : (real)0;
+    if (row && tm.has_right) x[(base + tm.last) * M + t] = sep[t];
+    for (int i = start; i >= tm.first && i < tm.last; i += step) {
         real g[M], even = un, odd = 0;
 #pragma unroll
         for (int r = 0; r < M; ++r) g[r] = gn[r];
-        if (i > tm.first) load(i - 1);
+        if (i + step >= tm.first && i + step < tm.last) load(i + step);
         __syncwarp(tm.mask);
 #pragma unroll
         for (int r = 0; r < M; r += 2) {

@@ -74,24 +74,28 @@ static double run_case(Rng& rng, int batch, int frames, int L0, int Ld) {
     double pivot = 0;
     LmState st{};
     st.done = &done; st.error = err; st.error_pivot = &pivot;
-    struct Lv { int blocks, length, count; std::vector<real> c, sr, sl, sc, ed, el, gt; std::vector<double> rr, rl, rhs, x, u; Segments sg; Band band; };
+    // Levels as segment_levels builds them; L0 = 0: direct (block Thomas from
+    // both ends: two teams onto the middle block, then that block).
+    struct Lv { int blocks, length, count; bool chain; std::vector<real> c, sr, sl, sc, ed, el, gt; std::vector<double> rr, rl, rhs, x, u; Segments sg; Band band; };
     std::vector<Lv> lv;
-    int lb = blocks, len = L0;
+    const bool direct = L0 == 0;
+    int lb = blocks, len = direct ? (blocks < 3 ? std::max(blocks, 1) : (blocks + 1) / 2) : L0;
     long scale = 1;
     while (true) {
         Lv l; l.blocks = lb; l.length = len; l.count = std::max(1, (lb + len - 1) / len);
+        l.chain = direct || l.count == 1;
         l.c.resize((size_t)batch * lb * MP); l.sr.resize((size_t)batch * l.count * M * M); l.sl = l.sr; l.sc = l.sr;
         l.rr.resize((size_t)batch * l.count * M); l.rl = l.rr;
-        if (l.count == 1) { l.gt.resize((size_t)batch * lb * M * M); l.u.resize((size_t)batch * lb * M); }
+        if (l.chain) { l.gt.resize((size_t)batch * lb * M * M); l.u.resize((size_t)batch * lb * M); }
         l.sg = Segments{len, l.count, scale, l.c.data(), l.sr.data(), l.sl.data(), l.sc.data(), l.rr.data(), l.rl.data(), nullptr, nullptr};
         lv.push_back(std::move(l));
         if (lv.back().count == 1) break;
-        scale *= len; lb = lv.back().count - 1; len = Ld;
+        scale *= len; lb = lv.back().count - 1; len = direct ? 1 : Ld;
     }
     for (size_t k = 0; k < lv.size(); ++k) {
         Lv& l = lv[k];
         l.sg.c = l.c.data(); l.sg.sr = l.sr.data(); l.sg.sl = l.sl.data(); l.sg.sc = l.sc.data(); l.sg.rr = l.rr.data(); l.sg.rl = l.rl.data();
-        if (l.count == 1) { l.sg.gt = l.gt.data(); l.sg.u = l.u.data(); }
+        if (l.chain) { l.sg.gt = l.gt.data(); l.sg.u = l.u.data(); }
         if (k > 0) {
             l.ed.resize((size_t)batch * l.blocks * M * M); l.el = l.ed; l.rhs.resize((size_t)batch * l.blocks * M); l.x = l.rhs;
             l.band = Band{l.ed.data(), l.el.data(), nullptr, nullptr, nullptr, batch, l.blocks};
@@ -107,7 +111,7 @@ static double run_case(Rng& rng, int batch, int frames, int L0, int Ld) {
         int teams = batch * l.count;
         Band band = l.band; Segments sg = l.sg;
         launch((teams + TEAMS - 1) / TEAMS, TPB, TEAM, [&] {
-            if (l.count == 1)
+            if (l.chain)
                 factor_chain(p, st, 0, band, sg, r, sc);
             else
                 factor_segments(p, st, 0, band, sg, r, sc);
@@ -128,8 +132,8 @@ static double run_case(Rng& rng, int batch, int frames, int L0, int Ld) {
         Band band = l.band; Segments sg = l.sg;
         double sc = k == 0 ? -1.0 : 1.0;
         launch((teams + TEAMS - 1) / TEAMS, TPB, TEAM, [&] {
-            if (l.count == 1)
-                solve_chain(st, 0, band, sg, xo);
+            if (l.chain)
+                solve_chain(st, 0, band, sg, xs, xo);
             else
                 solve_segments(p, st, 0, band, sg, r, sc, xs, xo);
         });
@@ -143,8 +147,9 @@ static double run_case(Rng& rng, int batch, int frames, int L0, int Ld) {
 int main() {
     Rng rng{std::mt19937_64(7)};
     double worst = 0;
-    // The last case is direct: one segment of the whole chain.
-    int cases[][4] = {{1, 3, 16, 4}, {2, 9, 2, 2}, {1, 40, 3, 5}, {3, 131, 16, 4}, {2, 77, 4, 2}, {1, 250, 2, 3}, {2, 61, 1000, 4}};
+    // L = 0: direct (a one-segment chain below 3 blocks, else two teams from both ends).
+    int cases[][4] = {{1, 3, 16, 4}, {2, 9, 2, 2}, {1, 40, 3, 5}, {3, 131, 16, 4}, {2, 77, 4, 2}, {1, 250, 2, 3},
+                      {2, 61, 0, 0}, {1, 4, 0, 0}, {2, 5, 0, 0}, {3, 14, 0, 0}};
     for (auto& c : cases) {
         double r = run_case(rng, c[0], c[1], c[2], c[3]);
         printf("B=%d frames=%d L=%d/%d: max error / max |x| = %.2e\n", c[0], c[1], c[2], c[3], r);

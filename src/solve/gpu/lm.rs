@@ -118,25 +118,34 @@ fn grid(n: usize, per: usize) -> (u32, u32, u32) {
 }
 
 /// The shape of one level of the segment recursion: its blocks, cut into
-/// `count` segments of `length`.
+/// `count` segments of `length`. A chain level (one segment, or a twisted
+/// pair walking towards their separator) keeps G and u for its solve.
 struct LevelShape {
     blocks: usize,
     length: usize,
     count: usize,
+    chain: bool,
 }
 
 /// The recursion's levels for chains of `blocks` blocks, down to the level
-/// that is one segment (direct: level 0 already is).
+/// that is one segment. direct: block Thomas from both ends (the twisted
+/// factorization: two teams eliminate towards the middle block, level 1),
+/// one segment for chains of fewer than 3 blocks.
 fn segment_levels(blocks: usize, settings: &GpuSettings) -> Vec<LevelShape> {
-    let mut length = match settings.backend {
-        GpuBackend::Direct => blocks.max(1),
-        _ => settings.segment_length.max(2),
-    };
+    if settings.backend == GpuBackend::Direct {
+        let whole = LevelShape { blocks, length: blocks.max(1), count: 1, chain: true };
+        if blocks < 3 {
+            return vec![whole];
+        }
+        let twisted = LevelShape { blocks, length: blocks.div_ceil(2), count: 2, chain: true };
+        return vec![twisted, LevelShape { blocks: 1, length: 1, count: 1, chain: true }];
+    }
+    let mut length = settings.segment_length.max(2);
     let mut levels = Vec::new();
     let mut level_blocks = blocks;
     loop {
         let count = level_blocks.div_ceil(length).max(1);
-        levels.push(LevelShape { blocks: level_blocks, length, count });
+        levels.push(LevelShape { blocks: level_blocks, length, count, chain: count == 1 });
         if count == 1 {
             return levels;
         }
@@ -234,7 +243,7 @@ impl Linear {
             });
         } else {
             let mut scale = 1i64;
-            for LevelShape { blocks: level_blocks, length, count } in segment_levels(blocks, settings) {
+            for LevelShape { blocks: level_blocks, length, count, chain } in segment_levels(blocks, settings) {
                 let c = arena.zeros::<u8>(batch * level_blocks * spec.m() * (m + 1) / 2 * rb)?;
                 let g = arena.gpu;
                 let mut storage = vec![];
@@ -252,7 +261,7 @@ impl Linear {
                     gt: 0,
                     u: 0,
                 };
-                if count == 1 {
+                if chain {
                     // The walk back's G_i and u_i per block.
                     let gt = arena.zeros::<u8>(batch * level_blocks * m * m * rb)?;
                     let u = arena.zeros::<f64>(batch * level_blocks * m)?;
@@ -260,7 +269,8 @@ impl Linear {
                     segments.u = ptr(arena.gpu, &u);
                     storage.push(gt);
                     reduced.push(u);
-                } else {
+                }
+                if count > 1 {
                     let mats: Vec<CudaSlice<u8>> =
                         (0..3).map(|_| arena.zeros::<u8>(batch * count * m * m * rb)).collect::<Result<_, _>>()?;
                     let vecs: Vec<CudaSlice<f64>> =
@@ -271,8 +281,8 @@ impl Linear {
                     segments.sc = ptr(g, &mats[2]);
                     segments.rr = ptr(g, &vecs[0]);
                     segments.rl = ptr(g, &vecs[1]);
-                    storage = mats;
-                    reduced = vecs;
+                    storage.extend(mats);
+                    reduced.extend(vecs);
                 }
                 storage.push(c);
                 let explicit = if levels.is_empty() {
@@ -355,8 +365,8 @@ impl Linear {
             let (r, scale) = rhss[l];
             let teams = self.batch * level.segments.count as usize;
             let sg = level.segments;
-            // One segment per trajectory (no separators): its own kernels.
-            let factor = if sg.count == 1 { "factor_chain" } else { "factor_segments" };
+            // Chain levels (no spike rows): their own kernels.
+            let factor = if sg.gt != 0 { "factor_chain" } else { "factor_segments" };
             launch!(
                 gpu,
                 spec,
@@ -400,19 +410,9 @@ impl Linear {
             let xs = self.levels.get(l + 1).map_or(0, |n| ptr(gpu, n.x.as_ref().expect("deeper levels own x")));
             let xl = level.x.as_ref().map_or(x, |b| ptr(gpu, b));
             let (band, sg, (r, scale)) = (bands[l], level.segments, rhss[l]);
-            if sg.count == 1 {
-                launch!(
-                    gpu,
-                    spec,
-                    "solve_chain",
-                    grid(teams, teams_per_block),
-                    tpb,
-                    state,
-                    &iteration,
-                    &band,
-                    &sg,
-                    &xl
-                );
+            if sg.gt != 0 {
+                let g = grid(teams, teams_per_block);
+                launch!(gpu, spec, "solve_chain", g, tpb, state, &iteration, &band, &sg, &xs, &xl);
                 continue;
             }
             launch!(
@@ -835,13 +835,13 @@ fn estimate_bytes(spec: Spec, batch: usize, frames: usize, settings: &GpuSetting
             .iter()
             .enumerate()
             .map(|(l, s)| {
-                // Factors; 3 m x m blocks and 2 vectors per segment (one segment: G and u per block);
-                // deeper levels' explicit band, rhs and x.
+                // Factors; 3 m x m blocks and 2 vectors per segment; a chain level's G and u per
+                // block; deeper levels' explicit band, rhs and x.
                 let factors = s.blocks * m * (m + 1) / 2 * rb;
-                let reduced =
-                    if s.count > 1 { s.count * (3 * m * m * rb + 2 * m * 8) } else { s.blocks * (m * m * rb + m * 8) };
+                let reduced = if s.count > 1 { s.count * (3 * m * m * rb + 2 * m * 8) } else { 0 };
+                let walk = if s.chain { s.blocks * (m * m * rb + m * 8) } else { 0 };
                 let explicit = if l > 0 { s.blocks * (2 * m * m * rb + 2 * m * 8) } else { 0 };
-                factors + reduced + explicit
+                factors + reduced + walk + explicit
             })
             .sum(),
     };
