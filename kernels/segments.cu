@@ -228,15 +228,15 @@ __device__ inline void column_solve(const real (*D)[M + 1], const real (&inv)[M]
 // of each block belongs to thread t; thread M carries the right-hand side
 // as an extra row, so y = C^-1 b is the same triangular solve as W = L C^-T.
 // A chain level (direct, spike's last level) has no spike rows and keeps G
-// and u (ONE_SEGMENT); `reverse` walks its segment from the end down onto
-// its left separator (the second team of a twisted level).
-template <bool ONE_SEGMENT>
+// and u (CHAIN); `reverse` walks its segment from the end down onto its
+// left separator (the second team of a twisted level).
+template <bool CHAIN>
 __device__ inline void factor_walk(const Params& p, const LmState& st, const Band& a, const Segments& sg,
                                    const double* rhs, double rhs_scale, const Team& tm, Stage<false>& S,
                                    real (*D)[M + 1], real (*W)[M + 1], real (*SL)[M + 1], real (*Z)[M + 1],
                                    double* carry, bool reverse) {
     const int t = tm.t, b = tm.b;
-    const bool row = tm.row, has_left = !ONE_SEGMENT && tm.has_left;
+    const bool row = tm.row, has_left = !CHAIN && tm.has_left;
     const int start = reverse ? tm.last - 1 : tm.first, step = reverse ? -1 : 1;
     real rl = 0;
 #pragma unroll
@@ -312,7 +312,7 @@ __device__ inline void factor_walk(const Params& p, const LmState& st, const Ban
                 if (c < t) D[t][c] = d[c];
                 if (c <= t) sg.c[blk * MP + t * (t + 1) / 2 + c] = c == t ? own_inv : d[c];
                 // A copy of the factor for G and u, which come after D holds the Schur term.
-                if (ONE_SEGMENT && c <= t) Z[t][c] = c == t ? own_inv : d[c];
+                if (CHAIN && c <= t) Z[t][c] = c == t ? own_inv : d[c];
             }
         }
         __syncwarp(tm.mask);
@@ -365,7 +365,7 @@ __device__ inline void factor_walk(const Params& p, const LmState& st, const Ban
 #pragma unroll
             for (int r = 0; r < M; ++r) z[r] = zn[r];
         }
-        if (ONE_SEGMENT) {
+        if (CHAIN) {
             // g C = w (row vectors, w's last use), last column first: g^T = C^-T C^-1 (row t of
             // L_i)^T is column t of G_i; for the rhs row (thread M), u_i.
 #pragma unroll
@@ -406,42 +406,37 @@ __device__ inline void factor_walk(const Params& p, const LmState& st, const Ban
     }
 }
 
-// The thread block's shared memory for factor_walk.
-#define FACTOR_SHARED                                                                           \
-    __shared__ Stage<false> sm_stage[TEAMS];                                                    \
-    __shared__ real sm_d[TEAMS][M][M + 1];     /* the block, its factor, the next Schur term */ \
-    __shared__ real sm_w[TEAMS][M + 1][M + 1]; /* rows of L C^-T, and C^-1 b as row M */        \
-    __shared__ real sm_z[TEAMS][M][M + 1];     /* the spike's rows (or the factor's copy) */    \
-    __shared__ real sm_sl[TEAMS][M][M + 1];    /* -sum Z Z^T onto the left separator */         \
-    __shared__ double sm_carry[TEAMS][M];      /* the eliminated rhs of the next block */
-
-// Levels with separators (spike). Separate kernels for the two kinds of
-// level: one holding both walks needs far more registers than either.
-extern "C" __global__ void __launch_bounds__(TPB)
-    factor_segments(Params p, LmState st, int iteration, Band a, Segments sg, const double* rhs, double rhs_scale) {
-    if (finished(st, iteration)) return;
-    FACTOR_SHARED
-    load_stencils(p, block_stencils);
-    __syncthreads();
-    Team tm;
-    if (!team_of(a, sg, tm)) return;
-    factor_walk<false>(p, st, a, sg, rhs, rhs_scale, tm, sm_stage[tm.lt], sm_d[tm.lt], sm_w[tm.lt], sm_sl[tm.lt],
-                       sm_z[tm.lt], sm_carry[tm.lt], false);
-}
-
-// A chain level: one segment per trajectory (direct on short chains,
+// A level's factorization: spike's levels with separators (CHAIN false),
+// or a chain level: one segment per trajectory (direct on short chains,
 // spike's last level), or two walking towards their separator, the middle
 // block (direct: block Thomas from both ends, the twisted factorization).
-extern "C" __global__ void __launch_bounds__(TPB)
-    factor_chain(Params p, LmState st, int iteration, Band a, Segments sg, const double* rhs, double rhs_scale) {
+// One kernel each: one holding both walks needs far more registers.
+template <bool CHAIN>
+__device__ inline void factor_level(const Params& p, const LmState& st, int iteration, const Band& a,
+                                    const Segments& sg, const double* rhs, double rhs_scale) {
     if (finished(st, iteration)) return;
-    FACTOR_SHARED
+    __shared__ Stage<false> sm_stage[TEAMS];
+    __shared__ real sm_d[TEAMS][M][M + 1];      // the block, its factor, then the next block's Schur term
+    __shared__ real sm_w[TEAMS][M + 1][M + 1];  // rows of L C^-T, and C^-1 b as row M
+    __shared__ real sm_z[TEAMS][M][M + 1];      // the spike's rows (chain: the factor's copy)
+    __shared__ real sm_sl[TEAMS][M][M + 1];     // -sum Z Z^T onto the left separator
+    __shared__ double sm_carry[TEAMS][M];       // the eliminated right-hand side of the next block
     load_stencils(p, block_stencils);
     __syncthreads();
     Team tm;
     if (!team_of(a, sg, tm)) return;
-    factor_walk<true>(p, st, a, sg, rhs, rhs_scale, tm, sm_stage[tm.lt], sm_d[tm.lt], sm_w[tm.lt], sm_sl[tm.lt],
-                      sm_z[tm.lt], sm_carry[tm.lt], tm.seg == 1);
+    factor_walk<CHAIN>(p, st, a, sg, rhs, rhs_scale, tm, sm_stage[tm.lt], sm_d[tm.lt], sm_w[tm.lt], sm_sl[tm.lt],
+                       sm_z[tm.lt], sm_carry[tm.lt], CHAIN && tm.seg == 1);
+}
+
+extern "C" __global__ void __launch_bounds__(TPB)
+    factor_segments(Params p, LmState st, int iteration, Band a, Segments sg, const double* rhs, double rhs_scale) {
+    factor_level<false>(p, st, iteration, a, sg, rhs, rhs_scale);
+}
+
+extern "C" __global__ void __launch_bounds__(TPB)
+    factor_chain(Params p, LmState st, int iteration, Band a, Segments sg, const double* rhs, double rhs_scale) {
+    factor_level<true>(p, st, iteration, a, sg, rhs, rhs_scale);
 }
 
 // The reduced system on the separators (block tridiagonal, SPD: a Schur
