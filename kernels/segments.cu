@@ -183,25 +183,17 @@ __device__ inline void add_d_row(const Params& p, const Band& a, const Frames& d
     }
 }
 
-template <class Frames>
-__device__ inline void l_row(const Params& p, const Band& a, const Frames& d, int b, int i, int t, real* out) {
+// Row t of L_i into `out`, or with COLUMN its column t (row t of L_i^T:
+// the coupling of block i's row t to block i + 1, for a walk down the chain).
+template <bool COLUMN, class Frames>
+__device__ inline void l_line(const Params& p, const Band& a, const Frames& d, int b, int i, int t, real* out) {
     if (a.el) {
 #pragma unroll
-        for (int u = 0; u < M; ++u) out[u] = lower_entry(p, a, d, b, i, t, u);
+        for (int u = 0; u < M; ++u) out[u] = COLUMN ? lower_entry(p, a, d, b, i, u, t) : lower_entry(p, a, d, b, i, t, u);
+    } else if (COLUMN) {
+        composed_l_col(d, i, t, out);
     } else {
         composed_l_row(d, i, t, out);
-    }
-}
-
-// Column t of L_i into `out` (row t of L_i^T, the coupling of block i's row
-// t to block i + 1, for a walk down the chain).
-template <class Frames>
-__device__ inline void l_col(const Params& p, const Band& a, const Frames& d, int b, int i, int t, real* out) {
-    if (a.el) {
-#pragma unroll
-        for (int u = 0; u < M; ++u) out[u] = lower_entry(p, a, d, b, i, u, t);
-    } else {
-        composed_l_col(d, i, t, out);
     }
 }
 
@@ -271,9 +263,9 @@ __device__ inline void factor_walk(const Params& p, const LmState& st, const Ban
             // Row t of the coupling to the next block (L_i, or L_{i-1}^T in
             // reverse), in W[t] until this block's W replaces it.
             if (reverse) {
-                l_col(p, a, S, b, i - 1, t, W[t]);
+                l_line<true>(p, a, S, b, i - 1, t, W[t]);
             } else if (next) {
-                l_row(p, a, S, b, i, t, W[t]);
+                l_line<false>(p, a, S, b, i, t, W[t]);
             } else {
                 for (int r = 0; r < M; ++r) W[t][r] = 0;
             }
@@ -563,7 +555,7 @@ extern "C" __global__ void __launch_bounds__(TPB)
     // Row t of L_i into L[t], visible to the team.
     auto build_l = [&](int i) {
         __syncwarp(tm.mask);
-        if (row) l_row(p, a, S, b, i, t, L[t]);
+        if (row) l_line<false>(p, a, S, b, i, t, L[t]);
         __syncwarp(tm.mask);
     };
     real carry = 0;
