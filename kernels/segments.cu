@@ -16,10 +16,12 @@ struct Segments {
     real* sc;           // S(right separator, left separator)
     double* rr;
     double* rl;
-    // A level of one segment (direct, spike's last level): per block G_i =
-    // D_i^-1 L_i^T (column t at gt[t M ..]) and u_i = D_i^-1 b_i, D_i and b_i
-    // after elimination, so that its solve is the walk x_i = u_i - G_i x_{i+1}.
-    // Null on levels with separators.
+    // A chain level (one segment; or direct's two teams, walking towards the
+    // middle block): per block G_i = D_i^-1 R_i^T (column t at gt[t M ..])
+    // and u_i = D_i^-1 b_i, D_i and b_i after elimination and R_i the
+    // coupling to the next block walked (L_i, or L_{i-1}^T walking down), so
+    // that its solve is the walk x_i = u_i - G_i x_next. Null on spike's
+    // levels with separators.
     real* gt;
     double* u;
 };
