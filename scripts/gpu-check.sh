@@ -4,7 +4,7 @@
 # $OUT (the device tool's result folder) or ./gpu-out. Each command is
 # time-boxed and `all` runs the stages most important first, so a short
 # device lease still returns the main numbers.
-#   scripts/gpu-check.sh [tests|spike|repose|horizons|pcgcap|backends|profile120|batches|ceilings|resources|profile|stalls|all]...
+#   scripts/gpu-check.sh [quick|tests|spike|repose|horizons|pcgcap|backends|profile120|batches|ceilings|resources|profile|stalls|all]...
 set -uo pipefail
 out=${OUT:-gpu-out}
 mkdir -p "$out"
@@ -19,6 +19,14 @@ stages=("$@")
   stages=(tests spike repose horizons backends batches ceilings profile)
 for stage in "${stages[@]}"; do
   case $stage in
+    quick)
+      # The headline figures in about two minutes, for short leases: the sweep at
+      # T = 120, 960, 7680 (B = 4) for every backend, pcg capped at 20 steps, the sample.
+      sweep 40 sweep.log $e bench --horizons 120,960,7680 --batches 4 --backends spike,pcg,direct \
+        --json "$out/sweep-quick.json"
+      sweep 15 sweep.log $e bench --horizons 120,960 --batches 4 --backends pcg --cg-steps 20 \
+        --json "$out/sweep-quick-pcg20.json"
+      run 20 bench.log $e bench --device gpu --sizes 1152x912 --backends spike --json "$out/bench-spike.json" ;;
     tests)
       # 120 s: direct at 288x228 walks 36 k blocks in sequence per LM iteration.
       run 120 tests.log ./.gpu/gpu-tests ;;
@@ -97,7 +105,7 @@ for stage in "${stages[@]}"; do
       done
       tar czf "$out/stalls.tgz" -C /tmp $(cd /tmp && ls stalls-*-details.txt stalls-*-sass.csv) \
         -C "$out" $(cd "$out" && ls stalls-*.log) && rm -f "$out"/stalls-*.log ;;
-    *) echo "unknown stage $stage (tests, spike, repose, horizons, pcgcap, backends, profile120, batches, ceilings, resources, profile, stalls, all)"; exit 2 ;;
+    *) echo "unknown stage $stage (quick, tests, spike, repose, horizons, pcgcap, backends, profile120, batches, ceilings, resources, profile, stalls, all)"; exit 2 ;;
   esac
 done
 exit $status
