@@ -291,6 +291,49 @@ __device__ inline bool finished(const LmState& s, int iteration) {
     return d != 0 && d <= iteration;
 }
 
+// A non-positive pivot at row `row` of block block0 of trajectory b (the
+// first report wins).
+__device__ inline void report_pivot(const LmState& s, int b, long block0, int row, double pivot) {
+    if (atomicCAS(s.error, 0, 1) == 0) {
+        s.error[1] = b;
+        s.error[2] = (int)(block0 * KFR + row / NDOF);
+        s.error[3] = row % NDOF;
+        *s.error_pivot = pivot;
+    }
+}
+
+// Cholesky of an M x M block across a team, row t in registers (d: entries
+// u <= t in, L's row t out below the diagonal): column c's pivot and
+// multipliers come by shuffle, so a column costs one round of shuffles,
+// not two barriers and a pass through shared memory. inv: every pivot's
+// inverse square root (own_inv: row t's). Every thread sees each pivot, so
+// the first bad one is known team-wide without a branch in the loop (a bad
+// pivot makes all later ones NaN): its column is returned (-1 if none),
+// its value in bad_pivot.
+__device__ inline int team_cholesky(unsigned mask, int t, real (&d)[M], real (&inv)[M], real& own_inv,
+                                    real& bad_pivot) {
+    int bad = -1;
+    own_inv = 0;
+    bad_pivot = 0;
+#pragma unroll
+    for (int c = 0; c < M; ++c) {
+        real dcc = __shfl_sync(mask, d[c], c, TEAM);
+        inv[c] = inv_sqrt(dcc);
+        own_inv = t == c ? inv[c] : own_inv;
+        bool first_bad = !(dcc > 0) && bad < 0;
+        bad = first_bad ? c : bad;
+        bad_pivot = first_bad ? dcc : bad_pivot;
+        real ltc = t > c ? d[c] * inv[c] : (real)0;
+        if (t > c) d[c] = ltc;
+#pragma unroll
+        for (int r = c + 1; r < M; ++r) {
+            real lrc = __shfl_sync(mask, ltc, r, TEAM);
+            if (t >= r) d[r] -= ltc * lrc;
+        }
+    }
+    return bad;
+}
+
 // ---- The damped band as every linear backend reads it: composed on the
 // fly from the per-frame systems (the LM's level 0) or stored explicitly
 // (SPIKE's reduced systems, tests).

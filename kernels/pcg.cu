@@ -169,31 +169,9 @@ __device__ inline void invert_block(const LmState& st, const Band& a, const Cg& 
     real d[M];
 #pragma unroll
     for (int u = 0; u < M; ++u) d[u] = t < M && u <= t ? (real)entry(t, u) : (real)0;
-    // The first bad pivot, team-wide (as in factor_segments).
-    real own_inv = 0, bad_pivot = 0;
-    int bad = -1;
-#pragma unroll
-    for (int c = 0; c < M; ++c) {
-        real dcc = __shfl_sync(mask, d[c], c, TEAM);
-        real inv = inv_sqrt(dcc);
-        own_inv = t == c ? inv : own_inv;
-        bool first_bad = !(dcc > 0) && bad < 0;
-        bad = first_bad ? c : bad;
-        bad_pivot = first_bad ? dcc : bad_pivot;
-        real ltc = t > c ? d[c] * inv : (real)0;
-        if (t > c) d[c] = ltc;
-#pragma unroll
-        for (int r = c + 1; r < M; ++r) {
-            real lrc = __shfl_sync(mask, ltc, r, TEAM);
-            if (t >= r) d[r] -= ltc * lrc;
-        }
-    }
-    if (t == 0 && bad >= 0 && atomicCAS(st.error, 0, 1) == 0) {
-        st.error[1] = b;
-        st.error[2] = i * KFR + bad / NDOF;
-        st.error[3] = bad % NDOF;
-        *st.error_pivot = (double)bad_pivot;
-    }
+    real inv[M], own_inv, bad_pivot;
+    int bad = team_cholesky(mask, t, d, inv, own_inv, bad_pivot);
+    if (t == 0 && bad >= 0) report_pivot(st, b, i, bad, (double)bad_pivot);
     // Row t of Y: y accumulates sum_k L(t, k) Y(k, .) over the finished rows k < t.
     real y[M];
 #pragma unroll

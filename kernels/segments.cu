@@ -26,15 +26,6 @@ struct Segments {
     double* u;
 };
 
-__device__ inline void report_pivot(const LmState& s, int b, long block0, int row, double pivot) {
-    if (atomicCAS(s.error, 0, 1) == 0) {
-        s.error[1] = b;
-        s.error[2] = (int)(block0 * KFR + row / NDOF);
-        s.error[3] = row % NDOF;
-        *s.error_pivot = pivot;
-    }
-}
-
 // One team's place: trajectory b, segment seg, interior blocks
 // [first, last), a right separator at `last` unless it is the chain's end.
 struct Team {
@@ -273,40 +264,21 @@ __device__ inline void factor_walk(const Params& p, const LmState& st, const Ban
             }
         }
         __syncwarp(tm.mask);
-        // Cholesky with row t in registers: column c's pivot and multipliers
-        // come by shuffle, so a column costs one round of shuffles, not two
-        // barriers and a pass through shared memory.
+        // The block's Cholesky factor, row t in registers.
         real d[M];
 #pragma unroll
         for (int r = 0; r < M; ++r) d[r] = row ? D[t][r] : (real)0;
-        // Every thread sees each pivot, so the first bad one is known team-wide
-        // without a branch in the loop (a bad pivot makes all later ones NaN).
-        real inv[M], own_inv = 0, bad_pivot = 0;
-        int bad = -1;
-#pragma unroll
-        for (int c = 0; c < M; ++c) {
-            real dcc = __shfl_sync(tm.mask, d[c], c, TEAM);
-            inv[c] = inv_sqrt(dcc);
-            own_inv = t == c ? inv[c] : own_inv;
-            bool first_bad = !(dcc > 0) && bad < 0;
-            bad = first_bad ? c : bad;
-            bad_pivot = first_bad ? dcc : bad_pivot;
-            real ltc = t > c ? d[c] * inv[c] : (real)0;
-            if (t > c) d[c] = ltc;
-#pragma unroll
-            for (int r = c + 1; r < M; ++r) {
-                real lrc = __shfl_sync(tm.mask, ltc, r, TEAM);
-                if (t >= r) d[r] -= ltc * lrc;
-            }
-        }
+        real inv[M], own_inv, bad_pivot;
+        int bad = team_cholesky(tm.mask, t, d, inv, own_inv, bad_pivot);
         if (t == 0 && bad >= 0) report_pivot(st, b, (i + 1) * sg.origin_scale - 1, bad, (double)bad_pivot);
         if (row) {
 #pragma unroll
             for (int c = 0; c < M; ++c) {
                 if (c < t) D[t][c] = d[c];
-                if (c <= t) sg.c[blk * MP + t * (t + 1) / 2 + c] = c == t ? own_inv : d[c];
+                real factor = c == t ? own_inv : d[c];
+                if (c <= t) sg.c[blk * MP + t * (t + 1) / 2 + c] = factor;
                 // A copy of the factor for G and u, which come after D holds the Schur term.
-                if (CHAIN && c <= t) Z[t][c] = c == t ? own_inv : d[c];
+                if (CHAIN && c <= t) Z[t][c] = factor;
             }
         }
         __syncwarp(tm.mask);
