@@ -133,9 +133,8 @@ struct LevelShape {
 /// one segment for chains of fewer than 3 blocks.
 fn segment_levels(blocks: usize, settings: &GpuSettings) -> Vec<LevelShape> {
     if settings.backend == GpuBackend::Direct {
-        let whole = LevelShape { blocks, length: blocks.max(1), count: 1, chain: true };
         if blocks < 3 {
-            return vec![whole];
+            return vec![LevelShape { blocks, length: blocks.max(1), count: 1, chain: true }];
         }
         let twisted = LevelShape { blocks, length: blocks.div_ceil(2), count: 2, chain: true };
         return vec![twisted, LevelShape { blocks: 1, length: 1, count: 1, chain: true }];
@@ -265,8 +264,8 @@ impl Linear {
                     // The walk back's G_i and u_i per block.
                     let gt = arena.zeros::<u8>(batch * level_blocks * m * m * rb)?;
                     let u = arena.zeros::<f64>(batch * level_blocks * m)?;
-                    segments.gt = ptr(arena.gpu, &gt);
-                    segments.u = ptr(arena.gpu, &u);
+                    segments.gt = ptr(g, &gt);
+                    segments.u = ptr(g, &u);
                     storage.push(gt);
                     reduced.push(u);
                 }
@@ -275,7 +274,6 @@ impl Linear {
                         (0..3).map(|_| arena.zeros::<u8>(batch * count * m * m * rb)).collect::<Result<_, _>>()?;
                     let vecs: Vec<CudaSlice<f64>> =
                         (0..2).map(|_| arena.zeros::<f64>(batch * count * m)).collect::<Result<_, _>>()?;
-                    let g = arena.gpu;
                     segments.sr = ptr(g, &mats[0]);
                     segments.sl = ptr(g, &mats[1]);
                     segments.sc = ptr(g, &mats[2]);
