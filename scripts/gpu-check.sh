@@ -4,13 +4,13 @@
 # $OUT (the device tool's result folder) or ./gpu-out. Each command is
 # time-boxed and `all` runs the stages most important first, so a short
 # device lease still returns the main numbers.
-#   scripts/gpu-check.sh [quick|tests|spike|repose|horizons|pcgcap|backends|profile120|batches|ceilings|resources|profile|stalls|all]...
+#   [ENGRAVE=bin GPU_TESTS=bin] scripts/gpu-check.sh [quick|tests|spike|repose|horizons|pcgcap|backends|profile120|batches|ceilings|resources|profile|stalls|all]...
 set -uo pipefail
 out=${OUT:-gpu-out}
 mkdir -p "$out"
 export ENGRAVE_KERNEL_CACHE=${ENGRAVE_KERNEL_CACHE:-/tmp/engrave-kernels}
 nvidia-smi --query-gpu=name,driver_version,memory.total,clocks.max.sm --format=csv,noheader | tee -a "$out/card.txt"
-e=./.gpu/engrave
+e=${ENGRAVE:-./.gpu/engrave}
 status=0
 run() { local limit=$1 log=$2; shift 2; timeout "$limit" "$@" 2>&1 | tee -a "$out/$log" || status=1; }
 sweep() { run "$@" --device gpu --iters 16 --repeats 5 --warmups 1 --sizes 1152x912; }
@@ -29,7 +29,7 @@ for stage in "${stages[@]}"; do
       run 20 bench.log $e bench --device gpu --sizes 1152x912 --backends spike --json "$out/bench-spike.json" ;;
     tests)
       # 120 s: direct at 288x228 walks 36 k blocks in sequence per LM iteration.
-      run 120 tests.log ./.gpu/gpu-tests ;;
+      run 120 tests.log ${GPU_TESTS:-./.gpu/gpu-tests} ;;
     spike)
       # First-ever compile (empty cache), then the sample at 1152x912, 32 LM iterations, B = 1.
       rm -rf "$ENGRAVE_KERNEL_CACHE"
