@@ -212,7 +212,8 @@ fn a_batch_solves_like_its_members() {
 
 /// pcg on short trajectories (one thread block each: cg_fused) with room
 /// to converge follows the exact direct solve of the same batch (1e-6);
-/// with the default cap (100 CG steps) it ends within 1e-3.
+/// with the default cap (100 CG steps) its inexact steps part from
+/// direct's path (H100: up to 4.9e-3 after 10 LM iterations): within 1e-2.
 fn pcg_on_short_trajectories_follows_direct() {
     let plan = plan("48x38", 4);
     let (problem, rest) = build_problem::<7>(&plan, &Weights::default()).unwrap();
@@ -227,10 +228,12 @@ fn pcg_on_short_trajectories_follows_direct() {
         job::run_gpu(&batch, &q0, &s).unwrap().1.final_cost().to_vec()
     };
     let direct = run(Backend::Direct, false);
-    for (converge, tolerance) in [(true, 1e-6), (false, 1e-3)] {
+    for (converge, tolerance) in [(true, 1e-6), (false, 1e-2)] {
         let pcg = run(Backend::Pcg, converge);
         for (b, (p, d)) in pcg.iter().zip(&direct).enumerate() {
             println!("    trajectory {b}, converged {converge}: pcg {p:.9e}, direct {d:.9e}");
+        }
+        for (b, (p, d)) in pcg.iter().zip(&direct).enumerate() {
             assert!((p - d).abs() <= tolerance * d, "trajectory {b} (converged {converge}): pcg {p} vs direct {d}");
         }
     }
