@@ -168,7 +168,9 @@ impl Registry {
     }
 
     fn options(&self) -> Vec<String> {
-        vec![format!("--gpu-architecture={}", self.arch), "--std=c++17".into()]
+        // --split-compile=0: each module's optimizer on all cores (the three
+        // modules already compile side by side; the largest sets the time).
+        vec![format!("--gpu-architecture={}", self.arch), "--std=c++17".into(), "--split-compile=0".into()]
     }
 
     fn image(&self, spec: Spec, module: &(&str, &str)) -> Result<(Vec<u8>, bool), GpuError> {
