@@ -160,6 +160,11 @@ pub enum JobError {
 pub struct Solution {
     #[serde(skip)]
     pub q: Vec<f64>,
+    /// Where the initialization put the frames (frames x joints) before any
+    /// warm-start correction: what a warm re-solve from this one subtracts
+    /// (see [`lm_start`]). Empty for the per-frame baseline.
+    #[serde(skip)]
+    pub init: Vec<f64>,
     /// The rest pose of the problem it solves.
     pub rest: Vec<f64>,
     pub dofs: usize,
@@ -217,13 +222,14 @@ pub fn solve_plan(plan: &Plan, settings: &SolveSettings, progress: &dyn Progress
     solve_plan_from(plan, settings, SolveFrom::default(), progress)
 }
 
-/// A previous solution to start a solve from, and the plan it solves (of
-/// the same raster, e.g. before the part moved).
+/// A previous solution to start a solve from (of the same raster, e.g.
+/// before the part moved): its joints and its initialization, frames x
+/// joints each ([`Solution::q`], [`Solution::init`]), solved with the same
+/// rest pose.
 #[derive(Clone, Copy)]
 pub struct WarmStart<'a> {
-    /// Frames x joints.
     pub q: &'a [f64],
-    pub plan: &'a Plan,
+    pub init: &'a [f64],
 }
 
 /// How a solve starts. The default is `solve_plan`'s: the plan's own rest
@@ -248,8 +254,8 @@ pub fn solve_plan_from(
 ) -> Result<Solution, JobError> {
     let (frames, dofs) = (plan.frames(), plan.chain.dofs());
     if let Some(warm) = from.warm {
-        if warm.q.len() != frames * dofs || warm.plan.frames() != frames {
-            return Err(JobError::WarmStart { got: warm.q.len(), frames, dofs });
+        if let Some(got) = [warm.q.len(), warm.init.len()].into_iter().find(|&n| n != frames * dofs) {
+            return Err(JobError::WarmStart { got, frames, dofs });
         }
         if settings.backend == Backend::Perframe {
             return Err(JobError::NotLm);
@@ -338,24 +344,25 @@ fn solve_fixed<const N: usize>(
     let (problem, rest) = problem_with_rest::<N>(plan, &settings.weights, from.rest)?;
     let warm = from.warm;
     let start = Instant::now();
-    let (q, lm, time_init_s, final_cost, gpu) = if on_gpu {
-        let (q, lm, time_init, cost, run) = solve_on_gpu(plan, &problem, &rest, settings, warm, start)?;
-        (q, lm, time_init, cost, Some(run))
+    let (q, init, lm, time_init_s, final_cost, gpu) = if on_gpu {
+        let (q, init, lm, time_init, cost, run) = solve_on_gpu(plan, &problem, &rest, settings, warm, start)?;
+        (q, init, lm, time_init, cost, Some(run))
     } else if settings.backend == Backend::Perframe {
         let (q, costs) = solve::per_frame_baseline(&problem, &rest, progress);
-        (q, LmReport::default(), 0.0, costs[0], None)
+        (q, Vec::new(), LmReport::default(), 0.0, costs[0], None)
     } else {
-        let mut q = lm_start(&problem, &settings.weights, plan, warm);
+        let (mut q, init) = lm_start(&problem, plan, warm);
         let time_init = start.elapsed().as_secs_f64();
         let mut solver = cpu_solver(settings, &problem)?;
         let report = solve::levenberg_marquardt(&problem, &mut q, solver.as_mut(), &settings.lm, progress)?;
         let cost = report.final_cost()[0];
-        (q, report, time_init, cost, None)
+        (q, init, report, time_init, cost, None)
     };
     let time_solve_s = start.elapsed().as_secs_f64();
     let metrics = evaluate(&problem, &plan.chain, &q, &plan.toolpath.kind);
     Ok(Solution {
         q,
+        init,
         rest: rest.as_slice().to_vec(),
         dofs: N,
         frames: problem.frames(),
@@ -461,7 +468,7 @@ fn solve_on_gpu<const N: usize>(
     settings: &SolveSettings,
     warm: Option<WarmStart>,
     start: Instant,
-) -> Result<(Vec<f64>, LmReport, f64, f64, GpuRun), JobError> {
+) -> Result<(Vec<f64>, Vec<f64>, LmReport, f64, f64, GpuRun), JobError> {
     Ok(if settings.backend == Backend::Perframe {
         let device = gpu()?;
         let (q, costs, seconds) = solve::gpu::per_frame_baseline(device, problem, rest, solve::ITERATIONS_PER_FRAME)?;
@@ -477,19 +484,20 @@ fn solve_on_gpu<const N: usize>(
             cg_iterations: None,
             spike_segments: None,
         };
-        (q, LmReport::default(), 0.0, costs[0], run)
+        (q, Vec::new(), LmReport::default(), 0.0, costs[0], run)
     } else {
-        let q0 = lm_start(problem, &settings.weights, plan, warm);
+        let (q0, init) = lm_start(problem, plan, warm);
         let time_init = start.elapsed().as_secs_f64();
         let (q, report, run) = run_gpu(problem, &q0, settings)?;
         let cost = report.final_cost()[0];
-        (q, report, time_init, cost, run)
+        (q, init, report, time_init, cost, run)
     })
 }
 
-/// Where LM starts: the plan's initialization (seeded by the problem's rest
-/// pose), plus, warm, what LM changed in the previous plan's (seeded
-/// alike). The initialization's per-frame IK carries the new targets,
+/// Where LM starts, and the initialization it is built on: the plan's
+/// initialization (seeded by the problem's rest pose), plus, warm, what LM
+/// changed in the previous plan's (seeded alike, kept by the previous
+/// solve: not planned again). The initialization's per-frame IK carries the new targets,
 /// including the change of the weakly held null-space motion (elbow, spin
 /// about the tool axis) that LM, damped there, is slowest to make; the
 /// previous solve's correction carries the smoothing. (Sample at 1152x912,
@@ -497,15 +505,13 @@ fn solve_on_gpu<const N: usize>(
 /// one LM iteration against 29.816; the previous solution itself starts at
 /// 1.3e7, and moved with the part by per-frame least-norm steps at 48 but
 /// then needs more iterations than a cold start.)
-fn lm_start<const N: usize>(problem: &Problem<N>, weights: &Weights, plan: &Plan, warm: Option<WarmStart>) -> Vec<f64> {
-    let layout = layout(plan);
-    let mut q = solve::initialize(problem, layout, &problem.rest);
+fn lm_start<const N: usize>(problem: &Problem<N>, plan: &Plan, warm: Option<WarmStart>) -> (Vec<f64>, Vec<f64>) {
+    let init = solve::initialize(problem, layout(plan), &problem.rest);
+    let mut q = init.clone();
     if let Some(warm) = warm {
-        let before = problem.with_targets(Targets::from_toolpaths(&[&warm.plan.toolpath], weights));
-        let q_before = solve::initialize(&before, layout, &problem.rest);
-        q.par_iter_mut().zip(warm.q).zip(&q_before).for_each(|((v, old), init)| *v += old - init);
+        q.par_iter_mut().zip(warm.q).zip(warm.init).for_each(|((v, old), before)| *v += old - before);
     }
-    q
+    (q, init)
 }
 
 /// Refuses problems of `frames` frames (all trajectories) whose band and

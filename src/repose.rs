@@ -340,7 +340,7 @@ impl Session {
         let moved = if pose == self.plan.settings.pose { None } else { Some(self.plan.reposed(pose)?) };
         let plan_s = start.elapsed().as_secs_f64();
         let plan = moved.as_ref().unwrap_or(&self.plan);
-        let warm = (!cold).then_some(WarmStart { q: &self.solution.q, plan: &self.plan });
+        let warm = (!cold).then_some(WarmStart { q: &self.solution.q, init: &self.solution.init });
         let from = SolveFrom { rest: Some(&self.solution.rest), warm };
         let solution = job::solve_plan_from(plan, &self.settings, from, progress)?;
         let cold_iterations = if cold { solution.lm.iterations } else { self.last.cold_iterations };
