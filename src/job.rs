@@ -345,8 +345,9 @@ fn solve_fixed<const N: usize>(
     let warm = from.warm;
     let start = Instant::now();
     let (q, init, lm, time_init_s, final_cost, gpu) = if on_gpu {
-        let (q, init, lm, time_init, cost, run) = solve_on_gpu(plan, &problem, &rest, settings, warm, start)?;
-        (q, init, lm, time_init, cost, Some(run))
+        let GpuSolved { q, init, lm, time_init_s, final_cost, run } =
+            solve_on_gpu(plan, &problem, &rest, settings, warm, start)?;
+        (q, init, lm, time_init_s, final_cost, Some(run))
     } else if settings.backend == Backend::Perframe {
         let (q, costs) = solve::per_frame_baseline(&problem, &rest, progress);
         (q, Vec::new(), LmReport::default(), 0.0, costs[0], None)
@@ -461,6 +462,16 @@ fn median(samples: &mut [f64]) -> Option<f64> {
     Some(sorted[sorted.len() / 2])
 }
 
+/// A device solve's result, as [`Solution`] takes it.
+struct GpuSolved {
+    q: Vec<f64>,
+    init: Vec<f64>,
+    lm: LmReport,
+    time_init_s: f64,
+    final_cost: f64,
+    run: GpuRun,
+}
+
 fn solve_on_gpu<const N: usize>(
     plan: &Plan,
     problem: &Problem<N>,
@@ -468,7 +479,7 @@ fn solve_on_gpu<const N: usize>(
     settings: &SolveSettings,
     warm: Option<WarmStart>,
     start: Instant,
-) -> Result<(Vec<f64>, Vec<f64>, LmReport, f64, f64, GpuRun), JobError> {
+) -> Result<GpuSolved, JobError> {
     Ok(if settings.backend == Backend::Perframe {
         let device = gpu()?;
         let (q, costs, seconds) = solve::gpu::per_frame_baseline(device, problem, rest, solve::ITERATIONS_PER_FRAME)?;
@@ -484,13 +495,13 @@ fn solve_on_gpu<const N: usize>(
             cg_iterations: None,
             spike_segments: None,
         };
-        (q, Vec::new(), LmReport::default(), 0.0, costs[0], run)
+        GpuSolved { q, init: Vec::new(), lm: LmReport::default(), time_init_s: 0.0, final_cost: costs[0], run }
     } else {
         let (q0, init) = lm_start(problem, plan, warm);
         let time_init = start.elapsed().as_secs_f64();
         let (q, report, run) = run_gpu(problem, &q0, settings)?;
-        let cost = report.final_cost()[0];
-        (q, init, report, time_init, cost, run)
+        let final_cost = report.final_cost()[0];
+        GpuSolved { q, init, lm: report, time_init_s: time_init, final_cost, run }
     })
 }
 
