@@ -254,11 +254,11 @@ pub fn solve_plan_from(
 ) -> Result<Solution, JobError> {
     let (frames, dofs) = (plan.frames(), plan.chain.dofs());
     if let Some(warm) = from.warm {
-        if let Some(got) = [warm.q.len(), warm.init.len()].into_iter().find(|&n| n != frames * dofs) {
-            return Err(JobError::WarmStart { got, frames, dofs });
-        }
         if settings.backend == Backend::Perframe {
             return Err(JobError::NotLm);
+        }
+        if let Some(got) = [warm.q.len(), warm.init.len()].into_iter().find(|&n| n != frames * dofs) {
+            return Err(JobError::WarmStart { got, frames, dofs });
         }
     }
     if let Some(rest) = from.rest.filter(|r| r.len() != dofs) {
@@ -508,10 +508,10 @@ fn solve_on_gpu<const N: usize>(
 /// Where LM starts, and the initialization it is built on: the plan's
 /// initialization (seeded by the problem's rest pose), plus, warm, what LM
 /// changed in the previous plan's (seeded alike, kept by the previous
-/// solve: not planned again). The initialization's per-frame IK carries the new targets,
-/// including the change of the weakly held null-space motion (elbow, spin
-/// about the tool axis) that LM, damped there, is slowest to make; the
-/// previous solve's correction carries the smoothing. (Sample at 1152x912,
+/// solve: not planned again). The initialization's per-frame IK carries
+/// the new targets, including the change of the weakly held null-space
+/// motion (elbow, spin about the tool axis) that LM, damped there, is
+/// slowest to make; the previous solve's correction carries the smoothing. (Sample at 1152x912,
 /// 5 mm move: cost 47 here against 336 at the initialization, 29.613 after
 /// one LM iteration against 29.816; the previous solution itself starts at
 /// 1.3e7, and moved with the part by per-frame least-norm steps at 48 but
