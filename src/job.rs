@@ -344,20 +344,17 @@ fn solve_fixed<const N: usize>(
     let (problem, rest) = problem_with_rest::<N>(plan, &settings.weights, from.rest)?;
     let warm = from.warm;
     let start = Instant::now();
-    let (q, init, lm, time_init_s, final_cost, gpu) = if on_gpu {
-        let GpuSolved { q, init, lm, time_init_s, final_cost, run } =
-            solve_on_gpu(plan, &problem, &rest, settings, warm, start)?;
-        (q, init, lm, time_init_s, final_cost, Some(run))
+    let Solved { q, init, lm, time_init_s, final_cost, gpu } = if on_gpu {
+        solve_on_gpu(plan, &problem, &rest, settings, warm, start)?
     } else if settings.backend == Backend::Perframe {
         let (q, costs) = solve::per_frame_baseline(&problem, &rest, progress);
-        (q, Vec::new(), LmReport::default(), 0.0, costs[0], None)
+        Solved::per_frame(q, costs[0], None)
     } else {
         let (mut q, init) = lm_start(&problem, plan, warm);
-        let time_init = start.elapsed().as_secs_f64();
+        let time_init_s = start.elapsed().as_secs_f64();
         let mut solver = cpu_solver(settings, &problem)?;
-        let report = solve::levenberg_marquardt(&problem, &mut q, solver.as_mut(), &settings.lm, progress)?;
-        let cost = report.final_cost()[0];
-        (q, init, report, time_init, cost, None)
+        let lm = solve::levenberg_marquardt(&problem, &mut q, solver.as_mut(), &settings.lm, progress)?;
+        Solved { q, init, final_cost: lm.final_cost()[0], lm, time_init_s, gpu: None }
     };
     let time_solve_s = start.elapsed().as_secs_f64();
     let metrics = evaluate(&problem, &plan.chain, &q, &plan.toolpath.kind);
@@ -462,14 +459,21 @@ fn median(samples: &mut [f64]) -> Option<f64> {
     Some(sorted[sorted.len() / 2])
 }
 
-/// A device solve's result, as [`Solution`] takes it.
-struct GpuSolved {
+/// A solve's result on either device, as [`Solution`] takes it.
+struct Solved {
     q: Vec<f64>,
     init: Vec<f64>,
     lm: LmReport,
     time_init_s: f64,
     final_cost: f64,
-    run: GpuRun,
+    gpu: Option<GpuRun>,
+}
+
+impl Solved {
+    /// The per-frame baseline's: no LM record, no initialization to keep.
+    fn per_frame(q: Vec<f64>, final_cost: f64, gpu: Option<GpuRun>) -> Self {
+        Self { q, init: Vec::new(), lm: LmReport::default(), time_init_s: 0.0, final_cost, gpu }
+    }
 }
 
 fn solve_on_gpu<const N: usize>(
@@ -479,7 +483,7 @@ fn solve_on_gpu<const N: usize>(
     settings: &SolveSettings,
     warm: Option<WarmStart>,
     start: Instant,
-) -> Result<GpuSolved, JobError> {
+) -> Result<Solved, JobError> {
     Ok(if settings.backend == Backend::Perframe {
         let device = gpu()?;
         let (q, costs, seconds) = solve::gpu::per_frame_baseline(device, problem, rest, solve::ITERATIONS_PER_FRAME)?;
@@ -495,13 +499,12 @@ fn solve_on_gpu<const N: usize>(
             cg_iterations: None,
             spike_segments: None,
         };
-        GpuSolved { q, init: Vec::new(), lm: LmReport::default(), time_init_s: 0.0, final_cost: costs[0], run }
+        Solved::per_frame(q, costs[0], Some(run))
     } else {
         let (q0, init) = lm_start(problem, plan, warm);
-        let time_init = start.elapsed().as_secs_f64();
-        let (q, report, run) = run_gpu(problem, &q0, settings)?;
-        let final_cost = report.final_cost()[0];
-        GpuSolved { q, init, lm: report, time_init_s: time_init, final_cost, run }
+        let time_init_s = start.elapsed().as_secs_f64();
+        let (q, lm, run) = run_gpu(problem, &q0, settings)?;
+        Solved { q, init, final_cost: lm.final_cost()[0], lm, time_init_s, gpu: Some(run) }
     })
 }
 
