@@ -4,7 +4,7 @@
 # $OUT (the device tool's result folder) or ./gpu-out. Each command is
 # time-boxed and `all` runs the stages most important first, so a short
 # device lease still returns the main numbers.
-#   [ENGRAVE=bin GPU_TESTS=bin] scripts/gpu-check.sh [quick|tests|spike|repose|horizons|pcgcap|backends|profile120|batches|ceilings|resources|profile|stalls|all]...
+#   [ENGRAVE=bin GPU_TESTS=bin] scripts/gpu-check.sh [quick|tests|spike|repose|horizons|pcgcap|backends|profile120|batches|ceilings|resources|profile|stalls|sanitize|all]...
 set -uo pipefail
 out=${OUT:-gpu-out}
 mkdir -p "$out"
@@ -105,7 +105,17 @@ for stage in "${stages[@]}"; do
       done
       tar czf "$out/stalls.tgz" -C /tmp $(cd /tmp && ls stalls-*-details.txt stalls-*-sass.csv) \
         -C "$out" $(cd "$out" && ls stalls-*.log) && rm -f "$out"/stalls-*.log ;;
-    *) echo "unknown stage $stage (quick, tests, spike, repose, horizons, pcgcap, backends, profile120, batches, ceilings, resources, profile, stalls, all)"; exit 2 ;;
+    sanitize)
+      # compute-sanitizer's memcheck, initcheck (device reads of memory never written) and racecheck
+      # (shared memory) on a small sample, every backend, two LM iterations.
+      sanitizer=$(command -v compute-sanitizer || ls /usr/local/cuda*/bin/compute-sanitizer 2>/dev/null | head -1)
+      for tool in memcheck initcheck racecheck; do
+        for backend in spike direct pcg; do
+          run 60 sanitize.log "$sanitizer" --tool $tool --error-exitcode 9 --print-limit 20 \
+            $e bench --device gpu --sizes 48x36 --backends $backend --iters 2 --repeats 1 --warmups 0 --json /tmp/s.json
+        done
+      done ;;
+    *) echo "unknown stage $stage (quick, tests, spike, repose, horizons, pcgcap, backends, profile120, batches, ceilings, resources, profile, stalls, sanitize, all)"; exit 2 ;;
   esac
 done
 exit $status
