@@ -4,7 +4,7 @@
 # $OUT (the device tool's result folder) or ./gpu-out. Each command is
 # time-boxed and `all` runs the stages most important first, so a short
 # device lease still returns the main numbers.
-#   [ENGRAVE=bin GPU_TESTS=bin] scripts/gpu-check.sh [quick|tests|spike|repose|horizons|pcgcap|backends|profile120|batches|ceilings|resources|profile|stalls|sanitize|all]...
+#   [ENGRAVE=bin GPU_TESTS=bin] scripts/gpu-check.sh [quick|tests|spike|repose|horizons|pcgcap|backends|profile120|batches|ceilings|resources|profile|stalls|nvrtc|sanitize|all]...
 set -uo pipefail
 out=${OUT:-gpu-out}
 mkdir -p "$out"
@@ -105,6 +105,9 @@ for stage in "${stages[@]}"; do
       done
       tar czf "$out/stalls.tgz" -C /tmp $(cd /tmp && ls stalls-*-details.txt stalls-*-sass.csv) \
         -C "$out" $(cd "$out" && ls stalls-*.log) && rm -f "$out"/stalls-*.log ;;
+    nvrtc)
+      # NVRTC per module on this machine's cores, with and without --split-compile=0.
+      run 90 nvrtc.log python3 scripts/nvrtc-time.py ;;
     sanitize)
       # compute-sanitizer's memcheck, initcheck (device reads of memory never written) and racecheck
       # (shared memory) on a small sample, every backend, two LM iterations.
@@ -115,7 +118,7 @@ for stage in "${stages[@]}"; do
             $e bench --device gpu --sizes 48x36 --backends $backend --iters 2 --repeats 1 --warmups 0 --json /tmp/s.json
         done
       done ;;
-    *) echo "unknown stage $stage (quick, tests, spike, repose, horizons, pcgcap, backends, profile120, batches, ceilings, resources, profile, stalls, sanitize, all)"; exit 2 ;;
+    *) echo "unknown stage $stage (quick, tests, spike, repose, horizons, pcgcap, backends, profile120, batches, ceilings, resources, profile, stalls, nvrtc, sanitize, all)"; exit 2 ;;
   esac
 done
 exit $status
