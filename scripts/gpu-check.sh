@@ -68,8 +68,8 @@ for stage in "${stages[@]}"; do
       # Registers, spills and shared memory of every kernel of the sample's specialization (7 joints,
       # 2 frames per block, 2 stencils).
       for module in lm segments pcg; do
-        { printf '#define NDOF 7\n#define KFR 2\n#define TEAM 16\n#define TPB 64\n#define CG_THREADS 512\n#define CG_ROWS 2\n#define REAL double\n#define NSTENCIL 2\n'
-          cat kernels/common.cuh "kernels/$module.cu"; } > "/tmp/$module.cu"
+        PYTHONPATH=scripts python3 -c 'import sys, kernel_source; sys.stdout.write(kernel_source.module_source(sys.argv[1]))' \
+          "$module" > "/tmp/$module.cu"
         run 60 resources.log nvcc --cubin -arch=sm_90 -Xptxas -v -o /dev/null "/tmp/$module.cu"
       done ;;
     profile)

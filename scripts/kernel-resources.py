@@ -16,21 +16,11 @@ import sys
 import tempfile
 from pathlib import Path
 
-root = Path(__file__).resolve().parent.parent
+from kernel_source import MODULES, module_source
+
 wheels = Path(os.environ.get("CUDA_WHEELS", "/tmp/cu")) / "nvidia"
 nvrtc = ctypes.CDLL(str(wheels / "cuda_nvrtc/lib/libnvrtc.so.12"))
 ptxas = wheels / "cuda_nvcc/bin/ptxas"
-
-
-def prelude(ndof, kfr, stencils, single):
-    # The same specialization as Spec::prelude in src/solve/gpu/registry.rs.
-    team = 2
-    while team < ndof * kfr + 1:
-        team *= 2
-    tpb = 64 if team <= 16 else 32
-    real = "float" if single else "double"
-    return (f"#define NDOF {ndof}\n#define KFR {kfr}\n#define TEAM {team}\n#define TPB {tpb}\n#define CG_THREADS 512\n#define CG_ROWS 2\n"
-            f"#define REAL {real}\n#define NSTENCIL {stencils}\n")
 
 
 def compile_ptx(source, name):
@@ -55,10 +45,9 @@ def main():
     ndof, kfr = (int(args[0]), int(args[1])) if len(args) >= 2 else (7, 2)
     stencils = int(args[2]) if len(args) >= 3 else 2
     single = len(args) >= 4 and args[3] == "f32"
-    common = (root / "kernels/common.cuh").read_text()
     print(f"{'kernel':18} {'regs':>5} {'stack B':>8} {'spill B':>8} {'smem B':>7}")
-    for module in ("lm", "segments", "pcg"):
-        source = prelude(ndof, kfr, stencils, single) + common + (root / f"kernels/{module}.cu").read_text()
+    for module in MODULES:
+        source = module_source(module, ndof, kfr, stencils, single)
         with tempfile.NamedTemporaryFile("w", suffix=".ptx") as f:
             f.write(compile_ptx(source, f"{module}.cu"))
             f.flush()

@@ -10,19 +10,15 @@ import glob
 import os
 import threading
 import time
-from pathlib import Path
 
-root = Path(__file__).resolve().parent.parent
+from kernel_source import MODULES, module_source
+
 found = sorted(glob.glob("/usr/local/cuda*/lib64/libnvrtc.so*"))
 nvrtc = ctypes.CDLL(os.environ.get("NVRTC") or (found[-1] if found else "libnvrtc.so"))
-prelude = ("#define NDOF 7\n#define KFR 2\n#define TEAM 16\n#define TPB 64\n#define CG_THREADS 512\n"
-           "#define CG_ROWS 2\n#define REAL double\n#define NSTENCIL 2\n")
-common = (root / "kernels/common.cuh").read_text()
-modules = ("lm", "segments", "pcg")
 
 
 def compile_seconds(module, options):
-    source = prelude + common + (root / f"kernels/{module}.cu").read_text()
+    source = module_source(module)
     prog = ctypes.c_void_p()
     nvrtc.nvrtcCreateProgram(ctypes.byref(prog), source.encode(), f"{module}.cu".encode(), 0, None, None)
     args = [b"--gpu-architecture=sm_90", b"--std=c++17"] + [o.encode() for o in options]
@@ -39,10 +35,10 @@ def main():
     print(f"{os.cpu_count()} cores")
     for options in ([], ["--split-compile=0"]):
         label = " ".join(options) or "no options"
-        alone = {m: compile_seconds(m, options) for m in modules}
+        alone = {m: compile_seconds(m, options) for m in MODULES}
         side = {}
         start = time.time()
-        threads = [threading.Thread(target=lambda m=m: side.__setitem__(m, compile_seconds(m, options))) for m in modules]
+        threads = [threading.Thread(target=lambda m=m: side.__setitem__(m, compile_seconds(m, options))) for m in MODULES]
         for t in threads:
             t.start()
         for t in threads:
