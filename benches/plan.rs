@@ -3,7 +3,7 @@
 
 use std::time::Instant;
 
-use engrave::plan::{Plan, PlanSettings};
+use engrave::pipeline::{Plan, PlanSettings};
 use engrave::progress::Silent;
 use engrave::report::OutputSet;
 

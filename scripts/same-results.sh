@@ -2,8 +2,9 @@
 # Checks that two engrave builds give the same results: runs the main job at
 # 96x76 and a two-candidate pose search at 48x36 on the CPU with each, then
 # compares the programs, joints, targets, search table and pictures byte for
-# byte and report.json key by key, leaving out timings and memory (numbers
-# within 1e-12 relative: see below).
+# byte and report.json key by key, leaving out timings and memory. On one
+# thread: with more, rayon's parallel float sums (LM's predicted reduction)
+# round differently from run to run, and so do the last digits of a result.
 #   scripts/same-results.sh OLD_ENGRAVE NEW_ENGRAVE
 set -euo pipefail
 [ $# -eq 2 ] || { echo "usage: $0 OLD_ENGRAVE NEW_ENGRAVE" >&2; exit 2; }
@@ -13,8 +14,8 @@ for side in old new; do
   bin=${!side}
   mkdir -p "$work/$side"
   (cd "$work/$side" &&
-    "$bin" run --raster 96x76 --device cpu --out A -q &&
-    { "$bin" search-pose --raster 48x36 --dx=-5,5 --device cpu --out S -q >/dev/null 2>&1 || [ $? -eq 4 ]; })
+    "$bin" run --raster 96x76 --device cpu --threads 1 --out A -q &&
+    { "$bin" search-pose --raster 48x36 --dx=-5,5 --device cpu --threads 1 --out S -q >/dev/null 2>&1 || [ $? -eq 4 ]; })
 done
 status=0
 for file in A/program.npy A/joints.npy A/targets.npy A/excitation.png A/acceleration.png A/toolpath.png S/search.csv; do
@@ -42,8 +43,7 @@ def diff(a, b, path):
         for i, (x, y) in enumerate(zip(a, b)):
             yield from diff(x, y, f"{path.rstrip('.')}[{i}].")
     elif isinstance(a, float) and isinstance(b, float) and a != b:
-        # rayon's parallel sums (LM's predicted reduction) round differently from run to run, as
-        # two runs of one build show: the damping then differs in its last digits.
+        # Kept for runs on more threads (see above): there the last digits may differ.
         inexact.append(abs(a - b) / max(abs(a), abs(b)))
         if inexact[-1] > 1e-12:
             yield f"{path.rstrip('.')}: {a!r} != {b!r}"

@@ -5,9 +5,9 @@ mod cli;
 fn main() -> ExitCode {
     match cli::run() {
         Ok(code) => code,
-        Err(error) => {
-            eprintln!("error: {error:#}");
-            cli::exit_code(&error)
+        Err(failure) => {
+            eprintln!("error: {:#}", failure.error);
+            failure.exit_code()
         }
     }
 }

@@ -3,7 +3,7 @@
 use std::path::Path;
 use std::process::{Command, Output};
 
-use engrave::jobfile::{JobDocument, JobFile};
+use engrave::config::{JobDocument, JobFile};
 
 fn engrave(args: &[&str], dir: &Path) -> Output {
     Command::new(env!("CARGO_BIN_EXE_engrave")).args(args).current_dir(dir).output().expect("engrave runs")

@@ -5,12 +5,13 @@
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
 
-use engrave::job::{self, Backend, DeviceChoice, SolveSettings, build_problem, layout, solve_plan};
-use engrave::plan::{Plan, PlanSettings};
-use engrave::problem::Weights;
+use engrave::pipeline::{self, Plan, PlanSettings, SolveSettings, build_problem, gpu_settings, solve_plan, windows};
+use engrave::problem::{Problem, Weights};
 use engrave::progress::Silent;
 use engrave::solve::gpu::{GpuBackend, GpuError, GpuSettings, band_solve};
-use engrave::solve::{self, DenseOracle, Direct, LinearSolver, LmSettings, SolveError};
+use engrave::solve::{
+    self, Backend, DenseOracle, DeviceChoice, Direct, LinearSolver, LmReport, LmSettings, SolveError, Solver, Start,
+};
 use rand::{Rng, SeedableRng, rngs::StdRng};
 
 mod common;
@@ -26,7 +27,7 @@ fn max_abs_diff(a: &[f64], b: &[f64]) -> f64 {
 }
 
 fn band_case<const N: usize>(rng: &mut StdRng, batch: usize, blocks: usize, k: usize, settings: GpuSettings) {
-    let gpu = job::gpu().unwrap();
+    let gpu = pipeline::gpu().unwrap();
     for triangular in [true, false] {
         let a = random_system(rng, batch, blocks, N, k, triangular);
         let lambda: Vec<f64> = (0..batch).map(|b| [0.0, 1e-3, 0.5][b % 3]).collect();
@@ -82,7 +83,7 @@ fn random_bands_match_the_cpu_oracle() {
 /// A band that is not positive definite: the device names the same
 /// trajectory, frame and joint as the CPU.
 fn a_non_positive_pivot_names_the_same_frame_as_the_cpu() {
-    let gpu = job::gpu().unwrap();
+    let gpu = pipeline::gpu().unwrap();
     let mut rng = StdRng::seed_from_u64(9);
     let mut a = random_system(&mut rng, 2, 12, 7, 2, true);
     let m = a.m;
@@ -107,12 +108,17 @@ fn a_non_positive_pivot_names_the_same_frame_as_the_cpu() {
     }
 }
 
+/// Solves `problem` from `q0` on the GPU with the settings of `s`.
+fn on_gpu(problem: &Problem<7>, q0: Vec<f64>, s: &SolveSettings) -> LmReport {
+    let mut solver = Solver::Gpu { gpu: pipeline::gpu().unwrap(), settings: gpu_settings(s), replays: None };
+    solve::solve(problem, Start::Joints(q0), &mut solver, &s.lm, &Silent).unwrap().lm
+}
+
 fn settings(backend: Backend, device: DeviceChoice, iterations: usize) -> SolveSettings {
     SolveSettings {
         backend,
         device,
         lm: LmSettings { iterations, ..LmSettings::default() },
-        steady_repeats: 0,
         ..SolveSettings::default()
     }
 }
@@ -196,15 +202,15 @@ fn spike_and_direct_traces_agree_with_each_other_and_the_cpu() {
 fn a_batch_solves_like_its_members() {
     let plan = plan("48x38", 4);
     let (problem, rest) = build_problem::<7>(&plan, &Weights::default()).unwrap();
-    let q = solve::initialize(&problem, layout(&plan), &rest);
+    let q = solve::initialize(&problem, plan.toolpath.map, &rest);
     let s = settings(Backend::Spike, DeviceChoice::Gpu, 10);
-    let (batch, q0) = job::windows(&problem, &q, 300, 3).unwrap();
-    let (_, together, _) = job::run_gpu(&batch, &q0, &s).unwrap();
+    let (batch, q0) = windows(&problem, &q, 300, 3).unwrap();
+    let together = on_gpu(&batch, q0, &s);
     let span = problem.frames() - 300;
     for b in 0..3 {
         let start = b * span / 2;
         let single = problem.with_targets(problem.targets.windows(&[start], 300));
-        let (_, report, _) = job::run_gpu(&single, &q[start * 7..(start + 300) * 7], &s).unwrap();
+        let report = on_gpu(&single, q[start * 7..(start + 300) * 7].to_vec(), &s);
         let (x, y) = (together.final_cost()[b], report.final_cost()[0]);
         assert!((x - y).abs() <= 1e-9 * y, "trajectory {b}: batch {x} vs alone {y}");
     }
@@ -217,15 +223,15 @@ fn a_batch_solves_like_its_members() {
 fn pcg_on_short_trajectories_follows_direct() {
     let plan = plan("48x38", 4);
     let (problem, rest) = build_problem::<7>(&plan, &Weights::default()).unwrap();
-    let q = solve::initialize(&problem, layout(&plan), &rest);
-    let (batch, q0) = job::windows(&problem, &q, 120, 3).unwrap();
+    let q = solve::initialize(&problem, plan.toolpath.map, &rest);
+    let (batch, q0) = windows(&problem, &q, 120, 3).unwrap();
     let run = |backend, converge: bool| {
         let mut s = settings(backend, DeviceChoice::Gpu, 10);
         if converge {
             s.pcg.max_iterations = 2000;
             s.pcg.tolerance = 1e-10;
         }
-        job::run_gpu(&batch, &q0, &s).unwrap().1.final_cost().to_vec()
+        on_gpu(&batch, q0.clone(), &s).final_cost().to_vec()
     };
     let direct = run(Backend::Direct, false);
     for (converge, tolerance) in [(true, 1e-6), (false, 1e-2)] {
@@ -268,8 +274,8 @@ fn the_second_compile_comes_from_the_cache() {
     let first = solve_plan(&problem_plan, &s, &Silent).unwrap();
     let fresh = engrave::solve::gpu::Gpu::open().unwrap();
     let (problem, rest) = build_problem::<7>(&problem_plan, &Weights::default()).unwrap();
-    let q0 = solve::initialize(&problem, layout(&problem_plan), &rest);
-    let solve = engrave::solve::gpu::DeviceSolve::new(&fresh, &problem, &q0, job::gpu_settings(&s)).unwrap();
+    let q0 = solve::initialize(&problem, problem_plan.toolpath.map, &rest);
+    let solve = engrave::solve::gpu::DeviceSolve::new(&fresh, &problem, &q0, gpu_settings(&s)).unwrap();
     let stats = fresh.compile_stats(solve.spec()).unwrap();
     println!(
         "    first: {:.3} s (from cache: {}), second: {:.3} s (from cache: {})",
@@ -301,14 +307,14 @@ fn main() {
         .iter()
         .filter(|(name, _)| filter.is_empty() || filter.iter().any(|f| name.contains(f.as_str())))
         .collect();
-    if let Err(why) = job::gpu() {
+    if let Err(why) = pipeline::gpu() {
         for (name, _) in &selected {
             println!("test {name} ... skipped: {why}");
         }
         println!("\ngpu tests: 0 passed, 0 failed, {} skipped (no CUDA device)", selected.len());
         return;
     }
-    let gpu = job::gpu().unwrap();
+    let gpu = pipeline::gpu().unwrap();
     println!("device: {} ({})", gpu.name(), gpu.arch());
     let (mut passed, mut failed) = (0, Vec::new());
     for (name, test) in &selected {

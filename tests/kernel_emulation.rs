@@ -15,8 +15,7 @@ use std::path::Path;
 use std::process::Command;
 
 use engrave::band::BlockTridiagonal;
-use engrave::job::{self, build_problem};
-use engrave::plan::{Plan, PlanSettings};
+use engrave::pipeline::{Plan, PlanSettings, build_problem};
 use engrave::problem::Weights;
 use engrave::progress::Silent;
 use engrave::solve::{self, Direct, LinearSolver, gpu::Spec};
@@ -67,7 +66,7 @@ fn lm_and_pcg_kernels_match_the_cpu(cxx: &str, dir: &Path) {
     let settings = PlanSettings { raster: Some("12x8".parse().unwrap()), overscan: 2, ..PlanSettings::sample() };
     let plan = Plan::new(settings, &Silent).unwrap();
     let (problem, rest) = build_problem::<7>(&plan, &Weights::default()).unwrap();
-    let mut q = solve::initialize(&problem, job::layout(&plan), &rest);
+    let mut q = solve::initialize(&problem, plan.toolpath.map, &rest);
     for (f, frame) in q.chunks_mut(7).enumerate() {
         // Beyond the limits every 7th frame, fast back-and-forth every 5th.
         if f % 7 == 3 {

@@ -3,11 +3,10 @@
 //! NaN-safe steps, and the per-frame baseline.
 
 use engrave::band::BlockTridiagonal;
-use engrave::job::{Backend, SolveSettings, build_problem, layout, solve_plan};
-use engrave::plan::{Plan, PlanSettings};
+use engrave::pipeline::{Plan, PlanSettings, SolveSettings, build_problem, solve_plan, targets};
 use engrave::problem::{Problem, Weights};
 use engrave::progress::Silent;
-use engrave::solve::{self, DenseOracle, Direct, LinearSolver, LmSettings, Solved, Spike};
+use engrave::solve::{self, Backend, DenseOracle, Direct, LinearSolver, LmSettings, Solved, Spike};
 use nalgebra::SVector;
 use rand::{Rng, SeedableRng, rngs::StdRng};
 
@@ -21,7 +20,7 @@ fn plan(raster: &str, overscan: u32) -> Plan {
 fn tiny(weights: &Weights, seed: u64) -> (Problem<7>, Vec<f64>) {
     let plan = plan("3x2", 1);
     let (problem, rest) = build_problem::<7>(&plan, weights).unwrap();
-    let mut q = solve::initialize(&problem, layout(&plan), &rest);
+    let mut q = solve::initialize(&problem, plan.toolpath.map, &rest);
     let mut rng = StdRng::seed_from_u64(seed);
     for v in &mut q {
         *v += rng.random_range(-0.3..0.3);
@@ -98,7 +97,7 @@ fn pinned_frames_are_identity_rows_and_stay_put() {
 fn lm_trace(solver: &mut dyn LinearSolver, raster: &str) -> (Vec<f64>, Vec<f64>) {
     let plan = plan(raster, 4);
     let (problem, rest) = build_problem::<7>(&plan, &Weights::default()).unwrap();
-    let mut q = solve::initialize(&problem, layout(&plan), &rest);
+    let mut q = solve::initialize(&problem, plan.toolpath.map, &rest);
     let report = solve::levenberg_marquardt(
         &problem,
         &mut q,
@@ -171,7 +170,7 @@ impl LinearSolver for NanOnce {
 fn a_nan_step_is_rejected_and_damping_raised() {
     let plan = plan("8x6", 2);
     let (problem, rest) = build_problem::<7>(&plan, &Weights::default()).unwrap();
-    let mut q = solve::initialize(&problem, layout(&plan), &rest);
+    let mut q = solve::initialize(&problem, plan.toolpath.map, &rest);
     let mut solver = NanOnce { fired: false, inner: Direct::default() };
     let report = solve::levenberg_marquardt(
         &problem,
@@ -237,17 +236,17 @@ fn a_batch_solves_each_trajectory_as_if_alone() {
     let (single_a, rest) = build_problem::<7>(&a, &weights).unwrap();
     let settings = LmSettings { iterations: 10, ..LmSettings::default() };
     let solve_alone = |plan: &Plan| {
-        let targets = engrave::problem::Targets::from_toolpaths(&[&plan.toolpath], &weights);
+        let targets = targets(&[&plan.toolpath], &weights);
         let problem = Problem::<7>::new(&plan.chain, targets, &weights, rest, plan.settings.dt).unwrap();
-        let mut q = solve::initialize(&problem, layout(plan), &rest);
+        let mut q = solve::initialize(&problem, plan.toolpath.map, &rest);
         let report = solve::levenberg_marquardt(&problem, &mut q, &mut Direct::default(), &settings, &Silent).unwrap();
         (report.cost_trace.iter().map(|c| c[0]).collect::<Vec<_>>(), q)
     };
     let (trace_a, q_a) = solve_alone(&a);
     let (trace_b, q_b) = solve_alone(&b);
-    let targets = engrave::problem::Targets::from_toolpaths(&[&a.toolpath, &b.toolpath], &weights);
+    let targets = targets(&[&a.toolpath, &b.toolpath], &weights);
     let batch = Problem::<7>::new(&a.chain, targets, &weights, rest, a.settings.dt).unwrap();
-    let mut q = solve::initialize(&batch, layout(&a), &rest);
+    let mut q = solve::initialize(&batch, a.toolpath.map, &rest);
     let report = solve::levenberg_marquardt(&batch, &mut q, &mut Spike::new(Some(3)), &settings, &Silent).unwrap();
     for (i, costs) in report.cost_trace.iter().enumerate() {
         assert!((costs[0] - trace_a[i]).abs() <= 1e-9 * trace_a[i], "trajectory 0, iteration {i}");
@@ -266,7 +265,7 @@ fn the_pipelined_direct_solve_matches_spike_across_chunks() {
     assert!(problem.blocks() > 1024);
     let settings = LmSettings { iterations: 4, ..LmSettings::default() };
     let run = |solver: &mut dyn LinearSolver| {
-        let mut q = solve::initialize(&problem, layout(&plan), &rest);
+        let mut q = solve::initialize(&problem, plan.toolpath.map, &rest);
         let report = solve::levenberg_marquardt(&problem, &mut q, solver, &settings, &Silent).unwrap();
         (report.cost_trace.iter().map(|c| c[0]).collect::<Vec<_>>(), q)
     };

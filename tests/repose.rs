@@ -6,13 +6,12 @@ use std::io::Write;
 use std::path::Path;
 use std::process::{Command, Output, Stdio};
 
-use engrave::job::DeviceChoice;
-use engrave::jobfile::{JobDocument, JobFile};
+use engrave::config::{JobDocument, JobFile, SAMPLE_POSE};
 use engrave::part::Pose;
-use engrave::plan::{Plan, PlanError, PlanSettings, SAMPLE_POSE};
+use engrave::pipeline::search::{self, Outcome, ScoreSettings};
+use engrave::pipeline::{Axis, Change, Plan, PlanError, PlanSettings, Session, SolveSettings};
 use engrave::progress::Silent;
-use engrave::repose::{Axis, Change, Session};
-use engrave::search::{self, Outcome, ScoreSettings};
+use engrave::solve::DeviceChoice;
 
 /// The sample job on a tiny raster, on the CPU, writing into `dir`. At
 /// 20 Hz its pixels (17 mm) pass at about the sample's joint speeds.
@@ -57,7 +56,7 @@ fn a_reposed_plan_is_a_new_plan() {
     let axis = a.axis.iter().zip(&b.axis).map(|(p, q)| (p - q).norm()).fold(0.0, f64::max);
     assert!(position < 1e-9 && axis < 1e-9, "position {position:e} m, axis {axis:e}");
     assert!(position > 0.0 || axis > 0.0 || a.position == b.position);
-    assert_eq!((&a.power, &a.kind, &a.row, &a.col), (&b.power, &b.kind, &b.row, &b.col));
+    assert_eq!((&a.power, a.map), (&b.power, b.map));
     assert_eq!(fast.settings.pose, moved);
     // Out of reach is checked again.
     let far = Pose { x: SAMPLE_POSE.x + 0.6, ..SAMPLE_POSE };
@@ -72,7 +71,7 @@ fn a_warm_re_solve_ends_where_a_cold_one_does() {
     // Both to convergence, where the LM tail is slow (the null-space motion is damped).
     job.solver.iterations = 400;
     job.solver.tolerance = Some(1e-6);
-    let settings = job.run_settings().unwrap().solve;
+    let settings = SolveSettings::of(&job).unwrap();
     let mut session = Session::start(job, settings, &Silent).unwrap();
     let warm = session.change(&Change::Move([5.0, 0.0, 0.0]), &Silent).unwrap().clone();
     assert!(warm.warm && warm.index == 2);
@@ -114,8 +113,8 @@ fn a_warm_re_solve_ends_where_a_cold_one_does() {
 fn search_ranks_a_bad_candidate_last() {
     let dir = tempfile::tempdir().unwrap();
     let job = tiny_job(dir.path());
-    let settings = job.run_settings().unwrap().solve;
-    let plan = Plan::new(job.plan_settings().unwrap(), &Silent).unwrap();
+    let settings = SolveSettings::of(&job).unwrap();
+    let plan = Plan::new(PlanSettings::of(&job).unwrap(), &Silent).unwrap();
     let mut candidates = search::grid(&job.part.pose, &[-5.0, 0.0, 5.0], &[], &[], &[0.0, 2.0]);
     let far = Pose { x: SAMPLE_POSE.x + 0.6, ..SAMPLE_POSE };
     candidates.insert(2, search::Candidate { pose: far, label: "out of reach".into() });
@@ -143,7 +142,7 @@ fn search_ranks_a_bad_candidate_last() {
 #[test]
 fn repose_runs_a_command_script() {
     let dir = tempfile::tempdir().unwrap();
-    tiny_job(dir.path()).write(&dir.path().join("job.toml")).unwrap();
+    std::fs::write(dir.path().join("job.toml"), tiny_job(dir.path()).to_toml(dir.path())).unwrap();
     let script = "move 5 0 0\n# a comment\nrotate z 2\nfrobnicate 3\nmove 1 2\nmove 0 0 900\nshow\nwrite moved\nquit\nmove 1 0 0\n";
     let out = engrave(&["repose", "job.toml", "-q"], dir.path(), script);
     let (stdout, stderr) = (text(&out.stdout), text(&out.stderr));
@@ -192,7 +191,7 @@ fn repose_runs_a_command_script() {
 #[test]
 fn search_pose_writes_the_table_and_the_best_job() {
     let dir = tempfile::tempdir().unwrap();
-    tiny_job(dir.path()).write(&dir.path().join("job.toml")).unwrap();
+    std::fs::write(dir.path().join("job.toml"), tiny_job(dir.path()).to_toml(dir.path())).unwrap();
     std::fs::write(
         dir.path().join("poses.txt"),
         "# x y z roll pitch yaw\n0.5 0 0.25 11.4592 0 90\n1.2 0 0.25 11.4592 0 90  # out of reach\n0.505, 0, 0.25, 11.4592, 0, 92\n",

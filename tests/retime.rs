@@ -436,10 +436,9 @@ fn bad_inputs_are_errors() {
 /// The solved sample itself (a small raster, CPU solve), with the FR3 limits from the URDF.
 #[test]
 fn the_solved_sample_keeps_limits_feed_and_bound() {
-    use engrave::job::{Backend, SolveSettings, solve_plan};
-    use engrave::plan::{Plan, PlanSettings};
+    use engrave::pipeline::{Plan, PlanSettings, SolveSettings, solve_plan};
     use engrave::progress::Silent;
-    use engrave::toolpath::FrameKind;
+    use engrave::solve::Backend;
     let settings = PlanSettings { raster: Some("96x76".parse().unwrap()), overscan: 8, ..PlanSettings::sample() };
     let plan = Plan::new(settings, &Silent).unwrap();
     let solve = SolveSettings {
@@ -448,8 +447,8 @@ fn the_solved_sample_keeps_limits_feed_and_bound() {
         ..SolveSettings::default()
     };
     let solution = solve_plan(&plan, &solve, &Silent).unwrap();
-    let limits = engrave::run::limits(&plan);
-    let in_image: Vec<bool> = plan.toolpath.kind.iter().map(|k| *k == FrameKind::Pixel).collect();
+    let limits = engrave::pipeline::limits(&plan);
+    let in_image = plan.toolpath.map.image_mask();
     let job = Job { q: solution.q.clone(), in_image, power: plan.toolpath.power.clone(), limits };
     let input = RetimeInput {
         q: &job.q,

@@ -34,20 +34,21 @@ fn serpentine_order_and_overscan_layout() {
     let spec = ToolpathSpec { overscan: 2, dt: 0.01 };
     let path = Toolpath::plan(&image(PowerRange::default()), &plate(true), spec, &Silent).unwrap();
     assert_eq!(path.len(), 3 * (4 + 2 * 2));
-    assert_eq!(path.frames_per_row, 8);
+    assert_eq!(path.map.frames_per_row(), 8);
+    let (rows, cols): (Vec<u32>, Vec<i64>) = (0..path.len()).map(|f| path.map.cell(f)).unzip();
     let expected_cols: Vec<i64> =
         [vec![-2, -1, 0, 1, 2, 3, 4, 5], vec![5, 4, 3, 2, 1, 0, -1, -2], vec![-2, -1, 0, 1, 2, 3, 4, 5]].concat();
-    assert_eq!(path.col, expected_cols);
-    assert_eq!(path.row, [[0u32; 8], [1; 8], [2; 8]].concat());
+    assert_eq!(cols, expected_cols);
+    assert_eq!(rows, [[0u32; 8], [1; 8], [2; 8]].concat());
     for i in 0..path.len() {
-        let (row, col) = (path.row[i] as f64, path.col[i] as f64);
+        let (row, col) = (rows[i] as f64, cols[i] as f64);
         // Pixel centres, and overscan continuing each row at the pixel pitch.
         let expected = Point3::new(-0.2 + (col + 0.5) * 0.1, 0.15 - (row + 0.5) * 0.1, 0.0);
         assert!((path.position[i] - expected).norm() < 1e-12, "frame {i}");
         assert!((path.axis[i] - Vector3::new(0.0, 0.0, -1.0)).norm() < 1e-12, "inward normal");
         assert!((path.time(i) - i as f64 * 0.01).abs() < 1e-15);
         let inside = (0.0..4.0).contains(&col);
-        assert_eq!(path.kind[i] == FrameKind::Pixel, inside, "frame {i}");
+        assert_eq!(path.map.kind(i) == FrameKind::Pixel, inside, "frame {i}");
         if inside {
             let darkness = 1.0 - (row * 4.0 + col) / 11.0;
             assert!((path.power[i] - darkness).abs() < 1e-6, "frame {i}");
@@ -99,6 +100,7 @@ fn single_column_rows_still_get_overscan_along_the_row() {
     let luma = image::ImageBuffer::from_pixel(1, 2, image::Luma([0.0f32]));
     let img = ProcessImage::from_luma(&luma, PowerRange::default(), false);
     let path = Toolpath::plan(&img, &plate(true), ToolpathSpec { overscan: 1, dt: 0.01 }, &Silent).unwrap();
-    assert_eq!(path.col, [-1, 0, 1, 1, 0, -1]);
+    let cols: Vec<i64> = (0..path.len()).map(|f| path.map.cell(f).1).collect();
+    assert_eq!(cols, [-1, 0, 1, 1, 0, -1]);
     assert!((path.position[0].x - (-0.4 - 0.0)).abs() < 1e-12, "{}", path.position[0]);
 }

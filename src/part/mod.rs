@@ -4,9 +4,11 @@
 mod dome;
 mod mesh;
 mod pose;
+mod pose_text;
 mod surface;
 
 pub use dome::{Dome, DomeError};
 pub use mesh::{Mesh, MeshError, MeshProblem};
 pub use pose::{Pose, PoseError};
+pub use pose_text::{PoseText, PoseWordsError, pose_in_degrees};
 pub use surface::{Footprint, Surface, SurfaceHit};

@@ -11,7 +11,6 @@ use rayon::prelude::*;
 
 use crate::band::BlockTridiagonal;
 use crate::robot::{Chain, Kinematics};
-use crate::toolpath::{FrameKind, Toolpath};
 
 /// A temporal stencil on joint positions: residual_j = w_j sum_a c_a q_{s+a, j}.
 #[derive(Debug, Clone)]
@@ -39,10 +38,19 @@ pub struct Targets {
     pub w_axis: Vec<f64>,
 }
 
+/// One trajectory's targets, as a toolpath holds them.
+pub struct PathTargets<'a> {
+    pub position: &'a [Point3<f64>],
+    pub axis: &'a [Vector3<f64>],
+    /// Per frame: tracked tightly (an image pixel) or loosely (a turnaround).
+    pub tight: &'a dyn Fn(usize) -> bool,
+}
+
 impl Targets {
-    /// Targets of one or more toolpaths of equal length (a batch).
-    pub fn from_toolpaths(paths: &[&Toolpath], weights: &Weights) -> Self {
-        let frames = paths.first().map_or(0, |p| p.len());
+    /// Targets of one or more trajectories of equal length (a batch), with
+    /// the tight or loose tracking weights of `weights` per frame.
+    pub fn new(paths: &[PathTargets], weights: &Weights) -> Self {
+        let frames = paths.first().map_or(0, |p| p.position.len());
         let mut t = Targets {
             batch: paths.len(),
             frames,
@@ -52,12 +60,13 @@ impl Targets {
             w_axis: Vec::with_capacity(paths.len() * frames),
         };
         for path in paths {
-            t.position.extend_from_slice(&path.position);
-            t.axis.extend_from_slice(&path.axis);
-            for kind in &path.kind {
-                let (wp, wa) = match kind {
-                    FrameKind::Pixel => (weights.position, weights.axis),
-                    FrameKind::Overscan => (weights.overscan_position, weights.overscan_axis),
+            t.position.extend_from_slice(path.position);
+            t.axis.extend_from_slice(path.axis);
+            for f in 0..path.position.len() {
+                let (wp, wa) = if (path.tight)(f) {
+                    (weights.position, weights.axis)
+                } else {
+                    (weights.overscan_position, weights.overscan_axis)
                 };
                 t.w_position.push(wp);
                 t.w_axis.push(wa);
@@ -65,9 +74,7 @@ impl Targets {
         }
         t
     }
-}
 
-impl Targets {
     /// B windows of `horizon` frames of trajectory 0 starting at `starts`
     /// (a batch of shorter problems cut from one program).
     pub fn windows(&self, starts: &[usize], horizon: usize) -> Self {

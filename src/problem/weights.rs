@@ -30,6 +30,12 @@ pub struct Weights {
     pub dof_scale: Vec<f64>,
 }
 
+impl crate::error::Kinded for WeightError {
+    fn kind(&self) -> crate::error::ErrorKind {
+        crate::error::ErrorKind::Input
+    }
+}
+
 impl Default for Weights {
     fn default() -> Self {
         Self {

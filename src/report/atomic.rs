@@ -14,6 +14,12 @@ pub struct OutputError {
     pub source: std::io::Error,
 }
 
+impl crate::error::Kinded for OutputError {
+    fn kind(&self) -> crate::error::ErrorKind {
+        crate::error::ErrorKind::Output
+    }
+}
+
 /// Files staged in one output directory, committed together.
 pub struct OutputSet {
     dir: PathBuf,
@@ -25,6 +31,10 @@ impl OutputSet {
     pub fn new(dir: &Path) -> Result<Self, OutputError> {
         std::fs::create_dir_all(dir).map_err(|source| OutputError { path: dir.to_path_buf(), source })?;
         Ok(Self { dir: dir.to_path_buf(), staged: Vec::new() })
+    }
+
+    pub fn dir(&self) -> &Path {
+        &self.dir
     }
 
     pub fn path_of(&self, name: &str) -> PathBuf {

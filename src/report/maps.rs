@@ -6,16 +6,7 @@
 use image::{Rgb, RgbImage};
 
 use super::canvas::{self, BLACK, WHITE};
-
-/// Where each frame sits on the raster: row and column (overscan columns
-/// are negative or >= width).
-pub struct RasterCells<'a> {
-    pub width: u32,
-    pub height: u32,
-    pub overscan: u32,
-    pub row: &'a [u32],
-    pub col: &'a [i64],
-}
+use crate::toolpath::FrameMap;
 
 /// One panel: a name and one value per frame.
 pub struct Panel<'a> {
@@ -79,8 +70,8 @@ const FOOTER: i64 = 44;
 const BAR: i64 = 150;
 
 /// Panels side by side on one scale, with title, axis labels and colour bar.
-pub fn excitation_map(cells: &RasterCells, panels: &[Panel], scale: LogScale, title: &str, units: &str) -> RgbImage {
-    let cols = (cells.width + 2 * cells.overscan) as i64;
+pub fn excitation_map(cells: &FrameMap, panels: &[Panel], scale: LogScale, title: &str, units: &str) -> RgbImage {
+    let cols = cells.frames_per_row() as i64;
     let rows = cells.height as i64;
     // Small rasters are magnified so that they stay readable; large ones are drawn one cell per pixel.
     let zoom = (640 / cols.max(rows)).clamp(1, 12);
@@ -97,7 +88,8 @@ pub fn excitation_map(cells: &RasterCells, panels: &[Panel], scale: LogScale, ti
         canvas::text(&mut img, x0, HEADER - 14, 1, panel.name, BLACK);
         canvas::fill_rect(&mut img, x0, HEADER, panel_w, panel_h, GAP);
         for (f, &v) in panel.values.iter().enumerate() {
-            let (col, row) = (cells.col[f] + cells.overscan as i64, cells.row[f] as i64);
+            let (row, col) = cells.cell(f);
+            let (col, row) = (col + cells.overscan as i64, row as i64);
             canvas::fill_rect(&mut img, x0 + col * zoom, HEADER + row * zoom, zoom, zoom, inferno(scale.unit(v)));
         }
         // The image's edges, so the overscan margins read as margins.
@@ -137,8 +129,8 @@ mod tests {
 
     #[test]
     fn side_by_side_panels_share_one_scale_and_the_picture_fits_the_raster() {
-        let (row, col): (Vec<u32>, Vec<i64>) = (0..6).flat_map(|r| (-2..10).map(move |c| (r, c))).unzip();
-        let cells = RasterCells { width: 8, height: 6, overscan: 2, row: &row, col: &col };
+        let cells = FrameMap { width: 8, height: 6, overscan: 2 };
+        let (row, col): (Vec<u32>, Vec<i64>) = (0..cells.frames()).map(|f| cells.cell(f)).unzip();
         let low: Vec<f64> = (0..row.len()).map(|i| 1.0 + i as f64).collect();
         let high: Vec<f64> = low.iter().map(|v| v * 1000.0).collect();
         let panels = [Panel { name: "a", values: &low }, Panel { name: "b", values: &high }];

@@ -1,6 +1,7 @@
 //! Quality metrics of a joint trajectory: tracking, smoothness (finite
 //! differences at dt), joint-limit margin, velocity-limit use.
 
+use crate::diff::Samples;
 use crate::robot::Chain;
 
 /// Mean and max of a quantity.
@@ -59,17 +60,16 @@ pub struct Derivatives {
 impl Derivatives {
     /// Max |derivative| over joints at every frame.
     pub fn of(q: &[f64], n: usize, dt: f64) -> Self {
-        let t = q.len() / n;
-        let at = |f: usize, j: usize| q[f * n + j];
+        let s = Samples::new(q, n);
+        let t = s.len();
         let (mut qdd, mut qddd) = (vec![0.0; t], vec![0.0; t]);
         for f in 0..t {
             for j in 0..n {
                 if f >= 1 && f + 1 < t {
-                    qdd[f] = f64::max(qdd[f], ((at(f + 1, j) - 2.0 * at(f, j) + at(f - 1, j)) / (dt * dt)).abs());
+                    qdd[f] = f64::max(qdd[f], (s.second(f - 1, j) / (dt * dt)).abs());
                 }
                 if f >= 1 && f + 2 < t {
-                    let d3 = at(f + 2, j) - 3.0 * at(f + 1, j) + 3.0 * at(f, j) - at(f - 1, j);
-                    qddd[f] = f64::max(qddd[f], (d3 / (dt * dt * dt)).abs());
+                    qddd[f] = f64::max(qddd[f], (s.third(f - 1, j) / (dt * dt * dt)).abs());
                 }
             }
         }
@@ -97,10 +97,8 @@ pub fn trajectory_metrics(
     };
     let margin_at = |f: usize| (0..n).map(|j| margin(f, j)).fold(f64::INFINITY, f64::min);
     let margin_joint = |f: usize| (0..n).min_by(|&a, &b| margin(f, a).total_cmp(&margin(f, b))).unwrap_or(0);
-    let jerk = |f: usize, j: usize| {
-        let at = |f: usize| q[f * n + j];
-        (at(f + 2) - 3.0 * at(f + 1) + 3.0 * at(f) - at(f - 1)).abs()
-    };
+    let samples = Samples::new(q, n);
+    let jerk = |f: usize, j: usize| samples.third(f - 1, j).abs();
     let jerk_joint = |f: usize| {
         let inside = f >= 1 && f + 2 < t;
         inside.then(|| (0..n).max_by(|&a, &b| jerk(f, a).total_cmp(&jerk(f, b)))).flatten().unwrap_or(0)
@@ -109,9 +107,7 @@ pub fn trajectory_metrics(
         if f + 1 >= t {
             return 0.0;
         }
-        (0..n)
-            .map(|j| ((q[(f + 1) * n + j] - q[f * n + j]) / dt).abs() / chain.joints[j].limits.velocity)
-            .fold(0.0, f64::max)
+        (0..n).map(|j| (samples.first(f, j) / dt).abs() / chain.joints[j].limits.velocity).fold(0.0, f64::max)
     };
     let over = |select: &dyn Fn(usize) -> bool| {
         let frames: Vec<usize> = (0..t).filter(|&f| select(f)).collect();

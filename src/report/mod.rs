@@ -26,11 +26,3 @@ where
     picture.write_to(&mut buffer, image::ImageFormat::Png).map_err(std::io::Error::other)?;
     w.write_all(buffer.get_ref())
 }
-
-/// Peak resident set size of this process (VmHWM), where the OS reports it.
-pub fn peak_rss_bytes() -> Option<u64> {
-    let status = std::fs::read_to_string("/proc/self/status").ok()?;
-    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
-    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kib * 1024)
-}

@@ -6,6 +6,7 @@ use std::io::Write;
 use rayon::prelude::*;
 
 use super::targets::write_lines;
+use crate::diff::Samples;
 use crate::retime::Program;
 
 /// Rows of (t, q_1..q_n, power), sample-major.
@@ -49,13 +50,12 @@ pub fn frame_excitation(p: &Program, frames: usize) -> (Vec<f64>, Vec<f64>) {
     if len < 4 || frames == 0 {
         return (acc, jerk);
     }
-    let q = |k: usize, j: usize| p.q[k * n + j];
+    let q = Samples::new(&p.q, n);
     for k in 1..len - 2 {
         let (mut a, mut jk) = (0.0f64, 0.0f64);
         for j in 0..n {
-            a = a.max(((q(k + 1, j) - 2.0 * q(k, j) + q(k - 1, j)) * rate * rate).abs());
-            let d3 = q(k + 2, j) - 3.0 * q(k + 1, j) + 3.0 * q(k, j) - q(k - 1, j);
-            jk = jk.max((d3 * rate * rate * rate).abs());
+            a = a.max((q.second(k - 1, j) * rate * rate).abs());
+            jk = jk.max((q.third(k - 1, j) * rate * rate * rate).abs());
         }
         let first = (p.s[k].round().max(0.0) as usize).min(frames - 1);
         let last = (p.s[k + 1].round().max(0.0) as usize).min(frames - 1).max(first);

@@ -5,7 +5,7 @@ use std::io::Write;
 use npyz::WriterBuilder;
 use rayon::prelude::*;
 
-use crate::toolpath::{FrameKind, Toolpath};
+use crate::toolpath::Toolpath;
 
 pub const TARGET_COLUMNS: [&str; 11] = ["px", "py", "pz", "ax", "ay", "az", "power", "in_image", "row", "col", "t"];
 
@@ -14,6 +14,7 @@ const INTEGER_COLUMNS: [bool; 11] = [false, false, false, false, false, false, f
 
 fn row_of(path: &Toolpath, i: usize) -> [f64; 11] {
     let (p, a) = (path.position[i], path.axis[i]);
+    let (row, col) = path.map.cell(i);
     [
         p.x,
         p.y,
@@ -22,9 +23,9 @@ fn row_of(path: &Toolpath, i: usize) -> [f64; 11] {
         a.y,
         a.z,
         path.power[i],
-        (path.kind[i] == FrameKind::Pixel) as u8 as f64,
-        path.row[i] as f64,
-        path.col[i] as f64,
+        path.map.in_image(i) as u8 as f64,
+        row as f64,
+        col as f64,
         path.time(i),
     ]
 }

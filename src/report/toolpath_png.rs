@@ -10,8 +10,10 @@ use crate::toolpath::{FrameKind, Toolpath};
 const OVERSCAN: Rgb<u8> = Rgb([150, 190, 255]);
 const TRAVEL: Rgb<u8> = Rgb([220, 30, 30]);
 
-pub fn toolpath_picture(path: &Toolpath, width: u32, height: u32, overscan: u32) -> RgbImage {
-    let cols = (width + 2 * overscan) as i64;
+pub fn toolpath_picture(path: &Toolpath) -> RgbImage {
+    let map = path.map;
+    let (width, height, overscan) = (map.width, map.height, map.overscan);
+    let cols = map.frames_per_row() as i64;
     let rows = height as i64;
     // Small rasters are magnified so that they stay readable.
     let scale = (720 / cols.max(rows)).clamp(1, 12);
@@ -26,8 +28,9 @@ pub fn toolpath_picture(path: &Toolpath, width: u32, height: u32, overscan: u32)
     let cell = |col: i64, row: i64| (origin_x + (col + overscan as i64) * scale, header + row * scale);
 
     for i in 0..path.len() {
-        let (x, y) = cell(path.col[i], path.row[i] as i64);
-        let color = match path.kind[i] {
+        let (row, col) = map.cell(i);
+        let (x, y) = cell(col, row as i64);
+        let color = match map.kind(i) {
             FrameKind::Overscan => OVERSCAN,
             FrameKind::Pixel => {
                 let v = (255.0 * (1.0 - path.power[i])).round().clamp(0.0, 255.0) as u8;

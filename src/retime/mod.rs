@@ -30,6 +30,7 @@ mod curve;
 mod plan;
 mod profile;
 mod program;
+mod scale;
 mod spline;
 
 use rayon::prelude::*;
@@ -40,6 +41,7 @@ use program::Segment;
 use spline::PathSpline;
 
 pub use program::{Program, TimeScaling};
+pub use scale::LimitScale;
 
 /// Per-joint limits: rad/s, rad/s^2, rad/s^3.
 #[derive(Clone, Debug)]

@@ -3,6 +3,8 @@
 
 use rayon::prelude::*;
 
+use crate::diff::Samples;
+
 use super::plan::Motion;
 use super::spline::PathSpline;
 use super::{JointRateLimits, JointUtilisation, RetimeError, positive};
@@ -113,7 +115,7 @@ impl Program {
     /// differences of the samples.
     pub fn utilisation(&self, limits: &JointRateLimits) -> Vec<JointUtilisation> {
         let (n, dofs) = (self.t.len(), self.dofs);
-        let q = &self.q;
+        let q = Samples::new(&self.q, dofs);
         let r = self.rate;
         let peaks = (0..n.div_ceil(CHUNK))
             .into_par_iter()
@@ -121,15 +123,14 @@ impl Program {
                 let mut p = vec![[0.0f64; 3]; dofs];
                 for k in c * CHUNK..((c + 1) * CHUNK).min(n) {
                     for (j, pj) in p.iter_mut().enumerate() {
-                        let x = |i: usize| q[(k + i) * dofs + j];
                         if k + 1 < n {
-                            pj[0] = pj[0].max(((x(1) - x(0)) * r).abs());
+                            pj[0] = pj[0].max((q.first(k, j) * r).abs());
                         }
                         if k + 2 < n {
-                            pj[1] = pj[1].max(((x(2) - 2.0 * x(1) + x(0)) * r * r).abs());
+                            pj[1] = pj[1].max((q.second(k, j) * r * r).abs());
                         }
                         if k + 3 < n {
-                            pj[2] = pj[2].max(((x(3) - 3.0 * x(2) + 3.0 * x(1) - x(0)) * r * r * r).abs());
+                            pj[2] = pj[2].max((q.third(k, j) * r * r * r).abs());
                         }
                     }
                 }

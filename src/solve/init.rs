@@ -8,26 +8,7 @@ use rayon::prelude::*;
 
 use super::frame_ik::{frame_q, set_frame_q, solve_frame};
 use crate::problem::Problem;
-
-/// How the frames of one trajectory tile the raster.
-#[derive(Debug, Clone, Copy)]
-pub struct RasterLayout {
-    pub width: usize,
-    pub height: usize,
-    pub overscan: usize,
-}
-
-impl RasterLayout {
-    pub fn frames_per_row(&self) -> usize {
-        self.width + 2 * self.overscan
-    }
-
-    /// Frame of image pixel (row, col) in serpentine order.
-    pub fn frame(&self, row: usize, col: usize) -> usize {
-        let along = if row % 2 == 0 { col } else { self.width - 1 - col };
-        row * self.frames_per_row() + self.overscan + along
-    }
-}
+use crate::toolpath::FrameMap;
 
 /// Keyframe spacing in pixels.
 const SPACING: usize = 16;
@@ -41,7 +22,7 @@ fn grid(len: usize) -> Vec<usize> {
 }
 
 /// Initial joint values for every trajectory of `problem` (B*T*N).
-pub fn initialize<const N: usize>(problem: &Problem<N>, layout: RasterLayout, seed: &SVector<f64, N>) -> Vec<f64> {
+pub fn initialize<const N: usize>(problem: &Problem<N>, layout: FrameMap, seed: &SVector<f64, N>) -> Vec<f64> {
     let t = problem.frames();
     let mut q = vec![0.0; problem.batch() * t * N];
     q.par_chunks_mut(t * N).enumerate().for_each(|(b, qb)| initialize_one(problem, b, layout, seed, qb));
@@ -51,7 +32,7 @@ pub fn initialize<const N: usize>(problem: &Problem<N>, layout: RasterLayout, se
 fn initialize_one<const N: usize>(
     problem: &Problem<N>,
     b: usize,
-    layout: RasterLayout,
+    layout: FrameMap,
     seed: &SVector<f64, N>,
     q: &mut [f64],
 ) {

@@ -2,7 +2,9 @@
 //! backends, which all solve (A + lambda_b diag(A)) x = rhs on the canonical
 //! block-tridiagonal shape.
 
+mod choice;
 mod direct;
+mod entry;
 mod frame_ik;
 pub mod gpu;
 mod init;
@@ -12,9 +14,11 @@ mod pcg;
 mod perframe;
 mod spike;
 
+pub use choice::{Backend, DeviceChoice};
 pub use direct::Direct;
+pub use entry::{GpuRun, Replays, SolveOutput, Solver, SolverError, Start, solve};
 pub use frame_ik::solve_frame;
-pub use init::{RasterLayout, initialize};
+pub use init::initialize;
 pub use lm::{LmReport, LmSettings, levenberg_marquardt};
 pub use oracle::DenseOracle;
 pub use pcg::{Pcg, PcgSettings};

@@ -1,7 +1,9 @@
 //! Image + placed workpiece -> a serpentine toolpath, one frame per pixel.
 
+mod frame_map;
 mod process;
 mod serpentine;
 
+pub use frame_map::{FrameKind, FrameMap};
 pub use process::{PowerRange, ProcessImage, ProcessImageError, Raster};
-pub use serpentine::{FrameKind, Toolpath, ToolpathError, ToolpathSpec};
+pub use serpentine::{Toolpath, ToolpathError, ToolpathSpec};

@@ -5,18 +5,9 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use nalgebra::{Point3, Vector3};
 use rayon::prelude::*;
 
-use super::ProcessImage;
+use super::{FrameMap, ProcessImage};
 use crate::part::Surface;
 use crate::progress::Progress;
-
-/// What produced a frame.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum FrameKind {
-    /// An image pixel: tracked tightly, carries its process value.
-    Pixel,
-    /// A turnaround frame beyond a row end: power 0, tracked loosely.
-    Overscan,
-}
 
 /// How the raster becomes frames.
 #[derive(Debug, Clone, Copy)]
@@ -40,12 +31,9 @@ pub struct Toolpath {
     /// Unit tool axis target: the inward surface normal.
     pub axis: Vec<Vector3<f64>>,
     pub power: Vec<f64>,
-    pub kind: Vec<FrameKind>,
-    pub row: Vec<u32>,
-    /// Image column; overscan frames run from -overscan to width + overscan - 1.
-    pub col: Vec<i64>,
     pub dt: f64,
-    pub frames_per_row: usize,
+    /// Where each frame sits on the raster.
+    pub map: FrameMap,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -98,7 +86,7 @@ impl Toolpath {
             |row: u32, col: u32| (f.x_min + (col as f64 + 0.5) * pitch_x, f.y_max - (row as f64 + 0.5) * pitch_y);
         let row_step = surface.placement().rotation * Vector3::new(pitch_x, 0.0, 0.0);
         let n = spec.overscan as usize;
-        let frames_per_row = w as usize + 2 * n;
+        let map = FrameMap { width: w as usize, height: h as usize, overscan: n };
 
         progress.start("ray casting", h as u64);
         let done = AtomicU64::new(0);
@@ -128,21 +116,18 @@ impl Toolpath {
             return Err(ToolpathError::RaysMiss { count, total: image.raster.pixels(), row, col, x, y });
         }
 
-        let total = frames_per_row * h as usize;
+        let total = map.frames();
         let mut path = Toolpath {
             position: Vec::with_capacity(total),
             axis: Vec::with_capacity(total),
             power: Vec::with_capacity(total),
-            kind: Vec::with_capacity(total),
-            row: Vec::with_capacity(total),
-            col: Vec::with_capacity(total),
             dt: spec.dt,
-            frames_per_row,
+            map,
         };
+        // Frames in the order of `map`: each row's columns in travel order, between its two ends.
         for (row, (hits, _)) in rows.iter().enumerate() {
             let row = row as u32;
             let forward = row % 2 == 0;
-            // Columns in travel order, then the leading and trailing row ends.
             let order: Vec<u32> = if forward { (0..w).collect() } else { (0..w).rev().collect() };
             let step_of = |end: usize, inner: usize, sign: f64| {
                 if w > 1 { hits[end].0 - hits[inner].0 } else { row_step * sign }
@@ -153,33 +138,23 @@ impl Toolpath {
             let before_last = order.len().checked_sub(2).map_or(last, |i| order[i] as usize);
             let lead_step = step_of(first, second, -travel);
             let trail_step = step_of(last, before_last, travel);
-            let col_sign = if forward { 1i64 } else { -1 };
             for k in (1..=n).rev() {
-                let col = first as i64 - col_sign * k as i64;
-                path.push_overscan(hits[first].0 + lead_step * k as f64, hits[first].1, row, col);
+                path.push(hits[first].0 + lead_step * k as f64, hits[first].1, 0.0);
             }
             for &col in &order {
                 let (p, a) = hits[col as usize];
-                path.push(p, a, image.value(row, col), FrameKind::Pixel, row, col as i64);
+                path.push(p, a, image.value(row, col));
             }
             for k in 1..=n {
-                let col = last as i64 + col_sign * k as i64;
-                path.push_overscan(hits[last].0 + trail_step * k as f64, hits[last].1, row, col);
+                path.push(hits[last].0 + trail_step * k as f64, hits[last].1, 0.0);
             }
         }
         Ok(path)
     }
 
-    fn push(&mut self, p: Point3<f64>, a: Vector3<f64>, power: f64, kind: FrameKind, row: u32, col: i64) {
+    fn push(&mut self, p: Point3<f64>, a: Vector3<f64>, power: f64) {
         self.position.push(p);
         self.axis.push(a);
         self.power.push(power);
-        self.kind.push(kind);
-        self.row.push(row);
-        self.col.push(col);
-    }
-
-    fn push_overscan(&mut self, p: Point3<f64>, a: Vector3<f64>, row: u32, col: i64) {
-        self.push(p, a, 0.0, FrameKind::Overscan, row, col);
     }
 }

@@ -57,7 +57,7 @@ fn the_sample_job_round_trips_through_toml() {
     let dir = tempfile::tempdir().unwrap();
     let sample = absolute_sample();
     let written = dir.path().join("job.toml");
-    sample.write(&written).unwrap();
+    std::fs::write(&written, sample.to_toml(dir.path())).unwrap();
     let text = std::fs::read_to_string(&written).unwrap();
     assert!(text.contains("[solver]") && text.contains("# raster = "), "{text}");
     assert_eq!(JobDocument::load(&written).unwrap().job().unwrap(), sample);
@@ -86,19 +86,17 @@ fn every_key_is_documented_in_the_written_file() {
 }
 
 #[test]
-fn the_sample_job_is_the_sample_run() {
+fn the_sample_job_is_the_sample() {
     let job = JobFile::default();
-    let (plan, sample) = (job.plan_settings().unwrap(), PlanSettings::sample());
-    assert_eq!((&plan.robot, &plan.base, &plan.tip), (&sample.robot, &None, &sample.tip));
-    assert_eq!((plan.part, plan.image, plan.pose), (sample.part, sample.image, sample.pose));
-    assert_eq!((plan.raster, plan.power, plan.invert, plan.dt), (None, PowerRange::default(), false, sample.dt));
-    assert_eq!(plan.overscan, SAMPLE_OVERSCAN);
-    let run = job.run_settings().unwrap();
-    assert_eq!((run.solve.lm.iterations, run.solve.lm.tolerance, run.solve.segment_length), (32, None, 16));
-    assert_eq!((run.solve.device, &run.solve.weights), (DeviceChoice::Auto, &Weights::default()));
-    assert_eq!((run.rate, run.feed_mm_s, run.dynamic_power, run.compare), (120.0, None, false, false));
-    assert_eq!((run.limits, run.rerun), (LimitScale::default(), None));
-    assert_eq!(job.output.dir, Path::new("out"));
+    assert_eq!((&job.robot.urdf, &job.robot.base, job.robot.tip.as_str()), (&sample_robot(), &None, SAMPLE_TIP));
+    assert_eq!((&job.part.mesh, &job.image.file, job.part.pose), (&sample_part(), &sample_image(), SAMPLE_POSE));
+    assert_eq!((job.image.raster, job.image.power, job.image.invert), (None, [0.0, 1.0], false));
+    assert_eq!((job.path.overscan, job.path.rate), (SAMPLE_OVERSCAN, SAMPLE_RATE_HZ));
+    let s = &job.solver;
+    assert_eq!((s.iterations, s.tolerance, s.segment_length, s.device), (32, None, 16, DeviceChoice::Auto));
+    assert_eq!((&job.weights, job.limits), (&Weights::default(), LimitScale::default()));
+    assert_eq!((job.process.feed_mm_s, job.process.dynamic_power, job.output.compare), (None, false, false));
+    assert_eq!((job.output.dir.as_path(), &job.output.rerun), (Path::new("out"), &None));
     assert_eq!(JobDocument::sample().job().unwrap(), JobFile::default());
 }
 

@@ -8,6 +8,7 @@ use toml::{Table, Value};
 
 use super::JobFile;
 use super::de::{self, Problem, Step};
+use crate::error::{ErrorKind, Kinded};
 
 /// Where a job setting came from.
 #[derive(Debug, Clone, PartialEq)]
@@ -70,6 +71,16 @@ impl JobFileError {
             Self::UnknownKey { key, .. } | Self::Value { key, .. } => Some(key),
             _ => None,
         }
+    }
+}
+
+impl Kinded for JobFileError {
+    /// A bad value typed on the command line is a usage error, one in a file
+    /// invalid input; a weight out of range is invalid input either way.
+    fn kind(&self) -> ErrorKind {
+        let typed = self.origin().is_some_and(Origin::is_command_line);
+        let weight = self.key().is_some_and(|k| k.starts_with("weights"));
+        if typed && !weight { ErrorKind::Usage } else { ErrorKind::Input }
     }
 }
 

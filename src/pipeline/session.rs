@@ -4,7 +4,7 @@
 //!
 //! A change re-plans by [`Plan::reposed`] (no ray casts) and starts LM from
 //! the previous solution carried over to the new targets
-//! ([`job::SolveFrom::warm`]), with an early-stop tolerance. Every solve of a session
+//! ([`SolveFrom::warm`]), with an early-stop tolerance. Every solve of a session
 //! keeps the rest pose of its first solve (the per-frame IK at the raster
 //! centre of the starting pose): re-computing it for each pose would move the
 //! weakly held null-space motion (elbow, spin) everywhere, the slowest mode
@@ -13,34 +13,21 @@
 //! not on the moves that led there, and `solve cold` solves exactly the
 //! problem a warm re-solve solves.
 
-use std::path::PathBuf;
 use std::time::Instant;
 
 use nalgebra::{UnitQuaternion, Vector3};
 
-use crate::job::{self, JobError, Solution, SolveFrom, SolveSettings, WarmStart};
-use crate::jobfile::JobFile;
-use crate::jobfile::JobFileError;
-use crate::part::Pose;
-use crate::plan::{Plan, PlanError};
+use super::plan::{Plan, PlanError, PlanSettings};
+use super::solve::{self, JobError, Solution, SolveFrom, SolveSettings};
+use crate::config::{JobFile, JobFileError};
+use crate::error::{ErrorKind, Kinded};
+use crate::part::{Pose, PoseText};
 use crate::progress::Progress;
 use crate::report::metrics::TrajectoryMetrics;
 
 /// Relative cost decrease below which a re-solve stops, when the job sets
 /// no `solver.tolerance`.
 pub const DEFAULT_TOLERANCE: f64 = 1e-4;
-
-/// The commands, one per line.
-pub const HELP: &str = "\
-commands (one per line; lengths mm unless noted, angles degrees):
-  move DX DY DZ                 translate the part in the robot base frame (mm)
-  rotate x|y|z DEG              turn the part about a base-frame axis through the part origin
-  pose X Y Z ROLL PITCH YAW     place the part: X Y Z in metres, angles in degrees (as show prints it)
-  solve [cold]                  re-solve the current pose (warm, or cold from the initialization)
-  write [DIR]                   write the programs, report, pictures and job.toml [default: the job's output dir]
-  show                          print the pose and the last solve
-  help                          this list
-  quit                          end (so does the end of the input)";
 
 /// A base-frame axis.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -59,7 +46,7 @@ impl Axis {
         }
     }
 
-    fn name(self) -> &'static str {
+    pub fn name(self) -> &'static str {
         match self {
             Axis::X => "x",
             Axis::Y => "y",
@@ -106,132 +93,6 @@ impl std::fmt::Display for Change {
     }
 }
 
-/// A pose as the `pose` command takes it: metres, then degrees.
-pub struct PoseText<'a>(pub &'a Pose);
-
-impl std::fmt::Display for PoseText<'_> {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        let p = self.0;
-        let [roll, pitch, yaw] = [p.roll, p.pitch, p.yaw].map(f64::to_degrees);
-        write!(
-            f,
-            "{} {} {} {} {} {}",
-            short(p.x, 6),
-            short(p.y, 6),
-            short(p.z, 6),
-            short(roll, 4),
-            short(pitch, 4),
-            short(yaw, 4)
-        )
-    }
-}
-
-/// `v` with at most `decimals` decimals, trailing zeros dropped.
-fn short(v: f64, decimals: usize) -> String {
-    let text = format!("{v:.decimals$}");
-    let text = if text.contains('.') { text.trim_end_matches('0').trim_end_matches('.') } else { &text };
-    if text == "-0" { "0".into() } else { text.into() }
-}
-
-/// One line of input.
-#[derive(Debug, Clone, PartialEq)]
-pub enum Command {
-    Change(Change),
-    Solve { cold: bool },
-    Write(Option<PathBuf>),
-    Show,
-    Help,
-    Quit,
-}
-
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum CommandError {
-    #[error("unknown command '{0}' (help lists the commands)")]
-    Unknown(String),
-    #[error("{command} takes {usage}, got {got} argument{}", if *.got == 1 { "" } else { "s" })]
-    Arguments { command: &'static str, usage: &'static str, got: usize },
-    #[error("{command}: '{token}' is not a finite number")]
-    Number { command: &'static str, token: String },
-    #[error("rotate: '{0}' is not an axis (x, y or z)")]
-    Axis(String),
-    #[error("solve: '{0}' is not 'cold' (solve, or solve cold)")]
-    SolveMode(String),
-}
-
-impl Command {
-    /// Parses one line; `None` for a blank line or a `#` comment.
-    pub fn parse(line: &str) -> Result<Option<Self>, CommandError> {
-        let line = line.split('#').next().unwrap_or_default();
-        let mut words = line.split_whitespace();
-        let Some(name) = words.next() else { return Ok(None) };
-        let args: Vec<&str> = words.collect();
-        let arity = |command: &'static str, usage: &'static str, ok: bool| {
-            if ok { Ok(()) } else { Err(CommandError::Arguments { command, usage, got: args.len() }) }
-        };
-        Ok(Some(match name.to_ascii_lowercase().as_str() {
-            "move" => {
-                arity("move", "3 numbers DX DY DZ (mm)", args.len() == 3)?;
-                let v = numbers("move", &args)?;
-                Command::Change(Change::Move([v[0], v[1], v[2]]))
-            }
-            "rotate" => {
-                arity("rotate", "an axis and an angle, x|y|z DEG", args.len() == 2)?;
-                let axis = match args[0].to_ascii_lowercase().as_str() {
-                    "x" => Axis::X,
-                    "y" => Axis::Y,
-                    "z" => Axis::Z,
-                    _ => return Err(CommandError::Axis(args[0].to_string())),
-                };
-                Command::Change(Change::Rotate(axis, numbers("rotate", &args[1..])?[0]))
-            }
-            "pose" => Command::Change(Change::Pose(pose_in_degrees(&args)?)),
-            "solve" => match args.as_slice() {
-                [] => Command::Solve { cold: false },
-                [mode] if mode.eq_ignore_ascii_case("cold") => Command::Solve { cold: true },
-                [mode] => return Err(CommandError::SolveMode(mode.to_string())),
-                _ => {
-                    return Err(CommandError::Arguments {
-                        command: "solve",
-                        usage: "nothing or 'cold'",
-                        got: args.len(),
-                    });
-                }
-            },
-            "write" => {
-                arity("write", "at most one directory", args.len() <= 1)?;
-                Command::Write(args.first().map(PathBuf::from))
-            }
-            "show" => Command::Show,
-            "help" | "?" => Command::Help,
-            "quit" | "exit" => Command::Quit,
-            _ => return Err(CommandError::Unknown(name.to_string())),
-        }))
-    }
-}
-
-fn numbers(command: &'static str, words: &[&str]) -> Result<Vec<f64>, CommandError> {
-    words
-        .iter()
-        .map(|w| {
-            w.parse::<f64>()
-                .ok()
-                .filter(|v| v.is_finite())
-                .ok_or_else(|| CommandError::Number { command, token: w.to_string() })
-        })
-        .collect()
-}
-
-/// `X Y Z ROLL PITCH YAW`: metres, then degrees (the `pose` command's arguments).
-pub fn pose_in_degrees(words: &[&str]) -> Result<Pose, CommandError> {
-    if words.len() != 6 {
-        let usage = "6 numbers X Y Z (m) ROLL PITCH YAW (deg)";
-        return Err(CommandError::Arguments { command: "pose", usage, got: words.len() });
-    }
-    let v = numbers("pose", words)?;
-    let [roll, pitch, yaw] = [v[3], v[4], v[5]].map(f64::to_radians);
-    Ok(Pose { x: v[0], y: v[1], z: v[2], roll, pitch, yaw })
-}
-
 #[derive(Debug, thiserror::Error)]
 pub enum ReposeError {
     #[error(transparent)]
@@ -243,6 +104,18 @@ pub enum ReposeError {
     #[cfg(feature = "rerun")]
     #[error(transparent)]
     Recording(#[from] crate::report::recording::RecordingError),
+}
+
+impl Kinded for ReposeError {
+    fn kind(&self) -> ErrorKind {
+        match self {
+            Self::JobFile(e) => e.kind(),
+            Self::Plan(e) => e.kind(),
+            Self::Job(e) => e.kind(),
+            #[cfg(feature = "rerun")]
+            Self::Recording(_) => ErrorKind::Failure,
+        }
+    }
 }
 
 /// What one solve of the session did, and how good its result is.
@@ -307,11 +180,11 @@ impl Session {
     /// the same rule, so that iteration counts compare), and no timed GPU replays.
     pub fn start(job: JobFile, mut settings: SolveSettings, progress: &dyn Progress) -> Result<Self, ReposeError> {
         settings.lm.tolerance.get_or_insert(DEFAULT_TOLERANCE);
-        settings.steady_repeats = 0;
+        settings.replays = None;
         let start = Instant::now();
-        let plan = Plan::new(job.plan_settings()?, progress)?;
+        let plan = Plan::new(PlanSettings::of(&job)?, progress)?;
         let plan_s = start.elapsed().as_secs_f64();
-        let solution = job::solve_plan(&plan, &settings, progress)?;
+        let solution = solve::solve_plan(&plan, &settings, progress)?;
         let last = record(1, "start".into(), false, plan_s, &solution, solution.lm.iterations, &plan);
         Ok(Self { job, settings, plan, solution, last })
     }
@@ -340,9 +213,8 @@ impl Session {
         let moved = if pose == self.plan.settings.pose { None } else { Some(self.plan.reposed(pose)?) };
         let plan_s = start.elapsed().as_secs_f64();
         let plan = moved.as_ref().unwrap_or(&self.plan);
-        let warm = (!cold).then_some(WarmStart { q: &self.solution.q, init: &self.solution.init });
-        let from = SolveFrom { rest: Some(&self.solution.rest), warm };
-        let solution = job::solve_plan_from(plan, &self.settings, from, progress)?;
+        let from = SolveFrom { rest: Some(&self.solution.rest), warm: (!cold).then_some(&self.solution) };
+        let solution = solve::solve_plan_from(plan, &self.settings, from, progress)?;
         let cold_iterations = if cold { solution.lm.iterations } else { self.last.cold_iterations };
         self.last = record(self.last.index + 1, cause, !cold, plan_s, &solution, cold_iterations, plan);
         if let Some(plan) = moved {
@@ -373,10 +245,6 @@ impl Session {
 
     pub fn solution(&self) -> &Solution {
         &self.solution
-    }
-
-    pub fn settings(&self) -> &SolveSettings {
-        &self.settings
     }
 
     pub fn last(&self) -> &SolveRecord {
@@ -418,7 +286,7 @@ impl SessionRecording {
         let n = solution.dofs;
         let robots = (0..Self::ROBOTS)
             .map(|k| k * (frames - 1) / (Self::ROBOTS - 1).max(1))
-            .map(|f| crate::run::link_points(&plan.chain, &solution.q[f * n..(f + 1) * n]))
+            .map(|f| super::outputs::link_points(&plan.chain, &solution.q[f * n..(f + 1) * n]))
             .collect();
         let (image, all) = (&last.metrics.image, &last.metrics.all);
         let scene = crate::report::recording::PoseScene {
@@ -473,29 +341,8 @@ mod tests {
     use super::*;
 
     #[test]
-    fn commands_parse_and_bad_ones_name_their_token() {
-        assert_eq!(Command::parse("  # a comment"), Ok(None));
-        assert_eq!(Command::parse("move 5 0 -1.5"), Ok(Some(Command::Change(Change::Move([5.0, 0.0, -1.5])))));
-        assert_eq!(Command::parse("ROTATE Z 2"), Ok(Some(Command::Change(Change::Rotate(Axis::Z, 2.0)))));
-        assert_eq!(Command::parse("solve cold"), Ok(Some(Command::Solve { cold: true })));
-        assert_eq!(Command::parse("write out/a # here"), Ok(Some(Command::Write(Some("out/a".into())))));
-        assert_eq!(
-            Command::parse("frobnicate 1").unwrap_err().to_string(),
-            "unknown command 'frobnicate' (help lists the commands)"
-        );
-        assert_eq!(Command::parse("move 1 x 2").unwrap_err().to_string(), "move: 'x' is not a finite number");
-        assert_eq!(
-            Command::parse("move 1 2").unwrap_err().to_string(),
-            "move takes 3 numbers DX DY DZ (mm), got 2 arguments"
-        );
-        assert_eq!(Command::parse("rotate w 2").unwrap_err(), CommandError::Axis("w".into()));
-        assert_eq!(Command::parse("solve hot").unwrap_err(), CommandError::SolveMode("hot".into()));
-        assert!(Command::parse("pose 0.5 0 0.25 0 0 inf").is_err());
-    }
-
-    #[test]
     fn changes_move_and_turn_the_pose() {
-        let pose = crate::plan::SAMPLE_POSE;
+        let pose = crate::config::SAMPLE_POSE;
         let moved = Change::Move([5.0, -2.0, 1.0]).apply(&pose);
         assert!((moved.x - 0.505).abs() < 1e-15 && (moved.y + 0.002).abs() < 1e-15 && (moved.z - 0.251).abs() < 1e-15);
         // Rz is the outermost rotation of roll-pitch-yaw: a turn about base z adds to the yaw.
@@ -508,10 +355,5 @@ mod tests {
         let expected =
             UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 10f64.to_radians()) * pose.isometry().rotation;
         assert!(tilted.isometry().rotation.angle_to(&expected) < 1e-12);
-        // A pose typed in degrees reads back as show prints it.
-        let text = PoseText(&pose).to_string();
-        assert_eq!(text, "0.5 0 0.25 11.4592 0 90");
-        let Ok(Some(Command::Change(Change::Pose(back)))) = Command::parse(&format!("pose {text}")) else { panic!() };
-        assert!((back.roll - pose.roll).abs() < 1e-5 && (back.yaw - pose.yaw).abs() < 1e-9);
     }
 }

@@ -1,33 +1,33 @@
-//! Job files: every setting of `engrave run` as TOML, so that a job can be
-//! kept, edited and re-run. [`JobDocument`] reads a file (keys it leaves out
-//! keep the built-in sample's values), takes `--set KEY=VALUE` and flag
-//! overrides, and yields a checked [`JobFile`]; [`JobFile::plan_settings`]
-//! and [`JobFile::run_settings`] turn that into the settings the jobs take.
+//! The job schema: every setting of a job as plain data, read from TOML,
+//! so that a job can be kept, edited and re-run. [`JobDocument`] reads a
+//! file (keys it leaves out keep the built-in sample's values), takes
+//! `--set KEY=VALUE` and flag overrides, and yields a checked [`JobFile`].
+//! Nothing here runs anything: the pipeline turns a job into work, and
+//! picks the device when the job runs.
 
 mod de;
 mod document;
+mod sample;
 mod text;
 
 use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
-use crate::job::{self, Backend, DeviceChoice, SolveSettings};
 use crate::part::Pose;
-use crate::plan::{PlanSettings, SAMPLE_POSE};
 use crate::problem::{WeightError, Weights};
-use crate::run::{LimitScale, RunSettings};
-use crate::solve::{LmSettings, PcgSettings};
+use crate::retime::LimitScale;
+use crate::solve::{Backend, DeviceChoice, LmSettings, PcgSettings};
 use crate::toolpath::{PowerRange, Raster};
 
 pub use document::{JobDocument, JobFileError, Origin};
+pub use sample::{
+    SAMPLE_OUTPUT_DIR, SAMPLE_OVERSCAN, SAMPLE_POSE, SAMPLE_RATE_HZ, SAMPLE_TIP, sample_image, sample_part,
+    sample_path, sample_robot,
+};
 
-/// Overscan frames per row end of the built-in sample job.
-pub const SAMPLE_OVERSCAN: u32 = 16;
-/// Frame rate of the built-in sample job, Hz.
-pub const SAMPLE_RATE_HZ: f64 = 120.0;
-/// Output directory of the built-in sample job.
-pub const SAMPLE_OUTPUT_DIR: &str = "out";
+/// spike on the GPU: superblocks per first-level segment, at most.
+pub const DEFAULT_SEGMENT_LENGTH: usize = 16;
 
 /// A whole job. `Default` is the built-in sample (what `engrave run` does
 /// with no arguments). Angles are radians, lengths metres, as on the command line.
@@ -124,22 +124,20 @@ pub struct OutputKeys {
 
 impl Default for RobotKeys {
     fn default() -> Self {
-        let sample = PlanSettings::sample();
-        Self { urdf: sample.robot, base: sample.base, tip: sample.tip }
+        Self { urdf: sample_robot(), base: None, tip: SAMPLE_TIP.into() }
     }
 }
 
 impl Default for PartKeys {
     fn default() -> Self {
-        Self { mesh: PlanSettings::sample().part, pose: SAMPLE_POSE }
+        Self { mesh: sample_part(), pose: SAMPLE_POSE }
     }
 }
 
 impl Default for ImageKeys {
     fn default() -> Self {
-        let sample = PlanSettings::sample();
-        let power = sample.power;
-        Self { file: sample.image, raster: sample.raster, power: [power.min, power.max], invert: sample.invert }
+        let power = PowerRange::default();
+        Self { file: sample_image(), raster: None, power: [power.min, power.max], invert: false }
     }
 }
 
@@ -151,15 +149,15 @@ impl Default for PathKeys {
 
 impl Default for SolverKeys {
     fn default() -> Self {
-        let solve = SolveSettings::default();
+        let pcg = PcgSettings::default();
         Self {
             backend: None,
             device: DeviceChoice::Auto,
             iterations: LmSettings::default().iterations,
             tolerance: None,
-            segment_length: solve.segment_length,
-            cg_steps: solve.pcg.max_iterations,
-            cg_tolerance: solve.pcg.tolerance,
+            segment_length: DEFAULT_SEGMENT_LENGTH,
+            cg_steps: pcg.max_iterations,
+            cg_tolerance: pcg.tolerance,
         }
     }
 }
@@ -222,51 +220,6 @@ impl JobFile {
         let tol = solver.cg_tolerance;
         check(tol > 0.0 && tol < 1.0, "solver.cg_tolerance", tol, "must be a fraction of |rhs|, 0 < value < 1")?;
         Ok(())
-    }
-
-    /// The plan this job makes, checked.
-    pub fn plan_settings(&self) -> Result<PlanSettings, JobFileError> {
-        self.validate()?;
-        let [min, max] = self.image.power;
-        Ok(PlanSettings {
-            robot: self.robot.urdf.clone(),
-            base: self.robot.base.clone(),
-            tip: self.robot.tip.clone(),
-            part: self.part.mesh.clone(),
-            pose: self.part.pose,
-            image: self.image.file.clone(),
-            raster: self.image.raster,
-            power: PowerRange { min, max },
-            invert: self.image.invert,
-            overscan: self.path.overscan,
-            dt: 1.0 / self.path.rate,
-        })
-    }
-
-    /// How this job solves and retimes, checked. A job without a backend
-    /// gets spike where it will solve on a GPU and direct on the CPU (which
-    /// opens the GPU to find out).
-    pub fn run_settings(&self) -> Result<RunSettings, JobFileError> {
-        self.validate()?;
-        let s = &self.solver;
-        let solve = SolveSettings {
-            backend: s.backend.unwrap_or_else(|| job::default_backend(s.device)),
-            device: s.device,
-            lm: LmSettings { iterations: s.iterations, tolerance: s.tolerance, ..LmSettings::default() },
-            weights: self.weights.clone(),
-            segment_length: s.segment_length,
-            pcg: PcgSettings { tolerance: s.cg_tolerance, max_iterations: s.cg_steps },
-            ..SolveSettings::default()
-        };
-        Ok(RunSettings {
-            solve,
-            feed_mm_s: self.process.feed_mm_s,
-            dynamic_power: self.process.dynamic_power,
-            compare: self.output.compare,
-            rate: self.path.rate,
-            rerun: self.output.rerun.clone(),
-            limits: self.limits,
-        })
     }
 }
 

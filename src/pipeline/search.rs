@@ -5,16 +5,13 @@
 //! All candidates share the nominal plan's rest pose (a problem has one),
 //! so they are compared under one redundancy resolution.
 
-use std::time::Instant;
-
-use crate::job::{self, JobError, SolveSettings};
-use crate::part::Pose;
-use crate::plan::{Plan, PlanError};
-use crate::problem::Targets;
+use super::plan::{Plan, PlanError};
+use super::solve::{self, JobError, SolveSettings};
+use crate::error::{ErrorKind, Kinded};
+use crate::part::{Pose, PoseText, PoseWordsError, pose_in_degrees};
 use crate::progress::Progress;
 use crate::report::metrics::TrajectoryMetrics;
-use crate::repose::{CommandError, PoseText, pose_in_degrees};
-use crate::solve;
+use crate::solve::{Backend, Replays, Start};
 use crate::toolpath::Toolpath;
 
 /// The score, as `--help` and the table state it.
@@ -93,14 +90,46 @@ impl Default for ScoreSettings {
     }
 }
 
+impl ScoreSettings {
+    /// Thresholds must be positive, weights finite and not negative.
+    pub fn validate(&self) -> Result<(), SearchError> {
+        let positive = |what, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(SearchError::Setting { what, value: v.to_string(), expected: "must be a positive number" })
+            }
+        };
+        positive("max position error (mm)", self.max_position_error_mm)?;
+        positive("max axis error (deg)", self.max_axis_error_deg)?;
+        if let Some(w) = self.weights.iter().find(|w| !(w.is_finite() && **w >= 0.0)) {
+            let expected = "must be finite and not negative";
+            return Err(SearchError::Setting { what: "score weight", value: w.to_string(), expected });
+        }
+        Ok(())
+    }
+}
+
 #[derive(Debug, thiserror::Error)]
 pub enum SearchError {
-    #[error("no candidate poses (give offsets or --candidates FILE)")]
+    #[error("no candidate poses (give offsets or a candidates file)")]
     NoCandidates,
     #[error("candidates line {line}: {error}")]
-    Candidate { line: usize, error: CommandError },
+    Candidate { line: usize, error: PoseWordsError },
+    #[error("{what} = {value}: {expected}")]
+    Setting { what: &'static str, value: String, expected: &'static str },
     #[error(transparent)]
     Job(#[from] JobError),
+}
+
+impl Kinded for SearchError {
+    fn kind(&self) -> ErrorKind {
+        match self {
+            Self::NoCandidates | Self::Setting { .. } => ErrorKind::Usage,
+            Self::Candidate { .. } => ErrorKind::Input,
+            Self::Job(e) => e.kind(),
+        }
+    }
 }
 
 /// How a candidate came out.
@@ -166,6 +195,10 @@ pub fn search(
     if candidates.is_empty() {
         return Err(SearchError::NoCandidates);
     }
+    score.validate()?;
+    // Batch and single times compare as device times of warm replays.
+    let timed = SolveSettings { replays: Some(Replays { warmups: 1, repeats: 1 }), ..settings.clone() };
+    let settings = if compare_single && settings.replays.is_none() { &timed } else { settings };
     let plans: Vec<Result<Plan, PlanError>> = candidates.iter().map(|c| nominal.reposed(c.pose)).collect();
     let paths: Vec<&Toolpath> = plans.iter().filter_map(|p| p.as_ref().ok()).map(|p| &p.toolpath).collect();
     let (metrics, batch, device) = if paths.is_empty() {
@@ -261,7 +294,8 @@ fn rank(candidates: Vec<Candidate>, mut outcomes: Vec<Outcome>, score: &ScoreSet
 
 type Batch = (Vec<TrajectoryMetrics>, BatchTiming, String);
 
-/// Solves `paths` (toolpaths of `nominal`'s raster) as one batch from the initialization.
+/// Solves `paths` (toolpaths of `nominal`'s raster) as one batch from the
+/// initialization, with the nominal plan's rest pose.
 fn solve_batch(
     nominal: &Plan,
     paths: &[&Toolpath],
@@ -277,33 +311,22 @@ fn solve_batch_fixed<const N: usize>(
     settings: &SolveSettings,
     progress: &dyn Progress,
 ) -> Result<Batch, JobError> {
-    if settings.backend == job::Backend::Perframe {
+    if settings.backend == Backend::Perframe {
         return Err(JobError::NotLm);
     }
-    let on_gpu = job::use_gpu(settings)?;
-    if !on_gpu {
-        job::check_memory::<N>(nominal.frames() * paths.len(), &settings.weights)?;
-    }
-    let (base, rest) = job::build_problem::<N>(nominal, &settings.weights)?;
-    let problem = base.with_targets(Targets::from_toolpaths(paths, &settings.weights));
-    let start = Instant::now();
-    let q0 = solve::initialize(&problem, job::layout(nominal), &rest);
-    let init_s = start.elapsed().as_secs_f64();
-    let (q, report, solve_s, device) = if on_gpu {
-        // One timed replay: the device time of the whole batch solve.
-        let timed = SolveSettings { steady_repeats: 1, steady_warmups: 1, ..settings.clone() };
-        let (q, report, run) = job::run_gpu(&problem, &q0, &timed)?;
-        (q, report, run.steady_s.unwrap_or(run.cold_s), run.device_name)
-    } else {
-        let start = Instant::now();
-        let mut q = q0;
-        let mut solver = job::cpu_solver(settings, &problem)?;
-        let report = solve::levenberg_marquardt(&problem, &mut q, solver.as_mut(), &settings.lm, progress)?;
-        (q, report, start.elapsed().as_secs_f64(), "cpu".to_string())
+    let mut solver = solve::solver::<N>(settings, nominal.frames() * paths.len())?;
+    let (problem, _) = solve::problem_with_rest::<N>(nominal, paths, &settings.weights, None)?;
+    let map = nominal.toolpath.map;
+    let out = crate::solve::solve(&problem, Start::Initialize(map), &mut solver, &settings.lm, progress)?;
+    let (solve_s, device) = match &out.gpu {
+        // The device time of a replay of the whole batch solve, when one was timed.
+        Some(run) => (run.steady_s.unwrap_or(run.cold_s), run.device_name.clone()),
+        None => (out.time_s - out.time_init_s, "cpu".to_string()),
     };
-    let metrics =
-        (0..paths.len()).map(|b| job::evaluate_trajectory(&problem, &nominal.chain, &q, b, &paths[b].kind)).collect();
-    let timing = BatchTiming { batch: paths.len(), solve_s, init_s, iterations: report.iterations };
+    let metrics = (0..paths.len())
+        .map(|b| solve::evaluate_trajectory(&problem, &nominal.chain, &out.q, b, &paths[b].map))
+        .collect();
+    let timing = BatchTiming { batch: paths.len(), solve_s, init_s: out.time_init_s, iterations: out.lm.iterations };
     Ok((metrics, timing, device))
 }
 
@@ -363,7 +386,7 @@ mod tests {
 
     #[test]
     fn grids_and_files_make_candidates() {
-        let nominal = crate::plan::SAMPLE_POSE;
+        let nominal = crate::config::SAMPLE_POSE;
         let g = grid(&nominal, &[-10.0, 10.0], &[], &[5.0], &[0.0, 3.0]);
         assert_eq!(g.len(), 4);
         assert!((g[3].pose.x - (nominal.x + 0.01)).abs() < 1e-15 && (g[3].pose.z - (nominal.z + 0.005)).abs() < 1e-15);

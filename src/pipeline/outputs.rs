@@ -1,193 +1,81 @@
-//! `engrave run`, the main job: plan, solve (GPU when present), retime to
-//! the arm's rate limits, and everything the CAM engineer takes away: the
-//! timed joint programs, the report and the excitation pictures.
+//! The outputs step: what a job leaves in its output folder (the plan's
+//! files, the joints, the programs, the pictures, report.json and the job
+//! itself), staged into one [`OutputSet`] and renamed into place together.
 
+use std::path::PathBuf;
 use std::time::Instant;
 
 use image::RgbImage;
 
-use crate::job::{self, Backend, JobError, Solution, SolveSettings};
-use crate::plan::{Plan, PlanError};
+use super::plan::{Plan, PlanError};
+use super::report::Report;
+use super::run::{RunError, RunOutput, RunSettings};
+use super::solve::Solution;
+use crate::config::JobFile;
+use crate::diff::Samples;
 use crate::progress::Progress;
-use crate::report::maps::{self, LogScale, Panel, RasterCells};
+use crate::report::maps::{self, LogScale, Panel};
 use crate::report::metrics::Derivatives;
 use crate::report::plot::{self, Axes, Series};
 use crate::report::program::{frame_excitation, program_rows, write_program_csv};
-use crate::report::{OutputError, OutputSet, write_npy, write_png};
-use crate::retime::{self, JointRateLimits, Program, RetimeError, RetimeInput, RetimeReport, TimeScaling};
-use crate::toolpath::FrameKind;
+use crate::report::{OutputSet, write_joints_csv, write_npy, write_png};
 
-#[derive(Debug, Clone)]
-pub struct RunSettings {
-    pub solve: SolveSettings,
-    /// Feed inside the image, mm/s; `None`: the nominal pace (pixel pitch x frame rate).
-    pub feed_mm_s: Option<f64>,
-    pub dynamic_power: bool,
-    /// Also solve the per-frame baseline, for the comparison pictures.
-    pub compare: bool,
-    /// Program sample rate, Hz.
-    pub rate: f64,
-    /// Write a rerun recording here (builds with the `rerun` feature).
-    pub rerun: Option<std::path::PathBuf>,
-    /// Derating of the URDF's rate limits for the retiming.
-    pub limits: LimitScale,
+/// Writes what `solve` leaves: the joints, report.json and the plan's files.
+pub fn write_solve(
+    out: OutputSet,
+    plan: &mut Plan,
+    solution: &Solution,
+    report: &Report,
+) -> Result<Vec<PathBuf>, RunError> {
+    commit_solution(out, plan, solution, report)
 }
 
-/// Fractions of each joint's URDF velocity, acceleration and jerk limits
-/// that the retimed program may use (1: the full limits).
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct LimitScale {
-    pub velocity_scale: f64,
-    pub acceleration_scale: f64,
-    pub jerk_scale: f64,
-}
-
-impl Default for LimitScale {
-    fn default() -> Self {
-        Self { velocity_scale: 1.0, acceleration_scale: 1.0, jerk_scale: 1.0 }
-    }
-}
-
-impl LimitScale {
-    pub fn apply(&self, mut limits: JointRateLimits) -> JointRateLimits {
-        for (values, scale) in [
-            (&mut limits.velocity, self.velocity_scale),
-            (&mut limits.acceleration, self.acceleration_scale),
-            (&mut limits.jerk, self.jerk_scale),
-        ] {
-            values.iter_mut().for_each(|v| *v *= scale);
-        }
-        limits
-    }
-}
-
-#[derive(Debug, thiserror::Error)]
-pub enum RunError {
-    #[error(transparent)]
-    Job(#[from] JobError),
-    #[error("retiming: {0}")]
-    Retime(#[from] RetimeError),
-    #[error("--feed {0} mm/s: the feed must be a positive number of mm/s")]
-    Feed(f64),
-    #[error(
-        "--rerun: this engrave was built without rerun support; build it with `cargo build --release --features rerun`"
-    )]
-    NoRerun,
-    #[cfg(feature = "rerun")]
-    #[error(transparent)]
-    Recording(#[from] crate::report::recording::RecordingError),
-    #[error("writing the rerun recording {path}: {error}")]
-    RecordingFile { path: std::path::PathBuf, error: std::io::Error },
-    #[error(transparent)]
-    Output(#[from] OutputError),
-    #[error(transparent)]
-    Plan(#[from] PlanError),
-}
-
-/// Everything a run produced.
-pub struct RunOutput {
-    pub solution: Solution,
-    pub baseline: Option<Solution>,
-    pub scaling: TimeScaling,
-    pub program: Program,
-    pub retime: RetimeReport,
-    /// Nominal feed (one pixel per frame period), mm/s.
-    pub nominal_feed_mm_s: f64,
-    pub time_retime_s: f64,
-}
-
-/// Image pixel pitch along the rows, mm.
-fn pitch_mm(plan: &Plan) -> f64 {
-    1e3 * plan.footprint.width() / plan.raster.width as f64
-}
-
-/// Solves and retimes a plan.
-pub fn run(plan: &Plan, settings: &RunSettings, progress: &dyn Progress) -> Result<RunOutput, RunError> {
-    check(plan, settings)?;
-    let solution = job::solve_plan(plan, &settings.solve, progress)?;
-    finish(plan, settings, solution, progress)
-}
-
-/// Refuses settings that would fail only after the solve.
-fn check(plan: &Plan, settings: &RunSettings) -> Result<f64, RunError> {
-    let nominal = pitch_mm(plan) / plan.settings.dt;
-    let feed_mm_s = settings.feed_mm_s.unwrap_or(nominal);
-    if !(feed_mm_s.is_finite() && feed_mm_s > 0.0) {
-        return Err(RunError::Feed(feed_mm_s));
-    }
-    if settings.rerun.is_some() && !cfg!(feature = "rerun") {
-        return Err(RunError::NoRerun);
-    }
-    Ok(feed_mm_s)
-}
-
-/// The rest of a run for a solution of `plan` (e.g. a warm re-solve): the
-/// per-frame baseline when `settings.compare` asks for it, and the retiming.
-pub fn finish(
-    plan: &Plan,
+/// Writes what `run` leaves: the job as job.toml (whose output folder is
+/// `out`'s, so that `engrave run DIR/job.toml` makes the same files), the
+/// programs and pictures, the joints, report.json and the plan's files.
+/// `report` is completed with the run's figures and the time the files took.
+pub fn write_run(
+    mut out: OutputSet,
+    job: &JobFile,
+    plan: &mut Plan,
     settings: &RunSettings,
-    solution: Solution,
+    run: &RunOutput,
+    mut report: Report,
     progress: &dyn Progress,
-) -> Result<RunOutput, RunError> {
-    let feed_mm_s = check(plan, settings)?;
-    let nominal = pitch_mm(plan) / plan.settings.dt;
-    let baseline = if settings.compare {
-        let s = SolveSettings { backend: Backend::Perframe, ..settings.solve.clone() };
-        Some(job::solve_plan(plan, &s, progress)?)
-    } else {
-        None
-    };
-    progress.start("retiming", 0);
-    let start = Instant::now();
-    let limits = settings.limits.apply(limits(plan));
-    let in_image: Vec<bool> = plan.toolpath.kind.iter().map(|k| *k == FrameKind::Pixel).collect();
-    let input = RetimeInput {
-        q: &solution.q,
-        dofs: solution.dofs,
-        dt: plan.settings.dt,
-        in_image: &in_image,
-        power: &plan.toolpath.power,
-        limits: &limits,
-        feed: feed_mm_s / nominal,
-        dynamic_power: settings.dynamic_power,
-    };
-    let (scaling, program, retime) = retime::retime(&input, settings.rate)?;
+) -> Result<Vec<PathBuf>, RunError> {
+    progress.start("writing programs and pictures", 0);
+    let files = Instant::now();
+    let dir = out.dir().to_path_buf();
+    out.stage("job.toml", |w| w.write_all(job.to_toml(&dir).as_bytes()))?;
+    stage_program(&mut out, plan, run)?;
+    report.add_run(run, settings, files.elapsed().as_secs_f64());
+    let written = commit_solution(out, plan, &run.solution, &report)?;
     progress.finish();
-    Ok(RunOutput {
-        solution,
-        baseline,
-        scaling,
-        program,
-        retime,
-        nominal_feed_mm_s: nominal,
-        time_retime_s: start.elapsed().as_secs_f64(),
-    })
+    Ok(written)
 }
 
-/// The chain's velocity, acceleration and jerk limits.
-pub fn limits(plan: &Plan) -> JointRateLimits {
-    let j = &plan.chain.joints;
-    JointRateLimits {
-        velocity: j.iter().map(|j| j.limits.velocity).collect(),
-        acceleration: j.iter().map(|j| j.limits.acceleration).collect(),
-        jerk: j.iter().map(|j| j.limits.jerk).collect(),
-    }
+/// Stages the joints, the report and the plan's files beside what `out`
+/// already holds, and writes them all.
+fn commit_solution(
+    mut out: OutputSet,
+    plan: &mut Plan,
+    solution: &Solution,
+    report: &Report,
+) -> Result<Vec<PathBuf>, RunError> {
+    let n = solution.dofs;
+    out.stage("joints.npy", |w| write_npy(w, &solution.q, n))?;
+    let names = plan.chain.joint_names();
+    out.stage("joints.csv", |w| write_joints_csv(w, &names, &solution.q, plan.settings.dt))?;
+    out.stage("report.json", |w| {
+        serde_json::to_writer_pretty(&mut *w, report)?;
+        writeln!(w)
+    })?;
+    plan.stage_outputs(&mut out)?;
+    Ok(out.commit().map_err(PlanError::from)?)
 }
 
-fn cells(plan: &Plan) -> RasterCells<'_> {
-    RasterCells {
-        width: plan.raster.width,
-        height: plan.raster.height,
-        overscan: plan.settings.overscan,
-        row: &plan.toolpath.row,
-        col: &plan.toolpath.col,
-    }
-}
-
-/// Stages the programs and pictures of a run (the caller adds the report
-/// and the plan's files, and commits).
-pub fn stage_outputs(out: &mut OutputSet, plan: &Plan, run: &RunOutput) -> Result<(), RunError> {
+/// Stages the programs and pictures of a run.
+pub fn stage_program(out: &mut OutputSet, plan: &Plan, run: &RunOutput) -> Result<(), RunError> {
     let names = plan.chain.joint_names();
     let program = &run.program;
     out.stage("program.csv", |w| write_program_csv(w, &names, program))?;
@@ -198,7 +86,7 @@ pub fn stage_outputs(out: &mut OutputSet, plan: &Plan, run: &RunOutput) -> Resul
 
     let frames = plan.toolpath.len();
     let (acc, jerk) = frame_excitation(program, frames);
-    let c = cells(plan);
+    let c = plan.toolpath.map;
     let feed = format!("{:.1} mm/s", run.nominal_feed_mm_s * run.retime.feed);
     for (name, values, what, units) in [
         ("excitation.png", &jerk, "peak joint jerk", "rad/s^3"),
@@ -229,14 +117,14 @@ pub fn compare_picture(plan: &Plan, solution: &Solution, baseline: &Solution) ->
         Panel { name: "per-frame IK baseline (16 iterations per frame)", values: &theirs },
     ];
     let title = "peak joint jerk at each pixel's frame, nominal pace (rad/s^3)";
-    maps::excitation_map(&cells(plan), &panels, LogScale::spanning(&panels), title, "rad/s^3")
+    maps::excitation_map(&plan.toolpath.map, &panels, LogScale::spanning(&panels), title, "rad/s^3")
 }
 
 /// Joint accelerations through the serpentine reversal after the middle row.
 pub fn reversal_picture(plan: &Plan, solution: &Solution, baseline: &Solution) -> RgbImage {
     let dt = plan.settings.dt;
     let n = solution.dofs;
-    let per_row = plan.toolpath.frames_per_row;
+    let per_row = plan.toolpath.map.frames_per_row();
     let row = (plan.raster.height as usize / 2).min(plan.raster.height.saturating_sub(2) as usize);
     let overscan = plan.settings.overscan as usize;
     // From 40 pixels before the row's end to 40 after the next row's start.
@@ -245,7 +133,8 @@ pub fn reversal_picture(plan: &Plan, solution: &Solution, baseline: &Solution) -
     let last = (end + overscan + 40).min(plan.toolpath.len() - 1);
     let t: Vec<f64> = (first..last).map(|f| (f - first) as f64 * dt).collect();
     let acc = |q: &[f64], j: usize| -> Vec<f64> {
-        (first..last).map(|f| (q[(f + 1) * n + j] - 2.0 * q[f * n + j] + q[(f - 1) * n + j]) / (dt * dt)).collect()
+        let q = Samples::new(q, n);
+        (first..last).map(|f| q.second(f - 1, j) / (dt * dt)).collect()
     };
     let ours: Vec<Vec<f64>> = (0..n).map(|j| acc(&solution.q, j)).collect();
     let theirs: Vec<Vec<f64>> = (0..n).map(|j| acc(&baseline.q, j)).collect();

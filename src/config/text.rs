@@ -5,7 +5,6 @@ use std::path::{Path, PathBuf};
 use toml::{Table, Value};
 
 use super::JobFile;
-use crate::report::{OutputError, OutputSet};
 
 struct Key {
     name: &'static str,
@@ -186,21 +185,6 @@ impl JobFile {
             }
         }
         out
-    }
-
-    /// Writes [`to_toml`](Self::to_toml) to `path` atomically (a temporary
-    /// file renamed into place).
-    pub fn write(&self, path: &Path) -> Result<(), OutputError> {
-        let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
-        let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).ok_or_else(|| OutputError {
-            path: path.into(),
-            source: std::io::Error::new(std::io::ErrorKind::InvalidInput, "not a file name"),
-        })?;
-        let text = self.to_toml(dir);
-        let mut out = OutputSet::new(dir)?;
-        out.stage(&name, |w| w.write_all(text.as_bytes()))?;
-        out.commit()?;
-        Ok(())
     }
 }
 

@@ -1,11 +1,14 @@
-//! `engrave plan`: robot + placed part + image -> checked per-frame targets,
-//! and the files that describe them.
+//! The first step of every job: robot + placed part + image -> checked
+//! per-frame targets, and the files that describe them.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Instant;
 
 use rayon::prelude::*;
 
+use crate::config::{self, JobFile, JobFileError};
+use crate::error::{ErrorKind, Kinded};
+use crate::memory::available_memory;
 use crate::part::{Footprint, Mesh, MeshError, Pose, Surface};
 use crate::progress::Progress;
 use crate::report::{self, OutputError, OutputSet};
@@ -30,39 +33,43 @@ pub struct PlanSettings {
     pub dt: f64,
 }
 
-/// The built-in sample files, found in `./parts` or in the source tree the
-/// binary was built from.
-pub fn sample_path(relative: &str) -> PathBuf {
-    let local = Path::new("parts").join(relative);
-    if local.exists() { local } else { Path::new(env!("CARGO_MANIFEST_DIR")).join("parts").join(relative) }
-}
-
 impl PlanSettings {
-    /// FR3 + dome + sample image at 1152x912. The panel is turned 90 degrees
-    /// (long side across the robot) and tilted 0.2 rad about that side, apex
-    /// 0.50 m in front of the base at z = 0.25 m: every pixel is reachable
-    /// with the joints well clear of their limits and of the stretched-arm
-    /// region (with the panel flat at 0.45 m, joints 2 and 4 run into their
-    /// limits in the rows nearest the base).
+    /// FR3 + dome + sample image at 1152x912 at the sample pose, no overscan.
     pub fn sample() -> Self {
         Self {
-            robot: sample_path("robots/fr3.urdf"),
+            robot: config::sample_robot(),
             base: None,
-            tip: "tool".into(),
-            part: sample_path("workpieces/dome.obj"),
-            pose: SAMPLE_POSE,
-            image: sample_path("images/engrave-sample.png"),
+            tip: config::SAMPLE_TIP.into(),
+            part: config::sample_part(),
+            pose: config::SAMPLE_POSE,
+            image: config::sample_image(),
             raster: None,
             power: PowerRange::default(),
             invert: false,
             overscan: 0,
-            dt: 1.0 / 120.0,
+            dt: 1.0 / config::SAMPLE_RATE_HZ,
         }
     }
-}
 
-pub const SAMPLE_POSE: Pose =
-    Pose { x: 0.50, y: 0.0, z: 0.25, roll: 0.2, pitch: 0.0, yaw: std::f64::consts::FRAC_PI_2 };
+    /// The plan `job` makes, checked.
+    pub fn of(job: &JobFile) -> Result<Self, JobFileError> {
+        job.validate()?;
+        let [min, max] = job.image.power;
+        Ok(Self {
+            robot: job.robot.urdf.clone(),
+            base: job.robot.base.clone(),
+            tip: job.robot.tip.clone(),
+            part: job.part.mesh.clone(),
+            pose: job.part.pose,
+            image: job.image.file.clone(),
+            raster: job.image.raster,
+            power: PowerRange { min, max },
+            invert: job.image.invert,
+            overscan: job.path.overscan,
+            dt: 1.0 / job.path.rate,
+        })
+    }
+}
 
 #[derive(Debug, thiserror::Error)]
 pub enum PlanError {
@@ -75,35 +82,24 @@ pub enum PlanError {
     #[error(transparent)]
     Toolpath(#[from] ToolpathError),
     #[error(
-        "{count} of {total} targets are out of the arm's reach (first: frame {frame}, row {row}, column {col}, {distance:.3} m from the shoulder, reach {reach:.3} m); move the part closer with --pose"
+        "{count} of {total} targets are out of the arm's reach (first: frame {frame}, row {row}, column {col}, {distance:.3} m from the shoulder, reach {reach:.3} m); move the part closer (part.pose)"
     )]
     Unreachable { count: usize, total: usize, frame: usize, row: u32, col: i64, distance: f64, reach: f64 },
     #[error(
-        "a {raster} raster with overscan {overscan} is {frames} frames and needs about {need_mib} MiB to plan, but only {available_mib} MiB of memory is available; use a smaller --raster"
+        "a {raster} raster with overscan {overscan} is {frames} frames and needs about {need_mib} MiB to plan, but only {available_mib} MiB of memory is available; use a smaller raster (image.raster)"
     )]
     TooLarge { raster: Raster, overscan: u32, frames: usize, need_mib: u64, available_mib: u64 },
     #[error(transparent)]
     Output(#[from] OutputError),
 }
 
-/// Which part of the job a failure belongs to (the binary maps it to an exit code).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum FailureKind {
-    /// A robot, mesh or image file is unreadable or invalid.
-    Input,
-    /// The inputs are valid but the job cannot be done (rays miss, out of reach, too large).
-    Infeasible,
-    /// An output could not be written.
-    Output,
-}
-
-impl PlanError {
-    pub fn kind(&self) -> FailureKind {
+impl Kinded for PlanError {
+    fn kind(&self) -> ErrorKind {
         match self {
-            Self::Robot(_) | Self::Mesh(_) | Self::Image(_) => FailureKind::Input,
-            Self::Toolpath(ToolpathError::BadPeriod(_)) => FailureKind::Input,
-            Self::Toolpath(_) | Self::Unreachable { .. } | Self::TooLarge { .. } => FailureKind::Infeasible,
-            Self::Output(_) => FailureKind::Output,
+            Self::Robot(_) | Self::Mesh(_) | Self::Image(_) => ErrorKind::Input,
+            Self::Toolpath(ToolpathError::BadPeriod(_)) => ErrorKind::Input,
+            Self::Toolpath(_) | Self::Unreachable { .. } | Self::TooLarge { .. } => ErrorKind::Infeasible,
+            Self::Output(_) => ErrorKind::Output,
         }
     }
 }
@@ -168,9 +164,6 @@ impl Plan {
             position: path.position.par_iter().map(|p| motion * p).collect(),
             axis: path.axis.par_iter().map(|a| motion.rotation * a).collect(),
             power: path.power.clone(),
-            kind: path.kind.clone(),
-            row: path.row.clone(),
-            col: path.col.clone(),
             ..*path
         });
         timings.time("reach_check", || check_reach(&self.chain, &toolpath))?;
@@ -197,8 +190,7 @@ impl Plan {
         timings.time("write_csv", || out.stage("targets.csv", |w| report::write_csv(w, &rows)))?;
         drop(rows);
         timings.time("write_png", || {
-            let picture =
-                report::toolpath_picture(&self.toolpath, self.raster.width, self.raster.height, self.settings.overscan);
+            let picture = report::toolpath_picture(&self.toolpath);
             out.stage("toolpath.png", |w| report::write_png(&picture, w))
         })?;
         self.timings = timings;
@@ -216,7 +208,7 @@ impl Plan {
             image_frames: self.raster.pixels(),
             raster: self.raster,
             overscan: self.settings.overscan,
-            frames_per_row: self.toolpath.frames_per_row,
+            frames_per_row: self.toolpath.map.frames_per_row(),
             dt: self.settings.dt,
             duration_s: self.frames() as f64 * self.settings.dt,
             footprint: self.footprint,
@@ -275,14 +267,6 @@ fn check_memory(raster: Raster, overscan: u32) -> Result<(), PlanError> {
     }
 }
 
-/// MemAvailable from /proc/meminfo, where there is one.
-pub(crate) fn available_memory() -> Option<u64> {
-    let info = std::fs::read_to_string("/proc/meminfo").ok()?;
-    let line = info.lines().find(|l| l.starts_with("MemAvailable:"))?;
-    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kib * 1024)
-}
-
 fn check_reach(chain: &Chain, path: &Toolpath) -> Result<(), PlanError> {
     let reach = Reach::of(chain);
     let mut count = 0;
@@ -295,14 +279,9 @@ fn check_reach(chain: &Chain, path: &Toolpath) -> Result<(), PlanError> {
     }
     match first {
         None => Ok(()),
-        Some((frame, (distance, reach))) => Err(PlanError::Unreachable {
-            count,
-            total: path.len(),
-            frame,
-            row: path.row[frame],
-            col: path.col[frame],
-            distance,
-            reach,
-        }),
+        Some((frame, (distance, reach))) => {
+            let (row, col) = path.map.cell(frame);
+            Err(PlanError::Unreachable { count, total: path.len(), frame, row, col, distance, reach })
+        }
     }
 }

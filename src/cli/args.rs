@@ -1,0 +1,294 @@
+//! The flags every command shares, and how they become a job: the job file
+//! (or the built-in sample), then the flags given on the command line (each
+//! sets its job key), then `--set`.
+
+use std::path::{Path, PathBuf};
+
+use clap::parser::ValueSource;
+use clap::{ArgMatches, Args};
+use toml::Value;
+
+use engrave::config::{
+    JobDocument, JobFile, JobFileError, Origin, SAMPLE_OUTPUT_DIR, SAMPLE_OVERSCAN, SAMPLE_RATE_HZ, SAMPLE_TIP,
+};
+use engrave::part::Pose;
+use engrave::pipeline::SolveSettings;
+use engrave::problem::Weights;
+use engrave::solve::{Backend, DeviceChoice, LmSettings, PcgSettings};
+use engrave::toolpath::{PowerRange, Raster};
+
+use super::Failure;
+
+#[derive(Args)]
+pub struct JobArgs {
+    /// Image to engrave (PNG, JPEG or BMP); dark pixels get more power [default: the sample image]
+    #[arg(long, value_name = "FILE")]
+    pub image: Option<PathBuf>,
+    /// Workpiece mesh (OBJ or STL, metres, up axis +z) [default: parts/workpieces/dome.obj]
+    #[arg(long, value_name = "FILE")]
+    pub part: Option<PathBuf>,
+    /// Workpiece pose in the robot base frame: x,y,z in metres, roll,pitch,yaw in radians
+    /// (rotation Rz(yaw) Ry(pitch) Rx(roll))
+    #[arg(long, value_name = "X,Y,Z,ROLL,PITCH,YAW", default_value_t = engrave::config::SAMPLE_POSE, allow_hyphen_values = true)]
+    pub pose: Pose,
+    /// Robot model (URDF) [default: parts/robots/fr3.urdf]
+    #[arg(long, value_name = "FILE")]
+    pub robot: Option<PathBuf>,
+    /// Base link of the kinematic chain [default: the URDF's root link]
+    #[arg(long, value_name = "LINK")]
+    pub base: Option<String>,
+    /// Tip link of the kinematic chain: the tool frame, whose z axis is the tool axis
+    #[arg(long, value_name = "LINK", default_value_t = SAMPLE_TIP.to_string())]
+    pub tip: String,
+    /// Resample the image to WIDTHxHEIGHT pixels (one frame per pixel) [default: the image's size]
+    #[arg(long, value_name = "WxH")]
+    pub raster: Option<Raster>,
+    /// Overscan frames beyond each row end, on both sides (power 0, for the turnaround)
+    #[arg(long, value_name = "N", default_value_t = SAMPLE_OVERSCAN)]
+    pub overscan: u32,
+    /// Process value range MIN,MAX in [0,1]: white pixels get MIN, black pixels MAX
+    #[arg(long, value_name = "MIN,MAX", default_value_t = PowerRange::default())]
+    pub power: PowerRange,
+    /// Give light pixels more power instead of dark ones
+    #[arg(long)]
+    pub invert: bool,
+    /// Frame rate in Hz (one frame per pixel); `run` also samples its programs at this rate
+    #[arg(long, value_name = "HZ", default_value_t = SAMPLE_RATE_HZ)]
+    pub rate: f64,
+}
+
+impl JobArgs {
+    pub fn apply(&self, f: &mut Flags) -> Result<(), Failure> {
+        f.set("image", "image.file", value(&self.image))?;
+        f.set("part", "part.mesh", value(&self.part))?;
+        f.set("pose", "part.pose", value(self.pose))?;
+        f.set("robot", "robot.urdf", value(&self.robot))?;
+        f.set("base", "robot.base", value(&self.base))?;
+        f.set("tip", "robot.tip", value(&self.tip))?;
+        f.set("raster", "image.raster", self.raster.map(|r| r.to_string().into()))?;
+        f.set("overscan", "path.overscan", value(self.overscan))?;
+        f.set("power", "image.power", value([self.power.min, self.power.max]))?;
+        f.set("invert", "image.invert", value(self.invert))?;
+        f.set("rate", "path.rate", value(self.rate))?;
+        Ok(())
+    }
+}
+
+#[derive(Args)]
+pub struct SolverArgs {
+    /// Linear backend: direct (block Cholesky), spike (parallel in time), pcg (block-Jacobi CG),
+    /// perframe (the sequential per-frame baseline), dense (oracle, tiny problems only)
+    /// [default: spike on the GPU, direct on the CPU]
+    #[arg(long, value_name = "NAME")]
+    pub backend: Option<Backend>,
+    /// Where to solve: cpu, gpu or auto (auto picks the GPU when one is present)
+    #[arg(long, value_name = "DEVICE", default_value = "auto")]
+    pub device: Device,
+    /// Levenberg-Marquardt iterations
+    #[arg(long, value_name = "N", default_value_t = LmSettings::default().iterations)]
+    pub iters: usize,
+    /// Stop early once every accepted step lowers the cost by less than this fraction
+    #[arg(long, value_name = "REL")]
+    pub tol: Option<f64>,
+    /// Worker threads [default: all cores]
+    #[arg(long, value_name = "N")]
+    pub threads: Option<usize>,
+    /// Objective weights from a JSON file (keys as in report.json's "weights")
+    #[arg(long, value_name = "FILE")]
+    pub weights: Option<PathBuf>,
+    /// Override one weight, e.g. --weight acceleration=1e-3 (repeatable)
+    #[arg(long = "weight", value_name = "NAME=VALUE")]
+    pub weight: Vec<String>,
+    /// spike on the CPU: number of partitions [default: 4 per thread, interiors of at least 8 superblocks]
+    #[arg(long, value_name = "P")]
+    pub partitions: Option<usize>,
+    /// spike on the GPU: superblocks per segment at the first level of the recursion, at most (halved
+    /// while the card still holds a team for every segment: short chains are latency-bound)
+    #[arg(long, value_name = "N", default_value_t = SolveSettings::default().segment_length)]
+    pub segment_length: usize,
+    /// spike on the GPU: superblocks per segment at the deeper levels (few blocks each, latency-bound:
+    /// every level costs its segment length in serial steps)
+    #[arg(long, value_name = "N", default_value_t = SolveSettings::default().deep_segment_length,
+          value_parser = parse_segment_length)]
+    pub deep_segment_length: usize,
+    /// pcg: CG steps per Levenberg-Marquardt iteration, at most (fewer: faster, inexact steps)
+    #[arg(long, value_name = "N", default_value_t = PcgSettings::default().max_iterations)]
+    pub cg_steps: usize,
+    /// pcg: stop CG once the residual is this fraction of the right-hand side
+    #[arg(long, value_name = "REL", default_value_t = PcgSettings::default().tolerance)]
+    pub cg_tol: f64,
+    /// GPU: arithmetic of the band and its factors: f64, or f32 (on the sample the first factorization is then
+    /// not positive definite)
+    #[arg(long, value_name = "P", default_value = "f64")]
+    pub gpu_precision: Precision,
+}
+
+pub fn parse_segment_length(text: &str) -> Result<usize, String> {
+    match text.parse::<usize>() {
+        Ok(n) if n >= 2 => Ok(n),
+        _ => Err("must be at least 2 (a segment holds an interior and a separator)".into()),
+    }
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Precision {
+    F32,
+    F64,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Device {
+    Cpu,
+    Gpu,
+    Auto,
+}
+
+impl SolverArgs {
+    pub fn apply(&self, f: &mut Flags) -> Result<(), Failure> {
+        f.set("backend", "solver.backend", value(self.backend))?;
+        let device = match self.device {
+            Device::Cpu => DeviceChoice::Cpu,
+            Device::Gpu => DeviceChoice::Gpu,
+            Device::Auto => DeviceChoice::Auto,
+        };
+        f.set("device", "solver.device", value(device))?;
+        f.set("iters", "solver.iterations", value(self.iters))?;
+        f.set("tol", "solver.tolerance", value(self.tol))?;
+        f.set("segment_length", "solver.segment_length", value(self.segment_length))?;
+        f.set("cg_steps", "solver.cg_steps", value(self.cg_steps))?;
+        f.set("cg_tol", "solver.cg_tolerance", value(self.cg_tol))?;
+        if let Some(path) = &self.weights {
+            f.set("weights", "weights", value(Weights::from_file(path)?))?;
+        }
+        // --weight NAME=VALUE is --set weights.NAME=VALUE.
+        for assignment in &self.weight {
+            f.doc.assign(&format!("weights.{assignment}"), Origin::Flag("--weight".into()))?;
+        }
+        Ok(())
+    }
+
+    /// `solve` with the options that are not job keys (they tune the machine, not the job).
+    pub fn tuned(&self, solve: SolveSettings) -> SolveSettings {
+        SolveSettings {
+            spike_partitions: self.partitions,
+            deep_segment_length: self.deep_segment_length,
+            single: self.gpu_precision == Precision::F32,
+            ..solve
+        }
+    }
+
+    pub fn thread_pool(&self) -> Result<rayon::ThreadPool, Failure> {
+        let mut builder = rayon::ThreadPoolBuilder::new();
+        if let Some(n) = self.threads {
+            builder = builder.num_threads(n);
+        }
+        builder.build().map_err(|e| Failure::from(anyhow::Error::from(e)))
+    }
+}
+
+/// Where a command's job comes from: a job file (or the sample), then the
+/// flags, then `--set`.
+#[derive(Args)]
+pub struct JobSource {
+    /// Job file (TOML, as `run --write-job` writes it) [default: the built-in sample]; flags given on the
+    /// command line win over its keys
+    #[arg(value_name = "JOB.toml")]
+    pub job_file: Option<PathBuf>,
+    /// Override a key of the job, e.g. --set part.pose.z=0.27 (repeatable; applied after the job file and
+    /// the flags; VALUE is read as TOML, else taken as a string)
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+}
+
+impl JobSource {
+    pub fn job(
+        &self,
+        given: &ArgMatches,
+        apply: impl FnOnce(&mut Flags) -> Result<(), Failure>,
+    ) -> Result<JobFile, Failure> {
+        effective_job(self.job_file.as_deref(), given, apply, &self.set)
+    }
+}
+
+/// How `run` retimes a solution and where it writes the programs.
+#[derive(Args)]
+pub struct ProgramArgs {
+    /// Tool speed inside the image in mm/s, held constant there [default: the nominal pace, one pixel per
+    /// frame at --rate]; lowered for the whole job where the arm's limits do not allow it
+    #[arg(long, value_name = "MM_PER_S")]
+    pub feed: Option<f64>,
+    /// Keep the requested feed where possible and scale the process value with speed where it must drop
+    /// (a laser's dynamic power mode)
+    #[arg(long)]
+    pub dynamic_power: bool,
+    /// Also solve the per-frame IK baseline and draw compare_excitation.png and reversal.png
+    #[arg(long)]
+    pub compare: bool,
+    /// Output directory (created if missing; files are replaced atomically)
+    #[arg(long, value_name = "DIR", default_value = SAMPLE_OUTPUT_DIR)]
+    pub out: PathBuf,
+}
+
+impl ProgramArgs {
+    pub fn apply(&self, f: &mut Flags) -> Result<(), Failure> {
+        f.set("feed", "process.feed_mm_s", value(self.feed))?;
+        f.set("dynamic_power", "process.dynamic_power", value(self.dynamic_power))?;
+        f.set("compare", "output.compare", value(self.compare))?;
+        f.set("out", "output.dir", value(&self.out))?;
+        Ok(())
+    }
+}
+
+/// A job document and the flags of the command line: a flag sets its key
+/// only where it was given, so that a job file's keys survive the flags'
+/// defaults.
+pub struct Flags<'a> {
+    pub given: &'a ArgMatches,
+    pub doc: JobDocument,
+}
+
+impl Flags<'_> {
+    /// Sets `key` to `value` when the flag with id `id` was on the command line.
+    pub fn set(&mut self, id: &str, key: &str, value: Option<Value>) -> Result<(), JobFileError> {
+        match value {
+            Some(value) if self.given.value_source(id) == Some(ValueSource::CommandLine) => {
+                self.doc.set(key, value, Origin::Flag(format!("--{}", id.replace('_', "-"))))
+            }
+            _ => Ok(()),
+        }
+    }
+}
+
+/// A flag's value as TOML; `None` for an absent optional value.
+pub fn value(x: impl serde::Serialize) -> Option<Value> {
+    Value::try_from(x).ok()
+}
+
+/// The job a command runs: the job file (or the built-in sample), then the
+/// flags given on the command line, then `--set`.
+pub fn effective_job(
+    file: Option<&Path>,
+    given: &ArgMatches,
+    apply: impl FnOnce(&mut Flags) -> Result<(), Failure>,
+    sets: &[String],
+) -> Result<JobFile, Failure> {
+    let doc = match file {
+        Some(path) => JobDocument::load(path)?,
+        None => JobDocument::sample(),
+    };
+    let mut flags = Flags { given, doc };
+    apply(&mut flags)?;
+    for assignment in sets {
+        flags.doc.assign(assignment, Origin::Set)?;
+    }
+    Ok(flags.doc.job()?)
+}
+
+/// The built-in sample with the plan (and solver) flags that were given.
+pub fn sample_job(given: &ArgMatches, job: &JobArgs, solver: Option<&SolverArgs>) -> Result<JobFile, Failure> {
+    let apply = |f: &mut Flags| {
+        job.apply(f)?;
+        solver.map_or(Ok(()), |s| s.apply(f))
+    };
+    effective_job(None, given, apply, &[])
+}

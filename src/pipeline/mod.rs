@@ -1,0 +1,29 @@
+//! The pipeline every command shares: plan -> problem -> solve -> retime ->
+//! outputs, each step a typed value handed to the next. Commands (`run`,
+//! `solve`, `repose`, `search-pose`, `bench`) differ only in which steps
+//! they take and what they print.
+
+pub mod bench;
+mod device;
+mod outputs;
+mod plan;
+mod report;
+mod run;
+pub mod search;
+mod session;
+mod solve;
+
+pub use device::{DeviceError, default_backend, describe as describe_device, gpu, on_gpu};
+#[cfg(feature = "rerun")]
+pub use outputs::write_recording;
+pub use outputs::{compare_picture, link_points, reversal_picture, stage_program, write_run, write_solve};
+pub use plan::{Plan, PlanError, PlanSettings, PlanSummary, Timings};
+pub use report::{Baseline, Report, Times};
+pub use run::{RunError, RunOutput, RunSettings, finish, limits, run};
+#[cfg(feature = "rerun")]
+pub use session::SessionRecording;
+pub use session::{Axis, Change, DEFAULT_TOLERANCE, ReposeError, Session, SolveRecord};
+pub use solve::{
+    JobError, Solution, SolveFrom, SolveSettings, build_problem, evaluate_trajectory, gpu_settings, problem_with_rest,
+    solve_plan, solve_plan_from, solver, targets, windows,
+};

@@ -1,0 +1,172 @@
+//! The retiming step of `run`: a solved joint path -> a time scaling within
+//! the arm's rate limits and the sampled program, with the per-frame
+//! baseline beside it when the job asks for the comparison.
+
+use std::time::Instant;
+
+use super::plan::{Plan, PlanError};
+use super::solve::{self, JobError, Solution, SolveSettings};
+use crate::config::{JobFile, JobFileError};
+use crate::error::{ErrorKind, Kinded};
+use crate::progress::Progress;
+use crate::report::OutputError;
+use crate::retime::{self, JointRateLimits, LimitScale, Program, RetimeError, RetimeInput, RetimeReport, TimeScaling};
+use crate::solve::Backend;
+
+#[derive(Debug, Clone)]
+pub struct RunSettings {
+    pub solve: SolveSettings,
+    /// Feed inside the image, mm/s; `None`: the nominal pace (pixel pitch x frame rate).
+    pub feed_mm_s: Option<f64>,
+    pub dynamic_power: bool,
+    /// Also solve the per-frame baseline, for the comparison pictures.
+    pub compare: bool,
+    /// Program sample rate, Hz.
+    pub rate: f64,
+    /// Write a rerun recording here (builds with the `rerun` feature).
+    pub rerun: Option<std::path::PathBuf>,
+    /// Derating of the URDF's rate limits for the retiming.
+    pub limits: LimitScale,
+}
+
+impl RunSettings {
+    /// How `job` solves and retimes, checked.
+    pub fn of(job: &JobFile) -> Result<Self, JobFileError> {
+        Ok(Self {
+            solve: SolveSettings::of(job)?,
+            feed_mm_s: job.process.feed_mm_s,
+            dynamic_power: job.process.dynamic_power,
+            compare: job.output.compare,
+            rate: job.path.rate,
+            rerun: job.output.rerun.clone(),
+            limits: job.limits,
+        })
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error(transparent)]
+    Job(#[from] JobError),
+    #[error("retiming: {0}")]
+    Retime(#[from] RetimeError),
+    #[error("process.feed_mm_s = {0}: the feed must be a positive number of mm/s")]
+    Feed(f64),
+    #[error(
+        "output.rerun: this engrave was built without rerun support; build it with `cargo build --release --features rerun`"
+    )]
+    NoRerun,
+    #[cfg(feature = "rerun")]
+    #[error(transparent)]
+    Recording(#[from] crate::report::recording::RecordingError),
+    #[error("writing the rerun recording {path}: {error}")]
+    RecordingFile { path: std::path::PathBuf, error: std::io::Error },
+    #[error(transparent)]
+    Output(#[from] OutputError),
+    #[error(transparent)]
+    Plan(#[from] PlanError),
+}
+
+impl Kinded for RunError {
+    fn kind(&self) -> ErrorKind {
+        match self {
+            Self::Job(e) => e.kind(),
+            Self::Plan(e) => e.kind(),
+            Self::Retime(_) => ErrorKind::Infeasible,
+            Self::Feed(_) | Self::NoRerun => ErrorKind::Usage,
+            Self::RecordingFile { .. } | Self::Output(_) => ErrorKind::Output,
+            #[cfg(feature = "rerun")]
+            Self::Recording(_) => ErrorKind::Failure,
+        }
+    }
+}
+
+/// Everything a run produced.
+pub struct RunOutput {
+    pub solution: Solution,
+    pub baseline: Option<Solution>,
+    pub scaling: TimeScaling,
+    pub program: Program,
+    pub retime: RetimeReport,
+    /// Nominal feed (one pixel per frame period), mm/s.
+    pub nominal_feed_mm_s: f64,
+    pub time_retime_s: f64,
+}
+
+/// Image pixel pitch along the rows, mm.
+fn pitch_mm(plan: &Plan) -> f64 {
+    1e3 * plan.footprint.width() / plan.raster.width as f64
+}
+
+/// Solves and retimes a plan.
+pub fn run(plan: &Plan, settings: &RunSettings, progress: &dyn Progress) -> Result<RunOutput, RunError> {
+    check(plan, settings)?;
+    let solution = solve::solve_plan(plan, &settings.solve, progress)?;
+    finish(plan, settings, solution, progress)
+}
+
+/// Refuses settings that would fail only after the solve.
+fn check(plan: &Plan, settings: &RunSettings) -> Result<f64, RunError> {
+    let nominal = pitch_mm(plan) / plan.settings.dt;
+    let feed_mm_s = settings.feed_mm_s.unwrap_or(nominal);
+    if !(feed_mm_s.is_finite() && feed_mm_s > 0.0) {
+        return Err(RunError::Feed(feed_mm_s));
+    }
+    if settings.rerun.is_some() && !cfg!(feature = "rerun") {
+        return Err(RunError::NoRerun);
+    }
+    Ok(feed_mm_s)
+}
+
+/// The rest of a run for a solution of `plan` (e.g. a warm re-solve): the
+/// per-frame baseline when `settings.compare` asks for it, and the retiming.
+pub fn finish(
+    plan: &Plan,
+    settings: &RunSettings,
+    solution: Solution,
+    progress: &dyn Progress,
+) -> Result<RunOutput, RunError> {
+    let feed_mm_s = check(plan, settings)?;
+    let nominal = pitch_mm(plan) / plan.settings.dt;
+    let baseline = if settings.compare {
+        let s = SolveSettings { backend: Backend::Perframe, ..settings.solve.clone() };
+        Some(solve::solve_plan(plan, &s, progress)?)
+    } else {
+        None
+    };
+    progress.start("retiming", 0);
+    let start = Instant::now();
+    let limits = settings.limits.apply(limits(plan));
+    let in_image = plan.toolpath.map.image_mask();
+    let input = RetimeInput {
+        q: &solution.q,
+        dofs: solution.dofs,
+        dt: plan.settings.dt,
+        in_image: &in_image,
+        power: &plan.toolpath.power,
+        limits: &limits,
+        feed: feed_mm_s / nominal,
+        dynamic_power: settings.dynamic_power,
+    };
+    let (scaling, program, retime) = retime::retime(&input, settings.rate)?;
+    progress.finish();
+    Ok(RunOutput {
+        solution,
+        baseline,
+        scaling,
+        program,
+        retime,
+        nominal_feed_mm_s: nominal,
+        time_retime_s: start.elapsed().as_secs_f64(),
+    })
+}
+
+/// The chain's velocity, acceleration and jerk limits.
+pub fn limits(plan: &Plan) -> JointRateLimits {
+    let j = &plan.chain.joints;
+    JointRateLimits {
+        velocity: j.iter().map(|j| j.limits.velocity).collect(),
+        acceleration: j.iter().map(|j| j.limits.acceleration).collect(),
+        jerk: j.iter().map(|j| j.limits.jerk).collect(),
+    }
+}

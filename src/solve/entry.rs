@@ -1,0 +1,264 @@
+//! The one entry point of every solve: a problem (one trajectory or a
+//! batch), where it starts, and the solver (a CPU backend, the GPU, or the
+//! per-frame baseline on either). Warm starts, timed replays and batches
+//! are options of this call, not copies of it.
+
+use std::time::Instant;
+
+use rayon::prelude::*;
+
+use super::gpu::{DeviceSolve, Gpu, GpuError, GpuSettings};
+use super::{ITERATIONS_PER_FRAME, LinearSolver, LmReport, LmSettings, SolveError};
+use crate::memory::available_memory;
+use crate::problem::Problem;
+use crate::progress::Progress;
+use crate::toolpath::FrameMap;
+
+/// Untimed warm-up replays of the captured solve, then timed ones (the median is reported).
+#[derive(Debug, Clone, Copy)]
+pub struct Replays {
+    pub warmups: usize,
+    pub repeats: usize,
+}
+
+/// What solves.
+pub enum Solver<'g> {
+    /// Whole-trajectory LM on the CPU with this linear backend.
+    Cpu(Box<dyn LinearSolver>),
+    /// Whole-trajectory LM on a GPU, captured once as a graph.
+    Gpu { gpu: &'g Gpu, settings: GpuSettings, replays: Option<Replays> },
+    /// The sequential per-frame baseline, on the CPU or on a GPU.
+    PerFrame(Option<&'g Gpu>),
+}
+
+/// Where LM starts; the per-frame baseline walks the frames from the rest
+/// pose whatever the start, and takes no warm start.
+pub enum Start<'a> {
+    /// The initialization over the raster, seeded by the problem's rest pose.
+    Initialize(FrameMap),
+    /// The initialization plus what LM changed in a previous solve of the
+    /// same raster, solved with the same rest pose: its joints `q` and its
+    /// initialization `init` (frames x joints each). The initialization's
+    /// per-frame IK carries the new targets, including the change of the
+    /// weakly held null-space motion (elbow, spin about the tool axis) that
+    /// LM, damped there, is slowest to make; the previous solve's correction
+    /// carries the smoothing. (Sample at 1152x912, 5 mm move: cost 47 here
+    /// against 336 at the initialization, 29.613 after one LM iteration
+    /// against 29.816; the previous solution itself starts at 1.3e7.)
+    Warm { map: FrameMap, q: &'a [f64], init: &'a [f64] },
+    /// Exactly these joint values (B*T*N).
+    Joints(Vec<f64>),
+}
+
+/// Device timings and sizes of a GPU solve.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct GpuRun {
+    pub device_name: String,
+    pub arch: String,
+    /// NVRTC compile or cache load of the kernels' modules.
+    pub compile_s: f64,
+    pub compile_from_cache: bool,
+    /// First solve after the compile: allocation, upload, graph capture, run, download.
+    pub cold_s: f64,
+    /// Median device time of a warm graph replay of the whole solve (with replays).
+    pub steady_s: Option<f64>,
+    pub steady_samples_s: Vec<f64>,
+    pub device_bytes_peak: usize,
+    /// pcg: CG iterations over the solve, per trajectory.
+    pub cg_iterations: Option<Vec<i32>>,
+    /// spike: superblocks per segment at the first level (shortened for
+    /// chains too short to fill the card) and at the deeper levels.
+    pub spike_segments: Option<[usize; 2]>,
+}
+
+/// A finished solve.
+#[derive(Debug, Clone)]
+pub struct SolveOutput {
+    /// B*T*N joint values.
+    pub q: Vec<f64>,
+    /// The initialization LM was built on (frames x joints, every
+    /// trajectory); empty when it started from given joints or for the
+    /// per-frame baseline.
+    pub init: Vec<f64>,
+    /// LM record; empty for the per-frame baseline.
+    pub lm: LmReport,
+    /// Final cost per trajectory.
+    pub final_cost: Vec<f64>,
+    pub time_init_s: f64,
+    /// The whole call, initialization included.
+    pub time_s: f64,
+    /// Present when the solve ran on a GPU.
+    pub gpu: Option<GpuRun>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum SolverError {
+    #[error(transparent)]
+    Solve(#[from] SolveError),
+    #[error(transparent)]
+    Gpu(#[from] GpuError),
+    #[error(
+        "solving {frames} frames x {dofs} joints needs about {need_mib} MiB, but only {available_mib} MiB of memory is available; use a smaller raster (image.raster)"
+    )]
+    TooLarge { frames: usize, dofs: usize, need_mib: u64, available_mib: u64 },
+    #[error("the per-frame baseline starts at the rest pose; it takes no warm start")]
+    PerFrameStart,
+    #[error("a start of {got} joint values does not fit a solve of {frames} frames x {dofs} joints")]
+    StartSize { got: usize, frames: usize, dofs: usize },
+}
+
+/// Solves `problem` from `start` with `solver`.
+pub fn solve<const N: usize>(
+    problem: &Problem<N>,
+    start: Start,
+    solver: &mut Solver,
+    lm: &LmSettings,
+    progress: &dyn Progress,
+) -> Result<SolveOutput, SolverError> {
+    let values = problem.batch() * problem.frames() * N;
+    match &start {
+        Start::Warm { q, init, .. } => {
+            if let Some(got) = [q.len(), init.len()].into_iter().find(|&n| n != values) {
+                return Err(SolverError::StartSize { got, frames: problem.frames(), dofs: N });
+            }
+        }
+        Start::Joints(q) if q.len() != values => {
+            return Err(SolverError::StartSize { got: q.len(), frames: problem.frames(), dofs: N });
+        }
+        _ => {}
+    }
+    if !matches!(solver, Solver::Gpu { .. } | Solver::PerFrame(Some(_))) {
+        check_memory::<N>(problem.frames() * problem.batch(), problem.k)?;
+    }
+    let clock = Instant::now();
+    if let Solver::PerFrame(device) = solver {
+        if matches!(start, Start::Warm { .. }) {
+            return Err(SolverError::PerFrameStart);
+        }
+        return per_frame(problem, *device, progress, clock);
+    }
+    let (q0, init) = match start {
+        Start::Initialize(map) => {
+            let init = super::initialize(problem, map, &problem.rest);
+            (init.clone(), init)
+        }
+        Start::Warm { map, q, init: before } => {
+            let init = super::initialize(problem, map, &problem.rest);
+            let mut q0 = init.clone();
+            q0.par_iter_mut().zip(q).zip(before).for_each(|((v, old), before)| *v += old - before);
+            (q0, init)
+        }
+        Start::Joints(q) => (q, Vec::new()),
+    };
+    let time_init_s = clock.elapsed().as_secs_f64();
+    let (q, lm, gpu) = match solver {
+        Solver::Cpu(backend) => {
+            let mut q = q0;
+            let report = super::levenberg_marquardt(problem, &mut q, backend.as_mut(), lm, progress)?;
+            (q, report, None)
+        }
+        Solver::Gpu { gpu, settings, replays } => {
+            let (q, report, run) = on_gpu(gpu, problem, &q0, GpuSettings { lm: *lm, ..*settings }, *replays)?;
+            (q, report, Some(run))
+        }
+        Solver::PerFrame(_) => unreachable!("the per-frame baseline returned above"),
+    };
+    Ok(SolveOutput {
+        q,
+        init,
+        final_cost: lm.final_cost().to_vec(),
+        lm,
+        time_init_s,
+        time_s: clock.elapsed().as_secs_f64(),
+        gpu,
+    })
+}
+
+fn per_frame<const N: usize>(
+    problem: &Problem<N>,
+    device: Option<&Gpu>,
+    progress: &dyn Progress,
+    clock: Instant,
+) -> Result<SolveOutput, SolverError> {
+    let (q, final_cost, gpu) = match device {
+        None => {
+            let (q, costs) = super::per_frame_baseline(problem, &problem.rest, progress);
+            (q, costs, None)
+        }
+        Some(device) => {
+            let (q, costs, seconds) =
+                super::gpu::per_frame_baseline(device, problem, &problem.rest, ITERATIONS_PER_FRAME)?;
+            let run = GpuRun {
+                device_name: device.name().to_string(),
+                arch: device.arch().to_string(),
+                compile_s: 0.0,
+                compile_from_cache: true,
+                cold_s: clock.elapsed().as_secs_f64(),
+                steady_s: Some(seconds),
+                steady_samples_s: vec![seconds],
+                device_bytes_peak: q.len() * 8,
+                cg_iterations: None,
+                spike_segments: None,
+            };
+            (q, costs, Some(run))
+        }
+    };
+    let time_s = clock.elapsed().as_secs_f64();
+    Ok(SolveOutput { q, init: Vec::new(), lm: LmReport::default(), final_cost, time_init_s: 0.0, time_s, gpu })
+}
+
+/// Runs `problem` from `q0` on the GPU: compile (or cache load), cold
+/// solve, then the warm replays asked for.
+fn on_gpu<const N: usize>(
+    device: &Gpu,
+    problem: &Problem<N>,
+    q0: &[f64],
+    settings: GpuSettings,
+    replays: Option<Replays>,
+) -> Result<(Vec<f64>, LmReport, GpuRun), GpuError> {
+    let cold = Instant::now();
+    let solve = DeviceSolve::new(device, problem, q0, settings)?;
+    let compile = device.compile_stats(solve.spec()).unwrap_or_default();
+    solve.run()?;
+    let mut q = vec![0.0; q0.len()];
+    let report = solve.read(&mut q)?;
+    let cold_s = cold.elapsed().as_secs_f64() - compile.seconds;
+    let samples = match replays {
+        Some(r) if r.repeats > 0 => solve.time_replays(r.warmups, r.repeats)?,
+        _ => Vec::new(),
+    };
+    let run = GpuRun {
+        device_name: device.name().to_string(),
+        arch: device.arch().to_string(),
+        compile_s: compile.seconds,
+        compile_from_cache: compile.from_cache,
+        cold_s,
+        steady_s: median(&samples),
+        steady_samples_s: samples,
+        device_bytes_peak: solve.device_bytes(),
+        cg_iterations: solve.pcg_iterations()?,
+        spike_segments: solve.spike_segments(),
+    };
+    Ok((q, report, run))
+}
+
+fn median(samples: &[f64]) -> Option<f64> {
+    let mut sorted = samples.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    sorted.get(sorted.len() / 2).copied()
+}
+
+/// Refuses problems of `frames` frames (all trajectories) whose band and
+/// work vectors would not fit in memory.
+fn check_memory<const N: usize>(frames: usize, frames_per_block: usize) -> Result<(), SolverError> {
+    let k = frames_per_block;
+    // Band: two m x m blocks per k frames; q, trial, g, rhs, delta, diag(H): 6 n-vectors.
+    let per_frame = (2 * k * N * N + 6 * N) * 8 + 128;
+    let need = (frames * per_frame) as u64;
+    match available_memory() {
+        Some(available) if need > available => {
+            Err(SolverError::TooLarge { frames, dofs: N, need_mib: need >> 20, available_mib: available >> 20 })
+        }
+        _ => Ok(()),
+    }
+}
