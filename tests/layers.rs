@@ -42,8 +42,7 @@ fn imports(text: &str) -> BTreeSet<String> {
                 // use crate::{a::x, b};
                 let list = after[1..].split('}').next().unwrap_or_default();
                 for item in list.split(',') {
-                    let name: String =
-                        item.trim().chars().take_while(|c| c.is_alphanumeric() || *c == '_').collect();
+                    let name: String = item.trim().chars().take_while(|c| c.is_alphanumeric() || *c == '_').collect();
                     if !name.is_empty() {
                         out.insert(name);
                     }

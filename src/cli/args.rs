@@ -59,17 +59,17 @@ pub struct JobArgs {
 
 impl JobArgs {
     pub fn apply(&self, f: &mut Flags) -> Result<(), Failure> {
-        f.set("image", "image.file", value(&self.image))?;
-        f.set("part", "part.mesh", value(&self.part))?;
-        f.set("pose", "part.pose", value(self.pose))?;
-        f.set("robot", "robot.urdf", value(&self.robot))?;
-        f.set("base", "robot.base", value(&self.base))?;
-        f.set("tip", "robot.tip", value(&self.tip))?;
-        f.set("raster", "image.raster", self.raster.map(|r| r.to_string().into()))?;
-        f.set("overscan", "path.overscan", value(self.overscan))?;
-        f.set("power", "image.power", value([self.power.min, self.power.max]))?;
-        f.set("invert", "image.invert", value(self.invert))?;
-        f.set("rate", "path.rate", value(self.rate))?;
+        f.set("image", value(&self.image))?;
+        f.set("part", value(&self.part))?;
+        f.set("pose", value(self.pose))?;
+        f.set("robot", value(&self.robot))?;
+        f.set("base", value(&self.base))?;
+        f.set("tip", value(&self.tip))?;
+        f.set("raster", self.raster.map(|r| r.to_string().into()))?;
+        f.set("overscan", value(self.overscan))?;
+        f.set("power", value([self.power.min, self.power.max]))?;
+        f.set("invert", value(self.invert))?;
+        f.set("rate", value(self.rate))?;
         Ok(())
     }
 }
@@ -145,20 +145,20 @@ pub enum Device {
 
 impl SolverArgs {
     pub fn apply(&self, f: &mut Flags) -> Result<(), Failure> {
-        f.set("backend", "solver.backend", value(self.backend))?;
+        f.set("backend", value(self.backend))?;
         let device = match self.device {
             Device::Cpu => DeviceChoice::Cpu,
             Device::Gpu => DeviceChoice::Gpu,
             Device::Auto => DeviceChoice::Auto,
         };
-        f.set("device", "solver.device", value(device))?;
-        f.set("iters", "solver.iterations", value(self.iters))?;
-        f.set("tol", "solver.tolerance", value(self.tol))?;
-        f.set("segment_length", "solver.segment_length", value(self.segment_length))?;
-        f.set("cg_steps", "solver.cg_steps", value(self.cg_steps))?;
-        f.set("cg_tol", "solver.cg_tolerance", value(self.cg_tol))?;
+        f.set("device", value(device))?;
+        f.set("iters", value(self.iters))?;
+        f.set("tol", value(self.tol))?;
+        f.set("segment_length", value(self.segment_length))?;
+        f.set("cg_steps", value(self.cg_steps))?;
+        f.set("cg_tol", value(self.cg_tol))?;
         if let Some(path) = &self.weights {
-            f.set("weights", "weights", value(Weights::from_file(path)?))?;
+            f.set("weights", value(Weights::from_file(path)?))?;
         }
         // --weight NAME=VALUE is --set weights.NAME=VALUE.
         for assignment in &self.weight {
@@ -231,13 +231,42 @@ pub struct ProgramArgs {
 
 impl ProgramArgs {
     pub fn apply(&self, f: &mut Flags) -> Result<(), Failure> {
-        f.set("feed", "process.feed_mm_s", value(self.feed))?;
-        f.set("dynamic_power", "process.dynamic_power", value(self.dynamic_power))?;
-        f.set("compare", "output.compare", value(self.compare))?;
-        f.set("out", "output.dir", value(&self.out))?;
+        f.set("feed", value(self.feed))?;
+        f.set("dynamic_power", value(self.dynamic_power))?;
+        f.set("compare", value(self.compare))?;
+        f.set("out", value(&self.out))?;
         Ok(())
     }
 }
+
+/// Each flag that sets a job key, and the key: a flag given on the command
+/// line wins over the job file, and `--set KEY=VALUE` reaches every key.
+pub const FLAG_KEYS: &[(&str, &str)] = &[
+    ("image", "image.file"),
+    ("raster", "image.raster"),
+    ("power", "image.power"),
+    ("invert", "image.invert"),
+    ("part", "part.mesh"),
+    ("pose", "part.pose"),
+    ("robot", "robot.urdf"),
+    ("base", "robot.base"),
+    ("tip", "robot.tip"),
+    ("overscan", "path.overscan"),
+    ("rate", "path.rate"),
+    ("feed", "process.feed_mm_s"),
+    ("dynamic_power", "process.dynamic_power"),
+    ("weights", "weights"),
+    ("backend", "solver.backend"),
+    ("device", "solver.device"),
+    ("iters", "solver.iterations"),
+    ("tol", "solver.tolerance"),
+    ("segment_length", "solver.segment_length"),
+    ("cg_steps", "solver.cg_steps"),
+    ("cg_tol", "solver.cg_tolerance"),
+    ("out", "output.dir"),
+    ("compare", "output.compare"),
+    ("rerun", "output.rerun"),
+];
 
 /// A job document and the flags of the command line: a flag sets its key
 /// only where it was given, so that a job file's keys survive the flags'
@@ -248,8 +277,12 @@ pub struct Flags<'a> {
 }
 
 impl Flags<'_> {
-    /// Sets `key` to `value` when the flag with id `id` was on the command line.
-    pub fn set(&mut self, id: &str, key: &str, value: Option<Value>) -> Result<(), JobFileError> {
+    /// Sets the job key of flag `id` (see [`FLAG_KEYS`]) to `value` when
+    /// the flag was on the command line.
+    pub fn set(&mut self, id: &str, value: Option<Value>) -> Result<(), JobFileError> {
+        let Some(&(_, key)) = FLAG_KEYS.iter().find(|(flag, _)| *flag == id) else {
+            unreachable!("flag --{id} is missing from FLAG_KEYS")
+        };
         match value {
             Some(value) if self.given.value_source(id) == Some(ValueSource::CommandLine) => {
                 self.doc.set(key, value, Origin::Flag(format!("--{}", id.replace('_', "-"))))
@@ -291,4 +324,32 @@ pub fn sample_job(given: &ArgMatches, job: &JobArgs, solver: Option<&SolverArgs>
         solver.map_or(Ok(()), |s| s.apply(f))
     };
     effective_job(None, given, apply, &[])
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::CommandFactory;
+
+    use super::*;
+
+    /// Every flag of the table exists on a command and every key on the job.
+    #[test]
+    fn every_flag_sets_a_job_key() {
+        let cli = super::super::Cli::command();
+        let flags: Vec<String> = cli
+            .get_subcommands()
+            .flat_map(|c| c.get_arguments().map(|a| a.get_id().to_string()).collect::<Vec<_>>())
+            .collect();
+        let job = toml::Table::try_from(JobFile::default()).unwrap();
+        for (flag, key) in FLAG_KEYS {
+            assert!(flags.iter().any(|f| f == flag), "--{flag} is no command's flag");
+            let (table, name) = key.split_once('.').unwrap_or((key, ""));
+            let table = job.get(table).and_then(|t| t.as_table()).unwrap_or_else(|| panic!("{key}: no [{table}]"));
+            // Optional keys are left out of the sample's table; the schema documents them.
+            assert!(name.is_empty() || table.contains_key(name) || JOB_OPTIONAL.contains(key), "{key}");
+        }
+    }
+
+    const JOB_OPTIONAL: &[&str] =
+        &["image.raster", "robot.base", "process.feed_mm_s", "solver.backend", "solver.tolerance", "output.rerun"];
 }

@@ -46,7 +46,7 @@ impl RunArgs {
         self.job.apply(f)?;
         self.solver.apply(f)?;
         self.program.apply(f)?;
-        f.set("rerun", "output.rerun", value(&self.rerun))?;
+        f.set("rerun", value(&self.rerun))?;
         Ok(())
     }
 }
