@@ -12,9 +12,8 @@ use engrave::config::{
     JobDocument, JobFile, JobFileError, Origin, SAMPLE_OUTPUT_DIR, SAMPLE_OVERSCAN, SAMPLE_RATE_HZ, SAMPLE_TIP,
 };
 use engrave::part::Pose;
-use engrave::pipeline::SolveSettings;
 use engrave::problem::Weights;
-use engrave::solve::{Backend, DeviceChoice, LmSettings, PcgSettings};
+use engrave::solve::{Backend, DeviceChoice, LmSettings, PcgSettings, Precision};
 use engrave::toolpath::{PowerRange, Raster};
 
 use super::Failure;
@@ -104,11 +103,11 @@ pub struct SolverArgs {
     pub partitions: Option<usize>,
     /// spike on the GPU: superblocks per segment at the first level of the recursion, at most (halved
     /// while the card still holds a team for every segment: short chains are latency-bound)
-    #[arg(long, value_name = "N", default_value_t = SolveSettings::default().segment_length)]
+    #[arg(long, value_name = "N", default_value_t = engrave::config::DEFAULT_SEGMENT_LENGTH)]
     pub segment_length: usize,
     /// spike on the GPU: superblocks per segment at the deeper levels (few blocks each, latency-bound:
     /// every level costs its segment length in serial steps)
-    #[arg(long, value_name = "N", default_value_t = SolveSettings::default().deep_segment_length,
+    #[arg(long, value_name = "N", default_value_t = engrave::config::DEFAULT_DEEP_SEGMENT_LENGTH,
           value_parser = parse_segment_length)]
     pub deep_segment_length: usize,
     /// pcg: CG steps per Levenberg-Marquardt iteration, at most (fewer: faster, inexact steps)
@@ -120,7 +119,7 @@ pub struct SolverArgs {
     /// GPU: arithmetic of the band and its factors: f64, or f32 (on the sample the first factorization is then
     /// not positive definite)
     #[arg(long, value_name = "P", default_value = "f64")]
-    pub gpu_precision: Precision,
+    pub gpu_precision: PrecisionFlag,
 }
 
 pub fn parse_segment_length(text: &str) -> Result<usize, String> {
@@ -131,7 +130,7 @@ pub fn parse_segment_length(text: &str) -> Result<usize, String> {
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Precision {
+pub enum PrecisionFlag {
     F32,
     F64,
 }
@@ -157,6 +156,14 @@ impl SolverArgs {
         f.set("segment_length", value(self.segment_length))?;
         f.set("cg_steps", value(self.cg_steps))?;
         f.set("cg_tol", value(self.cg_tol))?;
+        f.set("threads", value(self.threads))?;
+        f.set("partitions", value(self.partitions))?;
+        f.set("deep_segment_length", value(self.deep_segment_length))?;
+        let precision = match self.gpu_precision {
+            PrecisionFlag::F32 => Precision::F32,
+            PrecisionFlag::F64 => Precision::F64,
+        };
+        f.set("gpu_precision", value(precision))?;
         if let Some(path) = &self.weights {
             f.set("weights", value(Weights::from_file(path)?))?;
         }
@@ -166,24 +173,15 @@ impl SolverArgs {
         }
         Ok(())
     }
+}
 
-    /// `solve` with the options that are not job keys (they tune the machine, not the job).
-    pub fn tuned(&self, solve: SolveSettings) -> SolveSettings {
-        SolveSettings {
-            spike_partitions: self.partitions,
-            deep_segment_length: self.deep_segment_length,
-            single: self.gpu_precision == Precision::F32,
-            ..solve
-        }
+/// The worker threads `job` asks for (`solver.threads`, else one per core).
+pub fn thread_pool(job: &JobFile) -> Result<rayon::ThreadPool, Failure> {
+    let mut builder = rayon::ThreadPoolBuilder::new();
+    if let Some(n) = job.solver.threads {
+        builder = builder.num_threads(n);
     }
-
-    pub fn thread_pool(&self) -> Result<rayon::ThreadPool, Failure> {
-        let mut builder = rayon::ThreadPoolBuilder::new();
-        if let Some(n) = self.threads {
-            builder = builder.num_threads(n);
-        }
-        builder.build().map_err(|e| Failure::from(anyhow::Error::from(e)))
-    }
+    builder.build().map_err(|e| Failure::from(anyhow::Error::from(e)))
 }
 
 /// Where a command's job comes from: a job file (or the sample), then the
@@ -263,6 +261,10 @@ pub const FLAG_KEYS: &[(&str, &str)] = &[
     ("segment_length", "solver.segment_length"),
     ("cg_steps", "solver.cg_steps"),
     ("cg_tol", "solver.cg_tolerance"),
+    ("threads", "solver.threads"),
+    ("partitions", "solver.partitions"),
+    ("deep_segment_length", "solver.deep_segment_length"),
+    ("gpu_precision", "solver.precision"),
     ("out", "output.dir"),
     ("compare", "output.compare"),
     ("rerun", "output.rerun"),
@@ -350,6 +352,14 @@ mod tests {
         }
     }
 
-    const JOB_OPTIONAL: &[&str] =
-        &["image.raster", "robot.base", "process.feed_mm_s", "solver.backend", "solver.tolerance", "output.rerun"];
+    const JOB_OPTIONAL: &[&str] = &[
+        "image.raster",
+        "robot.base",
+        "process.feed_mm_s",
+        "solver.backend",
+        "solver.tolerance",
+        "output.rerun",
+        "solver.partitions",
+        "solver.threads",
+    ];
 }

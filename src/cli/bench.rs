@@ -14,7 +14,7 @@ use engrave::solve::{Backend, Replays};
 use engrave::toolpath::Raster;
 
 use super::Failure;
-use super::args::{JobArgs, SolverArgs, sample_job};
+use super::args::{JobArgs, SolverArgs, sample_job, thread_pool};
 
 #[derive(Args)]
 pub struct BenchArgs {
@@ -49,9 +49,9 @@ pub struct BenchArgs {
 pub fn bench(args: BenchArgs, given: &ArgMatches) -> Result<ExitCode, Failure> {
     let job = sample_job(given, &args.job, Some(&args.solver))?;
     let plan = PlanSettings::of(&job)?;
-    let mut settings = args.solver.tuned(SolveSettings::of(&job)?);
+    let mut settings = SolveSettings::of(&job)?;
     settings.replays = Some(Replays { warmups: args.warmups, repeats: args.repeats });
-    let pool = args.solver.thread_pool()?;
+    let pool = thread_pool(&job)?;
     println!("{}", pipeline::describe_device(Backend::Spike, settings.device, pool.current_num_threads())?);
     let rows = if args.horizons.is_empty() {
         pool.install(|| bench_rasters(&args, &plan, &settings))?

@@ -13,7 +13,7 @@ use engrave::pipeline::{self, Axis, Change, PlanError, Report, RunError, RunSett
 use engrave::report::OutputSet;
 
 use super::Failure;
-use super::args::{Flags, JobArgs, JobSource, ProgramArgs, SolverArgs};
+use super::args::{Flags, JobArgs, JobSource, ProgramArgs, SolverArgs, thread_pool};
 use super::bars::Bars;
 use super::solve::print_device;
 
@@ -149,13 +149,12 @@ fn numbers(command: &'static str, words: &[&str]) -> Result<Vec<f64>, CommandErr
 pub fn repose(args: ReposeArgs, given: &ArgMatches) -> Result<ExitCode, Failure> {
     let job = args.source.job(given, |f| args.apply(f))?;
     let mut settings = RunSettings::of(&job)?;
-    settings.solve = args.solver.tuned(settings.solve);
     // `write` writes what `run` writes but the run's recording; --rerun records the session instead.
     settings.rerun = None;
     if args.rerun.is_some() && !cfg!(feature = "rerun") {
         return Err(RunError::NoRerun.into());
     }
-    let pool = args.solver.thread_pool()?;
+    let pool = thread_pool(&job)?;
     let progress = Bars::new(args.quiet);
     print_device(&settings.solve, &pool, args.quiet)?;
     let mut session = pool.install(|| Session::start(job, settings.solve.clone(), &progress))?;

@@ -14,7 +14,7 @@ use engrave::report::OutputSet;
 use engrave::retime::JointUtilisation;
 
 use super::Failure;
-use super::args::{Flags, JobArgs, JobSource, ProgramArgs, SolverArgs, value};
+use super::args::{Flags, JobArgs, JobSource, ProgramArgs, SolverArgs, thread_pool, value};
 use super::bars::Bars;
 use super::solve::print_device;
 
@@ -61,10 +61,9 @@ pub fn run(args: RunArgs, given: &ArgMatches) -> Result<ExitCode, Failure> {
         }
         return Ok(ExitCode::SUCCESS);
     }
-    let mut settings = RunSettings::of(&job)?;
-    settings.solve = args.solver.tuned(settings.solve);
+    let settings = RunSettings::of(&job)?;
     let out_dir = &job.output.dir;
-    let pool = args.solver.thread_pool()?;
+    let pool = thread_pool(&job)?;
     let progress = Bars::new(args.quiet);
     let (mut plan, plan_s) = {
         let t = Instant::now();

@@ -13,7 +13,7 @@ use engrave::pipeline::{Plan, PlanError, PlanSettings, SolveSettings};
 use engrave::report::OutputSet;
 
 use super::Failure;
-use super::args::{Flags, JobArgs, JobSource, SolverArgs};
+use super::args::{Flags, JobArgs, JobSource, SolverArgs, thread_pool};
 use super::bars::Bars;
 use super::solve::print_device;
 
@@ -73,7 +73,7 @@ impl SearchArgs {
 
 pub fn search_pose(args: SearchArgs, given: &ArgMatches) -> Result<ExitCode, Failure> {
     let job = args.source.job(given, |f| args.apply(f))?;
-    let settings = args.solver.tuned(SolveSettings::of(&job)?);
+    let settings = SolveSettings::of(&job)?;
     let &[jerk, track, margin] = args.score_weights.as_slice() else {
         return Err(Failure::usage(format!("--score-weights takes 3 numbers J,T,M, got {}", args.score_weights.len())));
     };
@@ -92,7 +92,7 @@ pub fn search_pose(args: SearchArgs, given: &ArgMatches) -> Result<ExitCode, Fai
         }
         None => search::grid(&nominal, &args.dx, &args.dy, &args.dz, &args.dyaw),
     };
-    let pool = args.solver.thread_pool()?;
+    let pool = thread_pool(&job)?;
     let progress = Bars::new(args.quiet);
     print_device(&settings, &pool, args.quiet)?;
     let plan = Plan::new(PlanSettings::of(&job)?, &progress)?;

@@ -12,7 +12,7 @@ use engrave::progress::Progress;
 use engrave::report::OutputSet;
 
 use super::Failure;
-use super::args::{JobArgs, SolverArgs, sample_job};
+use super::args::{JobArgs, SolverArgs, sample_job, thread_pool};
 use super::bars::Bars;
 
 #[derive(Args)]
@@ -32,8 +32,8 @@ pub struct SolveArgs {
 pub fn solve(args: SolveArgs, given: &ArgMatches) -> Result<ExitCode, Failure> {
     let start = Instant::now();
     let job = sample_job(given, &args.job, Some(&args.solver))?;
-    let settings = args.solver.tuned(SolveSettings::of(&job)?);
-    let pool = args.solver.thread_pool()?;
+    let settings = SolveSettings::of(&job)?;
+    let pool = thread_pool(&job)?;
     let progress = Bars::new(args.quiet);
     let (mut plan, plan_s) = {
         let t = Instant::now();

@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize};
 use crate::part::Pose;
 use crate::problem::{WeightError, Weights};
 use crate::retime::LimitScale;
-use crate::solve::{Backend, DeviceChoice, LmSettings, PcgSettings};
+use crate::solve::{Backend, DeviceChoice, LmSettings, PcgSettings, Precision};
 use crate::toolpath::{PowerRange, Raster};
 
 pub use document::{JobDocument, JobFileError, Origin};
@@ -28,6 +28,8 @@ pub use sample::{
 
 /// spike on the GPU: superblocks per first-level segment, at most.
 pub const DEFAULT_SEGMENT_LENGTH: usize = 16;
+/// spike on the GPU: superblocks per segment at the deeper levels.
+pub const DEFAULT_DEEP_SEGMENT_LENGTH: usize = 4;
 
 /// A whole job. `Default` is the built-in sample (what `engrave run` does
 /// with no arguments). Angles are radians, lengths metres, as on the command line.
@@ -108,8 +110,16 @@ pub struct SolverKeys {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub tolerance: Option<f64>,
     pub segment_length: usize,
+    pub deep_segment_length: usize,
     pub cg_steps: usize,
     pub cg_tolerance: f64,
+    /// spike on the CPU; `None`: 4 per thread, interiors of at least 8 superblocks.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub partitions: Option<usize>,
+    pub precision: Precision,
+    /// Worker threads; `None`: one per core.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub threads: Option<usize>,
 }
 
 /// `[output]`
@@ -156,8 +166,12 @@ impl Default for SolverKeys {
             iterations: LmSettings::default().iterations,
             tolerance: None,
             segment_length: DEFAULT_SEGMENT_LENGTH,
+            deep_segment_length: DEFAULT_DEEP_SEGMENT_LENGTH,
             cg_steps: pcg.max_iterations,
             cg_tolerance: pcg.tolerance,
+            partitions: None,
+            precision: Precision::F64,
+            threads: None,
         }
     }
 }
@@ -210,9 +224,20 @@ impl JobFile {
         if let Some(tol) = solver.tolerance {
             check(tol > 0.0 && tol < 1.0, "solver.tolerance", tol, "must be a fraction of the cost, 0 < value < 1")?;
         }
-        if solver.segment_length < 2 {
-            let why = "must be at least 2 (a segment holds an interior and a separator)";
-            return Err(invalid("solver.segment_length", solver.segment_length as i64, why));
+        let why = "must be at least 2 (a segment holds an interior and a separator)";
+        for (key, length) in [
+            ("solver.segment_length", solver.segment_length),
+            ("solver.deep_segment_length", solver.deep_segment_length),
+        ] {
+            if length < 2 {
+                return Err(invalid(key, length as i64, why));
+            }
+        }
+        if solver.partitions == Some(0) {
+            return Err(invalid("solver.partitions", 0, "must be at least 1"));
+        }
+        if solver.threads == Some(0) {
+            return Err(invalid("solver.threads", 0, "must be at least 1"));
         }
         if solver.cg_steps < 1 {
             return Err(invalid("solver.cg_steps", solver.cg_steps as i64, "must be at least 1"));

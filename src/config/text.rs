@@ -131,8 +131,19 @@ const TABLES: &[(&str, &str, &[Key])] = &[
                 "1e-6",
             ),
             key("segment_length", "spike on the GPU: superblocks per first-level segment, at most (at least 2)"),
+            key(
+                "deep_segment_length",
+                "spike on the GPU: superblocks per segment at the deeper, latency-bound levels (at least 2)",
+            ),
             key("cg_steps", "pcg: CG steps per Levenberg-Marquardt iteration, at most (at least 1)"),
             key("cg_tolerance", "pcg: stop CG once |r| <= this fraction of |rhs| (0 < value < 1)"),
+            optional(
+                "partitions",
+                "spike on the CPU: partitions (left out: 4 per thread, interiors of at least 8 superblocks)",
+                "8",
+            ),
+            key("precision", "GPU: arithmetic of the band and its factors, \"f64\" or \"f32\" (a measurement option)"),
+            optional("threads", "Worker threads (left out: one per core)", "2"),
         ],
     ),
     (

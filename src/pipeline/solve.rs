@@ -15,7 +15,7 @@ use crate::robot::{Chain, RobotError};
 use crate::solve::gpu::{GpuBackend, GpuSettings};
 use crate::solve::{
     self, Backend, DenseOracle, DeviceChoice, Direct, GpuRun, LinearSolver, LmReport, LmSettings, Pcg, PcgSettings,
-    Replays, SolveError, Solver, SolverError, Spike, Start,
+    Precision, Replays, SolveError, Solver, SolverError, Spike, Start,
 };
 use crate::toolpath::{FrameMap, Toolpath};
 
@@ -48,7 +48,7 @@ impl Default for SolveSettings {
             spike_partitions: None,
             pcg: PcgSettings::default(),
             segment_length: crate::config::DEFAULT_SEGMENT_LENGTH,
-            deep_segment_length: 4,
+            deep_segment_length: crate::config::DEFAULT_DEEP_SEGMENT_LENGTH,
             replays: None,
             single: false,
         }
@@ -68,8 +68,11 @@ impl SolveSettings {
             lm: LmSettings { iterations: s.iterations, tolerance: s.tolerance, ..LmSettings::default() },
             weights: job.weights.clone(),
             segment_length: s.segment_length,
+            deep_segment_length: s.deep_segment_length,
+            spike_partitions: s.partitions,
             pcg: PcgSettings { tolerance: s.cg_tolerance, max_iterations: s.cg_steps },
-            ..Self::default()
+            single: s.precision == Precision::F32,
+            replays: None,
         })
     }
 }

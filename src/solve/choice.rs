@@ -49,6 +49,16 @@ impl std::fmt::Display for Backend {
     }
 }
 
+/// Arithmetic of the band and its factors on the GPU.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Precision {
+    #[default]
+    F64,
+    /// A measurement option: on the sample the first factorization is then not positive definite.
+    F32,
+}
+
 /// Where a solve runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]

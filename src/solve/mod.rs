@@ -14,7 +14,7 @@ mod pcg;
 mod perframe;
 mod spike;
 
-pub use choice::{Backend, DeviceChoice};
+pub use choice::{Backend, DeviceChoice, Precision};
 pub use direct::Direct;
 pub use entry::{GpuRun, Replays, SolveOutput, Solver, SolverError, Start, solve};
 pub use frame_ik::solve_frame;
