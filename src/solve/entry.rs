@@ -71,6 +71,24 @@ pub struct GpuRun {
     pub spike_segments: Option<[usize; 2]>,
 }
 
+impl GpuRun {
+    /// A run on `device` that compiled nothing and timed no replays.
+    fn on(device: &Gpu, cold_s: f64, device_bytes_peak: usize) -> Self {
+        Self {
+            device_name: device.name().to_string(),
+            arch: device.arch().to_string(),
+            compile_s: 0.0,
+            compile_from_cache: true,
+            cold_s,
+            steady_s: None,
+            steady_samples_s: Vec::new(),
+            device_bytes_peak,
+            cg_iterations: None,
+            spike_segments: None,
+        }
+    }
+}
+
 /// A finished solve.
 #[derive(Debug, Clone)]
 pub struct SolveOutput {
@@ -189,16 +207,9 @@ fn per_frame<const N: usize>(
             let (q, costs, seconds) =
                 super::gpu::per_frame_baseline(device, problem, &problem.rest, ITERATIONS_PER_FRAME)?;
             let run = GpuRun {
-                device_name: device.name().to_string(),
-                arch: device.arch().to_string(),
-                compile_s: 0.0,
-                compile_from_cache: true,
-                cold_s: clock.elapsed().as_secs_f64(),
                 steady_s: Some(seconds),
                 steady_samples_s: vec![seconds],
-                device_bytes_peak: q.len() * 8,
-                cg_iterations: None,
-                spike_segments: None,
+                ..GpuRun::on(device, clock.elapsed().as_secs_f64(), q.len() * 8)
             };
             (q, costs, Some(run))
         }
@@ -228,16 +239,13 @@ fn on_gpu<const N: usize>(
         _ => Vec::new(),
     };
     let run = GpuRun {
-        device_name: device.name().to_string(),
-        arch: device.arch().to_string(),
         compile_s: compile.seconds,
         compile_from_cache: compile.from_cache,
-        cold_s,
         steady_s: median(&samples),
         steady_samples_s: samples,
-        device_bytes_peak: solve.device_bytes(),
         cg_iterations: solve.pcg_iterations()?,
         spike_segments: solve.spike_segments(),
+        ..GpuRun::on(device, cold_s, solve.device_bytes())
     };
     Ok((q, report, run))
 }
