@@ -20,16 +20,6 @@ use crate::report::plot::{self, Axes, Series};
 use crate::report::program::{frame_excitation, program_rows, write_program_csv};
 use crate::report::{OutputSet, write_joints_csv, write_npy, write_png};
 
-/// Writes what `solve` leaves: the joints, report.json and the plan's files.
-pub fn write_solve(
-    out: OutputSet,
-    plan: &mut Plan,
-    solution: &Solution,
-    report: &Report,
-) -> Result<Vec<PathBuf>, RunError> {
-    commit_solution(out, plan, solution, report)
-}
-
 /// Writes what `run` leaves: the job as job.toml (whose output folder is
 /// `out`'s, so that `engrave run DIR/job.toml` makes the same files), the
 /// programs and pictures, the joints, report.json and the plan's files.
@@ -49,14 +39,14 @@ pub fn write_run(
     out.stage("job.toml", |w| w.write_all(job.to_toml(&dir).as_bytes()))?;
     stage_program(&mut out, plan, run)?;
     report.add_run(run, settings, files.elapsed().as_secs_f64());
-    let written = commit_solution(out, plan, &run.solution, &report)?;
+    let written = write_solve(out, plan, &run.solution, &report)?;
     progress.finish();
     Ok(written)
 }
 
-/// Stages the joints, the report and the plan's files beside what `out`
-/// already holds, and writes them all.
-fn commit_solution(
+/// Writes what `solve` leaves: the joints, report.json and the plan's files,
+/// beside what `out` already holds.
+pub fn write_solve(
     mut out: OutputSet,
     plan: &mut Plan,
     solution: &Solution,

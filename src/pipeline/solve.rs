@@ -264,17 +264,11 @@ pub fn gpu_settings(settings: &SolveSettings) -> GpuSettings {
 
 /// The targets of toolpaths of one raster (a batch when there are several).
 pub fn targets(paths: &[&Toolpath], weights: &Weights) -> Targets {
-    let tight: Vec<Box<dyn Fn(usize) -> bool>> = paths
-        .iter()
-        .map(|p| {
-            let map = p.map;
-            Box::new(move |f| map.in_image(f)) as Box<dyn Fn(usize) -> bool>
-        })
-        .collect();
+    let tight: Vec<_> = paths.iter().map(|p| move |f| p.map.in_image(f)).collect();
     let paths: Vec<PathTargets> = paths
         .iter()
         .zip(&tight)
-        .map(|(p, tight)| PathTargets { position: &p.position, axis: &p.axis, tight: tight.as_ref() })
+        .map(|(p, tight)| PathTargets { position: &p.position, axis: &p.axis, tight })
         .collect();
     Targets::new(&paths, weights)
 }
@@ -303,15 +297,17 @@ pub fn problem_with_rest<const N: usize>(
         solve::solve_frame(problem, map.frame(map.height / 2, map.width / 2), &mut rest, 500, true);
         rest
     };
+    let mut problem = Problem::<N>::new(&plan.chain, targets(paths, weights), weights, mid, plan.settings.dt)?;
     // The rest pose comes from the plan's own targets, whatever the batch.
+    let own = matches!(paths, [only] if std::ptr::eq(*only, &plan.toolpath));
     let rest = match rest {
         Some(rest) => SVector::from_column_slice(rest),
+        None if own => centre(&problem),
         None => {
             let own = targets(&[&plan.toolpath], weights);
             centre(&Problem::<N>::new(&plan.chain, own, weights, mid, plan.settings.dt)?)
         }
     };
-    let mut problem = Problem::<N>::new(&plan.chain, targets(paths, weights), weights, mid, plan.settings.dt)?;
     problem.rest = rest;
     Ok((problem, rest))
 }
