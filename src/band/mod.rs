@@ -41,25 +41,6 @@ impl BlockTridiagonal {
         start..start + self.block_len()
     }
 
-    /// y = A x for every trajectory (x, y of length batch * dim).
-    pub fn matvec(&self, x: &[f64], y: &mut [f64]) {
-        let (m, dim) = (self.m, self.dim());
-        for b in 0..self.batch {
-            let (xb, yb) = (&x[b * dim..(b + 1) * dim], &mut y[b * dim..(b + 1) * dim]);
-            yb.fill(0.0);
-            for i in 0..self.blocks {
-                let d = &self.diag[self.block_range(b, i)];
-                kernels::gemv_add(m, d, &xb[i * m..(i + 1) * m], &mut yb[i * m..(i + 1) * m]);
-                if i + 1 < self.blocks {
-                    let l = &self.lower[self.block_range(b, i)];
-                    let (head, tail) = yb.split_at_mut((i + 1) * m);
-                    kernels::gemv_add(m, l, &xb[i * m..(i + 1) * m], &mut tail[..m]);
-                    kernels::gemv_t_add(m, l, &xb[(i + 1) * m..(i + 2) * m], &mut head[i * m..]);
-                }
-            }
-        }
-    }
-
     /// Trajectory `b` as a dense symmetric matrix, row-major (tests, oracle).
     pub fn to_dense(&self, b: usize) -> Vec<f64> {
         let (m, dim) = (self.m, self.dim());

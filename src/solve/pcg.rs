@@ -26,8 +26,6 @@ impl Default for PcgSettings {
 
 pub struct Pcg {
     pub settings: PcgSettings,
-    /// CG iterations of the last solve, per trajectory.
-    pub last_iterations: Vec<usize>,
     preconditioner: Vec<f64>,
     previous: Vec<f64>,
     r: Vec<f64>,
@@ -40,7 +38,6 @@ impl Pcg {
     pub fn new(settings: PcgSettings) -> Self {
         Self {
             settings,
-            last_iterations: Vec::new(),
             preconditioner: Vec::new(),
             previous: Vec::new(),
             r: Vec::new(),
@@ -111,7 +108,6 @@ impl LinearSolver for Pcg {
         for v in [&mut self.r, &mut self.z, &mut self.p, &mut self.ap] {
             v.resize(dim, 0.0);
         }
-        self.last_iterations = vec![0; a.batch];
         for b in 0..a.batch {
             self.factor_preconditioner(a, b, lambda[b])?;
             let (rb, xb) = (&rhs[b * dim..(b + 1) * dim], &mut x[b * dim..(b + 1) * dim]);
@@ -148,7 +144,6 @@ impl LinearSolver for Pcg {
                 iterations += 1;
             }
             self.z = z;
-            self.last_iterations[b] = iterations;
             self.previous[b * dim..(b + 1) * dim].copy_from_slice(xb);
         }
         Ok(())

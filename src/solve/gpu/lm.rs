@@ -548,8 +548,6 @@ pub struct DeviceSolve<'g, const N: usize> {
     spec: Spec,
     settings: GpuSettings,
     batch: usize,
-    frames: usize,
-    dim: usize,
     q: CudaSlice<f64>,
     state: StateBuffers,
     linear: Linear,
@@ -713,8 +711,6 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
             spec,
             settings,
             batch,
-            frames,
-            dim,
             q,
             state,
             linear,
@@ -784,7 +780,6 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
         report.damping = (0..iterations).map(|i| damping[i * b..(i + 1) * b].to_vec()).collect();
         report.accepted =
             (0..iterations).map(|i| accepted[i * b..(i + 1) * b].iter().map(|&a| a != 0).collect()).collect();
-        let _ = (self.frames, self.dim);
         Ok(report)
     }
 

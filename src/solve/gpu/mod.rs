@@ -57,7 +57,6 @@ pub struct Gpu {
     pub(crate) stream: Arc<CudaStream>,
     pub(crate) registry: registry::Registry,
     name: String,
-    total_memory: usize,
 }
 
 impl Gpu {
@@ -80,9 +79,8 @@ impl Gpu {
         unsafe { ctx.disable_event_tracking() };
         let stream = ctx.new_stream().map_err(GpuError::driver("stream creation"))?;
         let name = ctx.name().map_err(GpuError::driver("device name"))?;
-        let total_memory = ctx.total_mem().map_err(GpuError::driver("memory query"))?;
         let registry = registry::Registry::new(ctx.clone())?;
-        Ok(Self { ctx, stream, registry, name, total_memory })
+        Ok(Self { ctx, stream, registry, name })
     }
 
     pub fn name(&self) -> &str {
@@ -91,10 +89,6 @@ impl Gpu {
 
     pub fn arch(&self) -> &str {
         self.registry.arch()
-    }
-
-    pub fn total_memory(&self) -> usize {
-        self.total_memory
     }
 
     pub fn free_memory(&self) -> Result<usize, GpuError> {
