@@ -347,6 +347,11 @@ struct Band {
     int batch, blocks;
 };
 
+// The LM damping of D's diagonal entries, (1 + lambda_b), or 1 without a
+// damping vector: every kernel damps through this, as the CPU backends do
+// through band::kernels::damp_diagonal.
+__device__ inline double damping_factor(const Band& a, int b) { return a.lambda ? 1.0 + a.lambda[b] : 1.0; }
+
 __device__ inline bool frame_free(const Params& p, int f) { return f < p.frames && !p.pinned[f]; }
 
 // The composed band's per-frame data read straight from global memory
@@ -401,7 +406,7 @@ __device__ inline real diag_entry(const Params& p, const Band& a, const Frames& 
         else
             v = composed_entry(p, d, fr, fc, t % NDOF, u % NDOF);
     }
-    if (t == u && a.lambda) v *= 1.0 + a.lambda[b];
+    if (t == u && a.lambda) v *= damping_factor(a, b);
     return (real)v;
 }
 
@@ -431,7 +436,7 @@ __device__ inline double frame_coupling(const Frames& d, int fr, int fc, int j) 
 template <class Frames>
 __device__ inline void composed_d_row(const Band& a, const Frames& d, int b, int i, int t, real* row) {
     const int lr = t / NDOF, jr = t % NDOF, fr = i * KFR + lr;
-    const double damp = a.lambda ? 1.0 + a.lambda[b] : 1.0;
+    const double damp = damping_factor(a, b);
     if (!d.free(fr)) {
         row[t] += (real)damp;
         return;

@@ -86,7 +86,7 @@ __device__ inline int nz_slot(int o) { return NDOF + (o < 0 ? -o - 1 : KFR + o -
 // composed band. Needs cg_stencils.
 __device__ inline void compose_row(const Params& p, const Band& a, int b, int k, double (&e)[ROW_NZ]) {
     int f = k / NDOF, j = k % NDOF;
-    double damp = a.lambda ? 1.0 + a.lambda[b] : 1.0;
+    double damp = damping_factor(a, b);
     CgFrames d{global_frames(p, a, b)};
     bool free = frame_free(p, f);
 #pragma unroll

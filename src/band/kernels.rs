@@ -93,6 +93,17 @@ pub fn sub_outer(m: usize, w: &[f64], extents: &[usize], s: &mut [f64]) {
     mirror_lower(m, s);
 }
 
+/// The LM damping of a diagonal block: its diagonal scaled by (1 + lambda).
+/// Every backend damps through this (the kernels through `damping_factor`
+/// in common.cuh), except pcg's matrix-vector product, which adds
+/// lambda d x to the undamped product instead (see `damped_matvec`).
+#[inline(always)]
+pub fn damp_diagonal(m: usize, a: &mut [f64], lambda: f64) {
+    for j in 0..m {
+        a[j * m + j] *= 1.0 + lambda;
+    }
+}
+
 /// Copies the lower triangle onto the upper one.
 #[inline(always)]
 pub fn mirror_lower(m: usize, s: &mut [f64]) {

@@ -86,9 +86,7 @@ fn factor_m<const M: usize>(
     }
     for i in start..end {
         let d = &mut diag[i * len..(i + 1) * len];
-        for j in 0..m {
-            d[j * m + j] *= 1.0 + lambda;
-        }
+        kernels::damp_diagonal(m, d, lambda);
         if i > 0 {
             let w = &lower[(i - 1) * len..i * len];
             if M == 0 {

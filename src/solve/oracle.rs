@@ -16,9 +16,7 @@ impl LinearSolver for DenseOracle {
         for b in 0..a.batch {
             // Symmetric, so the row-major dense form is also column-major.
             let mut dense = a.to_dense(b);
-            for j in 0..dim {
-                dense[j * dim + j] *= 1.0 + lambda[b];
-            }
+            kernels::damp_diagonal(dim, &mut dense, lambda[b]);
             kernels::cholesky(dim, &mut dense).map_err(|p| SolveError::pivot(a, b, 0, p.row, p.value))?;
             let xb = &mut x[b * dim..(b + 1) * dim];
             xb.copy_from_slice(&rhs[b * dim..(b + 1) * dim]);

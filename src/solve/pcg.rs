@@ -48,7 +48,9 @@ impl Pcg {
     }
 }
 
-/// y = (A + lambda diag(A)) x for one trajectory.
+/// y = (A + lambda diag(A)) x for one trajectory. The damping is added as
+/// lambda d x after the undamped product, not through
+/// [`kernels::damp_diagonal`]: (1 + lambda) d x would round differently.
 fn damped_matvec(a: &BlockTridiagonal, b: usize, lambda: f64, x: &[f64], y: &mut [f64]) {
     let m = a.m;
     y.par_chunks_mut(m).with_min_len(1024).enumerate().for_each(|(i, yi)| {
@@ -77,9 +79,7 @@ impl Pcg {
         self.preconditioner.resize(a.blocks * m * m, 0.0);
         self.preconditioner.par_chunks_mut(m * m).with_min_len(256).enumerate().try_for_each(|(i, pc)| {
             pc.copy_from_slice(&a.diag[a.block_range(b, i)]);
-            for c in 0..m {
-                pc[c * m + c] *= 1.0 + lambda;
-            }
+            kernels::damp_diagonal(m, pc, lambda);
             kernels::cholesky(m, pc).map_err(|p| SolveError::pivot(a, b, i, p.row, p.value))
         })
     }

@@ -134,9 +134,7 @@ impl LinearSolver for Spike {
                 let range = self.reduced.block_range(b, j);
                 let sjj = &mut self.reduced.diag[range];
                 sjj.copy_from_slice(&a.diag[a.block_range(b, s)]);
-                for r in 0..m {
-                    sjj[r * m + r] *= 1.0 + damping;
-                }
+                kernels::damp_diagonal(m, sjj, damping);
             }
         }
 
