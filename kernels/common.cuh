@@ -35,6 +35,18 @@ struct Params {
     const unsigned char* pinned;  // T
 };
 
+// The LM accept and damping rule, laid out exactly as LmRule in
+// src/solve/lm.rs (which documents it), where its values live.
+struct LmRule {
+    double accept_ratio;    // accept a step whose gain ratio exceeds this
+    double shrink_floor;    // accepted: lambda *= max(1 - (2 rho - 1)^3, shrink_floor)
+    double growth_initial;  // rejected: lambda *= growth, growth *= growth_factor;
+    double growth_factor;   // accepted: growth = growth_initial
+    double lambda_min, lambda_max;
+    double initial_damping;
+    double tolerance;  // converged at this relative decrease of an accepted step; 0: never
+};
+
 // Per-iteration LM state on the device, one slot per trajectory.
 struct LmState {
     double* cost;

@@ -3,7 +3,7 @@
 // frame f, joint j at b * dim + f * NDOF + j (dim = blocks * M, padded).
 
 // Starts a solve: LM state per trajectory, no error, nothing converged.
-extern "C" __global__ void lm_reset(LmState s, int batch, double initial_damping) {
+extern "C" __global__ void lm_reset(LmState s, int batch, LmRule rule) {
     int b = blockIdx.x * blockDim.x + threadIdx.x;
     if (b == 0) {
         *s.done = 0;
@@ -11,8 +11,8 @@ extern "C" __global__ void lm_reset(LmState s, int batch, double initial_damping
         *s.error_pivot = 0.0;
     }
     if (b >= batch) return;
-    s.lambda[b] = initial_damping;
-    s.growth[b] = 2.0;
+    s.lambda[b] = rule.initial_damping;
+    s.growth[b] = rule.growth_initial;
     s.converged[b] = 0;
 }
 
@@ -164,7 +164,7 @@ extern "C" __global__ void evaluate(Params p, LmState s, int iteration, const do
 // One block per trajectory: sums the partials in a fixed order, then
 // either records the initial cost (iteration < 0) or makes the LM decision
 // exactly as the CPU driver does.
-extern "C" __global__ void accept(Params p, LmState s, int iteration, int iterations, double tolerance,
+extern "C" __global__ void accept(Params p, LmState s, int iteration, int iterations, LmRule rule,
                                   const double* partial, int blocks_per_trajectory) {
     if (iteration >= 0 && finished(s, iteration)) return;
     int b = blockIdx.x;
@@ -191,25 +191,26 @@ extern "C" __global__ void accept(Params p, LmState s, int iteration, int iterat
     double predicted = 0.5 * (-red[1][0] + lambda * red[2][0]);
     double actual = s.cost[b] - trial;
     double rho = actual / predicted;
-    int ok = isfinite(trial) && predicted > 0.0 && rho > 1e-4;
+    int ok = isfinite(trial) && predicted > 0.0 && rho > rule.accept_ratio;
     if (ok) {
         s.cost[b] = trial;
-        s.converged[b] = tolerance > 0.0 && actual <= tolerance * trial;
+        s.converged[b] = rule.tolerance > 0.0 && actual <= rule.tolerance * trial;
+        // t * t * t, not the CPU's powi(3): see levenberg_marquardt.
         double t = 2.0 * rho - 1.0;
-        lambda *= fmax(1.0 - t * t * t, 1.0 / 3.0);
-        s.growth[b] = 2.0;
+        lambda *= fmax(1.0 - t * t * t, rule.shrink_floor);
+        s.growth[b] = rule.growth_initial;
     } else {
         lambda *= s.growth[b];
-        s.growth[b] *= 2.0;
+        s.growth[b] *= rule.growth_factor;
     }
-    s.lambda[b] = fmin(fmax(lambda, 1e-12), 1e12);
+    s.lambda[b] = fmin(fmax(lambda, rule.lambda_min), rule.lambda_max);
     s.accepted[(long)iteration * p.batch + b] = ok;
     s.cost_trace[(long)(iteration + 1) * p.batch + b] = s.cost[b];
 }
 
 // Marks the solve done when every trajectory converged in this iteration.
-extern "C" __global__ void converge_check(Params p, LmState s, int iteration, double tolerance) {
-    if (finished(s, iteration) || tolerance <= 0.0) return;
+extern "C" __global__ void converge_check(Params p, LmState s, int iteration, LmRule rule) {
+    if (finished(s, iteration) || rule.tolerance <= 0.0) return;
     __shared__ int all;
     if (threadIdx.x == 0) all = 1;
     __syncthreads();

@@ -21,8 +21,58 @@ pub struct LmSettings {
 
 impl Default for LmSettings {
     fn default() -> Self {
-        Self { iterations: 32, tolerance: None, initial_damping: 1e-4 }
+        Self { iterations: 32, tolerance: None, initial_damping: LmRule::SCHEDULE.initial_damping }
     }
+}
+
+impl LmSettings {
+    /// The accept and damping rule these settings give, as both the CPU
+    /// driver and the device kernels apply it.
+    pub fn rule(&self) -> LmRule {
+        LmRule { initial_damping: self.initial_damping, tolerance: self.tolerance.unwrap_or(0.0), ..LmRule::SCHEDULE }
+    }
+}
+
+/// The LM accept and damping rule. The CPU driver below applies it, and the
+/// device kernels get it by value: `LmRule` in kernels/common.cuh has this
+/// exact layout, so the two change together. The formulas that use it are
+/// written once per side; their expressions differ where the rounding of
+/// each side's results depends on them (see `levenberg_marquardt`).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LmRule {
+    /// A step is accepted when its gain ratio rho (actual over predicted
+    /// cost decrease) exceeds this.
+    pub accept_ratio: f64,
+    /// An accepted step scales lambda by max(1 - (2 rho - 1)^3, shrink_floor).
+    pub shrink_floor: f64,
+    /// A rejected step scales lambda by the trajectory's growth, then the
+    /// growth by `growth_factor`; an accepted step, and the start, set the
+    /// growth to `growth_initial`.
+    pub growth_initial: f64,
+    pub growth_factor: f64,
+    /// lambda is kept within [lambda_min, lambda_max] after every decision.
+    pub lambda_min: f64,
+    pub lambda_max: f64,
+    /// lambda before the first iteration.
+    pub initial_damping: f64,
+    /// A trajectory has converged once an accepted step lowers its cost by
+    /// at most this fraction; 0: no early stop.
+    pub tolerance: f64,
+}
+
+impl LmRule {
+    /// The schedule of every solve; the settings give the initial damping and tolerance.
+    pub const SCHEDULE: LmRule = LmRule {
+        accept_ratio: 1e-4,
+        shrink_floor: 1.0 / 3.0,
+        growth_initial: 2.0,
+        growth_factor: 2.0,
+        lambda_min: 1e-12,
+        lambda_max: 1e12,
+        initial_damping: 1e-4,
+        tolerance: 0.0,
+    };
 }
 
 /// What happened in one solve.
@@ -62,8 +112,9 @@ pub fn levenberg_marquardt<const N: usize>(
     let mut h_diag = vec![0.0; batch * dim];
     let mut trial = q.to_vec();
     let (mut cost, mut trial_cost) = (vec![0.0; batch], vec![0.0; batch]);
-    let mut lambda = vec![settings.initial_damping; batch];
-    let mut growth = vec![2.0; batch];
+    let rule = settings.rule();
+    let mut lambda = vec![rule.initial_damping; batch];
+    let mut growth = vec![rule.growth_initial; batch];
     let mut converged = vec![false; batch];
     let mut report = LmReport::default();
 
@@ -117,27 +168,30 @@ pub fn levenberg_marquardt<const N: usize>(
             let predicted = 0.5 * (-g_dot + lambda[b] * damped);
             let actual = cost[b] - trial_cost[b];
             let rho = actual / predicted;
-            if trial_cost[b].is_finite() && predicted > 0.0 && rho > 1e-4 {
+            if trial_cost[b].is_finite() && predicted > 0.0 && rho > rule.accept_ratio {
                 accepted[b] = true;
                 cost[b] = trial_cost[b];
-                converged[b] = settings.tolerance.is_some_and(|tol| actual <= tol * cost[b]);
+                converged[b] = rule.tolerance > 0.0 && actual <= rule.tolerance * cost[b];
                 let (qb, tb) = (&mut q[b * frame_len..(b + 1) * frame_len], &trial[b * frame_len..(b + 1) * frame_len]);
                 qb.par_chunks_mut(1 << 16).zip(tb.par_chunks(1 << 16)).for_each(|(x, t)| x.copy_from_slice(t));
-                lambda[b] *= (1.0 - (2.0 * rho - 1.0).powi(3)).max(1.0 / 3.0);
-                growth[b] = 2.0;
+                // powi(3) here, t * t * t in the kernel: each side keeps the
+                // expression its results were made with (the device may fuse
+                // 1 - t * t * t into one FMA, which rounds differently).
+                lambda[b] *= (1.0 - (2.0 * rho - 1.0).powi(3)).max(rule.shrink_floor);
+                growth[b] = rule.growth_initial;
             } else {
                 // Also taken for NaN/inf trial costs: the step is never written out.
                 lambda[b] *= growth[b];
-                growth[b] *= 2.0;
+                growth[b] *= rule.growth_factor;
             }
-            lambda[b] = lambda[b].clamp(1e-12, 1e12);
+            lambda[b] = lambda[b].clamp(rule.lambda_min, rule.lambda_max);
         }
         report.time_evaluate_s += start.elapsed().as_secs_f64();
         report.accepted.push(accepted);
         report.cost_trace.push(cost.clone());
         report.iterations = iteration + 1;
         progress.advance(iteration as u64 + 1);
-        if settings.tolerance.is_some() && converged.iter().all(|&c| c) {
+        if rule.tolerance > 0.0 && converged.iter().all(|&c| c) {
             break;
         }
     }

@@ -15,7 +15,7 @@ mod spike;
 pub use direct::Direct;
 pub use frame_ik::solve_frame;
 pub use init::{RasterLayout, initialize};
-pub use lm::{LmReport, LmSettings, levenberg_marquardt};
+pub use lm::{LmReport, LmRule, LmSettings, levenberg_marquardt};
 pub use oracle::DenseOracle;
 pub use pcg::{Pcg, PcgSettings};
 pub use perframe::{ITERATIONS_PER_FRAME, per_frame_baseline};

@@ -1,5 +1,6 @@
 //! The structs the kernels take by value, laid out exactly as in
-//! `kernels/common.cuh` and `kernels/band.cu`. Device pointers are u64.
+//! `kernels/common.cuh` and `kernels/pcg.cu` (and `LmRule`, which the CPU
+//! driver shares, in `solve/lm.rs`). Device pointers are u64.
 
 use cudarc::driver::DeviceRepr;
 
@@ -166,6 +167,7 @@ pub struct Cg {
 }
 
 unsafe impl<const N: usize> DeviceRepr for Params<N> {}
+unsafe impl DeviceRepr for crate::solve::LmRule {}
 unsafe impl DeviceRepr for LmState {}
 unsafe impl DeviceRepr for Band {}
 unsafe impl DeviceRepr for Segments {}

@@ -13,7 +13,7 @@ use super::registry::{CG_ROWS, CG_THREADS, Spec};
 use super::{Gpu, GpuError};
 use crate::band::BlockTridiagonal;
 use crate::problem::Problem;
-use crate::solve::{LmReport, LmSettings, PcgSettings, SolveError};
+use crate::solve::{LmReport, LmRule, LmSettings, PcgSettings, SolveError};
 
 /// Which linear backend runs on the device.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -599,9 +599,8 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
         let st = state.state;
         let band0 =
             Band { ed: 0, el: 0, hf: phf, vstep: pvs, lambda: st.lambda, batch: batch as i32, blocks: blocks as i32 };
-        let lm = settings.lm;
-        let tolerance = lm.tolerance.unwrap_or(0.0);
-        let iterations = lm.iterations as i32;
+        let rule = settings.lm.rule();
+        let iterations = settings.lm.iterations as i32;
         let padded = batch * blocks * k;
         let egrid = (eval_blocks as u32, batch as u32, 1);
         let eval_per = eval_blocks as i32;
@@ -616,8 +615,8 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
             gpu.stream.memcpy_dtod(&q0d, &mut q).map_err(GpuError::driver("copy"))?;
             // Warm starts (pcg) begin from zero in every solve, as on the CPU.
             gpu.stream.memset_zeros(&mut delta).map_err(GpuError::driver("memset"))?;
-            let (b32, damping) = (batch as i32, lm.initial_damping);
-            launch!(gpu, spec, "lm_reset", grid(batch, 64), 64, &st, &b32, &damping);
+            let b32 = batch as i32;
+            launch!(gpu, spec, "lm_reset", grid(batch, 64), 64, &st, &b32, &rule);
             let (start, null) = (-1i32, 0u64);
             launch!(
                 gpu,
@@ -644,7 +643,7 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
                 &st,
                 &start,
                 &iterations,
-                &tolerance,
+                &rule,
                 &ppart,
                 &eval_per
             );
@@ -690,12 +689,12 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
                     &st,
                     &it,
                     &iterations,
-                    &tolerance,
+                    &rule,
                     &ppart,
                     &eval_per
                 );
-                if tolerance > 0.0 {
-                    launch!(gpu, spec, "converge_check", (1, 1, 1), 256, &params, &st, &it, &tolerance);
+                if rule.tolerance > 0.0 {
+                    launch!(gpu, spec, "converge_check", (1, 1, 1), 256, &params, &st, &it, &rule);
                 }
                 launch!(gpu, spec, "apply_step", grid(batch * frames * N, 256), 256, &params, &st, &it, &pq, &pdelta);
             }
@@ -888,8 +887,9 @@ pub fn band_solve<const N: usize>(
         blocks: a.blocks as i32,
     };
     let st = state.state;
-    let (b32, zero) = (a.batch as i32, 0.0f64);
-    launch!(gpu, spec, "lm_reset", grid(a.batch, 64), 64, &st, &b32, &zero);
+    // The explicit band carries its own damping: the state's is unused.
+    let (b32, rule) = (a.batch as i32, LmRule { initial_damping: 0.0, ..settings.lm.rule() });
+    launch!(gpu, spec, "lm_reset", grid(a.batch, 64), 64, &st, &b32, &rule);
     linear.record(gpu, &params, &st, 0, band, ptr(gpu, &b), 1.0, ptr(gpu, &x))?;
     gpu.stream.synchronize().map_err(GpuError::driver("band solve"))?;
     if let Some(e) = state.error(gpu)? {
