@@ -6,9 +6,10 @@
 use std::time::Instant;
 
 use cudarc::driver::sys::{CUevent_flags, CUgraphInstantiate_flags, CUstreamCaptureMode};
-use cudarc::driver::{CudaGraph, CudaSlice, DevicePtr, DeviceRepr, LaunchConfig, PushKernelArg, ValidAsZeroBits};
+use cudarc::driver::{CudaGraph, CudaSlice, DevicePtr, DeviceRepr, PushKernelArg, ValidAsZeroBits};
 
 use super::abi::{Band, Cg, LmState, Params, ProblemPointers, Segments};
+use super::kernels::{Kernel, launch};
 use super::registry::{CG_ROWS, CG_THREADS, Spec};
 use super::{Gpu, GpuError};
 use crate::band::BlockTridiagonal;
@@ -54,41 +55,6 @@ impl GpuSettings {
 }
 
 const VECTOR_THREADS: u32 = 256;
-
-macro_rules! launch {
-    ($gpu:expr, $spec:expr, $name:expr, $grid:expr, $block:expr $(, $arg:expr)*) => {{
-        let f = $gpu.registry.function($spec, $name)?;
-        let mut builder = $gpu.stream.launch_builder(&f);
-        $( builder.arg($arg); )*
-        let config = LaunchConfig { grid_dim: $grid, block_dim: ($block as u32, 1, 1), shared_mem_bytes: 0 };
-        unsafe { builder.launch(config) }.map_err(GpuError::driver($name))?;
-    }};
-}
-
-const KERNELS: [&str; 22] = [
-    "lm_reset",
-    "frame_systems",
-    "evaluate",
-    "accept",
-    "converge_check",
-    "apply_step",
-    "per_frame",
-    "factor_segments",
-    "factor_chain",
-    "combine",
-    "solve_segments",
-    "solve_chain",
-    "cg_rows",
-    "cg_invert",
-    "cg_start",
-    "cg_scale",
-    "cg_residual",
-    "cg_init",
-    "cg_matvec",
-    "cg_alpha",
-    "cg_update",
-    "cg_beta",
-];
 
 /// Allocations with a running total (the report's device bytes).
 struct Arena<'g> {
@@ -330,7 +296,19 @@ impl Linear {
                 let grid = (self.batch as u32, 1, 1);
                 let threads = CG_THREADS as u32;
                 launch!(
-                    gpu, spec, "cg_fused", grid, threads, params, state, &iteration, &band0, &cg, &rhs, &rhs_scale, &x
+                    gpu,
+                    spec,
+                    Kernel::CgFused,
+                    grid,
+                    threads,
+                    params,
+                    state,
+                    &iteration,
+                    &band0,
+                    &cg,
+                    &rhs,
+                    &rhs_scale,
+                    &x
                 );
                 return Ok(());
             }
@@ -340,17 +318,17 @@ impl Linear {
                 ((band0.blocks as usize * spec.team()).div_ceil(VECTOR_THREADS as usize) as u32, self.batch as u32, 1);
             let bgrid = (self.batch as u32, 1, 1);
             let v = VECTOR_THREADS;
-            launch!(gpu, spec, "cg_rows", rgrid, v, params, state, &iteration, &band0, &cg);
-            launch!(gpu, spec, "cg_invert", tgrid, v, params, state, &iteration, &band0, &cg);
-            launch!(gpu, spec, "cg_start", rgrid, v, params, state, &iteration, &band0, &cg, &rhs, &rhs_scale, &x);
-            launch!(gpu, spec, "cg_scale", bgrid, v, state, &iteration, &cg);
-            launch!(gpu, spec, "cg_residual", rgrid, v, state, &iteration, &band0, &cg, &rhs, &rhs_scale, &x);
-            launch!(gpu, spec, "cg_init", bgrid, v, state, &iteration, &cg);
+            launch!(gpu, spec, Kernel::CgRows, rgrid, v, params, state, &iteration, &band0, &cg);
+            launch!(gpu, spec, Kernel::CgInvert, tgrid, v, params, state, &iteration, &band0, &cg);
+            launch!(gpu, spec, Kernel::CgStart, rgrid, v, params, state, &iteration, &band0, &cg, &rhs, &rhs_scale, &x);
+            launch!(gpu, spec, Kernel::CgScale, bgrid, v, state, &iteration, &cg);
+            launch!(gpu, spec, Kernel::CgResidual, rgrid, v, state, &iteration, &band0, &cg, &rhs, &rhs_scale, &x);
+            launch!(gpu, spec, Kernel::CgInit, bgrid, v, state, &iteration, &cg);
             for step in 0..self.pcg_iterations as i32 {
-                launch!(gpu, spec, "cg_matvec", rgrid, v, params, state, &iteration, &band0, &cg, &step);
-                launch!(gpu, spec, "cg_alpha", bgrid, v, state, &iteration, &cg);
-                launch!(gpu, spec, "cg_update", rgrid, v, state, &iteration, &band0, &cg, &x, &step);
-                launch!(gpu, spec, "cg_beta", bgrid, v, state, &iteration, &cg, &step);
+                launch!(gpu, spec, Kernel::CgMatvec, rgrid, v, params, state, &iteration, &band0, &cg, &step);
+                launch!(gpu, spec, Kernel::CgAlpha, bgrid, v, state, &iteration, &cg);
+                launch!(gpu, spec, Kernel::CgUpdate, rgrid, v, state, &iteration, &band0, &cg, &x, &step);
+                launch!(gpu, spec, Kernel::CgBeta, bgrid, v, state, &iteration, &cg, &step);
             }
             return Ok(());
         }
@@ -364,7 +342,7 @@ impl Linear {
             let teams = self.batch * level.segments.count as usize;
             let sg = level.segments;
             // Chain levels (no spike rows): their own kernels.
-            let factor = if sg.gt != 0 { "factor_chain" } else { "factor_segments" };
+            let factor = if sg.gt != 0 { Kernel::FactorChain } else { Kernel::FactorSegments };
             launch!(
                 gpu,
                 spec,
@@ -387,7 +365,7 @@ impl Linear {
                 launch!(
                     gpu,
                     spec,
-                    "combine",
+                    Kernel::Combine,
                     grid(entries, 256),
                     256,
                     state,
@@ -410,13 +388,13 @@ impl Linear {
             let (band, sg, (r, scale)) = (bands[l], level.segments, rhss[l]);
             if sg.gt != 0 {
                 let g = grid(teams, teams_per_block);
-                launch!(gpu, spec, "solve_chain", g, tpb, state, &iteration, &band, &sg, &xs, &xl);
+                launch!(gpu, spec, Kernel::SolveChain, g, tpb, state, &iteration, &band, &sg, &xs, &xl);
                 continue;
             }
             launch!(
                 gpu,
                 spec,
-                "solve_segments",
+                Kernel::SolveSegments,
                 grid(teams, teams_per_block),
                 tpb,
                 params,
@@ -503,8 +481,8 @@ fn spec_of<const N: usize>(problem: &Problem<N>, single: bool) -> Result<Spec, G
 }
 
 fn preload(gpu: &Gpu, spec: Spec) -> Result<(), GpuError> {
-    for name in KERNELS.iter().chain(&["cg_fused"]) {
-        gpu.registry.function(spec, name)?;
+    for kernel in Kernel::ALL {
+        gpu.registry.function(spec, kernel)?;
     }
     Ok(())
 }
@@ -616,12 +594,12 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
             // Warm starts (pcg) begin from zero in every solve, as on the CPU.
             gpu.stream.memset_zeros(&mut delta).map_err(GpuError::driver("memset"))?;
             let b32 = batch as i32;
-            launch!(gpu, spec, "lm_reset", grid(batch, 64), 64, &st, &b32, &rule);
+            launch!(gpu, spec, Kernel::LmReset, grid(batch, 64), 64, &st, &b32, &rule);
             let (start, null) = (-1i32, 0u64);
             launch!(
                 gpu,
                 spec,
-                "evaluate",
+                Kernel::Evaluate,
                 egrid,
                 VECTOR_THREADS,
                 &params,
@@ -636,7 +614,7 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
             launch!(
                 gpu,
                 spec,
-                "accept",
+                Kernel::Accept,
                 (batch as u32, 1, 1),
                 VECTOR_THREADS,
                 &params,
@@ -651,7 +629,7 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
                 launch!(
                     gpu,
                     spec,
-                    "frame_systems",
+                    Kernel::FrameSystems,
                     grid(padded, 128),
                     128,
                     &params,
@@ -667,7 +645,7 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
                 launch!(
                     gpu,
                     spec,
-                    "evaluate",
+                    Kernel::Evaluate,
                     egrid,
                     VECTOR_THREADS,
                     &params,
@@ -682,7 +660,7 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
                 launch!(
                     gpu,
                     spec,
-                    "accept",
+                    Kernel::Accept,
                     (batch as u32, 1, 1),
                     VECTOR_THREADS,
                     &params,
@@ -694,9 +672,20 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
                     &eval_per
                 );
                 if rule.tolerance > 0.0 {
-                    launch!(gpu, spec, "converge_check", (1, 1, 1), 256, &params, &st, &it, &rule);
+                    launch!(gpu, spec, Kernel::ConvergeCheck, (1, 1, 1), 256, &params, &st, &it, &rule);
                 }
-                launch!(gpu, spec, "apply_step", grid(batch * frames * N, 256), 256, &params, &st, &it, &pq, &pdelta);
+                launch!(
+                    gpu,
+                    spec,
+                    Kernel::ApplyStep,
+                    grid(batch * frames * N, 256),
+                    256,
+                    &params,
+                    &st,
+                    &it,
+                    &pq,
+                    &pdelta
+                );
             }
             Ok(())
         })();
@@ -806,9 +795,9 @@ pub fn per_frame_baseline<const N: usize>(
     let q = arena.zeros::<f64>(problem.batch() * problem.frames() * N)?;
     let cost = arena.zeros::<f64>(problem.batch())?;
     let (pseed, pq, pcost, iters) = (ptr(gpu, &seed_d), ptr(gpu, &q), ptr(gpu, &cost), iterations_per_frame as i32);
-    gpu.registry.function(spec, "per_frame")?;
+    gpu.registry.function(spec, Kernel::PerFrame)?;
     let start = Instant::now();
-    launch!(gpu, spec, "per_frame", grid(problem.batch(), 32), 32, &params, &pseed, &iters, &pq, &pcost);
+    launch!(gpu, spec, Kernel::PerFrame, grid(problem.batch(), 32), 32, &params, &pseed, &iters, &pq, &pcost);
     gpu.stream.synchronize().map_err(GpuError::driver("per-frame baseline"))?;
     let seconds = start.elapsed().as_secs_f64();
     let dl = |e| GpuError::driver("download")(e);
@@ -889,7 +878,7 @@ pub fn band_solve<const N: usize>(
     let st = state.state;
     // The explicit band carries its own damping: the state's is unused.
     let (b32, rule) = (a.batch as i32, LmRule { initial_damping: 0.0, ..settings.lm.rule() });
-    launch!(gpu, spec, "lm_reset", grid(a.batch, 64), 64, &st, &b32, &rule);
+    launch!(gpu, spec, Kernel::LmReset, grid(a.batch, 64), 64, &st, &b32, &rule);
     linear.record(gpu, &params, &st, 0, band, ptr(gpu, &b), 1.0, ptr(gpu, &x))?;
     gpu.stream.synchronize().map_err(GpuError::driver("band solve"))?;
     if let Some(e) = state.error(gpu)? {

@@ -3,6 +3,7 @@
 //! Everything is f64 on the device by default (see `GpuSettings::single`).
 
 mod abi;
+mod kernels;
 mod lm;
 mod registry;
 
@@ -108,7 +109,7 @@ impl Gpu {
         let tpb = spec.threads_per_block();
         let per_sm = self
             .registry
-            .function(spec, "factor_segments")?
+            .function(spec, kernels::Kernel::FactorSegments)?
             .occupancy_max_active_blocks_per_multiprocessor(tpb as u32, 0, None)
             .map_err(GpuError::driver("occupancy query"))?;
         Ok(sms.max(1) as usize * per_sm.max(1) as usize * (tpb / spec.team()))

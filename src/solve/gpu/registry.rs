@@ -13,24 +13,9 @@ use cudarc::driver::{CudaContext, CudaFunction, CudaModule};
 use cudarc::nvrtc::{Ptx, result as nvrtc, sys as nvrtc_sys};
 
 use super::GpuError;
+use super::kernels::{Kernel, Module};
 
 const COMMON: &str = include_str!("../../../kernels/common.cuh");
-
-/// The modules of one specialization, compiled in parallel on first use.
-const MODULES: [(&str, &str); 3] = [
-    ("kernels/lm.cu", include_str!("../../../kernels/lm.cu")),
-    ("kernels/segments.cu", include_str!("../../../kernels/segments.cu")),
-    ("kernels/pcg.cu", include_str!("../../../kernels/pcg.cu")),
-];
-
-/// Which module holds kernel `name`.
-fn module_of(name: &str) -> usize {
-    match name {
-        n if n.starts_with("cg_") => 2,
-        "factor_segments" | "factor_chain" | "combine" | "solve_segments" | "solve_chain" => 1,
-        _ => 0,
-    }
-}
 
 /// What a module is compiled for: the constants the kernels are unrolled on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -109,8 +94,9 @@ pub struct Registry {
 }
 
 struct Loaded {
+    /// Indexed by [`Module::index`].
     modules: Vec<Arc<CudaModule>>,
-    functions: HashMap<&'static str, CudaFunction>,
+    functions: HashMap<Kernel, CudaFunction>,
     stats: CompileStats,
 }
 
@@ -129,16 +115,16 @@ impl Registry {
         &self.arch
     }
 
-    /// The kernel `name` of specialization `spec`, compiling (or loading
-    /// from the cache) all of the specialization's modules on first use.
-    pub fn function(&self, spec: Spec, name: &'static str) -> Result<CudaFunction, GpuError> {
+    /// `kernel` of specialization `spec`, compiling (or loading from the
+    /// cache) all of the specialization's modules, in parallel, on first use.
+    pub fn function(&self, spec: Spec, kernel: Kernel) -> Result<CudaFunction, GpuError> {
         let mut loaded = self.modules.lock().unwrap_or_else(|e| e.into_inner());
         let loaded = match loaded.entry(spec) {
             Entry::Occupied(e) => e.into_mut(),
             Entry::Vacant(slot) => {
                 let start = Instant::now();
                 let images: Vec<Result<(Vec<u8>, bool), GpuError>> = std::thread::scope(|scope| {
-                    let jobs: Vec<_> = MODULES.iter().map(|m| scope.spawn(move || self.image(spec, m))).collect();
+                    let jobs: Vec<_> = Module::ALL.map(|m| scope.spawn(move || self.image(spec, m))).into();
                     jobs.into_iter().map(|j| j.join().expect("a compile thread panicked")).collect()
                 });
                 let mut modules = Vec::new();
@@ -153,12 +139,13 @@ impl Registry {
                 slot.insert(Loaded { modules, functions: HashMap::new(), stats })
             }
         };
-        if let Some(f) = loaded.functions.get(name) {
+        if let Some(f) = loaded.functions.get(&kernel) {
             return Ok(f.clone());
         }
-        let module = &loaded.modules[module_of(name)];
-        let f = module.load_function(name).map_err(|_| GpuError::MissingKernel(name.to_string()))?;
-        loaded.functions.insert(name, f.clone());
+        let f = loaded.modules[kernel.module().index()]
+            .load_function(kernel.name())
+            .map_err(|_| GpuError::MissingKernel(kernel.name().to_string()))?;
+        loaded.functions.insert(kernel, f.clone());
         Ok(f)
     }
 
@@ -173,16 +160,20 @@ impl Registry {
         vec![format!("--gpu-architecture={}", self.arch), "--std=c++17".into(), "--split-compile=0".into()]
     }
 
-    fn image(&self, spec: Spec, module: &(&str, &str)) -> Result<(Vec<u8>, bool), GpuError> {
-        let source =
-            format!("{}// ---- kernels/common.cuh\n{COMMON}\n// ---- {}\n{}", spec.prelude(), module.0, module.1);
+    fn image(&self, spec: Spec, module: Module) -> Result<(Vec<u8>, bool), GpuError> {
+        let source = format!(
+            "{}// ---- kernels/common.cuh\n{COMMON}\n// ---- {}\n{}",
+            spec.prelude(),
+            module.file(),
+            module.source()
+        );
         let options = self.options();
         let key = fnv1a(&[source.as_bytes(), options.join(" ").as_bytes(), nvrtc_version().as_bytes()]);
         let file = self.cache_dir.as_ref().map(|d| d.join(format!("{key:016x}-{}.cubin", self.arch)));
         if let Some(cached) = file.as_ref().and_then(|f| std::fs::read(f).ok()) {
             return Ok((cached, true));
         }
-        let image = compile(&source, &options, spec, module.0)?;
+        let image = compile(&source, &options, spec, module.file())?;
         if let Some(file) = file {
             // A cache we cannot write only costs the next run a compile.
             let _ = store(&file, &image);
