@@ -130,6 +130,14 @@ impl Kernel {
     }
 }
 
+/// Threads per block of the kernels that walk vectors.
+pub(super) const VECTOR_THREADS: u32 = 256;
+
+/// A 1-D grid of `n` threads, `per` to a block.
+pub(super) fn grid(n: usize, per: usize) -> (u32, u32, u32) {
+    (n.div_ceil(per).max(1) as u32, 1, 1)
+}
+
 /// Launches `kernel` (a [`Kernel`]) of specialization `spec` on the GPU's
 /// stream with `grid` blocks of `block` threads and the given arguments.
 macro_rules! launch {

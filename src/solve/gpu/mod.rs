@@ -3,12 +3,22 @@
 //! Everything is f64 on the device by default (see `GpuSettings::single`).
 
 mod abi;
+mod arena;
+mod baseline;
+mod explicit;
 mod kernels;
+mod linear;
 mod lm;
+mod problem;
 mod registry;
+mod settings;
+mod state;
 
-pub use lm::{DeviceSolve, GpuBackend, GpuSettings, band_solve, per_frame_baseline};
+pub use baseline::per_frame_baseline;
+pub use explicit::band_solve;
+pub use lm::DeviceSolve;
 pub use registry::{CompileStats, Spec, cache_dir};
+pub use settings::{GpuBackend, GpuSettings};
 
 use std::sync::Arc;
 
