@@ -22,8 +22,7 @@ pub fn per_frame_baseline<const N: usize>(
     let spec = spec_of(problem, false)?;
     let mut arena = Arena { gpu, bytes: 0 };
     let blocks = problem.frames().div_ceil(problem.k);
-    let targets = ProblemBuffers::upload(&mut arena, problem, blocks, spec.m())?;
-    let params = targets.params;
+    let (_targets, params) = ProblemBuffers::upload(&mut arena, problem, blocks, spec.m())?;
     let seed_d = arena.upload(seed.as_slice())?;
     let q = arena.zeros::<f64>(problem.batch() * problem.frames() * N)?;
     let cost = arena.zeros::<f64>(problem.batch())?;

@@ -61,7 +61,7 @@ pub fn band_solve<const N: usize>(
         batch: a.batch as i32,
         blocks: a.blocks as i32,
     };
-    let st = state.state;
+    let st = state.abi(gpu);
     // The explicit band carries its own damping: the state's is unused.
     let (b32, rule) = (a.batch as i32, LmRule { initial_damping: 0.0, ..settings.lm.rule() });
     launch!(gpu, spec, Kernel::LmReset, grid(a.batch, 64), 64, &st, &b32, &rule);

@@ -10,6 +10,7 @@ use super::kernels::{Kernel, VECTOR_THREADS, grid, launch};
 use super::registry::{CG_ROWS, CG_THREADS, Spec};
 use super::settings::{GpuBackend, GpuSettings};
 use super::{Gpu, GpuError};
+use crate::solve::PcgSettings;
 
 /// The shape of one level of the segment recursion: its blocks, cut into
 /// `count` segments of `length`. A chain level (one segment, or a twisted
@@ -68,19 +69,141 @@ pub(super) fn first_segment_length(
 /// One level of the segment recursion (level 0 is the LM's band).
 struct Level {
     blocks: usize,
-    segments: Segments,
-    /// This level's explicit band and right-hand side (none at level 0).
-    explicit: Option<(CudaSlice<u8>, CudaSlice<u8>, CudaSlice<f64>)>,
-    x: Option<CudaSlice<f64>>,
-    _storage: Vec<CudaSlice<u8>>,
-    _reduced: Vec<CudaSlice<f64>>,
+    length: usize,
+    count: usize,
+    /// Block j of this level is level-0 block (j + 1) origin_scale - 1.
+    origin_scale: i64,
+    /// The Cholesky factor of each block, lower-packed.
+    factors: CudaSlice<u8>,
+    /// A chain level's walk back (G_i and u_i per block).
+    walk: Option<Walk>,
+    /// A level of several segments: what each contributes to the reduced
+    /// system on the separators.
+    separators: Option<Separators>,
+    /// Deeper levels: their explicit band, right-hand side and solution.
+    explicit: Option<Explicit>,
 }
 
+/// G_i and u_i per block (`gt` and `u` of `Segments` in kernels/segments.cu).
+struct Walk {
+    g: CudaSlice<u8>,
+    u: CudaSlice<f64>,
+}
+
+/// Per segment: three m x m blocks and two vectors (`sr`, `sl`, `sc`, `rr`
+/// and `rl` of `Segments` in kernels/segments.cu).
+struct Separators {
+    sr: CudaSlice<u8>,
+    sl: CudaSlice<u8>,
+    sc: CudaSlice<u8>,
+    rr: CudaSlice<f64>,
+    rl: CudaSlice<f64>,
+}
+
+/// A deeper level's band (D and L blocks), right-hand side and solution.
+struct Explicit {
+    diag: CudaSlice<u8>,
+    lower: CudaSlice<u8>,
+    rhs: CudaSlice<f64>,
+    x: CudaSlice<f64>,
+}
+
+impl Level {
+    /// The kernels' view of this level.
+    fn segments(&self, gpu: &Gpu) -> Segments {
+        let (gt, u) = self.walk.as_ref().map_or((0, 0), |w| (ptr(gpu, &w.g), ptr(gpu, &w.u)));
+        let [sr, sl, sc, rr, rl] = self
+            .separators
+            .as_ref()
+            .map_or([0; 5], |s| [ptr(gpu, &s.sr), ptr(gpu, &s.sl), ptr(gpu, &s.sc), ptr(gpu, &s.rr), ptr(gpu, &s.rl)]);
+        Segments {
+            length: self.length as i32,
+            count: self.count as i32,
+            origin_scale: self.origin_scale,
+            c: ptr(gpu, &self.factors),
+            sr,
+            sl,
+            sc,
+            rr,
+            rl,
+            gt,
+            u,
+        }
+    }
+}
+
+/// pcg's buffers (what each holds: `Cg` in kernels/pcg.cu).
 struct CgBuffers {
-    cg: Cg,
-    _f64: Vec<CudaSlice<f64>>,
-    _i32: Vec<CudaSlice<i32>>,
-    _pc: CudaSlice<u8>,
+    r: CudaSlice<f64>,
+    dir: CudaSlice<f64>,
+    z: CudaSlice<f64>,
+    ad: CudaSlice<f64>,
+    partial: CudaSlice<f64>,
+    rows: CudaSlice<f64>,
+    rz: CudaSlice<f64>,
+    alpha: CudaSlice<f64>,
+    beta: CudaSlice<f64>,
+    target: CudaSlice<f64>,
+    active: CudaSlice<i32>,
+    iterations: CudaSlice<i32>,
+    pc: CudaSlice<u8>,
+    max_iterations: i32,
+    tolerance: f64,
+    blocks_x: i32,
+    n: i64,
+}
+
+impl CgBuffers {
+    fn new(arena: &mut Arena, spec: Spec, batch: usize, blocks: usize, pcg: &PcgSettings) -> Result<Self, GpuError> {
+        let (m, rb) = (spec.m(), spec.real_bytes());
+        let n = batch * blocks * m;
+        let blocks_x = (blocks * m).div_ceil(VECTOR_THREADS as usize);
+        Ok(Self {
+            // r and dir twice (this step's and the next).
+            r: arena.zeros::<f64>(2 * n)?,
+            dir: arena.zeros::<f64>(2 * n)?,
+            z: arena.zeros::<f64>(n)?,
+            ad: arena.zeros::<f64>(n)?,
+            partial: arena.zeros::<f64>(3 * batch * blocks_x)?,
+            // The composed band's rows: a frame's joints and its joint's
+            // couplings to the frames_per_block frames either side.
+            rows: arena.zeros::<f64>((spec.dofs + 2 * spec.frames_per_block) * n)?,
+            rz: arena.zeros::<f64>(batch)?,
+            alpha: arena.zeros::<f64>(batch)?,
+            beta: arena.zeros::<f64>(batch)?,
+            target: arena.zeros::<f64>(batch)?,
+            active: arena.zeros::<i32>(batch)?,
+            iterations: arena.zeros::<i32>(batch)?,
+            pc: arena.zeros::<u8>(batch * blocks * m * (m + 1) / 2 * rb)?,
+            max_iterations: pcg.max_iterations as i32,
+            tolerance: pcg.tolerance,
+            blocks_x: blocks_x as i32,
+            n: n as i64,
+        })
+    }
+
+    /// The kernels' view of the buffers.
+    fn abi(&self, gpu: &Gpu) -> Cg {
+        Cg {
+            pc: ptr(gpu, &self.pc),
+            rows: ptr(gpu, &self.rows),
+            r: ptr(gpu, &self.r),
+            dir: ptr(gpu, &self.dir),
+            z: ptr(gpu, &self.z),
+            ad: ptr(gpu, &self.ad),
+            partial: ptr(gpu, &self.partial),
+            rz: ptr(gpu, &self.rz),
+            alpha: ptr(gpu, &self.alpha),
+            beta: ptr(gpu, &self.beta),
+            target: ptr(gpu, &self.target),
+            active: ptr(gpu, &self.active),
+            iterations: ptr(gpu, &self.iterations),
+            max_iterations: self.max_iterations,
+            tolerance: self.tolerance,
+            blocks_x: self.blocks_x,
+            n: self.n,
+        }
+    }
 }
 
 /// A linear backend's device buffers for B trajectories of `blocks` blocks.
@@ -104,101 +227,50 @@ impl Linear {
         let mut levels = Vec::new();
         let mut cg = None;
         if settings.backend == GpuBackend::Pcg {
-            let n = batch * blocks * m;
-            let blocks_x = (blocks * m).div_ceil(VECTOR_THREADS as usize);
-            // r and dir twice (this step's and the next), z, A dir; the composed band's rows (a
-            // frame's joints and its joint's couplings to the frames_per_block frames either side).
-            let lengths = [2 * n, 2 * n, n, n, 3 * batch * blocks_x, (spec.dofs + 2 * spec.frames_per_block) * n];
-            let vectors: Vec<CudaSlice<f64>> =
-                lengths.iter().map(|&len| arena.zeros::<f64>(len.max(1))).collect::<Result<_, _>>()?;
-            let scalars: Vec<CudaSlice<f64>> = (0..4).map(|_| arena.zeros::<f64>(batch)).collect::<Result<_, _>>()?;
-            let counters: Vec<CudaSlice<i32>> = (0..2).map(|_| arena.zeros::<i32>(batch)).collect::<Result<_, _>>()?;
-            let pc = arena.zeros::<u8>(batch * blocks * m * (m + 1) / 2 * rb)?;
-            let g = arena.gpu;
-            cg = Some(CgBuffers {
-                cg: Cg {
-                    pc: ptr(g, &pc),
-                    r: ptr(g, &vectors[0]),
-                    dir: ptr(g, &vectors[1]),
-                    z: ptr(g, &vectors[2]),
-                    ad: ptr(g, &vectors[3]),
-                    partial: ptr(g, &vectors[4]),
-                    rows: ptr(g, &vectors[5]),
-                    rz: ptr(g, &scalars[0]),
-                    alpha: ptr(g, &scalars[1]),
-                    beta: ptr(g, &scalars[2]),
-                    target: ptr(g, &scalars[3]),
-                    active: ptr(g, &counters[0]),
-                    iterations: ptr(g, &counters[1]),
-                    max_iterations: settings.pcg.max_iterations as i32,
-                    tolerance: settings.pcg.tolerance,
-                    blocks_x: blocks_x as i32,
-                    n: n as i64,
-                },
-                _f64: vectors.into_iter().chain(scalars).collect(),
-                _i32: counters,
-                _pc: pc,
-            });
+            cg = Some(CgBuffers::new(arena, spec, batch, blocks, &settings.pcg)?);
         } else {
             let mut scale = 1i64;
             for LevelShape { blocks: level_blocks, length, count, chain } in segment_levels(blocks, settings) {
-                let c = arena.zeros::<u8>(batch * level_blocks * spec.m() * (m + 1) / 2 * rb)?;
-                let g = arena.gpu;
-                let mut storage = vec![];
-                let mut reduced = vec![];
-                let mut segments = Segments {
-                    length: length as i32,
-                    count: count as i32,
-                    origin_scale: scale,
-                    c: ptr(g, &c),
-                    sr: 0,
-                    sl: 0,
-                    sc: 0,
-                    rr: 0,
-                    rl: 0,
-                    gt: 0,
-                    u: 0,
+                let factors = arena.zeros::<u8>(batch * level_blocks * m * (m + 1) / 2 * rb)?;
+                let walk = if chain {
+                    Some(Walk {
+                        g: arena.zeros::<u8>(batch * level_blocks * m * m * rb)?,
+                        u: arena.zeros::<f64>(batch * level_blocks * m)?,
+                    })
+                } else {
+                    None
                 };
-                if chain {
-                    // The walk back's G_i and u_i per block.
-                    let gt = arena.zeros::<u8>(batch * level_blocks * m * m * rb)?;
-                    let u = arena.zeros::<f64>(batch * level_blocks * m)?;
-                    segments.gt = ptr(g, &gt);
-                    segments.u = ptr(g, &u);
-                    storage.push(gt);
-                    reduced.push(u);
-                }
-                if count > 1 {
-                    let mats: Vec<CudaSlice<u8>> =
-                        (0..3).map(|_| arena.zeros::<u8>(batch * count * m * m * rb)).collect::<Result<_, _>>()?;
-                    let vecs: Vec<CudaSlice<f64>> =
-                        (0..2).map(|_| arena.zeros::<f64>(batch * count * m)).collect::<Result<_, _>>()?;
-                    segments.sr = ptr(g, &mats[0]);
-                    segments.sl = ptr(g, &mats[1]);
-                    segments.sc = ptr(g, &mats[2]);
-                    segments.rr = ptr(g, &vecs[0]);
-                    segments.rl = ptr(g, &vecs[1]);
-                    storage.extend(mats);
-                    reduced.extend(vecs);
-                }
-                storage.push(c);
+                let separators = if count > 1 {
+                    Some(Separators {
+                        sr: arena.zeros::<u8>(batch * count * m * m * rb)?,
+                        sl: arena.zeros::<u8>(batch * count * m * m * rb)?,
+                        sc: arena.zeros::<u8>(batch * count * m * m * rb)?,
+                        rr: arena.zeros::<f64>(batch * count * m)?,
+                        rl: arena.zeros::<f64>(batch * count * m)?,
+                    })
+                } else {
+                    None
+                };
                 let explicit = if levels.is_empty() {
                     None
                 } else {
-                    Some((
-                        arena.zeros::<u8>(batch * level_blocks * m * m * rb)?,
-                        arena.zeros::<u8>(batch * level_blocks * m * m * rb)?,
-                        arena.zeros::<f64>(batch * level_blocks * m)?,
-                    ))
+                    Some(Explicit {
+                        diag: arena.zeros::<u8>(batch * level_blocks * m * m * rb)?,
+                        lower: arena.zeros::<u8>(batch * level_blocks * m * m * rb)?,
+                        rhs: arena.zeros::<f64>(batch * level_blocks * m)?,
+                        x: arena.zeros::<f64>(batch * level_blocks * m)?,
+                    })
                 };
-                let x = if levels.is_empty() { None } else { Some(arena.zeros::<f64>(batch * level_blocks * m)?) };
+                let origin_scale = scale;
                 levels.push(Level {
                     blocks: level_blocks,
-                    segments,
+                    length,
+                    count,
+                    origin_scale,
+                    factors,
+                    walk,
+                    separators,
                     explicit,
-                    x,
-                    _storage: storage,
-                    _reduced: reduced,
                 });
                 scale *= length as i64;
             }
@@ -222,7 +294,7 @@ impl Linear {
     ) -> Result<(), GpuError> {
         let spec = self.spec;
         if let Some(c) = &self.cg {
-            let cg = c.cg;
+            let cg = c.abi(gpu);
             // Short trajectories of a composed band: one kernel per solve (a
             // thread block per trajectory, on chip), not four launches per CG step.
             if band0.ed == 0 && band0.blocks as usize <= CG_ROWS * CG_THREADS / spec.m() {
@@ -272,10 +344,10 @@ impl Linear {
         for (l, level) in self.levels.iter().enumerate() {
             let band = bands[l];
             let (r, scale) = rhss[l];
-            let teams = self.batch * level.segments.count as usize;
-            let sg = level.segments;
+            let teams = self.batch * level.count;
+            let sg = level.segments(gpu);
             // Chain levels (no spike rows): their own kernels.
-            let factor = if sg.gt != 0 { Kernel::FactorChain } else { Kernel::FactorSegments };
+            let factor = if level.walk.is_some() { Kernel::FactorChain } else { Kernel::FactorSegments };
             launch!(
                 gpu,
                 spec,
@@ -291,7 +363,8 @@ impl Linear {
                 &scale
             );
             if let Some(next) = self.levels.get(l + 1) {
-                let (ed, el, rhs_next) = next.explicit.as_ref().expect("deeper levels are explicit");
+                let Explicit { diag: ed, lower: el, rhs: rhs_next, .. } =
+                    next.explicit.as_ref().expect("deeper levels are explicit");
                 let entries = self.batch * next.blocks * spec.m() * spec.m();
                 let batch = self.batch as i32;
                 let (ped, pel, prhs) = (ptr(gpu, ed), ptr(gpu, el), ptr(gpu, rhs_next));
@@ -315,11 +388,14 @@ impl Linear {
         }
         for l in (0..self.levels.len()).rev() {
             let level = &self.levels[l];
-            let teams = self.batch * level.segments.count as usize;
-            let xs = self.levels.get(l + 1).map_or(0, |n| ptr(gpu, n.x.as_ref().expect("deeper levels own x")));
-            let xl = level.x.as_ref().map_or(x, |b| ptr(gpu, b));
-            let (band, sg, (r, scale)) = (bands[l], level.segments, rhss[l]);
-            if sg.gt != 0 {
+            let teams = self.batch * level.count;
+            let xs = self
+                .levels
+                .get(l + 1)
+                .map_or(0, |n| ptr(gpu, &n.explicit.as_ref().expect("deeper levels are explicit").x));
+            let xl = level.explicit.as_ref().map_or(x, |e| ptr(gpu, &e.x));
+            let (band, sg, (r, scale)) = (bands[l], level.segments(gpu), rhss[l]);
+            if level.walk.is_some() {
                 let g = grid(teams, teams_per_block);
                 launch!(gpu, spec, Kernel::SolveChain, g, tpb, state, &iteration, &band, &sg, &xs, &xl);
                 continue;
@@ -346,8 +422,7 @@ impl Linear {
 
     pub(super) fn pcg_iterations(&self, gpu: &Gpu) -> Result<Option<Vec<i32>>, GpuError> {
         let Some(c) = &self.cg else { return Ok(None) };
-        let counters = &c._i32[1];
-        Ok(Some(gpu.stream.clone_dtoh(counters).map_err(GpuError::driver("download"))?))
+        Ok(Some(gpu.stream.clone_dtoh(&c.iterations).map_err(GpuError::driver("download"))?))
     }
 }
 

@@ -25,6 +25,23 @@ pub(super) fn preload(gpu: &Gpu, spec: Spec) -> Result<(), GpuError> {
     Ok(())
 }
 
+/// The LM's vectors on the device; q, delta, the gradient and diag(H) in
+/// the band layout (trajectory b, frame f, joint j at b dim + f N + j).
+struct LmBuffers {
+    /// The initial q, which every replay starts from.
+    q0: CudaSlice<f64>,
+    q: CudaSlice<f64>,
+    delta: CudaSlice<f64>,
+    gradient: CudaSlice<f64>,
+    h_diag: CudaSlice<f64>,
+    /// Each frame's Gauss-Newton block, lower-packed.
+    hf: CudaSlice<f64>,
+    /// The active velocity-limit steps' curvature, per frame and joint.
+    vstep: CudaSlice<f64>,
+    /// evaluate's per-thread-block sums, read by accept.
+    partial: CudaSlice<f64>,
+}
+
 /// A solve set up on the device: buffers allocated, targets uploaded, the
 /// whole LM captured as one graph. `run` replays it from the initial q.
 pub struct DeviceSolve<'g, const N: usize> {
@@ -32,13 +49,13 @@ pub struct DeviceSolve<'g, const N: usize> {
     spec: Spec,
     settings: GpuSettings,
     batch: usize,
-    q: CudaSlice<f64>,
+    buffers: LmBuffers,
     state: StateBuffers,
     linear: Linear,
     graph: CudaGraph,
     device_bytes: usize,
-    _keep: Vec<CudaSlice<f64>>,
-    _targets: ProblemBuffers<N>,
+    /// Read by the graph's kernels only.
+    _targets: ProblemBuffers,
 }
 
 impl<'g, const N: usize> DeviceSolve<'g, N> {
@@ -63,24 +80,26 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
             return Err(GpuError::OutOfMemory { need_mib: (need >> 20) as u64, free_mib: (free >> 20) as u64 });
         }
         let mut arena = Arena { gpu, bytes: 0 };
-        let targets = ProblemBuffers::upload(&mut arena, problem, blocks, m)?;
-        let q0d = arena.upload(q0)?;
-        let q = arena.zeros::<f64>(q0.len())?;
-        let delta = arena.zeros::<f64>(batch * dim)?;
-        let g = arena.zeros::<f64>(batch * dim)?;
-        let hdiag = arena.zeros::<f64>(batch * dim)?;
+        let (targets, params) = ProblemBuffers::upload(&mut arena, problem, blocks, m)?;
         let np = N * (N + 1) / 2;
-        let hf = arena.zeros::<f64>(batch * frames * np)?;
-        let vstep = arena.zeros::<f64>(batch * frames * N)?;
         let eval_blocks = frames.div_ceil(VECTOR_THREADS as usize);
-        let partial = arena.zeros::<f64>(3 * batch * eval_blocks)?;
+        let mut buffers = LmBuffers {
+            q0: arena.upload(q0)?,
+            q: arena.zeros::<f64>(q0.len())?,
+            delta: arena.zeros::<f64>(batch * dim)?,
+            gradient: arena.zeros::<f64>(batch * dim)?,
+            h_diag: arena.zeros::<f64>(batch * dim)?,
+            hf: arena.zeros::<f64>(batch * frames * np)?,
+            vstep: arena.zeros::<f64>(batch * frames * N)?,
+            partial: arena.zeros::<f64>(3 * batch * eval_blocks)?,
+        };
         let state = StateBuffers::new(&mut arena, batch, settings.lm.iterations)?;
         let linear = Linear::new(&mut arena, spec, batch, blocks, &settings)?;
-        let params = targets.params;
+        let b = &buffers;
         let p = |s: &CudaSlice<f64>| ptr(gpu, s);
         let (pq, pdelta, pg, phd, phf, pvs, ppart) =
-            (p(&q), p(&delta), p(&g), p(&hdiag), p(&hf), p(&vstep), p(&partial));
-        let st = state.state;
+            (p(&b.q), p(&b.delta), p(&b.gradient), p(&b.h_diag), p(&b.hf), p(&b.vstep), p(&b.partial));
+        let st = state.abi(gpu);
         let band0 =
             Band { ed: 0, el: 0, hf: phf, vstep: pvs, lambda: st.lambda, batch: batch as i32, blocks: blocks as i32 };
         let rule = settings.lm.rule();
@@ -93,12 +112,11 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
         gpu.stream
             .begin_capture(CUstreamCaptureMode::CU_STREAM_CAPTURE_MODE_RELAXED)
             .map_err(GpuError::driver("graph capture"))?;
-        let mut q = q;
-        let mut delta = delta;
         let captured = (|| -> Result<(), GpuError> {
-            gpu.stream.memcpy_dtod(&q0d, &mut q).map_err(GpuError::driver("copy"))?;
+            let b = &mut buffers;
+            gpu.stream.memcpy_dtod(&b.q0, &mut b.q).map_err(GpuError::driver("copy"))?;
             // Warm starts (pcg) begin from zero in every solve, as on the CPU.
-            gpu.stream.memset_zeros(&mut delta).map_err(GpuError::driver("memset"))?;
+            gpu.stream.memset_zeros(&mut b.delta).map_err(GpuError::driver("memset"))?;
             let b32 = batch as i32;
             launch!(gpu, spec, Kernel::LmReset, grid(batch, 64), 64, &st, &b32, &rule);
             let (start, null) = (-1i32, 0u64);
@@ -205,12 +223,11 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
             spec,
             settings,
             batch,
-            q,
+            buffers,
             state,
             linear,
             graph,
             device_bytes: arena.bytes,
-            _keep: vec![q0d, delta, g, hdiag, hf, vstep, partial],
             _targets: targets,
         })
     }
@@ -260,21 +277,8 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
         if let Some(e) = self.state.error(self.gpu)? {
             return Err(e.into());
         }
-        let stream = &self.gpu.stream;
-        let dl = |e| GpuError::driver("download")(e);
-        stream.memcpy_dtoh(&self.q, q).map_err(dl)?;
-        let trace = stream.clone_dtoh(&self.state.f64s[3]).map_err(dl)?;
-        let damping = stream.clone_dtoh(&self.state.f64s[4]).map_err(dl)?;
-        let accepted = stream.clone_dtoh(&self.state.i32s[2]).map_err(dl)?;
-        let done = stream.clone_dtoh(&self.state.i32s[1]).map_err(dl)?[0];
-        let iterations = if done > 0 { done as usize } else { self.settings.lm.iterations };
-        let b = self.batch;
-        let mut report = LmReport { iterations, ..Default::default() };
-        report.cost_trace = (0..=iterations).map(|i| trace[i * b..(i + 1) * b].to_vec()).collect();
-        report.damping = (0..iterations).map(|i| damping[i * b..(i + 1) * b].to_vec()).collect();
-        report.accepted =
-            (0..iterations).map(|i| accepted[i * b..(i + 1) * b].iter().map(|&a| a != 0).collect()).collect();
-        Ok(report)
+        self.gpu.stream.memcpy_dtoh(&self.buffers.q, q).map_err(GpuError::driver("download"))?;
+        self.state.report(self.gpu, self.batch, self.settings.lm.iterations)
     }
 
     /// CG iterations per trajectory over the whole solve (pcg only).

@@ -17,34 +17,40 @@ pub(super) fn spec_of<const N: usize>(problem: &Problem<N>, single: bool) -> Res
     Ok(spec)
 }
 
-/// The per-frame targets and pin flags on the device, and the parameters
-/// that point at them.
-pub(super) struct ProblemBuffers<const N: usize> {
-    pub(super) params: Params<N>,
-    _f64: Vec<CudaSlice<f64>>,
-    _pinned: CudaSlice<u8>,
+/// The per-frame targets and pin flags on the device.
+pub(super) struct ProblemBuffers {
+    target_pos: CudaSlice<f64>,
+    target_axis: CudaSlice<f64>,
+    w_pos: CudaSlice<f64>,
+    w_axis: CudaSlice<f64>,
+    pinned: CudaSlice<u8>,
 }
 
-impl<const N: usize> ProblemBuffers<N> {
-    pub(super) fn upload(arena: &mut Arena, problem: &Problem<N>, blocks: usize, m: usize) -> Result<Self, GpuError> {
+impl ProblemBuffers {
+    /// Uploads `problem`'s targets and pins; returns them with the
+    /// parameters that point at them.
+    pub(super) fn upload<const N: usize>(
+        arena: &mut Arena,
+        problem: &Problem<N>,
+        blocks: usize,
+        m: usize,
+    ) -> Result<(Self, Params<N>), GpuError> {
         let t = &problem.targets;
-        let target_pos = arena.upload(&t.position.iter().flat_map(|p| p.coords.iter().copied()).collect::<Vec<_>>())?;
-        let target_axis = arena.upload(&t.axis.iter().flat_map(|a| a.iter().copied()).collect::<Vec<_>>())?;
-        let w_pos = arena.upload(&t.w_position)?;
-        let w_axis = arena.upload(&t.w_axis)?;
-        let pinned = arena.upload(&problem.pinned.iter().map(|&p| p as u8).collect::<Vec<_>>())?;
+        let buffers = Self {
+            target_pos: arena.upload(&t.position.iter().flat_map(|p| p.coords.iter().copied()).collect::<Vec<_>>())?,
+            target_axis: arena.upload(&t.axis.iter().flat_map(|a| a.iter().copied()).collect::<Vec<_>>())?,
+            w_pos: arena.upload(&t.w_position)?,
+            w_axis: arena.upload(&t.w_axis)?,
+            pinned: arena.upload(&problem.pinned.iter().map(|&p| p as u8).collect::<Vec<_>>())?,
+        };
         let gpu = arena.gpu;
         let pointers = ProblemPointers {
-            target_pos: ptr(gpu, &target_pos),
-            target_axis: ptr(gpu, &target_axis),
-            w_pos: ptr(gpu, &w_pos),
-            w_axis: ptr(gpu, &w_axis),
-            pinned: ptr(gpu, &pinned),
+            target_pos: ptr(gpu, &buffers.target_pos),
+            target_axis: ptr(gpu, &buffers.target_axis),
+            w_pos: ptr(gpu, &buffers.w_pos),
+            w_axis: ptr(gpu, &buffers.w_axis),
+            pinned: ptr(gpu, &buffers.pinned),
         };
-        Ok(Self {
-            params: Params::<N>::new(problem, blocks, m, pointers),
-            _f64: vec![target_pos, target_axis, w_pos, w_axis],
-            _pinned: pinned,
-        })
+        Ok((buffers, Params::<N>::new(problem, blocks, m, pointers)))
     }
 }

@@ -6,58 +6,89 @@ use cudarc::driver::CudaSlice;
 use super::abi::LmState;
 use super::arena::{Arena, ptr};
 use super::{Gpu, GpuError};
-use crate::solve::SolveError;
+use crate::solve::{LmReport, SolveError};
 
-/// LM state buffers on the device.
+/// The LM's state on the device, one buffer per `LmState` pointer.
 pub(super) struct StateBuffers {
-    pub(super) f64s: Vec<CudaSlice<f64>>,
-    pub(super) i32s: Vec<CudaSlice<i32>>,
-    pub(super) state: LmState,
+    cost: CudaSlice<f64>,
+    lambda: CudaSlice<f64>,
+    growth: CudaSlice<f64>,
+    /// (iterations + 1) * B: the cost before the first iteration, then after each.
+    cost_trace: CudaSlice<f64>,
+    /// iterations * B: the damping of each iteration.
+    damping: CudaSlice<f64>,
+    error_pivot: CudaSlice<f64>,
+    converged: CudaSlice<i32>,
+    /// The iteration count at which every trajectory converged (0: not yet).
+    done: CudaSlice<i32>,
+    /// iterations * B: was the step accepted.
+    accepted: CudaSlice<i32>,
+    /// [set, trajectory, frame, joint] of a non-positive pivot.
+    error: CudaSlice<i32>,
 }
 
 impl StateBuffers {
     pub(super) fn new(arena: &mut Arena, batch: usize, iterations: usize) -> Result<Self, GpuError> {
-        let f64s = vec![
-            arena.zeros::<f64>(batch)?,
-            arena.zeros::<f64>(batch)?,
-            arena.zeros::<f64>(batch)?,
-            arena.zeros::<f64>((iterations + 1) * batch)?,
-            arena.zeros::<f64>(iterations * batch)?,
-            arena.zeros::<f64>(1)?,
-        ];
-        let i32s = vec![
-            arena.zeros::<i32>(batch)?,
-            arena.zeros::<i32>(1)?,
-            arena.zeros::<i32>(iterations * batch)?,
-            arena.zeros::<i32>(4)?,
-        ];
-        let g = arena.gpu;
-        let state = LmState {
-            cost: ptr(g, &f64s[0]),
-            lambda: ptr(g, &f64s[1]),
-            growth: ptr(g, &f64s[2]),
-            cost_trace: ptr(g, &f64s[3]),
-            damping: ptr(g, &f64s[4]),
-            error_pivot: ptr(g, &f64s[5]),
-            converged: ptr(g, &i32s[0]),
-            done: ptr(g, &i32s[1]),
-            accepted: ptr(g, &i32s[2]),
-            error: ptr(g, &i32s[3]),
-        };
-        Ok(Self { f64s, i32s, state })
+        Ok(Self {
+            cost: arena.zeros::<f64>(batch)?,
+            lambda: arena.zeros::<f64>(batch)?,
+            growth: arena.zeros::<f64>(batch)?,
+            cost_trace: arena.zeros::<f64>((iterations + 1) * batch)?,
+            damping: arena.zeros::<f64>(iterations * batch)?,
+            error_pivot: arena.zeros::<f64>(1)?,
+            converged: arena.zeros::<i32>(batch)?,
+            done: arena.zeros::<i32>(1)?,
+            accepted: arena.zeros::<i32>(iterations * batch)?,
+            error: arena.zeros::<i32>(4)?,
+        })
     }
 
+    /// The kernels' view of the state.
+    pub(super) fn abi(&self, gpu: &Gpu) -> LmState {
+        LmState {
+            cost: ptr(gpu, &self.cost),
+            lambda: ptr(gpu, &self.lambda),
+            growth: ptr(gpu, &self.growth),
+            converged: ptr(gpu, &self.converged),
+            done: ptr(gpu, &self.done),
+            cost_trace: ptr(gpu, &self.cost_trace),
+            damping: ptr(gpu, &self.damping),
+            accepted: ptr(gpu, &self.accepted),
+            error: ptr(gpu, &self.error),
+            error_pivot: ptr(gpu, &self.error_pivot),
+        }
+    }
+
+    /// The pivot error a factorization reported, if any.
     pub(super) fn error(&self, gpu: &Gpu) -> Result<Option<SolveError>, GpuError> {
-        let e = gpu.stream.clone_dtoh(&self.i32s[3]).map_err(GpuError::driver("download"))?;
+        let e = gpu.stream.clone_dtoh(&self.error).map_err(GpuError::driver("download"))?;
         if e[0] == 0 {
             return Ok(None);
         }
-        let pivot = gpu.stream.clone_dtoh(&self.f64s[5]).map_err(GpuError::driver("download"))?[0];
+        let pivot = gpu.stream.clone_dtoh(&self.error_pivot).map_err(GpuError::driver("download"))?[0];
         Ok(Some(SolveError::NotPositiveDefinite {
             trajectory: e[1] as usize,
             frame: e[2] as usize,
             joint: e[3] as usize,
             pivot,
         }))
+    }
+
+    /// The LM record of a solve of B trajectories and at most `iterations`.
+    pub(super) fn report(&self, gpu: &Gpu, batch: usize, iterations: usize) -> Result<LmReport, GpuError> {
+        let stream = &gpu.stream;
+        let dl = |e| GpuError::driver("download")(e);
+        let trace = stream.clone_dtoh(&self.cost_trace).map_err(dl)?;
+        let damping = stream.clone_dtoh(&self.damping).map_err(dl)?;
+        let accepted = stream.clone_dtoh(&self.accepted).map_err(dl)?;
+        let done = stream.clone_dtoh(&self.done).map_err(dl)?[0];
+        let iterations = if done > 0 { done as usize } else { iterations };
+        let b = batch;
+        let mut report = LmReport { iterations, ..Default::default() };
+        report.cost_trace = (0..=iterations).map(|i| trace[i * b..(i + 1) * b].to_vec()).collect();
+        report.damping = (0..iterations).map(|i| damping[i * b..(i + 1) * b].to_vec()).collect();
+        report.accepted =
+            (0..iterations).map(|i| accepted[i * b..(i + 1) * b].iter().map(|&a| a != 0).collect()).collect();
+        Ok(report)
     }
 }
