@@ -77,7 +77,9 @@ fn a_non_positive_pivot_names_trajectory_frame_and_joint() {
     let mut x = vec![0.0; rhs.len()];
     for solver in [&mut Direct::default() as &mut dyn LinearSolver, &mut Spike::new(Some(2)), &mut DenseOracle] {
         let err = solver.solve(&mut a.clone(), &[0.0, 0.0], &rhs, &mut x).unwrap_err();
-        let SolveError::NotPositiveDefinite { trajectory, frame, joint, .. } = err;
+        let SolveError::NotPositiveDefinite { trajectory, frame, joint, .. } = err else {
+            panic!("{}: expected a pivot error, got {err}", solver.name());
+        };
         assert_eq!((trajectory, frame, joint), (1, 9, 3), "{}: {err}", solver.name());
     }
 }

@@ -99,7 +99,10 @@ fn a_non_positive_pivot_names_the_same_frame_as_the_cpu() {
                 let (
                     SolveError::NotPositiveDefinite { trajectory, frame, joint, .. },
                     SolveError::NotPositiveDefinite { trajectory: t2, frame: f2, joint: j2, .. },
-                ) = (&e, &cpu);
+                ) = (&e, &cpu)
+                else {
+                    panic!("{backend:?}: expected pivot errors, got {e} and {cpu}");
+                };
                 assert_eq!((trajectory, frame, joint), (t2, f2, j2), "{backend:?}: {e} vs cpu {cpu}");
             }
             other => panic!("{backend:?}: expected a pivot error, got {other:?}"),

@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use rayon::prelude::*;
 
-use super::{LinearSolver, SolveError};
+use super::{LinearSolver, SolveError, check_setting};
 use crate::problem::Problem;
 use crate::progress::Progress;
 
@@ -26,6 +26,18 @@ impl Default for LmSettings {
 }
 
 impl LmSettings {
+    /// An error naming the first setting out of its range.
+    pub fn validate(&self) -> Result<(), SolveError> {
+        check_setting(self.iterations >= 1, "lm.iterations", self.iterations, "at least 1")?;
+        if let Some(tol) = self.tolerance {
+            check_setting(tol > 0.0 && tol < 1.0, "lm.tolerance", tol, "a fraction of the cost, 0 < value < 1")?;
+        }
+        let (min, max) = (LmRule::SCHEDULE.lambda_min, LmRule::SCHEDULE.lambda_max);
+        let damping = self.initial_damping;
+        let range = format!("within the damping's range, {min:e} <= value <= {max:e}");
+        check_setting(damping >= min && damping <= max, "lm.initial_damping", damping, range)
+    }
+
     /// The accept and damping rule these settings give, as both the CPU
     /// driver and the device kernels apply it.
     pub fn rule(&self) -> LmRule {
@@ -97,6 +109,7 @@ impl LmReport {
 }
 
 /// Runs LM from `q` (B*T*N, frame-major), leaving the solution in `q`.
+/// Settings out of range are an error ([`LmSettings::validate`]).
 pub fn levenberg_marquardt<const N: usize>(
     problem: &Problem<N>,
     q: &mut [f64],
@@ -104,6 +117,7 @@ pub fn levenberg_marquardt<const N: usize>(
     settings: &LmSettings,
     progress: &dyn Progress,
 ) -> Result<LmReport, SolveError> {
+    settings.validate()?;
     let batch = problem.batch();
     let mut band = problem.band();
     let dim = band.dim();

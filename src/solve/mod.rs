@@ -23,13 +23,26 @@ pub use spike::Spike;
 
 use crate::band::BlockTridiagonal;
 
-/// A linear system was not positive definite where it must be.
+/// A linear system was not positive definite where it must be, or a solver
+/// was set up with a setting out of its range.
 #[derive(Debug, Clone, thiserror::Error, PartialEq)]
 pub enum SolveError {
     #[error(
         "the damped Gauss-Newton matrix is not positive definite: trajectory {trajectory}, frame {frame}, joint {joint} (pivot {pivot:e})"
     )]
     NotPositiveDefinite { trajectory: usize, frame: usize, joint: usize, pivot: f64 },
+    #[error("solver setting {name} = {value}: must be {range}")]
+    Setting { name: &'static str, value: String, range: String },
+}
+
+/// `Ok` where `ok`, else the error naming setting `name`, its value and its range.
+pub(crate) fn check_setting(
+    ok: bool,
+    name: &'static str,
+    value: impl std::fmt::Display,
+    range: impl Into<String>,
+) -> Result<(), SolveError> {
+    if ok { Ok(()) } else { Err(SolveError::Setting { name, value: value.to_string(), range: range.into() }) }
 }
 
 impl SolveError {
@@ -57,5 +70,48 @@ pub trait LinearSolver: Send {
     /// The direct backend, which can also assemble while it factors.
     fn as_pipelined(&mut self) -> Option<&mut Direct> {
         None
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use gpu::{GpuBackend, GpuSettings};
+
+    fn setting(result: Result<(), SolveError>) -> Option<&'static str> {
+        match result {
+            Err(SolveError::Setting { name, .. }) => Some(name),
+            _ => None,
+        }
+    }
+
+    #[test]
+    fn settings_out_of_range_are_errors_that_name_them() {
+        let lm = LmSettings::default();
+        assert_eq!(lm.validate(), Ok(()));
+        assert_eq!(
+            LmSettings { iterations: 0, ..lm }.validate().unwrap_err().to_string(),
+            "solver setting lm.iterations = 0: must be at least 1"
+        );
+        assert_eq!(setting(LmSettings { tolerance: Some(0.0), ..lm }.validate()), Some("lm.tolerance"));
+        assert_eq!(setting(LmSettings { initial_damping: 0.0, ..lm }.validate()), Some("lm.initial_damping"));
+
+        let mut a = BlockTridiagonal::zeros(1, 4, 1, 1);
+        let (rhs, mut x) = (vec![0.0; 4], vec![0.0; 4]);
+        let mut solve = |solver: &mut dyn LinearSolver| solver.solve(&mut a, &[0.0], &rhs, &mut x);
+        assert_eq!(setting(solve(&mut Spike::new(Some(0)))), Some("spike.partitions"));
+        let pcg = PcgSettings::default();
+        assert_eq!(setting(solve(&mut Pcg::new(PcgSettings { tolerance: 0.0, ..pcg }))), Some("pcg.tolerance"));
+        assert_eq!(setting(solve(&mut Pcg::new(PcgSettings { max_iterations: 0, ..pcg }))), Some("pcg.max_iterations"));
+
+        let spike = GpuSettings::new(GpuBackend::Spike);
+        assert_eq!(spike.validate(), Ok(()));
+        assert_eq!(setting(GpuSettings { segment_length: 1, ..spike }.validate()), Some("gpu.segment_length"));
+        assert_eq!(
+            setting(GpuSettings { deep_segment_length: 0, ..spike }.validate()),
+            Some("gpu.deep_segment_length")
+        );
+        // Direct has no segments to cut.
+        assert_eq!(GpuSettings { segment_length: 1, ..GpuSettings::new(GpuBackend::Direct) }.validate(), Ok(()));
     }
 }

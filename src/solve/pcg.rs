@@ -8,7 +8,7 @@
 
 use rayon::prelude::*;
 
-use super::{LinearSolver, SolveError, Solved};
+use super::{LinearSolver, SolveError, Solved, check_setting};
 use crate::band::{BlockTridiagonal, kernels};
 
 #[derive(Debug, Clone, Copy)]
@@ -21,6 +21,17 @@ pub struct PcgSettings {
 impl Default for PcgSettings {
     fn default() -> Self {
         Self { tolerance: 1e-6, max_iterations: 100 }
+    }
+}
+
+impl PcgSettings {
+    /// An error naming the first setting out of its range (the step cap
+    /// also fits the device's 32-bit count).
+    pub fn validate(&self) -> Result<(), SolveError> {
+        let tol = self.tolerance;
+        check_setting(tol > 0.0 && tol < 1.0, "pcg.tolerance", tol, "a fraction of |rhs|, 0 < value < 1")?;
+        let steps = self.max_iterations;
+        check_setting((1..=i32::MAX as usize).contains(&steps), "pcg.max_iterations", steps, "1 <= value < 2^31")
     }
 }
 
@@ -101,6 +112,7 @@ impl LinearSolver for Pcg {
     }
 
     fn solve(&mut self, a: &mut BlockTridiagonal, lambda: &[f64], rhs: &[f64], x: &mut [f64]) -> Solved {
+        self.settings.validate()?;
         let dim = a.dim();
         if self.previous.len() != rhs.len() {
             self.previous = vec![0.0; rhs.len()];

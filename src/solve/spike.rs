@@ -8,11 +8,14 @@
 use rayon::prelude::*;
 
 use super::direct::{Origin, backward, backward_multi, factor, forward, forward_multi};
-use super::{Direct, LinearSolver, SolveError, Solved};
+use super::{Direct, LinearSolver, SolveError, Solved, check_setting};
 use crate::band::{BlockTridiagonal, kernels};
 
 pub struct Spike {
-    /// Partition count override; `None` uses [`Spike::partitions_for`].
+    /// Partition count override, at least 1 (a solve with 0 is an error);
+    /// `None` uses [`Spike::partitions_for`]. A chain is cut into at most
+    /// half its superblocks (rounded up), so one count serves chains of
+    /// every length.
     pub partitions: Option<usize>,
     extents: Vec<usize>,
     reduced: BlockTridiagonal,
@@ -68,9 +71,12 @@ impl Spike {
         (blocks / 1024).max(4 * threads).min(blocks / 8).max(1)
     }
 
-    fn parts(&self, blocks: usize) -> usize {
+    fn parts(&self, blocks: usize) -> Result<usize, SolveError> {
+        if let Some(parts) = self.partitions {
+            check_setting(parts >= 1, "spike.partitions", parts, "at least 1")?;
+        }
         let wanted = self.partitions.unwrap_or_else(|| Self::partitions_for(blocks, rayon::current_num_threads()));
-        wanted.clamp(1, blocks.div_ceil(2).max(1))
+        Ok(wanted.min(blocks.div_ceil(2).max(1)))
     }
 }
 
@@ -115,7 +121,7 @@ impl LinearSolver for Spike {
     }
 
     fn solve(&mut self, a: &mut BlockTridiagonal, lambda: &[f64], rhs: &[f64], x: &mut [f64]) -> Solved {
-        let parts = self.parts(a.blocks);
+        let parts = self.parts(a.blocks)?;
         if parts == 1 {
             return self.reduced_solver.solve(a, lambda, rhs, x);
         }

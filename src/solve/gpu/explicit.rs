@@ -24,6 +24,7 @@ pub fn band_solve<const N: usize>(
     rhs: &[f64],
     settings: GpuSettings,
 ) -> Result<Vec<f64>, GpuError> {
+    settings.validate()?;
     assert_eq!(a.dofs, N, "band and specialization disagree on the joint count");
     let spec = Spec { dofs: N, frames_per_block: a.m / a.dofs, stencils: 0, single: settings.single };
     if spec.m() > 31 {

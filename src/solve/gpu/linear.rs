@@ -34,7 +34,7 @@ pub(super) fn segment_levels(blocks: usize, settings: &GpuSettings) -> Vec<Level
         let twisted = LevelShape { blocks, length: blocks.div_ceil(2), count: 2, chain: true };
         return vec![twisted, LevelShape { blocks: 1, length: 1, count: 1, chain: true }];
     }
-    let mut length = settings.segment_length.max(2);
+    let mut length = settings.segment_length;
     let mut levels = Vec::new();
     let mut level_blocks = blocks;
     loop {
@@ -44,7 +44,7 @@ pub(super) fn segment_levels(blocks: usize, settings: &GpuSettings) -> Vec<Level
             return levels;
         }
         level_blocks = count - 1;
-        length = settings.deep_segment_length.max(2);
+        length = settings.deep_segment_length;
     }
 }
 
@@ -58,8 +58,8 @@ pub(super) fn first_segment_length(
     blocks: usize,
     resident_teams: usize,
 ) -> usize {
-    let floor = settings.deep_segment_length.max(2);
-    let mut length = settings.segment_length.max(2);
+    let floor = settings.deep_segment_length;
+    let mut length = settings.segment_length;
     while length / 2 >= floor && batch * blocks.div_ceil(length / 2) <= resident_teams {
         length /= 2;
     }

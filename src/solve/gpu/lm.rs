@@ -60,7 +60,9 @@ pub struct DeviceSolve<'g, const N: usize> {
 
 impl<'g, const N: usize> DeviceSolve<'g, N> {
     /// Prepares the solve of `problem` from `q0` (B*T*N, frame-major).
+    /// Settings out of range are an error ([`GpuSettings::validate`]).
     pub fn new(gpu: &'g Gpu, problem: &Problem<N>, q0: &[f64], settings: GpuSettings) -> Result<Self, GpuError> {
+        settings.validate()?;
         let spec = spec_of(problem, settings.single)?;
         preload(gpu, spec)?;
         let (batch, frames, k) = (problem.batch(), problem.frames(), problem.k);

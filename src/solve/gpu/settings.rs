@@ -1,7 +1,7 @@
 //! What the device solve is asked to do: its linear backend, the LM and pcg
 //! settings, spike's segment lengths and the band's precision.
 
-use crate::solve::{LmSettings, PcgSettings};
+use crate::solve::{LmSettings, PcgSettings, SolveError, check_setting};
 
 /// Which linear backend runs on the device.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -37,6 +37,20 @@ impl GpuSettings {
             segment_length: 16,
             deep_segment_length: 4,
             single: false,
+        }
+    }
+
+    /// An error naming the first setting of this backend out of its range.
+    pub fn validate(&self) -> Result<(), SolveError> {
+        self.lm.validate()?;
+        match self.backend {
+            GpuBackend::Direct => Ok(()),
+            GpuBackend::Pcg => self.pcg.validate(),
+            GpuBackend::Spike => {
+                let why = "at least 2 (a segment holds an interior and a separator)";
+                check_setting(self.segment_length >= 2, "gpu.segment_length", self.segment_length, why)?;
+                check_setting(self.deep_segment_length >= 2, "gpu.deep_segment_length", self.deep_segment_length, why)
+            }
         }
     }
 }
