@@ -35,6 +35,18 @@ struct Params {
     const unsigned char* pinned;  // T
 };
 
+// The LM accept and damping rule, laid out exactly as LmRule in
+// src/solve/lm.rs (which documents it), where its values live.
+struct LmRule {
+    double accept_ratio;    // accept a step whose gain ratio exceeds this
+    double shrink_floor;    // accepted: lambda *= max(1 - (2 rho - 1)^3, shrink_floor)
+    double growth_initial;  // rejected: lambda *= growth, growth *= growth_factor;
+    double growth_factor;   // accepted: growth = growth_initial
+    double lambda_min, lambda_max;
+    double initial_damping;
+    double tolerance;  // converged at this relative decrease of an accepted step; 0: never
+};
+
 // Per-iteration LM state on the device, one slot per trajectory.
 struct LmState {
     double* cost;
@@ -347,6 +359,11 @@ struct Band {
     int batch, blocks;
 };
 
+// The LM damping of D's diagonal entries, (1 + lambda_b), or 1 without a
+// damping vector: every kernel damps through this, as the CPU backends do
+// through band::kernels::damp_diagonal.
+__device__ inline double damping_factor(const Band& a, int b) { return a.lambda ? 1.0 + a.lambda[b] : 1.0; }
+
 __device__ inline bool frame_free(const Params& p, int f) { return f < p.frames && !p.pinned[f]; }
 
 // The composed band's per-frame data read straight from global memory
@@ -401,7 +418,7 @@ __device__ inline real diag_entry(const Params& p, const Band& a, const Frames& 
         else
             v = composed_entry(p, d, fr, fc, t % NDOF, u % NDOF);
     }
-    if (t == u && a.lambda) v *= 1.0 + a.lambda[b];
+    if (t == u && a.lambda) v *= damping_factor(a, b);
     return (real)v;
 }
 
@@ -431,7 +448,7 @@ __device__ inline double frame_coupling(const Frames& d, int fr, int fc, int j) 
 template <class Frames>
 __device__ inline void composed_d_row(const Band& a, const Frames& d, int b, int i, int t, real* row) {
     const int lr = t / NDOF, jr = t % NDOF, fr = i * KFR + lr;
-    const double damp = a.lambda ? 1.0 + a.lambda[b] : 1.0;
+    const double damp = damping_factor(a, b);
     if (!d.free(fr)) {
         row[t] += (real)damp;
         return;

@@ -64,6 +64,7 @@ impl Kinded for DeviceError {
 /// A problem the card cannot hold or factor is infeasible; anything else is a failure.
 pub(super) fn gpu_kind(e: &GpuError) -> ErrorKind {
     match e {
+        GpuError::Solve(crate::solve::SolveError::Setting { .. }) => ErrorKind::Usage,
         GpuError::Solve(_) | GpuError::OutOfMemory { .. } | GpuError::BlockTooLarge(_) => ErrorKind::Infeasible,
         _ => ErrorKind::Failure,
     }

@@ -101,6 +101,7 @@ impl Kinded for JobError {
     fn kind(&self) -> ErrorKind {
         match self {
             Self::Dofs(_) | Self::Robot(_) => ErrorKind::Input,
+            Self::Solver(SolverError::Solve(SolveError::Setting { .. })) => ErrorKind::Usage,
             Self::Solver(SolverError::Solve(_) | SolverError::TooLarge { .. }) => ErrorKind::Infeasible,
             Self::Solver(SolverError::Gpu(e)) => device::gpu_kind(e),
             Self::Device(e) => e.kind(),

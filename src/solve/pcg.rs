@@ -8,7 +8,7 @@
 
 use rayon::prelude::*;
 
-use super::{LinearSolver, SolveError, Solved};
+use super::{LinearSolver, SolveError, Solved, check_setting};
 use crate::band::{BlockTridiagonal, kernels};
 
 #[derive(Debug, Clone, Copy)]
@@ -24,10 +24,19 @@ impl Default for PcgSettings {
     }
 }
 
+impl PcgSettings {
+    /// An error naming the first setting out of its range (the step cap
+    /// also fits the device's 32-bit count).
+    pub fn validate(&self) -> Result<(), SolveError> {
+        let tol = self.tolerance;
+        check_setting(tol > 0.0 && tol < 1.0, "pcg.tolerance", tol, "a fraction of |rhs|, 0 < value < 1")?;
+        let steps = self.max_iterations;
+        check_setting((1..=i32::MAX as usize).contains(&steps), "pcg.max_iterations", steps, "1 <= value < 2^31")
+    }
+}
+
 pub struct Pcg {
     pub settings: PcgSettings,
-    /// CG iterations of the last solve, per trajectory.
-    pub last_iterations: Vec<usize>,
     preconditioner: Vec<f64>,
     previous: Vec<f64>,
     r: Vec<f64>,
@@ -40,7 +49,6 @@ impl Pcg {
     pub fn new(settings: PcgSettings) -> Self {
         Self {
             settings,
-            last_iterations: Vec::new(),
             preconditioner: Vec::new(),
             previous: Vec::new(),
             r: Vec::new(),
@@ -51,7 +59,9 @@ impl Pcg {
     }
 }
 
-/// y = (A + lambda diag(A)) x for one trajectory.
+/// y = (A + lambda diag(A)) x for one trajectory. The damping is added as
+/// lambda d x after the undamped product, not through
+/// [`kernels::damp_diagonal`]: (1 + lambda) d x would round differently.
 fn damped_matvec(a: &BlockTridiagonal, b: usize, lambda: f64, x: &[f64], y: &mut [f64]) {
     let m = a.m;
     y.par_chunks_mut(m).with_min_len(1024).enumerate().for_each(|(i, yi)| {
@@ -80,9 +90,7 @@ impl Pcg {
         self.preconditioner.resize(a.blocks * m * m, 0.0);
         self.preconditioner.par_chunks_mut(m * m).with_min_len(256).enumerate().try_for_each(|(i, pc)| {
             pc.copy_from_slice(&a.diag[a.block_range(b, i)]);
-            for c in 0..m {
-                pc[c * m + c] *= 1.0 + lambda;
-            }
+            kernels::damp_diagonal(m, pc, lambda);
             kernels::cholesky(m, pc).map_err(|p| SolveError::pivot(a, b, i, p.row, p.value))
         })
     }
@@ -104,6 +112,7 @@ impl LinearSolver for Pcg {
     }
 
     fn solve(&mut self, a: &mut BlockTridiagonal, lambda: &[f64], rhs: &[f64], x: &mut [f64]) -> Solved {
+        self.settings.validate()?;
         let dim = a.dim();
         if self.previous.len() != rhs.len() {
             self.previous = vec![0.0; rhs.len()];
@@ -111,7 +120,6 @@ impl LinearSolver for Pcg {
         for v in [&mut self.r, &mut self.z, &mut self.p, &mut self.ap] {
             v.resize(dim, 0.0);
         }
-        self.last_iterations = vec![0; a.batch];
         for b in 0..a.batch {
             self.factor_preconditioner(a, b, lambda[b])?;
             let (rb, xb) = (&rhs[b * dim..(b + 1) * dim], &mut x[b * dim..(b + 1) * dim]);
@@ -148,7 +156,6 @@ impl LinearSolver for Pcg {
                 iterations += 1;
             }
             self.z = z;
-            self.last_iterations[b] = iterations;
             self.previous[b * dim..(b + 1) * dim].copy_from_slice(xb);
         }
         Ok(())

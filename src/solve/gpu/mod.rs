@@ -3,11 +3,22 @@
 //! Everything is f64 on the device by default (see `GpuSettings::single`).
 
 mod abi;
+mod arena;
+mod baseline;
+mod explicit;
+mod kernels;
+mod linear;
 mod lm;
+mod problem;
 mod registry;
+mod settings;
+mod state;
 
-pub use lm::{DeviceSolve, GpuBackend, GpuSettings, band_solve, per_frame_baseline};
+pub use baseline::per_frame_baseline;
+pub use explicit::band_solve;
+pub use lm::DeviceSolve;
 pub use registry::{CompileStats, Spec, cache_dir};
+pub use settings::{GpuBackend, GpuSettings};
 
 use std::sync::Arc;
 
@@ -38,7 +49,7 @@ pub enum GpuError {
     #[error("the GPU solver supports blocks of at most 31 unknowns (joints x frames per block), not {0}")]
     BlockTooLarge(usize),
     #[error(
-        "the problem needs {need_mib} MiB of device memory but the device has {free_mib} MiB free; use a smaller --raster or the CPU"
+        "the problem needs {need_mib} MiB of device memory but the device has {free_mib} MiB free; use a smaller raster (image.raster) or the CPU (solver.device)"
     )]
     OutOfMemory { need_mib: u64, free_mib: u64 },
     #[error(transparent)]
@@ -57,7 +68,6 @@ pub struct Gpu {
     pub(crate) stream: Arc<CudaStream>,
     pub(crate) registry: registry::Registry,
     name: String,
-    total_memory: usize,
 }
 
 impl Gpu {
@@ -80,9 +90,8 @@ impl Gpu {
         unsafe { ctx.disable_event_tracking() };
         let stream = ctx.new_stream().map_err(GpuError::driver("stream creation"))?;
         let name = ctx.name().map_err(GpuError::driver("device name"))?;
-        let total_memory = ctx.total_mem().map_err(GpuError::driver("memory query"))?;
         let registry = registry::Registry::new(ctx.clone())?;
-        Ok(Self { ctx, stream, registry, name, total_memory })
+        Ok(Self { ctx, stream, registry, name })
     }
 
     pub fn name(&self) -> &str {
@@ -91,10 +100,6 @@ impl Gpu {
 
     pub fn arch(&self) -> &str {
         self.registry.arch()
-    }
-
-    pub fn total_memory(&self) -> usize {
-        self.total_memory
     }
 
     pub fn free_memory(&self) -> Result<usize, GpuError> {
@@ -114,7 +119,7 @@ impl Gpu {
         let tpb = spec.threads_per_block();
         let per_sm = self
             .registry
-            .function(spec, "factor_segments")?
+            .function(spec, kernels::Kernel::FactorSegments)?
             .occupancy_max_active_blocks_per_multiprocessor(tpb as u32, 0, None)
             .map_err(GpuError::driver("occupancy query"))?;
         Ok(sms.max(1) as usize * per_sm.max(1) as usize * (tpb / spec.team()))
