@@ -121,7 +121,9 @@ fn bad_input_gets_a_clear_error_and_its_exit_code() {
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("broken.png"), b"not a png").unwrap();
     std::fs::write(dir.path().join("robot.urdf"), b"<robot name='r'><link name='a'>").unwrap();
-    let cases: [(&[&str], i32, &str); 8] = [
+    std::fs::write(dir.path().join("poses.txt"), b"0.5 0 0.25 0 0 90\n0.5 0 0.25 0 0\n").unwrap();
+    let search = ["search-pose", "--raster", "8x6", "--overscan", "2", "--device", "cpu"];
+    let cases: [(&[&str], i32, &str); 14] = [
         (&["plan", "--raster", "100000x100000"], 4, "MiB of memory"),
         (&["plan", "--image", "missing.png"], 3, "missing.png"),
         (&["plan", "--image", "broken.png"], 3, "broken.png"),
@@ -130,6 +132,20 @@ fn bad_input_gets_a_clear_error_and_its_exit_code() {
         (&["plan", "--tip", "gripper", "--raster", "8x6"], 3, "gripper"),
         (&["plan", "--pose", "2.0,0,0.25,0,0,0", "--raster", "8x6"], 4, "out of the arm's reach"),
         (&["plan", "--raster", "12by9"], 2, "WIDTHxHEIGHT"),
+        (&[&search[..], &["--candidates", "poses.txt"]].concat(), 3, "candidates line 2: pose takes 6 numbers"),
+        (&[&search[..], &["--candidates", "none.txt"]].concat(), 3, "reading none.txt"),
+        (&[&search[..], &["--dx=1", "--score-weights", "1,2"]].concat(), 2, "--score-weights takes 3 numbers"),
+        (&[&search[..], &["--dx=1", "--max-position-error=-1"]].concat(), 2, "must be a positive number"),
+        (
+            &["solve", "--raster", "8x6", "--overscan", "2", "--device", "gpu", "--backend", "dense"],
+            2,
+            "runs on the CPU only",
+        ),
+        (
+            &["solve", "--raster", "8x6", "--overscan", "2", "--set", "solver.deep_segment_length=1"],
+            2,
+            "must be at least 2",
+        ),
     ];
     for (args, code, needle) in cases {
         let out = refused(args, dir.path(), code, needle);

@@ -28,31 +28,36 @@ fn module_of(src: &Path, file: &Path) -> String {
     first.trim_end_matches(".rs").to_string()
 }
 
-/// The top-level modules a file names through `crate::` (in `use` lists too).
+/// The top-level modules a file names through `crate::`, in paths and in
+/// `use crate::{...}` lists (nested, over several lines too).
 fn imports(text: &str) -> BTreeSet<String> {
+    let code: String = text.lines().map(|l| l.split("//").next().unwrap_or_default()).collect::<Vec<_>>().join("\n");
+    let ident = |s: &str| -> String { s.chars().take_while(|c| c.is_alphanumeric() || *c == '_').collect() };
     let mut out = BTreeSet::new();
-    for line in text.lines() {
-        let code = line.split("//").next().unwrap_or_default();
-        let mut rest = code;
-        while let Some(at) = rest.find("crate::") {
-            let after = &rest[at + "crate::".len()..];
-            let name: String = after.chars().take_while(|c| c.is_alphanumeric() || *c == '_').collect();
-            let braced = after.starts_with('{');
-            if braced {
-                // use crate::{a::x, b};
-                let list = after[1..].split('}').next().unwrap_or_default();
-                for item in list.split(',') {
-                    let name: String = item.trim().chars().take_while(|c| c.is_alphanumeric() || *c == '_').collect();
-                    if !name.is_empty() {
-                        out.insert(name);
-                    }
+    let mut rest = code.as_str();
+    while let Some(at) = rest.find("crate::") {
+        rest = &rest[at + "crate::".len()..];
+        let Some(list) = rest.strip_prefix('{') else {
+            out.insert(ident(rest));
+            continue;
+        };
+        // The names at the list's top level: after its `{` and after each `,` at depth 1.
+        let (mut depth, mut expect_name) = (1, true);
+        for (i, c) in list.char_indices() {
+            match c {
+                '{' => depth += 1,
+                '}' if depth == 1 => break,
+                '}' => depth -= 1,
+                ',' if depth == 1 => expect_name = true,
+                c if expect_name && (c.is_alphanumeric() || c == '_') => {
+                    out.insert(ident(&list[i..]));
+                    expect_name = false;
                 }
-            } else if !name.is_empty() {
-                out.insert(name);
+                _ => {}
             }
-            rest = after;
         }
     }
+    out.remove("");
     out
 }
 
@@ -71,6 +76,7 @@ const FORBIDDEN: &[(&str, &[&str])] = &[
     ("error", &["pipeline", "cli", "config", "problem", "solve", "report", "retime", "toolpath"]),
     ("memory", &["pipeline", "cli", "config", "problem", "solve", "report", "retime", "toolpath"]),
     ("progress", &["pipeline", "cli", "config", "problem", "solve", "report", "retime", "toolpath"]),
+    ("sample", &["pipeline", "cli", "config", "problem", "solve", "retime", "toolpath"]),
     ("pipeline", &["cli"]),
 ];
 
@@ -84,7 +90,12 @@ fn lower_layers_never_import_higher_ones() {
         if module == "cli" || module == "main" {
             continue;
         }
-        let Some((_, forbidden)) = FORBIDDEN.iter().find(|(m, _)| *m == module) else { continue };
+        if module == "lib" {
+            continue;
+        }
+        let Some((_, forbidden)) = FORBIDDEN.iter().find(|(m, _)| *m == module) else {
+            panic!("src/{module} has no rule in FORBIDDEN")
+        };
         checked.insert(module.clone());
         let text = std::fs::read_to_string(&file).unwrap();
         for name in imports(&text) {
@@ -94,9 +105,10 @@ fn lower_layers_never_import_higher_ones() {
         }
     }
     assert!(broken.is_empty(), "layering broken:\n{}", broken.join("\n"));
-    // Every rule was applied to a module that exists (a rename would otherwise pass silently).
+    // Every module of the library has a rule, and every rule a module (a new or renamed one
+    // would otherwise pass unchecked).
     let rules: BTreeSet<String> = FORBIDDEN.iter().map(|(m, _)| m.to_string()).collect();
-    assert_eq!(checked, rules, "rules name modules that are not in src/");
+    assert_eq!(checked, rules, "rules and src/'s modules differ");
 }
 
 #[test]
@@ -114,7 +126,8 @@ fn the_binary_alone_speaks_anyhow_and_the_library_never_names_the_cli() {
 
 #[test]
 fn the_import_reader_sees_plain_braced_and_inline_paths() {
-    let text = "use crate::solve::{Direct, Spike};\nuse crate::{band::X, robot};\nlet x = crate::toolpath::FrameMap::default(); // crate::cli\n";
-    let expected: BTreeSet<String> = ["solve", "band", "robot", "toolpath"].iter().map(|s| s.to_string()).collect();
+    let text = "use crate::solve::{Direct, Spike};\nuse crate::{band::X, robot};\nlet x = crate::toolpath::FrameMap::default(); // crate::cli\nuse crate::{\n    part::{Pose, Surface},\n    retime,\n};\n";
+    let expected: BTreeSet<String> =
+        ["solve", "band", "robot", "toolpath", "part", "retime"].iter().map(|s| s.to_string()).collect();
     assert_eq!(imports(text), expected);
 }

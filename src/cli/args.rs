@@ -107,8 +107,7 @@ pub struct SolverArgs {
     pub segment_length: usize,
     /// spike on the GPU: superblocks per segment at the deeper levels (few blocks each, latency-bound:
     /// every level costs its segment length in serial steps)
-    #[arg(long, value_name = "N", default_value_t = engrave::config::DEFAULT_DEEP_SEGMENT_LENGTH,
-          value_parser = parse_segment_length)]
+    #[arg(long, value_name = "N", default_value_t = engrave::config::DEFAULT_DEEP_SEGMENT_LENGTH)]
     pub deep_segment_length: usize,
     /// pcg: CG steps per Levenberg-Marquardt iteration, at most (fewer: faster, inexact steps)
     #[arg(long, value_name = "N", default_value_t = PcgSettings::default().max_iterations)]
@@ -120,13 +119,6 @@ pub struct SolverArgs {
     /// not positive definite)
     #[arg(long, value_name = "P", default_value = "f64")]
     pub gpu_precision: PrecisionFlag,
-}
-
-pub fn parse_segment_length(text: &str) -> Result<usize, String> {
-    match text.parse::<usize>() {
-        Ok(n) if n >= 2 => Ok(n),
-        _ => Err("must be at least 2 (a segment holds an interior and a separator)".into()),
-    }
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -317,15 +309,6 @@ pub fn effective_job(
         flags.doc.assign(assignment, Origin::Set)?;
     }
     Ok(flags.doc.job()?)
-}
-
-/// The built-in sample with the plan (and solver) flags that were given.
-pub fn sample_job(given: &ArgMatches, job: &JobArgs, solver: Option<&SolverArgs>) -> Result<JobFile, Failure> {
-    let apply = |f: &mut Flags| {
-        job.apply(f)?;
-        solver.map_or(Ok(()), |s| s.apply(f))
-    };
-    effective_job(None, given, apply, &[])
 }
 
 #[cfg(test)]

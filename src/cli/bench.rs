@@ -7,17 +7,19 @@ use std::process::ExitCode;
 use clap::{ArgMatches, Args};
 use serde_json::Value;
 
-use engrave::pipeline::bench::{self, SweepCases, SweepRow};
-use engrave::pipeline::{self, PlanSettings, SolveSettings};
+use engrave::pipeline::bench::{self, RasterRow, SweepCases, SweepRow};
+use engrave::pipeline::{self, PlanSettings, Solution, SolveSettings};
 use engrave::report::OutputSet;
 use engrave::solve::{Backend, Replays};
 use engrave::toolpath::Raster;
 
 use super::Failure;
-use super::args::{JobArgs, SolverArgs, sample_job, thread_pool};
+use super::args::{Flags, JobArgs, JobSource, SolverArgs, thread_pool};
 
 #[derive(Args)]
 pub struct BenchArgs {
+    #[command(flatten)]
+    pub source: JobSource,
     #[command(flatten)]
     pub job: JobArgs,
     #[command(flatten)]
@@ -47,7 +49,10 @@ pub struct BenchArgs {
 }
 
 pub fn bench(args: BenchArgs, given: &ArgMatches) -> Result<ExitCode, Failure> {
-    let job = sample_job(given, &args.job, Some(&args.solver))?;
+    let job = args.source.job(given, |f: &mut Flags| {
+        args.job.apply(f)?;
+        args.solver.apply(f)
+    })?;
     let plan = PlanSettings::of(&job)?;
     let mut settings = SolveSettings::of(&job)?;
     settings.replays = Some(Replays { warmups: args.warmups, repeats: args.repeats });
@@ -93,39 +98,42 @@ fn bench_rasters(args: &BenchArgs, plan: &PlanSettings, settings: &SolveSettings
         "steady_ms",
         "dev_MiB"
     );
-    for &size in &args.sizes {
-        for (row, solution) in bench::rasters(plan, size, &args.backends, settings)? {
-            if let Some(g) = &row.gpu {
-                eprintln!(
-                    "  {size} {}: init {:.2} s, compile {:.2} s, cold {:.3} s, steady {} ms",
-                    row.backend,
-                    solution.time_init_s,
-                    g.compile_s,
-                    g.cold_s,
-                    ms(g.steady_s)
-                );
-            }
-            let m = &row.metrics;
-            let rss = row.peak_rss_bytes.unwrap_or(0) as f64 / (1 << 20) as f64;
-            let g = row.gpu.as_ref();
-            println!(
-                "{:>10} {:>9} {:>9} {:>9.3} {:>8.1} {:>9.0} {:>10.5} {:>10.5} {:>9.4} {:>10.3} {:>10.1} {:>9} {:>8} {:>10} {:>8}",
-                size.to_string(),
-                row.frames,
-                row.backend.to_string(),
-                row.time_s,
-                row.ms_per_iteration,
-                rss,
-                m.image.pos_err_mm.mean,
-                m.image.pos_err_mm.max,
-                m.image.axis_err_deg.max,
-                m.all.qdd_peak,
-                m.all.qddd_max,
-                g.map_or("-".into(), |g| format!("{:.3}", g.compile_s)),
-                g.map_or("-".into(), |g| format!("{:.3}", g.cold_s)),
-                ms(g.and_then(|g| g.steady_s)),
-                g.map_or("-".into(), |g| format!("{:.0}", g.device_bytes_peak as f64 / (1 << 20) as f64)),
+    let mut print = |row: &RasterRow, solution: &Solution, wall_s: f64| {
+        if let Some(g) = &row.gpu {
+            eprintln!(
+                "  {} {}: {wall_s:.2} s in all: init {:.2} s, compile {:.2} s, cold {:.3} s, steady {} ms",
+                row.raster,
+                row.backend,
+                solution.time_init_s,
+                g.compile_s,
+                g.cold_s,
+                ms(g.steady_s)
             );
+        }
+        let m = &row.metrics;
+        let rss = row.peak_rss_bytes.unwrap_or(0) as f64 / (1 << 20) as f64;
+        let g = row.gpu.as_ref();
+        println!(
+            "{:>10} {:>9} {:>9} {:>9.3} {:>8.1} {:>9.0} {:>10.5} {:>10.5} {:>9.4} {:>10.3} {:>10.1} {:>9} {:>8} {:>10} {:>8}",
+            row.raster.to_string(),
+            row.frames,
+            row.backend.to_string(),
+            row.time_s,
+            row.ms_per_iteration,
+            rss,
+            m.image.pos_err_mm.mean,
+            m.image.pos_err_mm.max,
+            m.image.axis_err_deg.max,
+            m.all.qdd_peak,
+            m.all.qddd_max,
+            g.map_or("-".into(), |g| format!("{:.3}", g.compile_s)),
+            g.map_or("-".into(), |g| format!("{:.3}", g.cold_s)),
+            ms(g.and_then(|g| g.steady_s)),
+            g.map_or("-".into(), |g| format!("{:.0}", g.device_bytes_peak as f64 / (1 << 20) as f64)),
+        );
+    };
+    for &size in &args.sizes {
+        for row in bench::rasters(plan, size, &args.backends, settings, &mut print)? {
             rows.push(serde_json::to_value(&row).map_err(anyhow::Error::from)?);
         }
     }

@@ -22,14 +22,19 @@ impl Failure {
     }
 
     pub fn exit_code(&self) -> ExitCode {
-        ExitCode::from(match self.kind {
-            ErrorKind::Failure => 1,
-            ErrorKind::Usage => super::EXIT_USAGE,
-            ErrorKind::Input => 3,
-            ErrorKind::Infeasible => 4,
-            ErrorKind::Output => 5,
-        })
+        exit_code(self.kind)
     }
+}
+
+/// The documented exit code of each kind of failure.
+pub fn exit_code(kind: ErrorKind) -> ExitCode {
+    ExitCode::from(match kind {
+        ErrorKind::Failure => 1,
+        ErrorKind::Usage => 2,
+        ErrorKind::Input => 3,
+        ErrorKind::Infeasible => 4,
+        ErrorKind::Output => 5,
+    })
 }
 
 /// `?` on a library error keeps its kind.

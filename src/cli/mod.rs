@@ -15,11 +15,9 @@ mod solve;
 use std::process::ExitCode;
 
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
+use engrave::ErrorKind;
 
 pub use failure::Failure;
-
-/// Exit codes, documented in the README.
-pub const EXIT_USAGE: u8 = 2;
 
 #[derive(Parser)]
 #[command(
@@ -52,7 +50,7 @@ enum Command {
     Repose(repose::ReposeArgs),
     /// Solve a grid (or a file) of candidate poses around the job's pose as one batch and rank them;
     /// writes search.csv and best.toml (the job at the best pose)
-    #[command(after_help = engrave::pipeline::search::SCORE)]
+    #[command(after_help = search_pose::SCORE)]
     SearchPose(search_pose::SearchArgs),
     /// Time raster sizes x backends on the sample and print a table (and JSON)
     Bench(bench::BenchArgs),
@@ -68,9 +66,8 @@ pub fn run() -> Result<ExitCode, Failure> {
     let (cli, matches) = match parsed {
         Ok(parsed) => parsed,
         Err(e) => {
-            let code = if e.use_stderr() { EXIT_USAGE } else { 0 };
             e.print().map_err(Failure::from)?;
-            return Ok(ExitCode::from(code));
+            return Ok(if e.use_stderr() { failure::exit_code(ErrorKind::Usage) } else { ExitCode::SUCCESS });
         }
     };
     let Some((_, given)) = matches.subcommand() else {

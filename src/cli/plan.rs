@@ -12,11 +12,13 @@ use engrave::progress::Progress;
 use engrave::report::OutputSet;
 
 use super::Failure;
-use super::args::{JobArgs, sample_job};
+use super::args::{Flags, JobArgs, JobSource, value};
 use super::bars::Bars;
 
 #[derive(Args)]
 pub struct PlanArgs {
+    #[command(flatten)]
+    pub source: JobSource,
     #[command(flatten)]
     pub job: JobArgs,
     /// Output directory (created if missing; files are replaced atomically)
@@ -29,10 +31,13 @@ pub struct PlanArgs {
 
 pub fn plan(args: PlanArgs, given: &ArgMatches) -> Result<ExitCode, Failure> {
     let start = Instant::now();
-    let job = sample_job(given, &args.job, None)?;
+    let job = args.source.job(given, |f: &mut Flags| {
+        args.job.apply(f)?;
+        Ok(f.set("out", value(&args.out))?)
+    })?;
     let progress = Bars::new(args.quiet);
     let mut plan = Plan::new(PlanSettings::of(&job)?, &progress)?;
-    let mut out = OutputSet::new(&args.out).map_err(PlanError::from)?;
+    let mut out = OutputSet::new(&job.output.dir).map_err(PlanError::from)?;
     progress.spinner("writing targets.npy, targets.csv, toolpath.png, plan.json");
     plan.stage_outputs(&mut out)?;
     let written = out.commit().map_err(PlanError::from)?;

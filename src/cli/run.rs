@@ -65,11 +65,12 @@ pub fn run(args: RunArgs, given: &ArgMatches) -> Result<ExitCode, Failure> {
     let out_dir = &job.output.dir;
     let pool = thread_pool(&job)?;
     let progress = Bars::new(args.quiet);
+    // Before planning: a device that cannot run the job is found at once.
+    print_device(&settings.solve, &pool, args.quiet)?;
     let (mut plan, plan_s) = {
         let t = Instant::now();
         (Plan::new(PlanSettings::of(&job)?, &progress)?, t.elapsed().as_secs_f64())
     };
-    print_device(&settings.solve, &pool, args.quiet)?;
     let result = pool.install(|| pipeline::run(&plan, &settings, &progress))?;
     let out = OutputSet::new(out_dir).map_err(PlanError::from)?;
     let report = Report::new(&plan, &settings.solve, &result.solution, pool.current_num_threads(), plan_s, start);
@@ -128,7 +129,8 @@ pub fn print_summary(result: &RunOutput, out_dir: &Path) {
 fn write_job(job: &JobFile, path: &Path) -> Result<(), Failure> {
     let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
     let Some(name) = path.file_name().map(|n| n.to_string_lossy().into_owned()) else {
-        return Err(Failure::usage(format!("--write-job {}: not a file name", path.display())));
+        let error = anyhow::anyhow!("cannot write {}: not a file name", path.display());
+        return Err(Failure::new(engrave::ErrorKind::Output, error));
     };
     let text = job.to_toml(dir);
     let mut out = OutputSet::new(dir)?;

@@ -17,8 +17,11 @@ use super::args::{Flags, JobArgs, JobSource, SolverArgs, thread_pool};
 use super::bars::Bars;
 use super::solve::print_device;
 
-/// No candidate was feasible (the documented "infeasible job" code).
-const EXIT_INFEASIBLE: u8 = 4;
+/// The score, as `--help` and the table state it.
+pub const SCORE: &str = "score = jerk/median + tracking/median + median margin/margin over the feasible \
+candidates (peak joint jerk, max position error in the image, closest joint-limit approach; each term 1 for \
+a median candidate, weighted by --score-weights), lower is better; infeasible: a joint at or beyond its limit, or \
+tracking beyond --max-position-error / --max-axis-error";
 
 #[derive(Args)]
 pub struct SearchArgs {
@@ -82,6 +85,8 @@ pub fn search_pose(args: SearchArgs, given: &ArgMatches) -> Result<ExitCode, Fai
         max_axis_error_deg: args.max_axis_error,
         weights: [jerk, track, margin],
     };
+    // Before planning: a bad threshold is found in a moment, not after the plan.
+    score.validate()?;
     let nominal = job.part.pose;
     let candidates = match &args.candidates {
         Some(path) => {
@@ -94,6 +99,7 @@ pub fn search_pose(args: SearchArgs, given: &ArgMatches) -> Result<ExitCode, Fai
     };
     let pool = thread_pool(&job)?;
     let progress = Bars::new(args.quiet);
+    // Before planning: a device that cannot run the job is found at once.
     print_device(&settings, &pool, args.quiet)?;
     let plan = Plan::new(PlanSettings::of(&job)?, &progress)?;
     let result =
@@ -108,7 +114,7 @@ pub fn search_pose(args: SearchArgs, given: &ArgMatches) -> Result<ExitCode, Fai
         out.stage("best.toml", |w| w.write_all(best.to_toml(&dir).as_bytes()))?;
     }
     let written = out.commit().map_err(PlanError::from)?;
-    println!("{}", search::SCORE);
+    println!("{SCORE}");
     print!("{}", search::table(&result));
     let b = &result.batch;
     println!(
@@ -134,7 +140,7 @@ pub fn search_pose(args: SearchArgs, given: &ArgMatches) -> Result<ExitCode, Fai
     }
     if best.is_none() {
         eprintln!("no feasible candidate: no best.toml");
-        return Ok(ExitCode::from(EXIT_INFEASIBLE));
+        return Ok(super::failure::exit_code(ErrorKind::Infeasible));
     }
     Ok(ExitCode::SUCCESS)
 }

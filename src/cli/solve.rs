@@ -12,11 +12,13 @@ use engrave::progress::Progress;
 use engrave::report::OutputSet;
 
 use super::Failure;
-use super::args::{JobArgs, SolverArgs, sample_job, thread_pool};
+use super::args::{Flags, JobArgs, JobSource, SolverArgs, thread_pool, value};
 use super::bars::Bars;
 
 #[derive(Args)]
 pub struct SolveArgs {
+    #[command(flatten)]
+    pub source: JobSource,
     #[command(flatten)]
     pub job: JobArgs,
     #[command(flatten)]
@@ -31,17 +33,22 @@ pub struct SolveArgs {
 
 pub fn solve(args: SolveArgs, given: &ArgMatches) -> Result<ExitCode, Failure> {
     let start = Instant::now();
-    let job = sample_job(given, &args.job, Some(&args.solver))?;
+    let job = args.source.job(given, |f: &mut Flags| {
+        args.job.apply(f)?;
+        args.solver.apply(f)?;
+        Ok(f.set("out", value(&args.out))?)
+    })?;
     let settings = SolveSettings::of(&job)?;
     let pool = thread_pool(&job)?;
     let progress = Bars::new(args.quiet);
+    // Before planning: a device that cannot run the job is found at once.
+    print_device(&settings, &pool, args.quiet)?;
     let (mut plan, plan_s) = {
         let t = Instant::now();
         (Plan::new(PlanSettings::of(&job)?, &progress)?, t.elapsed().as_secs_f64())
     };
-    print_device(&settings, &pool, args.quiet)?;
     let solution = pool.install(|| pipeline::solve_plan(&plan, &settings, &progress))?;
-    let out = OutputSet::new(&args.out).map_err(PlanError::from)?;
+    let out = OutputSet::new(&job.output.dir).map_err(PlanError::from)?;
     progress.spinner("writing outputs");
     let report = Report::new(&plan, &settings, &solution, pool.current_num_threads(), plan_s, start);
     let written = pipeline::write_solve(out, &mut plan, &solution, &report)?;

@@ -51,18 +51,22 @@ pub struct RasterRow {
     pub gpu: Option<GpuRun>,
 }
 
-/// Plans the sample at `size` and solves it with every backend, in order.
+/// Plans the sample at `size` and solves it with every backend, in order;
+/// `each` gets every case (and its solution, dropped after) as it finishes.
 pub fn rasters(
     plan: &PlanSettings,
     size: Raster,
     backends: &[Backend],
     settings: &SolveSettings,
-) -> Result<Vec<(RasterRow, Solution)>, BenchError> {
+    each: &mut dyn FnMut(&RasterRow, &Solution, f64),
+) -> Result<Vec<RasterRow>, BenchError> {
     let plan = Plan::new(PlanSettings { raster: Some(size), ..plan.clone() }, &Silent)?;
     let mut rows = Vec::new();
     for &backend in backends {
         let s = SolveSettings { backend, ..settings.clone() };
+        let start = std::time::Instant::now();
         let solution = solve::solve_plan(&plan, &s, &Silent)?;
+        let wall_s = start.elapsed().as_secs_f64();
         let row = RasterRow {
             raster: size,
             frames: solution.frames,
@@ -78,7 +82,8 @@ pub fn rasters(
             metrics: solution.metrics.clone(),
             gpu: solution.gpu.clone(),
         };
-        rows.push((row, solution));
+        each(&row, &solution, wall_s);
+        rows.push(row);
     }
     Ok(rows)
 }

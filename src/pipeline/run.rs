@@ -52,9 +52,7 @@ pub enum RunError {
     Retime(#[from] RetimeError),
     #[error("process.feed_mm_s = {0}: the feed must be a positive number of mm/s")]
     Feed(f64),
-    #[error(
-        "output.rerun: this engrave was built without rerun support; build it with `cargo build --release --features rerun`"
-    )]
+    #[error("rerun recordings need a build with rerun support: `cargo build --release --features rerun`")]
     NoRerun,
     #[cfg(feature = "rerun")]
     #[error(transparent)]

@@ -14,12 +14,6 @@ use crate::report::metrics::TrajectoryMetrics;
 use crate::solve::{Backend, Replays, Start};
 use crate::toolpath::Toolpath;
 
-/// The score, as `--help` and the table state it.
-pub const SCORE: &str = "score = jerk/median + tracking/median + median margin/margin over the feasible \
-candidates (peak joint jerk, max position error in the image, closest joint-limit approach; each term 1 for \
-a median candidate, weighted by --score-weights), lower is better; infeasible: a joint at or beyond its limit, or \
-tracking beyond --max-position-error / --max-axis-error";
-
 /// A pose to try.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Candidate {
@@ -247,7 +241,8 @@ fn infeasible(m: &TrajectoryMetrics, score: &ScoreSettings, joints: &[&str]) -> 
     }
 }
 
-/// The score's three terms of `m`: jerk, tracking, margin (see [`SCORE`]).
+/// The score's three terms of `m`: jerk (peak joint jerk), tracking (max
+/// position error in the image), margin (closest joint-limit approach).
 pub fn terms(m: &TrajectoryMetrics) -> [f64; 3] {
     [m.all.qddd_max, m.image.pos_err_mm.max, m.all.limit_margin_rad]
 }
@@ -315,7 +310,7 @@ fn solve_batch_fixed<const N: usize>(
         return Err(JobError::NotLm);
     }
     let mut solver = solve::solver::<N>(settings, nominal.frames() * paths.len())?;
-    let (problem, _) = solve::problem_with_rest::<N>(nominal, paths, &settings.weights, None)?;
+    let (problem, _) = solve::problem_with_rest::<N>(nominal, Some(paths), &settings.weights, None)?;
     let map = nominal.toolpath.map;
     let out = crate::solve::solve(&problem, Start::Initialize(map), &mut solver, &settings.lm, progress)?;
     let (solve_s, device) = match &out.gpu {

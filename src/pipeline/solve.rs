@@ -8,6 +8,7 @@ use super::device::{self, DeviceError};
 use super::plan::Plan;
 use crate::config::{JobFile, JobFileError};
 use crate::error::{ErrorKind, Kinded};
+use crate::memory::available_memory;
 use crate::problem::{PathTargets, Problem, Targets, Weights};
 use crate::progress::Progress;
 use crate::report::metrics::{TrajectoryMetrics, trajectory_metrics};
@@ -95,6 +96,10 @@ pub enum JobError {
     Device(#[from] DeviceError),
     #[error("a rest pose of {got} joint values does not fit a robot of {dofs} joints")]
     Rest { got: usize, dofs: usize },
+    #[error(
+        "solving {frames} frames x {dofs} joints needs about {need_mib} MiB, but only {available_mib} MiB of memory is available; use a smaller raster (image.raster)"
+    )]
+    TooLarge { frames: usize, dofs: usize, need_mib: u64, available_mib: u64 },
 }
 
 impl Kinded for JobError {
@@ -102,7 +107,7 @@ impl Kinded for JobError {
         match self {
             Self::Dofs(_) | Self::Robot(_) => ErrorKind::Input,
             Self::Solver(SolverError::Solve(SolveError::Setting { .. })) => ErrorKind::Usage,
-            Self::Solver(SolverError::Solve(_) | SolverError::TooLarge { .. }) => ErrorKind::Infeasible,
+            Self::Solver(SolverError::Solve(_)) | Self::TooLarge { .. } => ErrorKind::Infeasible,
             Self::Solver(SolverError::Gpu(e)) => device::gpu_kind(e),
             Self::Device(e) => e.kind(),
             Self::DenseTooLarge { .. } | Self::NotLm => ErrorKind::Usage,
@@ -200,10 +205,7 @@ fn solve_fixed<const N: usize>(
         return Err(JobError::Rest { got: rest.len(), dofs: N });
     }
     let mut solver = solver::<N>(settings, plan.frames())?;
-    if from.warm.is_some() && matches!(solver, Solver::PerFrame(_)) {
-        return Err(JobError::NotLm);
-    }
-    let (problem, rest) = problem_with_rest::<N>(plan, &[&plan.toolpath], &settings.weights, from.rest)?;
+    let (problem, rest) = problem_with_rest::<N>(plan, None, &settings.weights, from.rest)?;
     let map = plan.toolpath.map;
     let start = match from.warm {
         Some(warm) => Start::Warm { map, q: &warm.q, init: &warm.init },
@@ -228,7 +230,8 @@ fn solve_fixed<const N: usize>(
 }
 
 /// The solver for these settings, on the device the job runs on, for
-/// trajectories of `frames` frames (all of a batch).
+/// trajectories of `frames` frames (all of a batch); on the CPU, refused
+/// before any work when they would not fit in memory.
 pub fn solver<'g, const N: usize>(settings: &SolveSettings, frames: usize) -> Result<Solver<'g>, JobError> {
     if device::on_gpu(settings.backend, settings.device)? {
         let gpu = device::gpu().map_err(DeviceError::from)?;
@@ -237,6 +240,7 @@ pub fn solver<'g, const N: usize>(settings: &SolveSettings, frames: usize) -> Re
             _ => Solver::Gpu { gpu, settings: gpu_settings(settings), replays: settings.replays },
         });
     }
+    check_memory::<N>(frames, settings.weights.frames_per_block())?;
     Ok(match settings.backend {
         Backend::Perframe => Solver::PerFrame(None),
         Backend::Direct => Solver::Cpu(Box::new(Direct::default())),
@@ -280,37 +284,50 @@ pub fn build_problem<const N: usize>(
     plan: &Plan,
     weights: &Weights,
 ) -> Result<(Problem<N>, SVector<f64, N>), JobError> {
-    problem_with_rest(plan, &[&plan.toolpath], weights, None)
+    problem_with_rest(plan, None, weights, None)
 }
 
-/// The problem for `paths` (toolpaths of `plan`'s raster) with this rest
-/// pose, or the per-frame IK solution at `plan`'s raster centre.
+/// The problem for `plan`'s toolpath, or for a `batch` of toolpaths of its
+/// raster, with this rest pose, or else the per-frame IK solution at the
+/// raster centre of `plan`'s own targets (a batch shares it).
 pub fn problem_with_rest<const N: usize>(
     plan: &Plan,
-    paths: &[&Toolpath],
+    batch: Option<&[&Toolpath]>,
     weights: &Weights,
     rest: Option<&[f64]>,
 ) -> Result<(Problem<N>, SVector<f64, N>), JobError> {
     let mid = SVector::<f64, N>::from_iterator(plan.chain.mid_configuration());
-    let centre = |problem: &Problem<N>| {
-        let map = plan.toolpath.map;
-        let mut rest = mid;
-        solve::solve_frame(problem, map.frame(map.height / 2, map.width / 2), &mut rest, 500, true);
-        rest
-    };
-    let mut problem = Problem::<N>::new(&plan.chain, targets(paths, weights), weights, mid, plan.settings.dt)?;
-    // The rest pose comes from the plan's own targets, whatever the batch.
-    let own = matches!(paths, [only] if std::ptr::eq(*only, &plan.toolpath));
-    let rest = match rest {
+    let own = targets(&[&plan.toolpath], weights);
+    let mut problem = Problem::<N>::new(&plan.chain, own, weights, mid, plan.settings.dt)?;
+    problem.rest = match rest {
         Some(rest) => SVector::from_column_slice(rest),
-        None if own => centre(&problem),
         None => {
-            let own = targets(&[&plan.toolpath], weights);
-            centre(&Problem::<N>::new(&plan.chain, own, weights, mid, plan.settings.dt)?)
+            let map = plan.toolpath.map;
+            let mut rest = mid;
+            solve::solve_frame(&problem, map.frame(map.height / 2, map.width / 2), &mut rest, 500, true);
+            rest
         }
     };
-    problem.rest = rest;
+    if let Some(paths) = batch {
+        problem = problem.with_targets(targets(paths, weights));
+    }
+    let rest = problem.rest;
     Ok((problem, rest))
+}
+
+/// Refuses problems of `frames` frames (all trajectories) whose band and
+/// work vectors would not fit in memory.
+fn check_memory<const N: usize>(frames: usize, frames_per_block: usize) -> Result<(), JobError> {
+    let k = frames_per_block;
+    // Band: two m x m blocks per k frames; q, trial, g, rhs, delta, diag(H): 6 n-vectors.
+    let per_frame = (2 * k * N * N + 6 * N) * 8 + 128;
+    let need = (frames * per_frame) as u64;
+    match available_memory() {
+        Some(available) if need > available => {
+            Err(JobError::TooLarge { frames, dofs: N, need_mib: need >> 20, available_mib: available >> 20 })
+        }
+        _ => Ok(()),
+    }
 }
 
 /// The metrics of trajectory `b` of a batch (`q` holds every trajectory).

@@ -9,7 +9,6 @@ use rayon::prelude::*;
 
 use super::gpu::{DeviceSolve, Gpu, GpuError, GpuSettings};
 use super::{ITERATIONS_PER_FRAME, LinearSolver, LmReport, LmSettings, SolveError};
-use crate::memory::available_memory;
 use crate::problem::Problem;
 use crate::progress::Progress;
 use crate::toolpath::FrameMap;
@@ -115,14 +114,12 @@ pub enum SolverError {
     Solve(#[from] SolveError),
     #[error(transparent)]
     Gpu(#[from] GpuError),
-    #[error(
-        "solving {frames} frames x {dofs} joints needs about {need_mib} MiB, but only {available_mib} MiB of memory is available; use a smaller raster (image.raster)"
-    )]
-    TooLarge { frames: usize, dofs: usize, need_mib: u64, available_mib: u64 },
     #[error("the per-frame baseline starts at the rest pose; it takes no warm start")]
     PerFrameStart,
-    #[error("a start of {got} joint values does not fit a solve of {frames} frames x {dofs} joints")]
-    StartSize { got: usize, frames: usize, dofs: usize },
+    #[error(
+        "a start of {got} joint values does not fit a solve of {batch} trajectories x {frames} frames x {dofs} joints"
+    )]
+    StartSize { got: usize, batch: usize, frames: usize, dofs: usize },
 }
 
 /// Solves `problem` from `start` with `solver`.
@@ -133,20 +130,17 @@ pub fn solve<const N: usize>(
     lm: &LmSettings,
     progress: &dyn Progress,
 ) -> Result<SolveOutput, SolverError> {
-    let values = problem.batch() * problem.frames() * N;
+    let (batch, frames) = (problem.batch(), problem.frames());
+    let values = batch * frames * N;
+    let misfit = |got| SolverError::StartSize { got, batch, frames, dofs: N };
     match &start {
         Start::Warm { q, init, .. } => {
             if let Some(got) = [q.len(), init.len()].into_iter().find(|&n| n != values) {
-                return Err(SolverError::StartSize { got, frames: problem.frames(), dofs: N });
+                return Err(misfit(got));
             }
         }
-        Start::Joints(q) if q.len() != values => {
-            return Err(SolverError::StartSize { got: q.len(), frames: problem.frames(), dofs: N });
-        }
+        Start::Joints(q) if q.len() != values => return Err(misfit(q.len())),
         _ => {}
-    }
-    if !matches!(solver, Solver::Gpu { .. } | Solver::PerFrame(Some(_))) {
-        check_memory::<N>(problem.frames() * problem.batch(), problem.k)?;
     }
     let clock = Instant::now();
     if let Solver::PerFrame(device) = solver {
@@ -254,19 +248,4 @@ fn median(samples: &[f64]) -> Option<f64> {
     let mut sorted = samples.to_vec();
     sorted.sort_by(f64::total_cmp);
     sorted.get(sorted.len() / 2).copied()
-}
-
-/// Refuses problems of `frames` frames (all trajectories) whose band and
-/// work vectors would not fit in memory.
-fn check_memory<const N: usize>(frames: usize, frames_per_block: usize) -> Result<(), SolverError> {
-    let k = frames_per_block;
-    // Band: two m x m blocks per k frames; q, trial, g, rhs, delta, diag(H): 6 n-vectors.
-    let per_frame = (2 * k * N * N + 6 * N) * 8 + 128;
-    let need = (frames * per_frame) as u64;
-    match available_memory() {
-        Some(available) if need > available => {
-            Err(SolverError::TooLarge { frames, dofs: N, need_mib: need >> 20, available_mib: available >> 20 })
-        }
-        _ => Ok(()),
-    }
 }
