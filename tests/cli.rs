@@ -357,7 +357,11 @@ fn run_writes_a_job_file_and_runs_it() {
     std::fs::write(dir.path().join("bad.toml"), "[image]\nrastr = \"8x6\"\n").unwrap();
     let cases: [(&[&str], i32, &str); 3] = [
         (&["run", "bad.toml"], 3, "bad.toml: unknown key image.rastr (allowed: file, raster, power, invert)"),
-        (&["run", "jobs/tiny.toml", "--set", "solver.iterations=0"], 2, "solver.iterations = 0: must be at least 1"),
+        (
+            &["run", "jobs/tiny.toml", "--set", "solver.iterations=0"],
+            2,
+            "solver.iterations = 0: must be from 1 to 10000",
+        ),
         (&["run", "jobs/tiny.toml", "--set", "part.pose.z=abc"], 2, "part.pose.z = \"abc\": expected a number"),
     ];
     for (args, code, needle) in cases {

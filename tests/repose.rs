@@ -115,7 +115,7 @@ fn search_ranks_a_bad_candidate_last() {
     let job = tiny_job(dir.path());
     let settings = SolveSettings::of(&job).unwrap();
     let plan = Plan::new(PlanSettings::of(&job).unwrap(), &Silent).unwrap();
-    let mut candidates = search::grid(&job.part.pose, &[-5.0, 0.0, 5.0], &[], &[], &[0.0, 2.0]);
+    let mut candidates = search::grid(&job.part.pose, &[-5.0, 0.0, 5.0], &[], &[], &[0.0, 2.0]).unwrap();
     let far = Pose { x: SAMPLE_POSE.x + 0.6, ..SAMPLE_POSE };
     candidates.insert(2, search::Candidate { pose: far, label: "out of reach".into() });
     let result = search::search(&plan, candidates, &settings, &ScoreSettings::default(), true, &Silent).unwrap();

@@ -167,10 +167,20 @@ impl SolverArgs {
     }
 }
 
+/// Worker threads per core, at most: more only wait on each other.
+const THREADS_PER_CORE: usize = 4;
+
 /// The worker threads `job` asks for (`solver.threads`, else one per core).
 pub fn thread_pool(job: &JobFile) -> Result<rayon::ThreadPool, Failure> {
     let mut builder = rayon::ThreadPoolBuilder::new();
     if let Some(n) = job.solver.threads {
+        let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
+        if n > THREADS_PER_CORE * cores {
+            let most = THREADS_PER_CORE * cores;
+            return Err(Failure::usage(format!(
+                "solver.threads = {n}: at most {most} ({THREADS_PER_CORE} per core, {cores} cores); more only wait on each other"
+            )));
+        }
         builder = builder.num_threads(n);
     }
     builder.build().map_err(|e| Failure::from(anyhow::Error::from(e)))

@@ -95,7 +95,7 @@ pub fn search_pose(args: SearchArgs, given: &ArgMatches) -> Result<ExitCode, Fai
             })?;
             search::parse_candidates(&text)?
         }
-        None => search::grid(&nominal, &args.dx, &args.dy, &args.dz, &args.dyaw),
+        None => search::grid(&nominal, &args.dx, &args.dy, &args.dz, &args.dyaw)?,
     };
     let pool = thread_pool(&job)?;
     let progress = Bars::new(args.quiet);

@@ -28,6 +28,9 @@ pub use sample::{
 
 /// spike on the GPU: superblocks per first-level segment, at most.
 pub const DEFAULT_SEGMENT_LENGTH: usize = 16;
+/// Levenberg-Marquardt iterations, at most (the sample converges in 4-5;
+/// every iteration is recorded, per trajectory, on the device too).
+pub const MAX_ITERATIONS: usize = 10_000;
 /// spike on the GPU: superblocks per segment at the deeper levels.
 pub const DEFAULT_DEEP_SEGMENT_LENGTH: usize = 4;
 
@@ -218,8 +221,9 @@ impl JobFile {
         }
         let solver = &self.solver;
         // The counts below are reported only when they are 0 or 1, so `as i64` is exact.
-        if solver.iterations < 1 {
-            return Err(invalid("solver.iterations", solver.iterations as i64, "must be at least 1"));
+        if !(1..=MAX_ITERATIONS).contains(&solver.iterations) {
+            let why = format!("must be from 1 to {MAX_ITERATIONS}");
+            return Err(invalid("solver.iterations", solver.iterations.min(i64::MAX as usize) as i64, &why));
         }
         if let Some(tol) = solver.tolerance {
             check(tol > 0.0 && tol < 1.0, "solver.tolerance", tol, "must be a fraction of the cost, 0 < value < 1")?;

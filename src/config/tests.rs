@@ -154,7 +154,8 @@ fn errors_name_the_key_the_value_and_what_is_allowed() {
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("job.toml").display().to_string();
     let cases = [
-        ("[solver]\niterations = 0", "solver.iterations = 0: must be at least 1"),
+        ("[solver]\niterations = 0", "solver.iterations = 0: must be from 1 to 10000"),
+        ("[solver]\niterations = 1000000000", "solver.iterations = 1000000000: must be from 1 to 10000"),
         ("[solver]\niterations = -2", "solver.iterations = -2: expected a whole number >= 0"),
         ("[part.pose]\nz = \"abc\"", "part.pose.z = \"abc\": expected a number"),
         ("[part.pose]\nyaw = nan", "part.pose.yaw = nan: must be a finite number (rad)"),
@@ -199,7 +200,7 @@ fn errors_name_the_key_the_value_and_what_is_allowed() {
 fn errors_from_the_command_line_name_the_flag_or_set() {
     let mut doc = JobDocument::sample();
     doc.assign("solver.iterations=0", Origin::Set).unwrap();
-    assert_eq!(doc.job().unwrap_err().to_string(), "--set: solver.iterations = 0: must be at least 1");
+    assert_eq!(doc.job().unwrap_err().to_string(), "--set: solver.iterations = 0: must be from 1 to 10000");
     let mut doc = JobDocument::sample();
     doc.set("process.feed_mm_s", (-3.0).into(), Origin::Flag("--feed".into())).unwrap();
     let error = doc.job().unwrap_err();

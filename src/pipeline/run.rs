@@ -52,6 +52,11 @@ pub enum RunError {
     Retime(#[from] RetimeError),
     #[error("process.feed_mm_s = {0}: the feed must be a positive number of mm/s")]
     Feed(f64),
+    #[error(
+        "the retimed program needs a positive, finite velocity, acceleration and jerk limit for every joint; the robot has none for {}",
+        .0.join(", ")
+    )]
+    Limits(Vec<String>),
     #[error("rerun recordings need a build with rerun support: `cargo build --release --features rerun`")]
     NoRerun,
     #[cfg(feature = "rerun")]
@@ -72,6 +77,7 @@ impl Kinded for RunError {
             Self::Plan(e) => e.kind(),
             Self::Retime(_) => ErrorKind::Infeasible,
             Self::Feed(_) | Self::NoRerun => ErrorKind::Usage,
+            Self::Limits(_) => ErrorKind::Input,
             Self::RecordingFile { .. } | Self::Output(_) => ErrorKind::Output,
             #[cfg(feature = "rerun")]
             Self::Recording(_) => ErrorKind::Failure,
@@ -112,6 +118,22 @@ fn check(plan: &Plan, settings: &RunSettings) -> Result<f64, RunError> {
     }
     if settings.rerun.is_some() && !cfg!(feature = "rerun") {
         return Err(RunError::NoRerun);
+    }
+    let limits = settings.limits.apply(limits(plan));
+    let names = plan.chain.joint_names();
+    let missing: Vec<String> =
+        [("velocity", &limits.velocity), ("acceleration", &limits.acceleration), ("jerk", &limits.jerk)]
+            .into_iter()
+            .flat_map(|(what, values)| {
+                values
+                    .iter()
+                    .zip(&names)
+                    .filter(|(v, _)| !(v.is_finite() && **v > 0.0))
+                    .map(move |(v, joint)| format!("{joint} {what} ({v})"))
+            })
+            .collect();
+    if !missing.is_empty() {
+        return Err(RunError::Limits(missing));
     }
     Ok(feed_mm_s)
 }

@@ -24,8 +24,14 @@ pub struct Candidate {
 
 /// The cartesian product of offsets from `nominal`: translations in mm in
 /// the robot base frame, and turns in degrees about the base z axis through
-/// the part origin (which add to the yaw). An empty list is `[0]`.
-pub fn grid(nominal: &Pose, dx: &[f64], dy: &[f64], dz: &[f64], dyaw: &[f64]) -> Vec<Candidate> {
+/// the part origin (which add to the yaw). An empty list is `[0]`; every
+/// offset must be a finite number.
+pub fn grid(nominal: &Pose, dx: &[f64], dy: &[f64], dz: &[f64], dyaw: &[f64]) -> Result<Vec<Candidate>, SearchError> {
+    for (what, values) in [("dx (mm)", dx), ("dy (mm)", dy), ("dz (mm)", dz), ("dyaw (deg)", dyaw)] {
+        if let Some(v) = values.iter().find(|v| !v.is_finite()) {
+            return Err(SearchError::Setting { what, value: v.to_string(), expected: "must be a finite number" });
+        }
+    }
     let or_zero = |v: &[f64]| if v.is_empty() { vec![0.0] } else { v.to_vec() };
     let (dx, dy, dz, dyaw) = (or_zero(dx), or_zero(dy), or_zero(dz), or_zero(dyaw));
     let mut out = Vec::new();
@@ -47,7 +53,7 @@ pub fn grid(nominal: &Pose, dx: &[f64], dy: &[f64], dz: &[f64], dyaw: &[f64]) ->
             }
         }
     }
-    out
+    Ok(out)
 }
 
 /// Candidates from text, one pose per line as the `repose` command `pose`
@@ -112,6 +118,10 @@ pub enum SearchError {
     Candidate { line: usize, error: PoseWordsError },
     #[error("{what} = {value}: {expected}")]
     Setting { what: &'static str, value: String, expected: &'static str },
+    #[error(
+        "{candidates} candidates of {frames} frames each need about {need_mib} MiB to plan and solve, but only {available_mib} MiB of memory is available; try fewer candidates or a smaller raster (image.raster)"
+    )]
+    TooMany { candidates: usize, frames: usize, need_mib: u64, available_mib: u64 },
     #[error(transparent)]
     Job(#[from] JobError),
 }
@@ -120,6 +130,7 @@ impl Kinded for SearchError {
     fn kind(&self) -> ErrorKind {
         match self {
             Self::NoCandidates | Self::Setting { .. } => ErrorKind::Usage,
+            Self::TooMany { .. } => ErrorKind::Infeasible,
             Self::Candidate { .. } => ErrorKind::Input,
             Self::Job(e) => e.kind(),
         }
@@ -190,6 +201,7 @@ pub fn search(
         return Err(SearchError::NoCandidates);
     }
     score.validate()?;
+    check_memory(candidates.len(), nominal.frames())?;
     // Batch and single times compare as device times of warm replays.
     let timed = SolveSettings { replays: Some(Replays { warmups: 1, repeats: 1 }), ..settings.clone() };
     let settings = if compare_single && settings.replays.is_none() { &timed } else { settings };
@@ -225,6 +237,22 @@ pub fn search(
         r.rank = i + 1;
     }
     Ok(SearchResult { ranked, batch, single, device })
+}
+
+/// Bytes per frame of one candidate: its re-posed plan, its targets, and
+/// its share of the batch's band and work vectors (7 joints, acceleration
+/// smoothing: the sample's problem).
+const BYTES_PER_CANDIDATE_FRAME: u64 = 260 + 64 + 2 * 2 * 49 * 8 + 6 * 7 * 8 + 128;
+
+/// Refuses a batch that would not fit in memory before anything is planned.
+fn check_memory(candidates: usize, frames: usize) -> Result<(), SearchError> {
+    let need = candidates as u64 * frames as u64 * BYTES_PER_CANDIDATE_FRAME;
+    match crate::memory::available_memory() {
+        Some(available) if need > available => {
+            Err(SearchError::TooMany { candidates, frames, need_mib: need >> 20, available_mib: available >> 20 })
+        }
+        _ => Ok(()),
+    }
 }
 
 /// Why a solved candidate is infeasible, if it is.
@@ -382,7 +410,8 @@ mod tests {
     #[test]
     fn grids_and_files_make_candidates() {
         let nominal = crate::config::SAMPLE_POSE;
-        let g = grid(&nominal, &[-10.0, 10.0], &[], &[5.0], &[0.0, 3.0]);
+        let g = grid(&nominal, &[-10.0, 10.0], &[], &[5.0], &[0.0, 3.0]).unwrap();
+        assert!(grid(&nominal, &[0.0, f64::NAN], &[], &[], &[]).is_err(), "a NaN offset is refused");
         assert_eq!(g.len(), 4);
         assert!((g[3].pose.x - (nominal.x + 0.01)).abs() < 1e-15 && (g[3].pose.z - (nominal.z + 0.005)).abs() < 1e-15);
         assert!((g[3].pose.yaw - nominal.yaw - 3f64.to_radians()).abs() < 1e-15);
