@@ -13,6 +13,7 @@ use engrave::config::{
 };
 use engrave::part::Pose;
 use engrave::problem::Weights;
+use engrave::report::{OutputSet, Stamp};
 use engrave::solve::{Backend, DeviceChoice, LmSettings, PcgSettings, Precision};
 use engrave::toolpath::{PowerRange, Raster};
 
@@ -167,6 +168,19 @@ impl SolverArgs {
     }
 }
 
+/// The output folder of `job` for `command`, held from now until its files
+/// are written (a second writer is refused at once, not after a solve);
+/// the job's input files, and `more`, are never overwritten.
+pub fn job_folder(job: &JobFile, command: &str, dir: &Path, more: &[&Path]) -> Result<OutputSet, Failure> {
+    use std::hash::{Hash, Hasher};
+    let mut hasher = std::collections::hash_map::DefaultHasher::new();
+    job.to_toml(dir).hash(&mut hasher);
+    let stamp = Stamp { command: command.into(), job: format!("{:016x}", hasher.finish()) };
+    let inputs = [job.robot.urdf.as_path(), &job.part.mesh, &job.image.file];
+    let inputs: Vec<&Path> = inputs.into_iter().chain(more.iter().copied()).collect();
+    Ok(OutputSet::job(dir, &inputs, Some(stamp))?)
+}
+
 /// Worker threads per core, at most: more only wait on each other.
 const THREADS_PER_CORE: usize = 4;
 
@@ -201,6 +215,11 @@ pub struct JobSource {
 }
 
 impl JobSource {
+    /// The files this source reads, which outputs must never replace.
+    pub fn inputs(&self) -> Vec<&Path> {
+        self.job_file.iter().map(PathBuf::as_path).collect()
+    }
+
     pub fn job(
         &self,
         given: &ArgMatches,

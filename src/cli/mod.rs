@@ -10,6 +10,7 @@ mod plan;
 mod repose;
 mod run;
 mod search_pose;
+mod signals;
 mod solve;
 
 use std::process::ExitCode;
@@ -61,6 +62,7 @@ enum Command {
 }
 
 pub fn run() -> Result<ExitCode, Failure> {
+    signals::install();
     // The matches say which flags were given, which decides whether they override a job file.
     let parsed = Cli::command().try_get_matches().and_then(|m| Ok((Cli::from_arg_matches(&m)?, m)));
     let (cli, matches) = match parsed {

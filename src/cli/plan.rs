@@ -9,10 +9,9 @@ use clap::{ArgMatches, Args};
 use engrave::config::SAMPLE_OUTPUT_DIR;
 use engrave::pipeline::{Plan, PlanError, PlanSettings};
 use engrave::progress::Progress;
-use engrave::report::OutputSet;
 
 use super::Failure;
-use super::args::{Flags, JobArgs, JobSource, value};
+use super::args::{Flags, JobArgs, JobSource, job_folder, value};
 use super::bars::Bars;
 
 #[derive(Args)]
@@ -35,9 +34,9 @@ pub fn plan(args: PlanArgs, given: &ArgMatches) -> Result<ExitCode, Failure> {
         args.job.apply(f)?;
         Ok(f.set("out", value(&args.out))?)
     })?;
+    let mut out = job_folder(&job, "plan", &job.output.dir, &args.source.inputs())?;
     let progress = Bars::new(args.quiet);
     let mut plan = Plan::new(PlanSettings::of(&job)?, &progress)?;
-    let mut out = OutputSet::new(&job.output.dir).map_err(PlanError::from)?;
     progress.spinner("writing targets.npy, targets.csv, toolpath.png, plan.json");
     plan.stage_outputs(&mut out)?;
     let written = out.commit().map_err(PlanError::from)?;

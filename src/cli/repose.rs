@@ -2,18 +2,17 @@
 //! the part and re-solve warm from the previous solution.
 
 use std::io::{BufRead, IsTerminal, Write};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
 
 use clap::{ArgMatches, Args};
 
 use engrave::part::{PoseText, PoseWordsError, pose_in_degrees};
-use engrave::pipeline::{self, Axis, Change, PlanError, Report, RunError, RunSettings, Session};
-use engrave::report::OutputSet;
+use engrave::pipeline::{self, Axis, Change, Report, RunError, RunSettings, Session};
 
 use super::Failure;
-use super::args::{Flags, JobArgs, JobSource, ProgramArgs, SolverArgs, thread_pool};
+use super::args::{Flags, JobArgs, JobSource, ProgramArgs, SolverArgs, job_folder, thread_pool};
 use super::bars::Bars;
 use super::solve::print_device;
 
@@ -192,7 +191,7 @@ pub fn repose(args: ReposeArgs, given: &ArgMatches) -> Result<ExitCode, Failure>
             Command::Change(change) => Some(pool.install(|| session.change(&change, &progress)).map(|r| r.to_string())),
             Command::Solve { cold } => Some(pool.install(|| session.resolve(cold, &progress)).map(|r| r.to_string())),
             Command::Write(dir) => {
-                match write_session(&mut session, dir, &settings, &pool, &progress) {
+                match write_session(&mut session, dir, &args.source.inputs(), &settings, &pool, &progress) {
                     Ok((dir, count)) => println!("wrote {count} files to {}", dir.display()),
                     Err(e) => eprintln!("error: write: {:#}", e.error),
                 }
@@ -239,6 +238,7 @@ pub fn repose(args: ReposeArgs, given: &ArgMatches) -> Result<ExitCode, Failure>
 fn write_session(
     session: &mut Session,
     dir: Option<PathBuf>,
+    inputs: &[&Path],
     settings: &RunSettings,
     pool: &rayon::ThreadPool,
     progress: &Bars,
@@ -247,9 +247,9 @@ fn write_session(
     let dir = dir.unwrap_or_else(|| session.job().output.dir.clone());
     let mut job = session.job().clone();
     job.output.dir = dir.clone();
+    let out = job_folder(&job, "repose", &dir, inputs)?;
     let solution = session.solution().clone();
     let result = pool.install(|| pipeline::finish(session.plan(), settings, solution, progress))?;
-    let out = OutputSet::new(&dir).map_err(PlanError::from)?;
     let threads = pool.current_num_threads();
     let report = Report::new(session.plan(), &settings.solve, &result.solution, threads, session.last().plan_s, start);
     let written =

@@ -8,13 +8,13 @@ use std::time::Instant;
 use clap::{ArgMatches, Args};
 
 use engrave::config::JobFile;
-use engrave::pipeline::{self, Plan, PlanError, PlanSettings, Report, RunOutput, RunSettings};
+use engrave::pipeline::{self, Plan, PlanSettings, Report, RunOutput, RunSettings};
 use engrave::progress::Progress;
 use engrave::report::OutputSet;
 use engrave::retime::JointUtilisation;
 
 use super::Failure;
-use super::args::{Flags, JobArgs, JobSource, ProgramArgs, SolverArgs, thread_pool, value};
+use super::args::{Flags, JobArgs, JobSource, ProgramArgs, SolverArgs, job_folder, thread_pool, value};
 use super::bars::Bars;
 use super::solve::print_device;
 
@@ -62,6 +62,7 @@ pub fn run(args: RunArgs, given: &ArgMatches) -> Result<ExitCode, Failure> {
         return Ok(ExitCode::SUCCESS);
     }
     let settings = RunSettings::of(&job)?;
+    let out = job_folder(&job, "run", &job.output.dir, &args.source.inputs())?;
     let out_dir = &job.output.dir;
     let pool = thread_pool(&job)?;
     let progress = Bars::new(args.quiet);
@@ -72,7 +73,6 @@ pub fn run(args: RunArgs, given: &ArgMatches) -> Result<ExitCode, Failure> {
         (Plan::new(PlanSettings::of(&job)?, &progress)?, t.elapsed().as_secs_f64())
     };
     let result = pool.install(|| pipeline::run(&plan, &settings, &progress))?;
-    let out = OutputSet::new(out_dir).map_err(PlanError::from)?;
     let report = Report::new(&plan, &settings.solve, &result.solution, pool.current_num_threads(), plan_s, start);
     let written = pool.install(|| pipeline::write_run(out, &job, &mut plan, &settings, &result, report, &progress))?;
     #[cfg(feature = "rerun")]

@@ -101,11 +101,15 @@ pub fn search_pose(args: SearchArgs, given: &ArgMatches) -> Result<ExitCode, Fai
     let progress = Bars::new(args.quiet);
     // Before planning: a device that cannot run the job is found at once.
     print_device(&settings, &pool, args.quiet)?;
+    // search.csv and best.toml join the folder's job: its manifest stays.
+    let dir = args.out.clone().unwrap_or_else(|| job.output.dir.clone());
+    let mut inputs = vec![job.robot.urdf.as_path(), &job.part.mesh, &job.image.file];
+    inputs.extend(args.source.inputs());
+    inputs.extend(args.candidates.as_deref());
+    let mut out = OutputSet::job(&dir, &inputs, None)?;
     let plan = Plan::new(PlanSettings::of(&job)?, &progress)?;
     let result =
         pool.install(|| search::search(&plan, candidates, &settings, &score, args.compare_single, &progress))?;
-    let dir = args.out.clone().unwrap_or_else(|| job.output.dir.clone());
-    let mut out = OutputSet::new(&dir).map_err(PlanError::from)?;
     out.stage("search.csv", |w| search::write_csv(w, &result))?;
     let best = result
         .best()

@@ -7,12 +7,11 @@ use std::time::Instant;
 use clap::{ArgMatches, Args};
 
 use engrave::config::SAMPLE_OUTPUT_DIR;
-use engrave::pipeline::{self, Plan, PlanError, PlanSettings, Report, SolveSettings};
+use engrave::pipeline::{self, Plan, PlanSettings, Report, SolveSettings};
 use engrave::progress::Progress;
-use engrave::report::OutputSet;
 
 use super::Failure;
-use super::args::{Flags, JobArgs, JobSource, SolverArgs, thread_pool, value};
+use super::args::{Flags, JobArgs, JobSource, SolverArgs, job_folder, thread_pool, value};
 use super::bars::Bars;
 
 #[derive(Args)]
@@ -39,6 +38,7 @@ pub fn solve(args: SolveArgs, given: &ArgMatches) -> Result<ExitCode, Failure> {
         Ok(f.set("out", value(&args.out))?)
     })?;
     let settings = SolveSettings::of(&job)?;
+    let out = job_folder(&job, "solve", &job.output.dir, &args.source.inputs())?;
     let pool = thread_pool(&job)?;
     let progress = Bars::new(args.quiet);
     // Before planning: a device that cannot run the job is found at once.
@@ -48,7 +48,6 @@ pub fn solve(args: SolveArgs, given: &ArgMatches) -> Result<ExitCode, Failure> {
         (Plan::new(PlanSettings::of(&job)?, &progress)?, t.elapsed().as_secs_f64())
     };
     let solution = pool.install(|| pipeline::solve_plan(&plan, &settings, &progress))?;
-    let out = OutputSet::new(&job.output.dir).map_err(PlanError::from)?;
     progress.spinner("writing outputs");
     let report = Report::new(&plan, &settings, &solution, pool.current_num_threads(), plan_s, start);
     let written = pipeline::write_solve(out, &mut plan, &solution, &report)?;

@@ -1,17 +1,21 @@
-//! All-or-nothing output: every file is written to a temporary file in the
-//! output directory and renamed into place only after all of them succeeded,
-//! so an error or interrupt never leaves a half-written file behind.
+//! All-or-nothing output: every file is written to a temporary file and
+//! renamed into place only after all of them succeeded, so an error or
+//! interrupt never leaves a half-written file behind. A job's outputs go
+//! through its [`Folder`]: one writer at a time, and a manifest.
 
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 use tempfile::NamedTempFile;
 
+use super::folder::{Folder, Manifest};
+
 #[derive(Debug, thiserror::Error)]
-#[error("cannot write {path}: {source}")]
+// The cause is part of the message, not a `source()`: printed once.
+#[error("cannot write {path}: {error}")]
 pub struct OutputError {
     pub path: PathBuf,
-    pub source: std::io::Error,
+    pub error: std::io::Error,
 }
 
 impl crate::error::Kinded for OutputError {
@@ -20,17 +24,35 @@ impl crate::error::Kinded for OutputError {
     }
 }
 
+/// Which job and command write a job folder (its manifest's heading).
+#[derive(Debug, Clone)]
+pub struct Stamp {
+    pub command: String,
+    /// The job as its job.toml reads, hashed.
+    pub job: String,
+}
+
 /// Files staged in one output directory, committed together.
 pub struct OutputSet {
     dir: PathBuf,
     staged: Vec<(NamedTempFile, PathBuf)>,
+    /// A job's folder, and the stamp of its manifest (none: the files join
+    /// the folder's job without changing its manifest).
+    folder: Option<(Folder, Option<Stamp>)>,
 }
 
 impl OutputSet {
-    /// Creates `dir` (and parents) if needed.
+    /// Files in `dir` (created with its parents if needed), e.g. a picture or a bench table.
     pub fn new(dir: &Path) -> Result<Self, OutputError> {
-        std::fs::create_dir_all(dir).map_err(|source| OutputError { path: dir.to_path_buf(), source })?;
-        Ok(Self { dir: dir.to_path_buf(), staged: Vec::new() })
+        std::fs::create_dir_all(dir).map_err(|error| OutputError { path: dir.to_path_buf(), error })?;
+        Ok(Self { dir: dir.to_path_buf(), staged: Vec::new(), folder: None })
+    }
+
+    /// A job's output folder, held by this process until the set is
+    /// committed or dropped; `inputs` are refused as outputs.
+    pub fn job(dir: &Path, inputs: &[&Path], stamp: Option<Stamp>) -> Result<Self, OutputError> {
+        let folder = Folder::open(dir, inputs)?;
+        Ok(Self { dir: dir.to_path_buf(), staged: Vec::new(), folder: Some((folder, stamp)) })
     }
 
     pub fn dir(&self) -> &Path {
@@ -48,13 +70,17 @@ impl OutputSet {
         write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
     ) -> Result<(), OutputError> {
         let path = self.path_of(name);
-        let fail = |source| OutputError { path: path.clone(), source };
+        let fail = |error| OutputError { path: path.clone(), error };
+        if let Some((folder, _)) = &self.folder {
+            folder.check_not_input(name)?;
+        }
         let mut builder = tempfile::Builder::new();
         builder.prefix(".engrave-").suffix(".partial");
         // Temporary files are private by default; outputs are ordinary files.
         #[cfg(unix)]
         builder.permissions(std::os::unix::fs::PermissionsExt::from_mode(0o644));
-        let temp = builder.tempfile_in(&self.dir).map_err(fail)?;
+        let staging = self.folder.as_ref().map_or(self.dir.as_path(), |(f, _)| f.staging());
+        let temp = builder.tempfile_in(staging).map_err(fail)?;
         let mut out = BufWriter::with_capacity(1 << 20, temp);
         write(&mut out).map_err(fail)?;
         let temp = out.into_inner().map_err(|e| fail(e.into_error()))?;
@@ -64,11 +90,29 @@ impl OutputSet {
 
     /// Renames every staged file into place; returns the final paths.
     pub fn commit(self) -> Result<Vec<PathBuf>, OutputError> {
-        let mut written = Vec::with_capacity(self.staged.len());
+        let Some((folder, stamp)) = self.folder else {
+            let mut written = Vec::with_capacity(self.staged.len());
+            for (temp, path) in self.staged {
+                temp.persist(&path).map_err(|e| OutputError { path: path.clone(), error: e.error })?;
+                written.push(path);
+            }
+            return Ok(written);
+        };
+        // Under their own names in the staging folder, then into place together.
+        let mut names = Vec::with_capacity(self.staged.len());
         for (temp, path) in self.staged {
-            temp.persist(&path).map_err(|e| OutputError { path: path.clone(), source: e.error })?;
-            written.push(path);
+            let name = path.file_name().expect("outputs are named files").to_string_lossy().into_owned();
+            let staged = folder.staging().join(&name);
+            temp.persist(&staged).map_err(|e| OutputError { path: staged.clone(), error: e.error })?;
+            names.push(name);
         }
-        Ok(written)
+        let manifest = stamp.map(|s| Manifest {
+            engrave: env!("CARGO_PKG_VERSION").to_string(),
+            command: s.command,
+            job: s.job,
+            files: names.clone(),
+        });
+        folder.commit(manifest.as_ref())?;
+        Ok(names.iter().map(|n| self.dir.join(n)).collect())
     }
 }

@@ -2,6 +2,7 @@
 
 mod atomic;
 pub mod canvas;
+mod folder;
 pub mod maps;
 pub mod metrics;
 pub mod plot;
@@ -11,7 +12,8 @@ pub mod recording;
 mod targets;
 mod toolpath_png;
 
-pub use atomic::{OutputError, OutputSet};
+pub use atomic::{OutputError, OutputSet, Stamp};
+pub use folder::{MANIFEST, Manifest, abandon_staging};
 pub use targets::{TARGET_COLUMNS, target_rows, write_csv, write_joints_csv, write_npy};
 pub use toolpath_png::toolpath_picture;
 
