@@ -193,3 +193,40 @@ fn roll_forward(dir: &Path, inputs: &[PathBuf]) -> Result<(), OutputError> {
     let _ = std::fs::remove_file(staging.join(COMMITTING));
     std::fs::remove_dir(&staging).map_err(failed(&staging))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn manifest(files: &[&str]) -> Manifest {
+        let files = files.iter().map(|f| f.to_string()).collect();
+        Manifest { engrave: "0".into(), command: "run".into(), job: "j".into(), files }
+    }
+
+    /// A commit killed while renaming is completed by the next writer: its
+    /// files move in, the previous manifest's other files go, its manifest
+    /// is written; a staging folder that was not committing is dropped.
+    #[test]
+    fn the_next_writer_completes_a_killed_commit() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dir.path();
+        std::fs::write(d.join(MANIFEST), serde_json::to_string(&manifest(&["a.txt", "old.txt"])).unwrap()).unwrap();
+        std::fs::write(d.join("old.txt"), "old").unwrap();
+        std::fs::write(d.join("a.txt"), "old a").unwrap();
+        let staging = d.join(STAGING);
+        std::fs::create_dir(&staging).unwrap();
+        std::fs::write(staging.join("a.txt"), "new a").unwrap();
+        std::fs::write(staging.join(MANIFEST), serde_json::to_string(&manifest(&["a.txt"])).unwrap()).unwrap();
+        File::create(staging.join(COMMITTING)).unwrap();
+        let folder = Folder::open(d, &[]).unwrap();
+        assert_eq!(std::fs::read_to_string(d.join("a.txt")).unwrap(), "new a");
+        assert!(!d.join("old.txt").exists());
+        assert_eq!(read_manifest(&d.join(MANIFEST)), Some(manifest(&["a.txt"])));
+        drop(folder);
+        assert!(!staging.exists());
+        std::fs::create_dir(&staging).unwrap();
+        std::fs::write(staging.join("a.txt"), "unfinished").unwrap();
+        drop(Folder::open(d, &[]).unwrap());
+        assert_eq!(std::fs::read_to_string(d.join("a.txt")).unwrap(), "new a", "an unfinished set is dropped");
+    }
+}
