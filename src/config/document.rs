@@ -207,10 +207,10 @@ impl JobDocument {
     }
 
     fn resolve(&self, key: &str, path: &mut PathBuf) {
-        if let Origin::File(file) = self.origin(key) {
-            if path.is_relative() {
-                *path = file.parent().unwrap_or(Path::new("")).join(&*path);
-            }
+        if let Origin::File(file) = self.origin(key)
+            && path.is_relative()
+        {
+            *path = file.parent().unwrap_or(Path::new("")).join(&*path);
         }
     }
 

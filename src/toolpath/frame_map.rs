@@ -32,7 +32,7 @@ impl FrameMap {
 
     /// The frame of image pixel (row, col).
     pub fn frame(&self, row: usize, col: usize) -> usize {
-        let along = if row % 2 == 0 { col } else { self.width - 1 - col };
+        let along = if row.is_multiple_of(2) { col } else { self.width - 1 - col };
         row * self.frames_per_row() + self.overscan + along
     }
 
@@ -41,7 +41,7 @@ impl FrameMap {
     pub fn cell(&self, frame: usize) -> (u32, i64) {
         let per_row = self.frames_per_row();
         let (row, along) = (frame / per_row, (frame % per_row) as i64);
-        let col = if row % 2 == 0 {
+        let col = if row.is_multiple_of(2) {
             along - self.overscan as i64
         } else {
             self.width as i64 - 1 + self.overscan as i64 - along

@@ -127,7 +127,7 @@ impl Toolpath {
         // Frames in the order of `map`: each row's columns in travel order, between its two ends.
         for (row, (hits, _)) in rows.iter().enumerate() {
             let row = row as u32;
-            let forward = row % 2 == 0;
+            let forward = row.is_multiple_of(2);
             let order: Vec<u32> = if forward { (0..w).collect() } else { (0..w).rev().collect() };
             let step_of = |end: usize, inner: usize, sign: f64| {
                 if w > 1 { hits[end].0 - hits[inner].0 } else { row_step * sign }
