@@ -6,7 +6,8 @@ fn main() -> ExitCode {
     match cli::run() {
         Ok(code) => code,
         Err(failure) => {
-            eprintln!("error: {:#}", failure.error);
+            // Every message carries its causes: printed once each.
+            eprintln!("error: {}", failure.error);
             failure.exit_code()
         }
     }

@@ -221,10 +221,10 @@ fn solve_writes_joints_and_a_report() {
     assert!(job.join("targets.npy").exists() && job.join("toolpath.png").exists(), "plan outputs too");
 
     let bad = engrave(&["solve", "--raster", "8x6", "--weight", "axis=-1", "--out", "bad"], dir.path());
-    assert_eq!(bad.status.code(), Some(3), "{}", stderr(&bad));
+    assert_eq!(bad.status.code(), Some(2), "{}", stderr(&bad));
     assert!(stderr(&bad).contains("axis"));
     let unknown = engrave(&["solve", "--raster", "8x6", "--weight", "stiffness=1", "--out", "bad"], dir.path());
-    assert_eq!(unknown.status.code(), Some(3));
+    assert_eq!(unknown.status.code(), Some(2));
     assert!(stderr(&unknown).contains("stiffness"));
     // Without a device, --device gpu is an error that says so; with one, the report names it.
     let gpu = engrave(&["solve", "--raster", "8x6", "--overscan", "1", "--device", "gpu", "--out", "gpu"], dir.path());

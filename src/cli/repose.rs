@@ -173,9 +173,15 @@ pub fn repose(args: ReposeArgs, given: &ArgMatches) -> Result<ExitCode, Failure>
         }
     };
     prompt();
-    for line in std::io::stdin().lock().lines() {
-        let line = line.map_err(|e| Failure::from(anyhow::Error::from(e).context("reading commands from stdin")))?;
-        let command = match Command::parse(&line) {
+    for (number, bytes) in std::io::stdin().lock().split(b'\n').enumerate() {
+        let bytes = bytes.map_err(|e| Failure::from(anyhow::anyhow!("reading commands from stdin: {e}")))?;
+        // A line that is not text is reported like any other bad line, and the session goes on.
+        let Ok(line) = String::from_utf8(bytes) else {
+            eprintln!("error: line {}: not UTF-8 text", number + 1);
+            prompt();
+            continue;
+        };
+        let command = match Command::parse(line.trim_end_matches('\r')) {
             Ok(Some(command)) => command,
             Ok(None) => {
                 prompt();
@@ -193,7 +199,7 @@ pub fn repose(args: ReposeArgs, given: &ArgMatches) -> Result<ExitCode, Failure>
             Command::Write(dir) => {
                 match write_session(&mut session, dir, &args.source.inputs(), &settings, &pool, &progress) {
                     Ok((dir, count)) => println!("wrote {count} files to {}", dir.display()),
-                    Err(e) => eprintln!("error: write: {:#}", e.error),
+                    Err(e) => eprintln!("error: write: {}", e.error),
                 }
                 None
             }

@@ -90,9 +90,8 @@ pub fn search_pose(args: SearchArgs, given: &ArgMatches) -> Result<ExitCode, Fai
     let nominal = job.part.pose;
     let candidates = match &args.candidates {
         Some(path) => {
-            let text = std::fs::read_to_string(path).map_err(|e| {
-                Failure::new(ErrorKind::Input, anyhow::Error::from(e).context(format!("reading {}", path.display())))
-            })?;
+            let text = std::fs::read_to_string(path)
+                .map_err(|e| Failure::new(ErrorKind::Input, anyhow::anyhow!("reading {}: {e}", path.display())))?;
             search::parse_candidates(&text)?
         }
         None => search::grid(&nominal, &args.dx, &args.dy, &args.dz, &args.dyaw)?,

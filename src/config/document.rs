@@ -75,12 +75,9 @@ impl JobFileError {
 }
 
 impl Kinded for JobFileError {
-    /// A bad value typed on the command line is a usage error, one in a file
-    /// invalid input; a weight out of range is invalid input either way.
+    /// A bad value typed on the command line is a usage error, one in a file invalid input.
     fn kind(&self) -> ErrorKind {
-        let typed = self.origin().is_some_and(Origin::is_command_line);
-        let weight = self.key().is_some_and(|k| k.starts_with("weights"));
-        if typed && !weight { ErrorKind::Usage } else { ErrorKind::Input }
+        if self.origin().is_some_and(Origin::is_command_line) { ErrorKind::Usage } else { ErrorKind::Input }
     }
 }
 

@@ -230,7 +230,22 @@ fn read_obj(path: &Path) -> Result<RawMesh, MeshError> {
 
 fn read_stl(path: &Path) -> Result<RawMesh, MeshError> {
     let io = |source| MeshError::Io { path: path.to_path_buf(), source };
-    let mut file = std::io::BufReader::new(std::fs::File::open(path).map_err(io)?);
+    let bytes = std::fs::read(path).map_err(io)?;
+    // Binary STL: 80-byte header, triangle count, 50 bytes per triangle. A file that does not
+    // start like ASCII STL and whose size disagrees with its count is cut short or padded.
+    if bytes.len() >= 84 && !bytes.starts_with(b"solid") {
+        let count = u32::from_le_bytes([bytes[80], bytes[81], bytes[82], bytes[83]]) as u64;
+        let expected = 84 + 50 * count;
+        if bytes.len() as u64 != expected {
+            let message = format!(
+                "binary STL header says {count} triangles ({expected} bytes), but the file has {} bytes ({} whole triangles)",
+                bytes.len(),
+                (bytes.len() as u64 - 84) / 50
+            );
+            return Err(MeshError::Parse { path: path.to_path_buf(), message });
+        }
+    }
+    let mut file = std::io::Cursor::new(bytes);
     let mesh = stl_io::read_stl(&mut file)
         .map_err(|e| MeshError::Parse { path: path.to_path_buf(), message: e.to_string() })?;
     let vertices = mesh.vertices.iter().map(|v| Point3::new(v[0] as f64, v[1] as f64, v[2] as f64)).collect();

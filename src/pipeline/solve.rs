@@ -94,6 +94,8 @@ pub enum JobError {
     NotLm,
     #[error(transparent)]
     Device(#[from] DeviceError),
+    #[error("weights.dof_scale has {got} values; the robot has {dofs} joints (give one per joint, or none)")]
+    DofScale { got: usize, dofs: usize },
     #[error("a rest pose of {got} joint values does not fit a robot of {dofs} joints")]
     Rest { got: usize, dofs: usize },
     #[error(
@@ -110,7 +112,7 @@ impl Kinded for JobError {
             Self::Solver(SolverError::Solve(_)) | Self::TooLarge { .. } => ErrorKind::Infeasible,
             Self::Solver(SolverError::Gpu(e)) => device::gpu_kind(e),
             Self::Device(e) => e.kind(),
-            Self::DenseTooLarge { .. } | Self::NotLm => ErrorKind::Usage,
+            Self::DenseTooLarge { .. } | Self::NotLm | Self::DofScale { .. } => ErrorKind::Usage,
             Self::Solver(_) | Self::Rest { .. } => ErrorKind::Failure,
         }
     }
@@ -233,6 +235,10 @@ fn solve_fixed<const N: usize>(
 /// trajectories of `frames` frames (all of a batch); on the CPU, refused
 /// before any work when they would not fit in memory.
 pub fn solver<'g, const N: usize>(settings: &SolveSettings, frames: usize) -> Result<Solver<'g>, JobError> {
+    let scales = settings.weights.dof_scale.len();
+    if scales != 0 && scales != N {
+        return Err(JobError::DofScale { got: scales, dofs: N });
+    }
     if device::on_gpu(settings.backend, settings.device)? {
         let gpu = device::gpu().map_err(DeviceError::from)?;
         return Ok(match settings.backend {

@@ -83,7 +83,12 @@ impl Weights {
     pub fn from_file(path: &std::path::Path) -> Result<Self, WeightError> {
         let file_error = |message: String| WeightError::File { path: path.to_path_buf(), message };
         let text = std::fs::read_to_string(path).map_err(|e| file_error(e.to_string()))?;
-        let weights: Weights = serde_json::from_str(&text).map_err(|e| file_error(e.to_string()))?;
+        // By name only: serde would also read an array by position.
+        let value: serde_json::Value = serde_json::from_str(&text).map_err(|e| file_error(e.to_string()))?;
+        if !value.is_object() {
+            return Err(file_error("expected an object of named weights, e.g. {\"axis\": 30}".into()));
+        }
+        let weights: Weights = serde_json::from_value(value).map_err(|e| file_error(e.to_string()))?;
         weights.validate()?;
         Ok(weights)
     }

@@ -40,4 +40,12 @@ pub enum RobotError {
     DofMismatch { base: String, tip: String, expected: usize, found: usize },
     #[error("the chain from '{base}' to '{tip}' has no moving joint")]
     NoMovingJoint { base: String, tip: String },
+    #[error("joint '{0}' has no <limit> (a {1} joint needs lower, upper and velocity limits)")]
+    NoLimit(String, &'static str),
+    #[error("{path}: two {what}s are named '{name}'; names must be unique")]
+    Duplicate { path: PathBuf, what: &'static str, name: String },
+    #[error(
+        "joint '{joint}' of the chain mimics joint '{master}': coupled joints are not supported; end the chain before it (--tip) or remove the <mimic>"
+    )]
+    Mimic { joint: String, master: String },
 }

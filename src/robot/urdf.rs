@@ -17,6 +17,15 @@ pub fn load_chain(path: &Path, base: Option<&str>, tip: &str) -> Result<Chain, R
 pub fn chain_from_str(text: &str, path: &Path, base: Option<&str>, tip: &str) -> Result<Chain, RobotError> {
     let robot = urdf_rs::read_from_string(text)
         .map_err(|e| RobotError::Parse { path: path.to_path_buf(), message: e.to_string() })?;
+    for (what, names) in [
+        ("link", robot.links.iter().map(|l| l.name.as_str()).collect::<Vec<_>>()),
+        ("joint", robot.joints.iter().map(|j| j.name.as_str()).collect()),
+    ] {
+        let mut seen = HashSet::new();
+        if let Some(name) = names.into_iter().find(|n| !seen.insert(*n)) {
+            return Err(RobotError::Duplicate { path: path.to_path_buf(), what, name: name.to_string() });
+        }
+    }
     let links: HashSet<&str> = robot.links.iter().map(|l| l.name.as_str()).collect();
     let missing = |link: &str| RobotError::MissingLink {
         path: path.to_path_buf(),
@@ -77,6 +86,11 @@ pub fn chain_from_str(text: &str, path: &Path, base: Option<&str>, tip: &str) ->
     }
     path_joints.reverse();
     let base = base.unwrap_or(link).to_string();
+    // A mimicking joint is not free: solving it as one would break its coupling.
+    if let Some(joint) = path_joints.iter().find(|j| j.mimic.is_some() && j.joint_type != urdf_rs::JointType::Fixed) {
+        let master = joint.mimic.as_ref().map(|m| m.joint.clone()).unwrap_or_default();
+        return Err(RobotError::Mimic { joint: joint.name.clone(), master });
+    }
 
     let mut joints = Vec::new();
     let mut pending = Isometry3::identity();
@@ -154,6 +168,11 @@ fn limits_of(joint: &urdf_rs::Joint) -> Result<JointLimits, RobotError> {
     let (lower, upper) = if joint.joint_type == urdf_rs::JointType::Continuous {
         (f64::NEG_INFINITY, f64::INFINITY)
     } else {
+        // urdf-rs reads a missing <limit> as all zeros.
+        if l.lower == 0.0 && l.upper == 0.0 && l.velocity == 0.0 {
+            let kind = if joint.joint_type == urdf_rs::JointType::Prismatic { "prismatic" } else { "revolute" };
+            return Err(RobotError::NoLimit(joint.name.clone(), kind));
+        }
         if !l.lower.is_finite() {
             return Err(bad(joint, "lower limit", l.lower, "expected a finite number"));
         }

@@ -131,7 +131,16 @@ impl ProcessImage {
                 height: decoded.height(),
             });
         }
-        let mut luma = decoded.to_luma32f();
+        // Transparent pixels are the white of the part: composited onto white, they get no power.
+        let mut luma = if decoded.color().has_alpha() {
+            let la = decoded.to_luma_alpha32f();
+            image::ImageBuffer::from_fn(la.width(), la.height(), |x, y| {
+                let [l, a] = la.get_pixel(x, y).0;
+                image::Luma([l * a + (1.0 - a)])
+            })
+        } else {
+            decoded.to_luma32f()
+        };
         if let Some(r) = raster
             && (r.width, r.height) != luma.dimensions()
         {
