@@ -19,3 +19,26 @@ pub enum ErrorKind {
 pub trait Kinded {
     fn kind(&self) -> ErrorKind;
 }
+
+/// `text` for an error message: at most 60 characters of it, and its length
+/// when it is longer (a user's value is quoted, not a 10 MB token).
+pub fn shorten(text: &str) -> String {
+    const MOST: usize = 60;
+    let count = text.chars().count();
+    if count <= MOST {
+        return text.to_string();
+    }
+    let head: String = text.chars().take(MOST).collect();
+    format!("{head}... ({count} characters)")
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn long_values_are_shortened_and_say_their_length() {
+        assert_eq!(super::shorten("0.27"), "0.27");
+        let long = "x".repeat(10_000);
+        let short = super::shorten(&long);
+        assert!(short.starts_with("xxxx") && short.ends_with("... (10000 characters)") && short.len() < 100);
+    }
+}

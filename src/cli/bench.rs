@@ -145,6 +145,11 @@ fn bench_sweep(args: &BenchArgs, plan: &PlanSettings, settings: &SolveSettings) 
     let Some(&size) = args.sizes.first() else {
         return Err(Failure::usage("--horizons needs a raster (--sizes)".into()));
     };
+    for (flag, values) in [("--horizons", &args.horizons), ("--batches", &args.batches)] {
+        if values.contains(&0) {
+            return Err(Failure::usage(format!("{flag} 0: every value must be at least 1")));
+        }
+    }
     println!(
         "{:>7} {:>5} {:>9} {:>9} {:>11} {:>10} {:>12} {:>8}",
         "T", "B", "backend", "device", "steady_ms", "ms/iter", "final_cost", "dev_MiB"

@@ -8,6 +8,7 @@ use std::time::Instant;
 
 use clap::{ArgMatches, Args};
 
+use engrave::error::shorten;
 use engrave::part::{PoseText, PoseWordsError, pose_in_degrees};
 use engrave::pipeline::{self, Axis, Change, Report, RunError, RunSettings, Session};
 
@@ -104,7 +105,7 @@ impl Command {
                     "x" => Axis::X,
                     "y" => Axis::Y,
                     "z" => Axis::Z,
-                    _ => return Err(CommandError::Axis(args[0].to_string())),
+                    _ => return Err(CommandError::Axis(shorten(args[0]))),
                 };
                 Command::Change(Change::Rotate(axis, numbers("rotate", &args[1..])?[0]))
             }
@@ -112,7 +113,7 @@ impl Command {
             "solve" => match args.as_slice() {
                 [] => Command::Solve { cold: false },
                 [mode] if mode.eq_ignore_ascii_case("cold") => Command::Solve { cold: true },
-                [mode] => return Err(CommandError::SolveMode(mode.to_string())),
+                [mode] => return Err(CommandError::SolveMode(shorten(mode))),
                 _ => {
                     return Err(CommandError::Arguments {
                         command: "solve",
@@ -128,7 +129,7 @@ impl Command {
             "show" => Command::Show,
             "help" | "?" => Command::Help,
             "quit" | "exit" => Command::Quit,
-            _ => return Err(CommandError::Unknown(name.to_string())),
+            _ => return Err(CommandError::Unknown(shorten(name))),
         }))
     }
 }
@@ -140,7 +141,7 @@ fn numbers(command: &'static str, words: &[&str]) -> Result<Vec<f64>, CommandErr
             w.parse::<f64>()
                 .ok()
                 .filter(|v| v.is_finite())
-                .ok_or_else(|| CommandError::Number { command, token: w.to_string() })
+                .ok_or_else(|| CommandError::Number { command, token: shorten(w) })
         })
         .collect()
 }

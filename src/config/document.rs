@@ -8,7 +8,7 @@ use toml::{Table, Value};
 
 use super::JobFile;
 use super::de::{self, Problem, Step};
-use crate::error::{ErrorKind, Kinded};
+use crate::error::{ErrorKind, Kinded, shorten};
 
 /// Where a job setting came from.
 #[derive(Debug, Clone, PartialEq)]
@@ -123,7 +123,7 @@ impl JobDocument {
     pub fn set(&mut self, key: &str, value: Value, origin: Origin) -> Result<(), JobFileError> {
         let names: Vec<&str> = key.split('.').map(str::trim).collect();
         if names.iter().any(|n| n.is_empty()) {
-            return Err(JobFileError::Assignment { origin, text: key.to_string() });
+            return Err(JobFileError::Assignment { origin, text: shorten(key) });
         }
         let (last, parents) = names.split_last().expect("split yields at least one name");
         let mut table = &mut self.table;
@@ -154,7 +154,7 @@ impl JobDocument {
     /// (`0.27`, `true`, `[0, 1]`, `"text"`), anything else as a string.
     pub fn assign(&mut self, assignment: &str, origin: Origin) -> Result<(), JobFileError> {
         let Some((key, text)) = assignment.split_once('=') else {
-            return Err(JobFileError::Assignment { origin, text: assignment.to_string() });
+            return Err(JobFileError::Assignment { origin, text: shorten(assignment) });
         };
         let text = text.trim();
         let value = text.parse::<Value>().unwrap_or_else(|_| Value::String(text.to_string()));
@@ -182,7 +182,7 @@ impl JobDocument {
             // The value as written, rather than as read (`0`, not `0.0`).
             JobFileError::Value { key, value, expected, .. } => JobFileError::Value {
                 origin: self.origin(&key),
-                value: lookup(&self.table, &steps(&key)).map_or(value, Value::to_string),
+                value: shorten(&lookup(&self.table, &steps(&key)).map_or(value, Value::to_string)),
                 key,
                 expected,
             },
@@ -217,7 +217,7 @@ impl JobDocument {
         match e.problem {
             Problem::UnknownKey(allowed) => JobFileError::UnknownKey { origin, key, allowed: allowed.to_vec() },
             Problem::Expected(expected) => {
-                let value = lookup(&self.table, &e.path).map_or_else(|| "?".into(), Value::to_string);
+                let value = shorten(&lookup(&self.table, &e.path).map_or_else(|| "?".into(), Value::to_string));
                 JobFileError::Value { origin, key, value, expected }
             }
         }

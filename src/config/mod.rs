@@ -256,7 +256,7 @@ fn invalid(key: &str, value: impl Into<toml::Value>, expected: &str) -> JobFileE
     JobFileError::Value {
         origin: Origin::Sample,
         key: key.to_string(),
-        value: value.into().to_string(),
+        value: crate::error::shorten(&value.into().to_string()),
         expected: expected.to_string(),
     }
 }

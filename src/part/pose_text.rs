@@ -23,7 +23,7 @@ pub fn pose_in_degrees(words: &[&str]) -> Result<Pose, PoseWordsError> {
             .parse::<f64>()
             .ok()
             .filter(|x| x.is_finite())
-            .ok_or_else(|| PoseWordsError::Number { token: word.to_string() })?;
+            .ok_or_else(|| PoseWordsError::Number { token: crate::error::shorten(word) })?;
     }
     let [roll, pitch, yaw] = [v[3], v[4], v[5]].map(f64::to_radians);
     Ok(Pose { x: v[0], y: v[1], z: v[2], roll, pitch, yaw })

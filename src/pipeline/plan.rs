@@ -82,9 +82,18 @@ pub enum PlanError {
     #[error(transparent)]
     Toolpath(#[from] ToolpathError),
     #[error(
-        "{count} of {total} targets are out of the arm's reach (first: frame {frame}, row {row}, column {col}, {distance:.3} m from the shoulder, reach {reach:.3} m); move the part closer (part.pose)"
+        "{count} of {total} targets are out of the arm's reach (first: frame {frame}, row {row}, column {col}, {distance:.3} m from the shoulder, reach {reach:.3} m); {hint}"
     )]
-    Unreachable { count: usize, total: usize, frame: usize, row: u32, col: i64, distance: f64, reach: f64 },
+    Unreachable {
+        count: usize,
+        total: usize,
+        frame: usize,
+        row: u32,
+        col: i64,
+        distance: f64,
+        reach: f64,
+        hint: String,
+    },
     #[error(
         "a {raster} raster with overscan {overscan} is {frames} frames and needs about {need_mib} MiB to plan, but only {available_mib} MiB of memory is available; use a smaller raster (image.raster)"
     )]
@@ -281,7 +290,16 @@ fn check_reach(chain: &Chain, path: &Toolpath) -> Result<(), PlanError> {
         None => Ok(()),
         Some((frame, (distance, reach))) => {
             let (row, col) = path.map.cell(frame);
-            Err(PlanError::Unreachable { count, total: path.len(), frame, row, col, distance, reach })
+            let hint = if path.map.in_image(frame) {
+                "move the part closer (part.pose)".to_string()
+            } else {
+                // Overscan runs on at the pixel pitch: at a coarse raster it reaches far beyond the part.
+                let beyond = if col < 0 { -col } else { col - path.map.width as i64 + 1 };
+                format!(
+                    "it is a turnaround frame {beyond} pixels beyond the row end: lower path.overscan, use a finer raster (image.raster) or move the part closer (part.pose)"
+                )
+            };
+            Err(PlanError::Unreachable { count, total: path.len(), frame, row, col, distance, reach, hint })
         }
     }
 }
