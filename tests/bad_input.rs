@@ -75,6 +75,16 @@ fn fixtures(dir: &Path) {
     write("fewer.stl", &fewer);
     write("empty.obj", b"");
     write("garbage.obj", b"v 1 2\nf 1 2 3 4 5\n\x00\x01");
+    write("badface.obj", b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 x\n");
+    // 30 short revolute joints in a line: reaches the sample, but more joints than the solver takes.
+    let mut long = String::from("<robot name='long'><link name='l0'/>");
+    for i in 1..=30 {
+        long += &format!(
+            "<link name='l{i}'/><joint name='j{i}' type='revolute'><parent link='l{}'/><child link='l{i}'/><origin xyz='0 0 0.05'/><axis xyz='0 1 0'/><limit lower='-3' upper='3' velocity='2' effort='1'/></joint>",
+            i - 1
+        );
+    }
+    write("long.urdf", (long + "</robot>").as_bytes());
     write("nan.obj", b"v 0 0 nan\nv 1 0 0\nv 0 1 0\nf 1 2 3\n");
     write("broken.png", b"not a png");
     write("empty.png", b"");
@@ -134,7 +144,9 @@ fn cases() -> Vec<Case> {
         (plan(&["--part", "cut.stl"]), 3, "binary STL header says"),
         (plan(&["--part", "fewer.stl"]), 3, "binary STL header says"),
         (plan(&["--part", "empty.obj"]), 3, "empty.obj"),
-        (plan(&["--part", "garbage.obj"]), 3, "garbage.obj"),
+        (plan(&["--part", "garbage.obj"]), 3, "line 1: 'v 1 2': a vertex needs 3 numbers"),
+        (plan(&["--part", "badface.obj"]), 3, "line 4: 'f 1 2 x': a face needs 3 vertex numbers"),
+        (solve(&["--robot", "long.urdf", "--tip", "l30"]), 3, "robots with 30 moving joints are not supported"),
         (plan(&["--part", "nan.obj"]), 3, "nan.obj"),
         (plan(&["--part", "a_file"]), 3, "a_file"),
         // Images.

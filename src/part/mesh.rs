@@ -198,12 +198,40 @@ fn area_weighted_normals(vertices: &[Point3<f64>], triangles: &[[u32; 3]]) -> Ve
 
 type RawMesh = (Vec<Point3<f64>>, Vec<[u32; 3]>, Option<Vec<Vector3<f64>>>);
 
+/// The first vertex or face line of OBJ `text` that does not parse, as
+/// "line N: ..." (tobj's own errors name no line).
+fn obj_line_error(text: &str) -> Option<String> {
+    for (i, line) in text.lines().enumerate() {
+        let mut words = line.split_whitespace();
+        let (kind, values): (_, Vec<&str>) = (words.next(), words.collect());
+        let bad = match kind {
+            Some("v") => values.len() < 3 || values[..3].iter().any(|w| w.parse::<f64>().is_err()),
+            Some("f") => {
+                values.len() < 3
+                    || values
+                        .iter()
+                        .any(|w| w.split('/').next().and_then(|v| v.parse::<i64>().ok()).is_none_or(|v| v == 0))
+            }
+            _ => false,
+        };
+        if bad {
+            let what =
+                if kind == Some("v") { "a vertex needs 3 numbers" } else { "a face needs 3 vertex numbers (from 1)" };
+            return Some(format!("line {}: '{}': {what}", i + 1, crate::error::shorten(line.trim())));
+        }
+    }
+    None
+}
+
 fn read_obj(path: &Path) -> Result<RawMesh, MeshError> {
     let options = tobj::LoadOptions { single_index: true, triangulate: false, ignore_points: true, ignore_lines: true };
-    let file = std::fs::File::open(path).map_err(|source| MeshError::Io { path: path.to_path_buf(), source })?;
+    let bytes = std::fs::read(path).map_err(|source| MeshError::Io { path: path.to_path_buf(), source })?;
+    if let Some(message) = obj_line_error(&String::from_utf8_lossy(&bytes)) {
+        return Err(MeshError::Parse { path: path.to_path_buf(), message });
+    }
     // Materials do not matter for machining; a missing .mtl is no error.
     let (models, _materials) =
-        tobj::load_obj_buf(&mut std::io::BufReader::new(file), &options, |_| Err(tobj::LoadError::OpenFileFailed))
+        tobj::load_obj_buf(&mut std::io::Cursor::new(bytes), &options, |_| Err(tobj::LoadError::OpenFileFailed))
             .map_err(|e| MeshError::Parse { path: path.to_path_buf(), message: e.to_string() })?;
     let mut vertices = Vec::new();
     let mut triangles = Vec::new();
