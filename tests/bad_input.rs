@@ -273,10 +273,11 @@ fn every_bad_input_gets_its_exit_code_and_a_clear_message() {
         assert!(stderr.len() < 2000, "{shown:?}: a message of {} bytes", stderr.len());
         // Each message once: no line repeats its cause.
         let line = stderr.lines().find(|l| l.starts_with("error: ")).unwrap_or_default();
-        if let Some((_, tail)) = line.rsplit_once(": ") {
-            if tail.len() > 12 && line.matches(tail).count() > 1 {
-                failures.push(format!("{shown:?}: a cause printed twice: {line}"));
-            }
+        if let Some((_, tail)) = line.rsplit_once(": ")
+            && tail.len() > 12
+            && line.matches(tail).count() > 1
+        {
+            failures.push(format!("{shown:?}: a cause printed twice: {line}"));
         }
     }
     assert!(!dir.path().join("never").join("targets.npy").exists(), "a failed command wrote outputs");
