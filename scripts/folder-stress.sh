@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The output folder's acceptance, with a built engrave: 20 pairs of
 # simultaneous runs into one folder (afterwards the folder holds exactly one
-# job, and every loser exited 5), then SIGINT and SIGKILL at 20 points each
+# job, which `engrave run D/job.toml` makes again byte for byte, and every
+# loser exited 5), then SIGINT and SIGKILL at 20 points each
 # spread over a 288x228 run (afterwards the folder holds the previous or the
 # new complete job, never a mix; no staging files after the next run).
 #   scripts/folder-stress.sh [ENGRAVE]
@@ -26,13 +27,17 @@ print(("one job" if ok else "MIX"), raster, "missing" if missing else "")
 sys.exit(0 if ok else 1)
 PY
 }
-run() { "$e" run --raster "$1" --overscan 4 --device cpu -q --out D; }
+# One thread: a re-run then gives the same bytes (rayon's parallel sums round differently on more).
+run() { "$e" run --raster "$1" --overscan 4 --device cpu --threads 1 -q --out D; }
 losers=0
 for pair in $(seq 20); do
   run 48x36 & a=$!; run 64x48 & b=$!
   wait $a; ca=$?; wait $b; cb=$?
   for c in $ca $cb; do [ "$c" = 5 ] && losers=$((losers + 1)); [ "$c" = 0 ] || [ "$c" = 5 ] || { echo "pair $pair: exit $c"; fail=1; }; done
   printf 'pair %2d: exits %s %s, ' "$pair" "$ca" "$cb"; check D
+  # The job the folder says it holds makes the same program again.
+  cp D/program.npy before.npy
+  "$e" run D/job.toml -q && cmp -s before.npy D/program.npy || { echo "pair $pair: re-running D/job.toml gives another program"; fail=1; }
 done
 echo "losers that exited 5: $losers of 20 pairs"
 run 48x36 >/dev/null

@@ -144,10 +144,11 @@ fn inputs_inside_the_output_folder_are_never_overwritten() {
     std::fs::create_dir(&j).unwrap();
     let text = "[image]\nraster = \"24x18\"\n[path]\noverscan = 2\n[solver]\ndevice = \"cpu\"\n[output]\ndir = \".\"\n";
     std::fs::write(j.join("job.toml"), text).unwrap();
+    // A job file in its own output folder is run, and kept as it is.
     let out = engrave(&["run", "J/job.toml", "-q"], dir.path());
-    assert_eq!(out.status.code(), Some(5), "{}", stderr(&out));
-    assert!(stderr(&out).contains("job.toml: it is an input of this job"), "{}", stderr(&out));
+    assert!(out.status.success(), "{}", stderr(&out));
     assert_eq!(std::fs::read_to_string(j.join("job.toml")).unwrap(), text);
+    assert!(j.join("program.npy").exists() && !manifest(&j).files.contains(&"job.toml".to_string()));
     // An image named like an output.
     let image = Path::new(env!("CARGO_MANIFEST_DIR")).join("parts/images/calibration.png");
     std::fs::copy(image, j.join("toolpath.png")).unwrap();

@@ -21,7 +21,8 @@ use crate::report::program::{frame_excitation, program_rows, write_program_csv};
 use crate::report::{OutputSet, write_joints_csv, write_npy, write_png};
 
 /// Writes what `run` leaves: the job as job.toml (whose output folder is
-/// `out`'s, so that `engrave run DIR/job.toml` makes the same files), the
+/// `out`'s, so that `engrave run DIR/job.toml` makes the same files; when
+/// that is the job file being run, it stays as it is), the
 /// programs and pictures, the joints, report.json and the plan's files.
 /// `report` is completed with the run's figures and the time the files took.
 pub fn write_run(
@@ -36,7 +37,10 @@ pub fn write_run(
     progress.start("writing programs and pictures", 0);
     let files = Instant::now();
     let dir = out.dir().to_path_buf();
-    out.stage("job.toml", |w| w.write_all(job.to_toml(&dir).as_bytes()))?;
+    // A job run from its own output folder (`engrave run OUT/job.toml`) keeps its file.
+    if !out.is_input("job.toml") {
+        out.stage("job.toml", |w| w.write_all(job.to_toml(&dir).as_bytes()))?;
+    }
     stage_program(&mut out, plan, run)?;
     report.add_run(run, settings, files.elapsed().as_secs_f64());
     let written = write_solve(out, plan, &run.solution, &report)?;

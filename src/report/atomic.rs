@@ -59,6 +59,11 @@ impl OutputSet {
         &self.dir
     }
 
+    /// `name` in this set's folder is one of the job's inputs (never written).
+    pub fn is_input(&self, name: &str) -> bool {
+        self.folder.as_ref().is_some_and(|(f, _)| f.is_input(name))
+    }
+
     pub fn path_of(&self, name: &str) -> PathBuf {
         self.dir.join(name)
     }

@@ -87,6 +87,11 @@ impl Folder {
         &self.staging
     }
 
+    /// `name` in this folder is one of the job's inputs.
+    pub fn is_input(&self, name: &str) -> bool {
+        self.dir.join(name).canonicalize().is_ok_and(|real| self.inputs.contains(&real))
+    }
+
     /// Refuses to write `name` where it would replace an input.
     pub fn check_not_input(&self, name: &str) -> Result<(), OutputError> {
         let path = self.dir.join(name);
