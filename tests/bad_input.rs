@@ -139,6 +139,14 @@ fn cases() -> Vec<Case> {
         (plan(&["--tip", "gripper"]), 3, "link 'gripper' does not exist"),
         (plan(&["--base", "nowhere"]), 3, "link 'nowhere' does not exist"),
         (run(&["--robot", "nojerk.urdf"]), 3, "has none for fr3_joint1 jerk (inf)"),
+        // Before planning: the pose is out of reach too, but the missing limits come first.
+        (run(&["--robot", "nojerk.urdf", "--pose", "2,0,0.25,0,0,0"]), 3, "give them with --set limits.jerk=[...]"),
+        (
+            run(&["--robot", "nojerk.urdf", "--jerk-limits", "1,2"]),
+            3,
+            "limits.jerk has 2 values; the robot has 7 joints",
+        ),
+        (run(&["--jerk-limits=-5"]), 2, "limits.jerk[0] = -5"),
         // Meshes.
         (plan(&["--part", "missing.obj"]), 3, "missing.obj"),
         (plan(&["--part", "cut.stl"]), 3, "binary STL header says"),
@@ -310,4 +318,18 @@ fn repose_reports_a_line_that_is_not_text_and_goes_on() {
     assert!(stderr.contains("move takes 3 numbers"), "{stderr}");
     assert!(stderr.contains("line 2: not UTF-8 text"), "{stderr}");
     assert!(stdout.contains("pose "), "the session went on to `show`: {stdout}");
+}
+
+#[test]
+fn limits_from_the_job_let_a_robot_without_them_run() {
+    let dir = tempfile::tempdir().unwrap();
+    fixtures(dir.path());
+    let out = engrave_in(dir.path(), &run(&["--robot", "nojerk.urdf", "--jerk-limits", "4000", "--out", "j"]), b"");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let job = std::fs::read_to_string(dir.path().join("j/job.toml")).unwrap();
+    assert!(job.contains("jerk = [4000.0]"), "{job}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("j/report.json")).unwrap()).unwrap();
+    let jerk_use = report["retime"]["utilisation"].as_array().unwrap().iter().map(|u| u["jerk"].as_f64().unwrap());
+    assert!(jerk_use.fold(0.0, f64::max) <= 1.0 + 1e-6, "the program keeps to the job's jerk limit");
 }

@@ -232,6 +232,13 @@ impl JobSource {
 /// How `run` retimes a solution and where it writes the programs.
 #[derive(Args)]
 pub struct ProgramArgs {
+    /// Joint acceleration limits in rad/s^2 instead of the URDF's: one per joint, or one for all
+    /// (the job key limits.acceleration)
+    #[arg(long, value_name = "A,...", value_delimiter = ',')]
+    pub acceleration_limits: Vec<f64>,
+    /// Joint jerk limits in rad/s^3 instead of the URDF's: one per joint, or one for all (limits.jerk)
+    #[arg(long, value_name = "J,...", value_delimiter = ',')]
+    pub jerk_limits: Vec<f64>,
     /// Tool speed inside the image in mm/s, held constant there [default: the nominal pace, one pixel per
     /// frame at --rate]; lowered for the whole job where the arm's limits do not allow it
     #[arg(long, value_name = "MM_PER_S")]
@@ -250,6 +257,9 @@ pub struct ProgramArgs {
 
 impl ProgramArgs {
     pub fn apply(&self, f: &mut Flags) -> Result<(), Failure> {
+        let list = |v: &Vec<f64>| (!v.is_empty()).then(|| value(v)).flatten();
+        f.set("acceleration_limits", list(&self.acceleration_limits))?;
+        f.set("jerk_limits", list(&self.jerk_limits))?;
         f.set("feed", value(self.feed))?;
         f.set("dynamic_power", value(self.dynamic_power))?;
         f.set("compare", value(self.compare))?;
@@ -286,6 +296,8 @@ pub const FLAG_KEYS: &[(&str, &str)] = &[
     ("partitions", "solver.partitions"),
     ("deep_segment_length", "solver.deep_segment_length"),
     ("gpu_precision", "solver.precision"),
+    ("acceleration_limits", "limits.acceleration"),
+    ("jerk_limits", "limits.jerk"),
     ("out", "output.dir"),
     ("compare", "output.compare"),
     ("rerun", "output.rerun"),
@@ -373,5 +385,7 @@ mod tests {
         "output.rerun",
         "solver.partitions",
         "solver.threads",
+        "limits.acceleration",
+        "limits.jerk",
     ];
 }

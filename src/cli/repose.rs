@@ -157,6 +157,7 @@ pub fn repose(args: ReposeArgs, given: &ArgMatches) -> Result<ExitCode, Failure>
     let pool = thread_pool(&job)?;
     let progress = Bars::new(args.quiet);
     print_device(&settings.solve, &pool, args.quiet)?;
+    pipeline::check_rate_limits(&job)?;
     let mut session = pool.install(|| Session::start(job, settings.solve.clone(), &progress))?;
     println!("{}", session.last());
     #[cfg(feature = "rerun")]

@@ -63,6 +63,8 @@ pub fn run(args: RunArgs, given: &ArgMatches) -> Result<ExitCode, Failure> {
     }
     let settings = RunSettings::of(&job)?;
     let out = job_folder(&job, "run", &job.output.dir, &args.source.inputs())?;
+    // Before planning: a robot without rate limits is told at once which to give.
+    pipeline::check_rate_limits(&job)?;
     let out_dir = &job.output.dir;
     let pool = thread_pool(&job)?;
     let progress = Bars::new(args.quiet);

@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::part::Pose;
 use crate::problem::{WeightError, Weights};
-use crate::retime::LimitScale;
+use crate::retime::LimitSettings;
 use crate::solve::{Backend, DeviceChoice, LmSettings, PcgSettings, Precision};
 use crate::toolpath::{PowerRange, Raster};
 
@@ -45,7 +45,7 @@ pub struct JobFile {
     pub path: PathKeys,
     pub process: ProcessKeys,
     pub weights: Weights,
-    pub limits: LimitScale,
+    pub limits: LimitSettings,
     pub solver: SolverKeys,
     pub output: OutputKeys,
 }
@@ -218,6 +218,16 @@ impl JobFile {
         ] {
             let ok = value > 0.0 && value <= 1.0;
             check(ok, &format!("limits.{name}"), value, "must be a fraction of the URDF limit, 0 < value <= 1")?;
+        }
+        for (name, values, unit) in [
+            ("velocity", &limits.velocity, "rad/s"),
+            ("acceleration", &limits.acceleration, "rad/s^2"),
+            ("jerk", &limits.jerk, "rad/s^3"),
+        ] {
+            for (j, &value) in values.iter().enumerate() {
+                let why = format!("must be a positive number of {unit}");
+                check(value.is_finite() && value > 0.0, &format!("limits.{name}[{j}]"), value, &why)?;
+            }
         }
         let solver = &self.solver;
         // The counts below are reported only when they are 0 or 1, so `as i64` is exact.

@@ -38,7 +38,14 @@ fn everything_set(dir: &Path) -> JobFile {
         path: PathKeys { overscan: 4, rate: 250.0 },
         process: ProcessKeys { feed_mm_s: Some(42.5), dynamic_power: true },
         weights: Weights { axis: 12.0, jerk: 1e-6, dof_scale: vec![1.0, 0.5, 2.0], ..Weights::default() },
-        limits: LimitScale { velocity_scale: 0.8, acceleration_scale: 0.5, jerk_scale: 0.25 },
+        limits: LimitSettings {
+            velocity: vec![2.0],
+            acceleration: vec![10.0, 12.0],
+            jerk: vec![5000.0],
+            velocity_scale: 0.8,
+            acceleration_scale: 0.5,
+            jerk_scale: 0.25,
+        },
         solver: SolverKeys {
             backend: Some(Backend::Pcg),
             device: DeviceChoice::Cpu,
@@ -98,7 +105,7 @@ fn the_sample_job_is_the_sample() {
     assert_eq!((job.path.overscan, job.path.rate), (SAMPLE_OVERSCAN, SAMPLE_RATE_HZ));
     let s = &job.solver;
     assert_eq!((s.iterations, s.tolerance, s.segment_length, s.device), (32, None, 16, DeviceChoice::Auto));
-    assert_eq!((&job.weights, job.limits), (&Weights::default(), LimitScale::default()));
+    assert_eq!((&job.weights, &job.limits), (&Weights::default(), &LimitSettings::default()));
     assert_eq!((job.process.feed_mm_s, job.process.dynamic_power, job.output.compare), (None, false, false));
     assert_eq!((job.output.dir.as_path(), &job.output.rerun), (Path::new("out"), &None));
     assert_eq!(JobDocument::sample().job().unwrap(), JobFile::default());
@@ -172,6 +179,8 @@ fn errors_name_the_key_the_value_and_what_is_allowed() {
         ("[weights]\ndof_scale = [1, \"x\"]", "weights.dof_scale[1] = \"x\": expected a number"),
         ("[weights]\nstiffness = 1", "unknown key weights.stiffness (allowed: position, axis,"),
         ("[limits]\njerk_scale = 1.5", "limits.jerk_scale = 1.5: must be a fraction of the URDF limit, 0 < value <= 1"),
+        ("[limits]\nacceleration = [10, -1]", "limits.acceleration[1] = -1: must be a positive number of rad/s^2"),
+        ("[limits]\njerk = [\"fast\"]", "limits.jerk[0] = \"fast\": expected a number"),
         (
             "[solver]\nbackend = \"cuda\"",
             "solver.backend = \"cuda\": expected one of direct, spike, pcg, perframe, dense",

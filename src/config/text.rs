@@ -107,8 +107,23 @@ const TABLES: &[(&str, &str, &[Key])] = &[
     ),
     (
         "limits",
-        "Fractions of each joint's URDF limits that the retimed program may use, 0 < value <= 1",
+        "The rate limits of the retimed program: per joint instead of the URDF's, then fractions of them",
         &[
+            optional(
+                "velocity",
+                "Joint velocity limits, rad/s: one per joint, or one for all (left out: the URDF's)",
+                "[2.62]",
+            ),
+            optional(
+                "acceleration",
+                "Joint acceleration limits, rad/s^2: one per joint, or one for all (left out: the URDF's)",
+                "[10.0]",
+            ),
+            optional(
+                "jerk",
+                "Joint jerk limits, rad/s^3: one per joint, or one for all (left out: the URDF's)",
+                "[5000.0]",
+            ),
             key("velocity_scale", "Of the velocity limits"),
             key("acceleration_scale", "Of the acceleration limits"),
             key("jerk_scale", "Of the jerk limits"),

@@ -11,7 +11,7 @@ use super::solve::{Solution, SolveSettings};
 use crate::memory::peak_rss_bytes;
 use crate::problem::Weights;
 use crate::report::metrics::TrajectoryMetrics;
-use crate::retime::{LimitScale, RetimeReport};
+use crate::retime::{LimitSettings, RetimeReport};
 use crate::solve::{Backend, GpuRun};
 use crate::toolpath::Raster;
 
@@ -47,7 +47,7 @@ pub struct Report {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub feed_nominal_mm_s: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub limits: Option<LimitScale>,
+    pub limits: Option<LimitSettings>,
     /// `run` with the comparison: the per-frame baseline's figures.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub baseline: Option<Baseline>,
@@ -142,7 +142,7 @@ impl Report {
         self.retime = Some(run.retime.clone());
         self.feed_mm_s = Some(run.nominal_feed_mm_s * run.retime.feed);
         self.feed_nominal_mm_s = Some(run.nominal_feed_mm_s);
-        self.limits = Some(settings.limits);
+        self.limits = Some(settings.limits.clone());
         self.time_s.retime = Some(run.time_retime_s);
         self.time_s.files = Some(files_s);
         self.time_s.total = self.started.elapsed().as_secs_f64();

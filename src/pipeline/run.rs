@@ -10,7 +10,10 @@ use crate::config::{JobFile, JobFileError};
 use crate::error::{ErrorKind, Kinded};
 use crate::progress::Progress;
 use crate::report::OutputError;
-use crate::retime::{self, JointRateLimits, LimitScale, Program, RetimeError, RetimeInput, RetimeReport, TimeScaling};
+use crate::retime::{
+    self, JointRateLimits, LimitSettings, LimitsError, Program, RetimeError, RetimeInput, RetimeReport, TimeScaling,
+};
+use crate::robot::Chain;
 use crate::solve::Backend;
 
 #[derive(Debug, Clone)]
@@ -26,7 +29,7 @@ pub struct RunSettings {
     /// Write a rerun recording here (builds with the `rerun` feature).
     pub rerun: Option<std::path::PathBuf>,
     /// Derating of the URDF's rate limits for the retiming.
-    pub limits: LimitScale,
+    pub limits: LimitSettings,
 }
 
 impl RunSettings {
@@ -39,7 +42,7 @@ impl RunSettings {
             compare: job.output.compare,
             rate: job.path.rate,
             rerun: job.output.rerun.clone(),
-            limits: job.limits,
+            limits: job.limits.clone(),
         })
     }
 }
@@ -53,10 +56,13 @@ pub enum RunError {
     #[error("process.feed_mm_s = {0}: the feed must be a positive number of mm/s")]
     Feed(f64),
     #[error(
-        "the retimed program needs a positive, finite velocity, acceleration and jerk limit for every joint; the robot has none for {}",
-        .0.join(", ")
+        "the retimed program needs a positive, finite velocity, acceleration and jerk limit for every joint; the robot has none for {}: give them with {} (rad/s, rad/s^2, rad/s^3; one value per joint, or one for all)",
+        .missing.join(", "),
+        .keys.join(" and ")
     )]
-    Limits(Vec<String>),
+    Limits { missing: Vec<String>, keys: Vec<String> },
+    #[error(transparent)]
+    LimitCount(#[from] LimitsError),
     #[error("rerun recordings need a build with rerun support: `cargo build --release --features rerun`")]
     NoRerun,
     #[cfg(feature = "rerun")]
@@ -77,7 +83,7 @@ impl Kinded for RunError {
             Self::Plan(e) => e.kind(),
             Self::Retime(_) => ErrorKind::Infeasible,
             Self::Feed(_) | Self::NoRerun => ErrorKind::Usage,
-            Self::Limits(_) => ErrorKind::Input,
+            Self::Limits { .. } | Self::LimitCount(_) => ErrorKind::Input,
             Self::RecordingFile { .. } | Self::Output(_) => ErrorKind::Output,
             #[cfg(feature = "rerun")]
             Self::Recording(_) => ErrorKind::Failure,
@@ -119,22 +125,7 @@ fn check(plan: &Plan, settings: &RunSettings) -> Result<f64, RunError> {
     if settings.rerun.is_some() && !cfg!(feature = "rerun") {
         return Err(RunError::NoRerun);
     }
-    let limits = settings.limits.apply(limits(plan));
-    let names = plan.chain.joint_names();
-    let missing: Vec<String> =
-        [("velocity", &limits.velocity), ("acceleration", &limits.acceleration), ("jerk", &limits.jerk)]
-            .into_iter()
-            .flat_map(|(what, values)| {
-                values
-                    .iter()
-                    .zip(&names)
-                    .filter(|(v, _)| !(v.is_finite() && **v > 0.0))
-                    .map(move |(v, joint)| format!("{joint} {what} ({v})"))
-            })
-            .collect();
-    if !missing.is_empty() {
-        return Err(RunError::Limits(missing));
-    }
+    rate_limits(&plan.chain, &settings.limits)?;
     Ok(feed_mm_s)
 }
 
@@ -156,7 +147,7 @@ pub fn finish(
     };
     progress.start("retiming", 0);
     let start = Instant::now();
-    let limits = settings.limits.apply(limits(plan));
+    let limits = rate_limits(&plan.chain, &settings.limits)?;
     let in_image = plan.toolpath.map.image_mask();
     let input = RetimeInput {
         q: &solution.q,
@@ -181,9 +172,46 @@ pub fn finish(
     })
 }
 
-/// The chain's velocity, acceleration and jerk limits.
+/// The limits a program of `chain` may use under `settings`, each joint's
+/// velocity, acceleration and jerk positive and finite, or the error naming
+/// every joint without one and the keys that give them.
+pub fn rate_limits(chain: &Chain, settings: &LimitSettings) -> Result<JointRateLimits, RunError> {
+    let limits = settings.apply(chain_limits(chain))?;
+    let names = chain.joint_names();
+    let mut keys = Vec::new();
+    let mut missing = Vec::new();
+    for (what, values) in
+        [("velocity", &limits.velocity), ("acceleration", &limits.acceleration), ("jerk", &limits.jerk)]
+    {
+        let before = missing.len();
+        missing.extend(
+            values
+                .iter()
+                .zip(&names)
+                .filter(|(v, _)| !(v.is_finite() && **v > 0.0))
+                .map(|(v, j)| format!("{j} {what} ({v})")),
+        );
+        if missing.len() > before {
+            keys.push(format!("--set limits.{what}=[...]"));
+        }
+    }
+    if missing.is_empty() { Ok(limits) } else { Err(RunError::Limits { missing, keys }) }
+}
+
+/// The rate limits of the job's robot, checked before anything is planned.
+pub fn check_rate_limits(job: &JobFile) -> Result<(), RunError> {
+    let chain = crate::robot::load_chain(&job.robot.urdf, job.robot.base.as_deref(), &job.robot.tip)
+        .map_err(PlanError::from)?;
+    rate_limits(&chain, &job.limits).map(|_| ())
+}
+
+/// The plan's robot's velocity, acceleration and jerk limits.
 pub fn limits(plan: &Plan) -> JointRateLimits {
-    let j = &plan.chain.joints;
+    chain_limits(&plan.chain)
+}
+
+fn chain_limits(chain: &Chain) -> JointRateLimits {
+    let j = &chain.joints;
     JointRateLimits {
         velocity: j.iter().map(|j| j.limits.velocity).collect(),
         acceleration: j.iter().map(|j| j.limits.acceleration).collect(),

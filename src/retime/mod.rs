@@ -27,10 +27,10 @@
 
 mod bound;
 mod curve;
+mod limits;
 mod plan;
 mod profile;
 mod program;
-mod scale;
 mod spline;
 
 use rayon::prelude::*;
@@ -40,8 +40,8 @@ use profile::Profile;
 use program::Segment;
 use spline::PathSpline;
 
+pub use limits::{LimitSettings, LimitsError};
 pub use program::{Program, TimeScaling};
-pub use scale::LimitScale;
 
 /// Per-joint limits: rad/s, rad/s^2, rad/s^3.
 #[derive(Clone, Debug)]
