@@ -239,3 +239,24 @@ fn malformed_urdfs_are_named_errors() {
     let err = load_chain(&path, Some("tip"), "upper").unwrap_err();
     assert!(matches!(err, RobotError::NoPath { .. }), "{err}");
 }
+
+/// URDF's acceleration and jerk limit attributes are read also from files
+/// that do not declare version 1.2 (most exported URDFs do not).
+#[test]
+fn acceleration_and_jerk_limits_are_read_without_version_1_2() {
+    let text = std::fs::read_to_string("parts/robots/fr3.urdf").unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    for (name, robot) in [
+        ("none.urdf", text.replace(" version=\"1.2\"", "")),
+        ("older.urdf", text.replace(" version=\"1.2\"", " version=\"1.0\"")),
+        ("declared.urdf", text.clone()),
+    ] {
+        let path = dir.path().join(name);
+        std::fs::write(&path, robot).unwrap();
+        let chain = load_chain(&path, None, "tool").unwrap();
+        for joint in &chain.joints {
+            assert!(joint.limits.acceleration.is_finite() && joint.limits.jerk.is_finite(), "{name}: {}", joint.name);
+        }
+        assert_eq!((chain.joints[0].limits.acceleration, chain.joints[0].limits.jerk), (10.0, 5000.0), "{name}");
+    }
+}

@@ -26,6 +26,7 @@ pub fn chain_from_str(text: &str, path: &Path, base: Option<&str>, tip: &str) ->
             return Err(RobotError::Duplicate { path: path.to_path_buf(), what, name: name.to_string() });
         }
     }
+    let rates = rate_attributes(text);
     let links: HashSet<&str> = robot.links.iter().map(|l| l.name.as_str()).collect();
     let missing = |link: &str| RobotError::MissingLink {
         path: path.to_path_buf(),
@@ -115,7 +116,7 @@ pub fn chain_from_str(text: &str, path: &Path, base: Option<&str>, tip: &str) ->
             kind,
             origin,
             axis: axis_of(joint)?,
-            limits: limits_of(joint)?,
+            limits: with_rates(limits_of(joint)?, rates.get(joint.name.as_str())),
         });
         pending = Isometry3::identity();
     }
@@ -123,6 +124,45 @@ pub fn chain_from_str(text: &str, path: &Path, base: Option<&str>, tip: &str) ->
         return Err(RobotError::NoMovingJoint { base, tip: tip.to_string() });
     }
     Ok(Chain { base, tip: tip.to_string(), joints, tip_offset: pending })
+}
+
+/// Acceleration and jerk limits per joint as the file writes them, also
+/// where it does not declare URDF 1.2 (whose attributes they are; urdf-rs,
+/// like urdfdom, drops them from older files): the same text read as 1.2.
+fn rate_attributes(text: &str) -> HashMap<String, (f64, f64)> {
+    let Some(start) =
+        text.find("<robot").filter(|&at| text[at + 6..].starts_with(|c: char| c.is_whitespace() || c == '>'))
+    else {
+        return HashMap::new();
+    };
+    let Some(end) = text[start..].find('>').map(|e| start + e) else { return HashMap::new() };
+    let tag = &text[start..end];
+    let declared = ["version=\"", "version='"].iter().find_map(|key| {
+        let at = tag.find(key)? + key.len();
+        let quote = key.chars().last()?;
+        tag[at..].find(quote).map(|len| (start + at, start + at + len))
+    });
+    let as_12 = match declared {
+        Some((from, to)) if text[from..to].trim() == "1.2" => return HashMap::new(),
+        Some((from, to)) => format!("{}1.2{}", &text[..from], &text[to..]),
+        None => format!("{} version=\"1.2\"{}", &text[..start + 6], &text[start + 6..]),
+    };
+    // Stricter 1.2 checks may refuse an older file: then it has no such limits to give.
+    let Ok(robot) = urdf_rs::read_from_string(&as_12) else { return HashMap::new() };
+    robot.joints.into_iter().map(|j| (j.name, (j.limit.acceleration, j.limit.jerk))).collect()
+}
+
+/// `limits` with the file's acceleration and jerk limits where it gives them.
+fn with_rates(mut limits: JointLimits, rates: Option<&(f64, f64)>) -> JointLimits {
+    if let Some(&(acceleration, jerk)) = rates {
+        if acceleration.is_finite() && acceleration > 0.0 {
+            limits.acceleration = acceleration;
+        }
+        if jerk.is_finite() && jerk > 0.0 {
+            limits.jerk = jerk;
+        }
+    }
+    limits
 }
 
 fn sorted_names(links: &HashSet<&str>) -> String {
