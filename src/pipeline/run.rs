@@ -110,13 +110,19 @@ fn pitch_mm(plan: &Plan) -> f64 {
 
 /// Solves and retimes a plan.
 pub fn run(plan: &Plan, settings: &RunSettings, progress: &dyn Progress) -> Result<RunOutput, RunError> {
-    check(plan, settings)?;
+    let checked = check(plan, settings)?;
     let solution = solve::solve_plan(plan, &settings.solve, progress)?;
-    finish(plan, settings, solution, progress)
+    retime_solution(plan, settings, solution, checked, progress)
+}
+
+/// What the retiming takes from the settings, checked before any solve.
+struct Checked {
+    feed_mm_s: f64,
+    limits: JointRateLimits,
 }
 
 /// Refuses settings that would fail only after the solve.
-fn check(plan: &Plan, settings: &RunSettings) -> Result<f64, RunError> {
+fn check(plan: &Plan, settings: &RunSettings) -> Result<Checked, RunError> {
     let nominal = pitch_mm(plan) / plan.settings.dt;
     let feed_mm_s = settings.feed_mm_s.unwrap_or(nominal);
     if !(feed_mm_s.is_finite() && feed_mm_s > 0.0) {
@@ -125,8 +131,8 @@ fn check(plan: &Plan, settings: &RunSettings) -> Result<f64, RunError> {
     if settings.rerun.is_some() && !cfg!(feature = "rerun") {
         return Err(RunError::NoRerun);
     }
-    rate_limits(&plan.chain, &settings.limits)?;
-    Ok(feed_mm_s)
+    let limits = rate_limits(&plan.chain, &settings.limits)?;
+    Ok(Checked { feed_mm_s, limits })
 }
 
 /// The rest of a run for a solution of `plan` (e.g. a warm re-solve): the
@@ -137,7 +143,17 @@ pub fn finish(
     solution: Solution,
     progress: &dyn Progress,
 ) -> Result<RunOutput, RunError> {
-    let feed_mm_s = check(plan, settings)?;
+    let checked = check(plan, settings)?;
+    retime_solution(plan, settings, solution, checked, progress)
+}
+
+fn retime_solution(
+    plan: &Plan,
+    settings: &RunSettings,
+    solution: Solution,
+    Checked { feed_mm_s, limits }: Checked,
+    progress: &dyn Progress,
+) -> Result<RunOutput, RunError> {
     let nominal = pitch_mm(plan) / plan.settings.dt;
     let baseline = if settings.compare {
         let s = SolveSettings { backend: Backend::Perframe, ..settings.solve.clone() };
@@ -147,7 +163,6 @@ pub fn finish(
     };
     progress.start("retiming", 0);
     let start = Instant::now();
-    let limits = rate_limits(&plan.chain, &settings.limits)?;
     let in_image = plan.toolpath.map.image_mask();
     let input = RetimeInput {
         q: &solution.q,
