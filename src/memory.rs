@@ -9,6 +9,12 @@ pub fn available_memory() -> Option<u64> {
     Some(kib * 1024)
 }
 
+/// A need of `bytes` that does not fit the available memory: the need and
+/// what is available, in MiB (for the guards that refuse such jobs).
+pub fn shortfall(bytes: u64) -> Option<(u64, u64)> {
+    available_memory().filter(|&available| bytes > available).map(|available| (bytes >> 20, available >> 20))
+}
+
 /// Peak resident set size of this process (VmHWM), where the OS reports it.
 pub fn peak_rss_bytes() -> Option<u64> {
     let status = std::fs::read_to_string("/proc/self/status").ok()?;

@@ -8,7 +8,7 @@ use rayon::prelude::*;
 
 use crate::config::{self, JobFile, JobFileError};
 use crate::error::{ErrorKind, Kinded};
-use crate::memory::available_memory;
+use crate::memory::shortfall;
 use crate::part::{Footprint, Mesh, MeshError, Pose, Surface};
 use crate::progress::Progress;
 use crate::report::{self, OutputError, OutputSet};
@@ -267,12 +267,11 @@ pub struct PlanSummary {
 
 fn check_memory(raster: Raster, overscan: u32) -> Result<(), PlanError> {
     let frames = raster.height as usize * (raster.width as usize + 2 * overscan as usize);
-    let need = frames as u64 * BYTES_PER_FRAME;
-    match available_memory() {
-        Some(available) if need > available => {
-            Err(PlanError::TooLarge { raster, overscan, frames, need_mib: need >> 20, available_mib: available >> 20 })
+    match shortfall(frames as u64 * BYTES_PER_FRAME) {
+        Some((need_mib, available_mib)) => {
+            Err(PlanError::TooLarge { raster, overscan, frames, need_mib, available_mib })
         }
-        _ => Ok(()),
+        None => Ok(()),
     }
 }
 

@@ -246,12 +246,9 @@ const BYTES_PER_CANDIDATE_FRAME: u64 = 260 + 64 + 2 * 2 * 49 * 8 + 6 * 7 * 8 + 1
 
 /// Refuses a batch that would not fit in memory before anything is planned.
 fn check_memory(candidates: usize, frames: usize) -> Result<(), SearchError> {
-    let need = candidates as u64 * frames as u64 * BYTES_PER_CANDIDATE_FRAME;
-    match crate::memory::available_memory() {
-        Some(available) if need > available => {
-            Err(SearchError::TooMany { candidates, frames, need_mib: need >> 20, available_mib: available >> 20 })
-        }
-        _ => Ok(()),
+    match crate::memory::shortfall(candidates as u64 * frames as u64 * BYTES_PER_CANDIDATE_FRAME) {
+        Some((need_mib, available_mib)) => Err(SearchError::TooMany { candidates, frames, need_mib, available_mib }),
+        None => Ok(()),
     }
 }
 

@@ -8,7 +8,7 @@ use super::device::{self, DeviceError};
 use super::plan::Plan;
 use crate::config::{JobFile, JobFileError};
 use crate::error::{ErrorKind, Kinded};
-use crate::memory::available_memory;
+use crate::memory::shortfall;
 use crate::problem::{PathTargets, Problem, Targets, Weights};
 use crate::progress::Progress;
 use crate::report::metrics::{TrajectoryMetrics, trajectory_metrics};
@@ -327,12 +327,9 @@ fn check_memory<const N: usize>(frames: usize, frames_per_block: usize) -> Resul
     let k = frames_per_block;
     // Band: two m x m blocks per k frames; q, trial, g, rhs, delta, diag(H): 6 n-vectors.
     let per_frame = (2 * k * N * N + 6 * N) * 8 + 128;
-    let need = (frames * per_frame) as u64;
-    match available_memory() {
-        Some(available) if need > available => {
-            Err(JobError::TooLarge { frames, dofs: N, need_mib: need >> 20, available_mib: available >> 20 })
-        }
-        _ => Ok(()),
+    match shortfall((frames * per_frame) as u64) {
+        Some((need_mib, available_mib)) => Err(JobError::TooLarge { frames, dofs: N, need_mib, available_mib }),
+        None => Ok(()),
     }
 }
 
