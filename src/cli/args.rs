@@ -176,9 +176,13 @@ pub fn job_folder(job: &JobFile, command: &str, dir: &Path, more: &[&Path]) -> R
     let mut hasher = std::collections::hash_map::DefaultHasher::new();
     job.to_toml(dir).hash(&mut hasher);
     let stamp = Stamp { command: command.into(), job: format!("{:016x}", hasher.finish()) };
+    Ok(OutputSet::job(dir, &job_inputs(job, more), Some(stamp))?)
+}
+
+/// The files `job` reads, and `more`: never replaced by an output.
+pub fn job_inputs<'a>(job: &'a JobFile, more: &[&'a Path]) -> Vec<&'a Path> {
     let inputs = [job.robot.urdf.as_path(), &job.part.mesh, &job.image.file];
-    let inputs: Vec<&Path> = inputs.into_iter().chain(more.iter().copied()).collect();
-    Ok(OutputSet::job(dir, &inputs, Some(stamp))?)
+    inputs.into_iter().chain(more.iter().copied()).collect()
 }
 
 /// Worker threads per core, at most: more only wait on each other.

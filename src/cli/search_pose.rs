@@ -13,7 +13,7 @@ use engrave::pipeline::{Plan, PlanError, PlanSettings, SolveSettings};
 use engrave::report::OutputSet;
 
 use super::Failure;
-use super::args::{Flags, JobArgs, JobSource, SolverArgs, thread_pool};
+use super::args::{Flags, JobArgs, JobSource, SolverArgs, job_inputs, thread_pool};
 use super::bars::Bars;
 use super::solve::print_device;
 
@@ -102,10 +102,9 @@ pub fn search_pose(args: SearchArgs, given: &ArgMatches) -> Result<ExitCode, Fai
     print_device(&settings, &pool, args.quiet)?;
     // search.csv and best.toml join the folder's job: its manifest stays.
     let dir = args.out.clone().unwrap_or_else(|| job.output.dir.clone());
-    let mut inputs = vec![job.robot.urdf.as_path(), &job.part.mesh, &job.image.file];
-    inputs.extend(args.source.inputs());
-    inputs.extend(args.candidates.as_deref());
-    let mut out = OutputSet::job(&dir, &inputs, None)?;
+    let mut more = args.source.inputs();
+    more.extend(args.candidates.as_deref());
+    let mut out = OutputSet::job(&dir, &job_inputs(&job, &more), None)?;
     let plan = Plan::new(PlanSettings::of(&job)?, &progress)?;
     let result =
         pool.install(|| search::search(&plan, candidates, &settings, &score, args.compare_single, &progress))?;

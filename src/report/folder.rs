@@ -89,19 +89,16 @@ impl Folder {
 
     /// `name` in this folder is one of the job's inputs.
     pub fn is_input(&self, name: &str) -> bool {
-        self.dir.join(name).canonicalize().is_ok_and(|real| self.inputs.contains(&real))
+        is_input(&self.dir.join(name), &self.inputs)
     }
 
     /// Refuses to write `name` where it would replace an input.
     pub fn check_not_input(&self, name: &str) -> Result<(), OutputError> {
-        let path = self.dir.join(name);
-        match path.canonicalize() {
-            Ok(real) if self.inputs.contains(&real) => Err(OutputError {
-                path,
-                error: std::io::Error::other("it is an input of this job; write the outputs to another folder"),
-            }),
-            _ => Ok(()),
+        if !self.is_input(name) {
+            return Ok(());
         }
+        let error = std::io::Error::other("it is an input of this job; write the outputs to another folder");
+        Err(OutputError { path: self.dir.join(name), error })
     }
 
     /// Moves the staged files (already in the staging folder under their
@@ -162,6 +159,11 @@ fn recover(dir: &Path, inputs: &[PathBuf]) -> Result<(), OutputError> {
     Ok(())
 }
 
+/// `path` is one of `inputs` (canonical paths).
+fn is_input(path: &Path, inputs: &[PathBuf]) -> bool {
+    path.canonicalize().is_ok_and(|real| inputs.contains(&real))
+}
+
 fn read_manifest(path: &Path) -> Option<Manifest> {
     serde_json::from_str(&std::fs::read_to_string(path).ok()?).ok()
 }
@@ -185,9 +187,8 @@ fn roll_forward(dir: &Path, inputs: &[PathBuf]) -> Result<(), OutputError> {
         if let Some(old) = read_manifest(&dir.join(MANIFEST)) {
             for stale in old.files.iter().filter(|f| !new.files.contains(f)) {
                 let path = dir.join(stale);
-                let is_input = path.canonicalize().is_ok_and(|p| inputs.contains(&p));
                 // Only plain names: a manifest never points outside its folder.
-                if !is_input && Path::new(stale).file_name().is_some_and(|n| n == stale.as_str()) {
+                if !is_input(&path, inputs) && Path::new(stale).file_name().is_some_and(|n| n == stale.as_str()) {
                     let _ = std::fs::remove_file(&path);
                 }
             }
