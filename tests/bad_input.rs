@@ -154,7 +154,7 @@ fn cases() -> Vec<Case> {
         (plan(&["--part", "empty.obj"]), 3, "empty.obj"),
         (plan(&["--part", "garbage.obj"]), 3, "line 1: 'v 1 2': a vertex needs 3 numbers"),
         (plan(&["--part", "badface.obj"]), 3, "line 4: 'f 1 2 x': a face needs 3 vertex numbers"),
-        (solve(&["--robot", "long.urdf", "--tip", "l30"]), 3, "robots with 30 moving joints are not supported"),
+        (plan(&["--robot", "long.urdf", "--tip", "l30"]), 3, "has 30 moving joints; engrave solves chains of 1 to 8"),
         (plan(&["--part", "nan.obj"]), 3, "nan.obj"),
         (plan(&["--part", "a_file"]), 3, "a_file"),
         // Images.

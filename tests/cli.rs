@@ -76,7 +76,8 @@ fn plan_writes_consistent_targets() {
     assert_eq!(plan["frames"], frames);
     assert_eq!(plan["raster"]["width"], 16);
     assert_eq!(plan["overscan"], 3);
-    assert_eq!(plan["tip"], "tool");
+    assert_eq!(plan["tool"]["link"], "tool");
+    assert_eq!(plan["tool"]["standoff"], 0.0);
     assert_eq!(plan["pose"]["x"], 0.5);
     assert!(plan["timings_s"]["ray_cast"].as_f64().unwrap() >= 0.0);
 

@@ -27,8 +27,8 @@ pub struct JobArgs {
     /// Workpiece mesh (OBJ or STL, metres, up axis +z) [default: parts/workpieces/dome.obj]
     #[arg(long, value_name = "FILE")]
     pub part: Option<PathBuf>,
-    /// Workpiece pose in the robot base frame: x,y,z in metres, roll,pitch,yaw in radians
-    /// (rotation Rz(yaw) Ry(pitch) Rx(roll))
+    /// Workpiece pose in the world (cell) frame: x,y,z in metres, roll,pitch,yaw in radians
+    /// (rotation Rz(yaw) Ry(pitch) Rx(roll)); the world is the robot base frame unless --base-pose moves the robot
     #[arg(long, value_name = "X,Y,Z,ROLL,PITCH,YAW", default_value_t = engrave::config::SAMPLE_POSE, allow_hyphen_values = true)]
     pub pose: Pose,
     /// Robot model (URDF) [default: parts/robots/fr3.urdf]
@@ -37,9 +37,21 @@ pub struct JobArgs {
     /// Base link of the kinematic chain [default: the URDF's root link]
     #[arg(long, value_name = "LINK")]
     pub base: Option<String>,
-    /// Tip link of the kinematic chain: the tool frame, whose z axis is the tool axis
+    /// Robot base pose in the world (cell) frame: x,y,z in metres, roll,pitch,yaw in radians, e.g. a pedestal
+    /// or a ceiling mount (the job key robot.base_pose) [default: the world origin]
+    #[arg(long, value_name = "X,Y,Z,ROLL,PITCH,YAW", allow_hyphen_values = true)]
+    pub base_pose: Option<Pose>,
+    /// Tip link of the kinematic chain, which carries the tool (tool.link)
     #[arg(long, value_name = "LINK", default_value_t = SAMPLE_TIP.to_string())]
     pub tip: String,
+    /// Tool centre point in the tip link's frame: x,y,z in metres, roll,pitch,yaw in radians (tool.offset; the
+    /// tool axis, tool.axis, is the TCP frame's +z unless the job says otherwise) [default: the tip link's frame]
+    #[arg(long, value_name = "X,Y,Z,ROLL,PITCH,YAW", allow_hyphen_values = true)]
+    pub tool_offset: Option<Pose>,
+    /// Distance from the TCP to the surface along the tool axis in metres, e.g. a laser's focal distance
+    /// (tool.standoff) [default: 0, the TCP on the surface]
+    #[arg(long, value_name = "M")]
+    pub standoff: Option<f64>,
     /// Resample the image to WIDTHxHEIGHT pixels (one frame per pixel) [default: the image's size]
     #[arg(long, value_name = "WxH")]
     pub raster: Option<Raster>,
@@ -64,7 +76,10 @@ impl JobArgs {
         f.set("pose", value(self.pose))?;
         f.set("robot", value(&self.robot))?;
         f.set("base", value(&self.base))?;
+        f.set("base_pose", value(self.base_pose))?;
         f.set("tip", value(&self.tip))?;
+        f.set("tool_offset", value(self.tool_offset))?;
+        f.set("standoff", value(self.standoff))?;
         f.set("raster", self.raster.map(|r| r.to_string().into()))?;
         f.set("overscan", value(self.overscan))?;
         f.set("power", value([self.power.min, self.power.max]))?;
@@ -120,6 +135,10 @@ pub struct SolverArgs {
     /// not positive definite)
     #[arg(long, value_name = "P", default_value = "f64")]
     pub gpu_precision: PrecisionFlag,
+    /// Exit 4 when the program is outside tolerance (tolerance.position_mm, tolerance.axis_deg) instead of
+    /// writing it marked as such (tolerance.strict)
+    #[arg(long)]
+    pub strict: bool,
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -157,6 +176,7 @@ impl SolverArgs {
             PrecisionFlag::F64 => Precision::F64,
         };
         f.set("gpu_precision", value(precision))?;
+        f.set("strict", value(self.strict))?;
         if let Some(path) = &self.weights {
             f.set("weights", value(Weights::from_file(path)?))?;
         }
@@ -283,7 +303,11 @@ pub const FLAG_KEYS: &[(&str, &str)] = &[
     ("pose", "part.pose"),
     ("robot", "robot.urdf"),
     ("base", "robot.base"),
-    ("tip", "robot.tip"),
+    ("base_pose", "robot.base_pose"),
+    ("tip", "tool.link"),
+    ("tool_offset", "tool.offset"),
+    ("standoff", "tool.standoff"),
+    ("strict", "tolerance.strict"),
     ("overscan", "path.overscan"),
     ("rate", "path.rate"),
     ("feed", "process.feed_mm_s"),

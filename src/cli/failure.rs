@@ -21,6 +21,20 @@ impl Failure {
         Self::new(ErrorKind::Usage, anyhow::Error::msg(message))
     }
 
+    /// `--strict` (tolerance.strict) and a program outside tolerance: exit 4
+    /// after its files are written, marked as such.
+    pub fn strict(job: &engrave::config::JobFile, verdict: &engrave::pipeline::Verdict) -> Result<(), Self> {
+        match verdict.failure() {
+            Some(what) if job.tolerance.strict => Err(Self::new(
+                ErrorKind::Infeasible,
+                anyhow::anyhow!(
+                    "the program is outside tolerance (tolerance.strict): {what}; its files are written and report.json's verdict says where"
+                ),
+            )),
+            _ => Ok(()),
+        }
+    }
+
     pub fn exit_code(&self) -> ExitCode {
         exit_code(self.kind)
     }

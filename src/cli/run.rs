@@ -8,7 +8,7 @@ use std::time::Instant;
 use clap::{ArgMatches, Args};
 
 use engrave::config::JobFile;
-use engrave::pipeline::{self, Plan, PlanSettings, Report, RunOutput, RunSettings};
+use engrave::pipeline::{self, Plan, PlanSettings, Program, Report, RunOutput, RunSettings};
 use engrave::progress::Progress;
 use engrave::report::OutputSet;
 use engrave::retime::JointUtilisation;
@@ -89,27 +89,27 @@ pub fn run(args: RunArgs, given: &ArgMatches) -> Result<ExitCode, Failure> {
             println!("  {}", path.display());
         }
     }
+    Failure::strict(&job, &result.solution.verdict)?;
     Ok(ExitCode::SUCCESS)
 }
 
-/// What a run made, in three lines.
+/// What a run made: the verdict, then three lines of figures.
 pub fn print_summary(result: &RunOutput, out_dir: &Path) {
     let s = &result.solution;
+    let mut verdict = s.verdict.clone();
+    verdict.program = Some(Program::of(&result.retime, result.nominal_feed_mm_s));
+    for line in verdict.lines() {
+        println!("{line}");
+    }
     let m = &s.metrics;
     let r = &result.retime;
-    let feed_note = if r.feed_reduction > 0.0 {
-        format!(" (lowered {:.1}% by {})", 100.0 * r.feed_reduction, r.limiting)
-    } else {
-        String::new()
-    };
     println!(
-        "{} frames, {} on {}, solved in {:.2} s; program {:.1} min at {:.1} mm/s{feed_note}, {} samples at {} Hz",
+        "{} frames, {} on {}, solved in {:.2} s; program {:.1} min, {} samples at {} Hz",
         s.frames,
         s.backend,
         s.device_name(),
         s.time_solve_s,
         r.duration_s / 60.0,
-        result.nominal_feed_mm_s * r.feed,
         r.samples,
         r.rate
     );

@@ -53,6 +53,9 @@ pub fn solve(args: SolveArgs, given: &ArgMatches) -> Result<ExitCode, Failure> {
     let written = pipeline::write_solve(out, &mut plan, &solution, &report)?;
     progress.finish();
     if !args.quiet {
+        for line in solution.verdict.lines() {
+            println!("{line}");
+        }
         let m = &solution.metrics;
         println!(
             "solved {} frames x {} joints with {} on {} in {:.2} s ({} LM iterations); image: pos err mean {:.3e} mm max {:.3e} mm, axis err mean {:.3e} deg max {:.3e} deg; all: qdd peak {:.3} rad/s^2, qddd max {:.1} rad/s^3, limit margin {:.3} rad",
@@ -74,6 +77,7 @@ pub fn solve(args: SolveArgs, given: &ArgMatches) -> Result<ExitCode, Failure> {
             println!("  {}", path.display());
         }
     }
+    Failure::strict(&job, &solution.verdict)?;
     Ok(ExitCode::SUCCESS)
 }
 

@@ -40,12 +40,14 @@ pub const DEFAULT_DEEP_SEGMENT_LENGTH: usize = 4;
 #[serde(default, deny_unknown_fields)]
 pub struct JobFile {
     pub robot: RobotKeys,
+    pub tool: ToolKeys,
     pub part: PartKeys,
     pub image: ImageKeys,
     pub path: PathKeys,
     pub process: ProcessKeys,
     pub weights: Weights,
     pub limits: LimitSettings,
+    pub tolerance: ToleranceKeys,
     pub solver: SolverKeys,
     pub output: OutputKeys,
 }
@@ -58,7 +60,34 @@ pub struct RobotKeys {
     /// `None`: the URDF's root link.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub base: Option<String>,
-    pub tip: String,
+    /// The base link's pose in the world (cell) frame.
+    pub base_pose: Pose,
+}
+
+/// `[tool]`
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ToolKeys {
+    /// The chain's tip link, which carries the tool.
+    pub link: String,
+    /// The tool centre point in the tip link's frame.
+    pub offset: Pose,
+    /// The tool axis in the TCP frame, pointing at the work.
+    pub axis: [f64; 3],
+    /// Metres from the TCP to the surface along the axis.
+    pub standoff: f64,
+}
+
+/// `[tolerance]`: what counts as a program that does what was asked.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ToleranceKeys {
+    /// Tool position error allowed at an image pixel, mm.
+    pub position_mm: f64,
+    /// Tool axis error allowed at an image pixel, degrees.
+    pub axis_deg: f64,
+    /// A program outside tolerance fails the job (exit 4) instead of being marked.
+    pub strict: bool,
 }
 
 /// `[part]`
@@ -137,7 +166,20 @@ pub struct OutputKeys {
 
 impl Default for RobotKeys {
     fn default() -> Self {
-        Self { urdf: sample_robot(), base: None, tip: SAMPLE_TIP.into() }
+        Self { urdf: sample_robot(), base: None, base_pose: Pose::IDENTITY }
+    }
+}
+
+impl Default for ToolKeys {
+    /// The FR3 sample's `tool` link: the engraving head's tip, touching the surface.
+    fn default() -> Self {
+        Self { link: SAMPLE_TIP.into(), offset: Pose::IDENTITY, axis: [0.0, 0.0, 1.0], standoff: 0.0 }
+    }
+}
+
+impl Default for ToleranceKeys {
+    fn default() -> Self {
+        Self { position_mm: 0.1, axis_deg: 1.0, strict: false }
     }
 }
 
@@ -188,12 +230,30 @@ impl Default for OutputKeys {
 impl JobFile {
     /// Checks every value against its allowed range (types were checked when it was read).
     pub fn validate(&self) -> Result<(), JobFileError> {
-        let pose = &self.part.pose;
         let units = [("x", "m"), ("y", "m"), ("z", "m"), ("roll", "rad"), ("pitch", "rad"), ("yaw", "rad")];
-        for ((name, unit), value) in units.into_iter().zip(pose.to_array()) {
-            let why = format!("must be a finite number ({unit})");
-            check(value.is_finite(), &format!("part.pose.{name}"), value, &why)?;
+        for (key, pose) in [
+            ("part.pose", &self.part.pose),
+            ("robot.base_pose", &self.robot.base_pose),
+            ("tool.offset", &self.tool.offset),
+        ] {
+            for ((name, unit), value) in units.into_iter().zip(pose.to_array()) {
+                let why = format!("must be a finite number ({unit})");
+                check(value.is_finite(), &format!("{key}.{name}"), value, &why)?;
+            }
         }
+        let axis = self.tool.axis;
+        let length = axis.iter().map(|a| a * a).sum::<f64>().sqrt();
+        if !(length.is_finite() && length > 1e-9) {
+            let value = toml::Value::from(axis.to_vec());
+            return Err(invalid("tool.axis", value, "must be a nonzero direction [x, y, z] in the TCP frame"));
+        }
+        let standoff = self.tool.standoff;
+        check(standoff.is_finite() && standoff >= 0.0, "tool.standoff", standoff, "must be a number of metres >= 0")?;
+        let tolerance = &self.tolerance;
+        let mm = tolerance.position_mm;
+        check(mm.is_finite() && mm > 0.0, "tolerance.position_mm", mm, "must be a positive number of mm")?;
+        let deg = tolerance.axis_deg;
+        check(deg.is_finite() && deg > 0.0, "tolerance.axis_deg", deg, "must be a positive number of degrees")?;
         let [min, max] = self.image.power;
         if PowerRange::new(min, max).is_none() {
             let value = toml::Value::from(vec![min, max]);

@@ -24,7 +24,17 @@ fn absolute_sample() -> JobFile {
 /// A job with every key away from the sample's value.
 fn everything_set(dir: &Path) -> JobFile {
     JobFile {
-        robot: RobotKeys { urdf: dir.join("arm.urdf"), base: Some("fr3_link0".into()), tip: "flange".into() },
+        robot: RobotKeys {
+            urdf: dir.join("arm.urdf"),
+            base: Some("fr3_link0".into()),
+            base_pose: Pose { x: 0.0, y: 0.2, z: 0.8, roll: 3.1, pitch: 0.0, yaw: -0.5 },
+        },
+        tool: ToolKeys {
+            link: "flange".into(),
+            offset: Pose { x: 0.01, y: 0.0, z: 0.12, roll: 0.0, pitch: 0.3, yaw: 0.0 },
+            axis: [0.0, 1.0, 1.0],
+            standoff: 0.05,
+        },
         part: PartKeys {
             mesh: dir.join("parts/panel.stl"),
             pose: Pose { x: 0.45, y: -0.1, z: 0.27, roll: 0.1, pitch: -0.05, yaw: 1.2 },
@@ -46,6 +56,7 @@ fn everything_set(dir: &Path) -> JobFile {
             acceleration_scale: 0.5,
             jerk_scale: 0.25,
         },
+        tolerance: ToleranceKeys { position_mm: 0.5, axis_deg: 2.0, strict: true },
         solver: SolverKeys {
             backend: Some(Backend::Pcg),
             device: DeviceChoice::Cpu,
@@ -99,7 +110,14 @@ fn every_key_is_documented_in_the_written_file() {
 #[test]
 fn the_sample_job_is_the_sample() {
     let job = JobFile::default();
-    assert_eq!((&job.robot.urdf, &job.robot.base, job.robot.tip.as_str()), (&sample_robot(), &None, SAMPLE_TIP));
+    assert_eq!((&job.robot.urdf, &job.robot.base, job.robot.base_pose), (&sample_robot(), &None, Pose::IDENTITY));
+    let tool = &job.tool;
+    assert_eq!(
+        (tool.link.as_str(), tool.offset, tool.axis, tool.standoff),
+        (SAMPLE_TIP, Pose::IDENTITY, [0.0, 0.0, 1.0], 0.0)
+    );
+    let tolerance = &job.tolerance;
+    assert_eq!((tolerance.position_mm, tolerance.axis_deg, tolerance.strict), (0.1, 1.0, false));
     assert_eq!((&job.part.mesh, &job.image.file, job.part.pose), (&sample_part(), &sample_image(), SAMPLE_POSE));
     assert_eq!((job.image.raster, job.image.power, job.image.invert), (None, [0.0, 1.0], false));
     assert_eq!((job.path.overscan, job.path.rate), (SAMPLE_OVERSCAN, SAMPLE_RATE_HZ));
@@ -171,7 +189,10 @@ fn errors_name_the_key_the_value_and_what_is_allowed() {
         ("[image]\npower = [0.5, 0.2]", "image.power = [0.5, 0.2]: must be [MIN, MAX] with 0 <= MIN <= MAX <= 1"),
         ("[image]\npower = [0.5]", "image.power = [0.5]: expected an array of length 2"),
         ("[part.pose]\nq = 1", "unknown key part.pose.q (allowed: x, y, z, roll, pitch, yaw)"),
-        ("[imag]\nfile = \"x.png\"", "unknown key imag (allowed: robot, part, image, path, process, weights, limits"),
+        (
+            "[imag]\nfile = \"x.png\"",
+            "unknown key imag (allowed: robot, tool, part, image, path, process, weights, limits, tolerance",
+        ),
         ("[path]\noverscan = -1", "path.overscan = -1: expected a whole number from 0 to 4294967295"),
         ("[path]\nrate = 0", "path.rate = 0: must be a positive number of Hz"),
         ("[process]\nfeed_mm_s = -3", "process.feed_mm_s = -3: must be a positive number of mm/s"),
@@ -197,6 +218,15 @@ fn errors_name_the_key_the_value_and_what_is_allowed() {
         ("[output]\ncompare = \"yes\"", "output.compare = \"yes\": expected a boolean"),
         ("image = 3", "image = 3: expected a table"),
         ("[robot]\nurdf = 3", "robot.urdf = 3: expected a path (a string)"),
+        ("[robot]\ntip = \"tool\"", "unknown key robot.tip (allowed: urdf, base, base_pose)"),
+        ("[robot.base_pose]\nroll = inf", "robot.base_pose.roll = inf: must be a finite number (rad)"),
+        ("[tool.offset]\nz = nan", "tool.offset.z = nan: must be a finite number (m)"),
+        ("[tool]\naxis = [0, 0, 0]", "tool.axis = [0, 0, 0]: must be a nonzero direction [x, y, z] in the TCP frame"),
+        ("[tool]\naxis = [0, 1]", "tool.axis = [0, 1]: expected an array of length 3"),
+        ("[tool]\nstandoff = -0.01", "tool.standoff = -0.01: must be a number of metres >= 0"),
+        ("[tolerance]\nposition_mm = 0", "tolerance.position_mm = 0: must be a positive number of mm"),
+        ("[tolerance]\naxis_deg = -1", "tolerance.axis_deg = -1: must be a positive number of degrees"),
+        ("[tolerance]\nstrict = 1", "tolerance.strict = 1: expected a boolean"),
     ];
     for (text, message) in cases {
         let error = error_text(dir.path(), text);

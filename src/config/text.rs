@@ -29,7 +29,26 @@ const TABLES: &[(&str, &str, &[Key])] = &[
         &[
             key("urdf", "Robot model (URDF)"),
             optional("base", "Base link of the chain (left out: the URDF's root link)", "\"fr3_link0\""),
-            key("tip", "Tip link: the tool frame, whose z axis is the tool axis"),
+            key(
+                "base_pose",
+                "The base link's pose in the world (cell) frame: x, y, z in metres, roll, pitch, yaw in radians, rotation Rz(yaw) Ry(pitch) Rx(roll)",
+            ),
+        ],
+    ),
+    (
+        "tool",
+        "The tool on the chain's tip link",
+        &[
+            key("link", "Tip link of the chain, which carries the tool"),
+            key(
+                "offset",
+                "Tool centre point (TCP) in the tip link's frame: x, y, z in metres, roll, pitch, yaw in radians",
+            ),
+            key("axis", "Tool axis in the TCP frame, pointing at the work: [x, y, z]"),
+            key(
+                "standoff",
+                "Metres from the TCP to the surface along the axis (a laser's focal distance): the TCP is held this far above each target",
+            ),
         ],
     ),
     (
@@ -39,7 +58,7 @@ const TABLES: &[(&str, &str, &[Key])] = &[
             key("mesh", "Mesh: OBJ (vertex normals used when present) or STL, metres, up axis +z"),
             key(
                 "pose",
-                "Pose in the robot base frame: x, y, z in metres, roll, pitch, yaw in radians, rotation Rz(yaw) Ry(pitch) Rx(roll)",
+                "Pose in the world (cell) frame: x, y, z in metres, roll, pitch, yaw in radians, rotation Rz(yaw) Ry(pitch) Rx(roll)",
             ),
         ],
     ),
@@ -130,6 +149,15 @@ const TABLES: &[(&str, &str, &[Key])] = &[
         ],
     ),
     (
+        "tolerance",
+        "What a program must reach at every image pixel to pass its verdict",
+        &[
+            key("position_mm", "Tool position error, mm"),
+            key("axis_deg", "Tool axis error, degrees"),
+            key("strict", "Fail the job (exit 4) when the program is outside tolerance, instead of marking it"),
+        ],
+    ),
+    (
         "solver",
         "The whole-trajectory solve",
         &[
@@ -201,9 +229,7 @@ impl JobFile {
                 out += &format!("# {}\n", key.doc);
                 match values.and_then(|v| v.get(key.name)) {
                     Some(value) => {
-                        if key.name == "pose" {
-                            out += &degrees(&self.part.pose);
-                        }
+                        out += &degrees(value);
                         out += &format!("{} = {value}\n", key.name);
                     }
                     None => out += &format!("# {} = {}\n", key.name, key.example.unwrap_or_default()),
@@ -220,10 +246,16 @@ pub(super) fn documented_keys() -> impl Iterator<Item = (&'static str, impl Iter
     TABLES.iter().map(|(name, _, keys)| (*name, keys.iter().map(|k| k.name)))
 }
 
-/// The pose's angles in degrees, as a comment line: easier to read than radians.
-fn degrees(pose: &crate::part::Pose) -> String {
-    let [roll, pitch, yaw] = [pose.roll, pose.pitch, pose.yaw].map(f64::to_degrees);
-    format!("# (in degrees: roll {roll:.3}, pitch {pitch:.3}, yaw {yaw:.3})\n")
+/// A pose's angles in degrees, as a comment line (easier to read than
+/// radians); nothing for a value that is not a pose.
+fn degrees(value: &Value) -> String {
+    let angle = |name: &str| value.get(name).and_then(Value::as_float).map(f64::to_degrees);
+    match (angle("roll"), angle("pitch"), angle("yaw")) {
+        (Some(roll), Some(pitch), Some(yaw)) => {
+            format!("# (in degrees: roll {roll:.3}, pitch {pitch:.3}, yaw {yaw:.3})\n")
+        }
+        _ => String::new(),
+    }
 }
 
 /// `path` relative to `dir` when it lies inside it, else absolute.

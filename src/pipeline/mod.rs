@@ -12,6 +12,7 @@ mod run;
 pub mod search;
 mod session;
 mod solve;
+mod verdict;
 
 pub use device::{DeviceError, default_backend, describe as describe_device, gpu, on_gpu};
 #[cfg(feature = "rerun")]
@@ -24,6 +25,7 @@ pub use run::{RunError, RunOutput, RunSettings, check_rate_limits, finish, limit
 pub use session::SessionRecording;
 pub use session::{Axis, Change, DEFAULT_TOLERANCE, ReposeError, Session, SolveRecord};
 pub use solve::{
-    JobError, Solution, SolveFrom, SolveSettings, build_problem, evaluate_trajectory, gpu_settings, problem_with_rest,
-    solve_plan, solve_plan_from, solver, targets, windows,
+    Evaluation, JobError, Solution, SolveFrom, SolveSettings, build_problem, evaluate_trajectory, gpu_settings,
+    problem_with_rest, solve_plan, solve_plan_from, solver, targets, windows,
 };
+pub use verdict::{Closest, JointLimits, Pixel, Program, Tolerance, TrackedPixel, Tracking, Verdict};

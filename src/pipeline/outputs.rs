@@ -155,12 +155,12 @@ pub fn reversal_picture(plan: &Plan, solution: &Solution, baseline: &Solution) -
     picture
 }
 
-/// The chain's joint origins and tool point at `q` (base frame, m): the
-/// robot drawn as one line strip.
+/// The chain's base, joint origins, tip, TCP and working point at `q`
+/// (world frame, m): the robot and its tool drawn as one line strip.
 pub fn link_points(chain: &crate::robot::Chain, q: &[f64]) -> Vec<[f32; 3]> {
     use nalgebra::{Isometry3, Translation3, UnitQuaternion};
     let point = |t: &Isometry3<f64>| t.translation.vector.map(|v| v as f32).into();
-    let mut t = Isometry3::identity();
+    let mut t = chain.mount;
     let mut points = vec![point(&t)];
     for (joint, &qj) in chain.joints.iter().zip(q) {
         t *= joint.origin;
@@ -174,8 +174,10 @@ pub fn link_points(chain: &crate::robot::Chain, q: &[f64]) -> Vec<[f32; 3]> {
             }
         };
     }
-    t *= chain.tip_offset;
-    points.push(point(&t));
+    for step in [chain.tip_offset, chain.tool.offset, chain.tool.working_frame()] {
+        t *= step;
+        points.push(point(&t));
+    }
     points
 }
 

@@ -6,13 +6,13 @@ use std::time::Instant;
 
 use rayon::prelude::*;
 
-use crate::config::{self, JobFile, JobFileError};
+use crate::config::{self, JobFile, JobFileError, ToolKeys};
 use crate::error::{ErrorKind, Kinded};
 use crate::memory::shortfall;
 use crate::part::{Footprint, Mesh, MeshError, Pose, Surface};
 use crate::progress::Progress;
 use crate::report::{self, OutputError, OutputSet};
-use crate::robot::{Chain, Reach, RobotError, load_chain};
+use crate::robot::{Chain, Reach, RobotError, Tool, load_chain};
 use crate::toolpath::{PowerRange, ProcessImage, ProcessImageError, Raster, Toolpath, ToolpathError, ToolpathSpec};
 
 /// Everything that defines a plan.
@@ -21,7 +21,10 @@ pub struct PlanSettings {
     pub robot: PathBuf,
     /// Chain base link; `None` takes the URDF's root link.
     pub base: Option<String>,
-    pub tip: String,
+    /// The base link's pose in the world frame.
+    pub mount: Pose,
+    /// The tip link and the tool on it.
+    pub tool: ToolKeys,
     pub part: PathBuf,
     pub pose: Pose,
     pub image: PathBuf,
@@ -39,7 +42,8 @@ impl PlanSettings {
         Self {
             robot: config::sample_robot(),
             base: None,
-            tip: config::SAMPLE_TIP.into(),
+            mount: Pose::IDENTITY,
+            tool: ToolKeys::default(),
             part: config::sample_part(),
             pose: config::SAMPLE_POSE,
             image: config::sample_image(),
@@ -58,7 +62,8 @@ impl PlanSettings {
         Ok(Self {
             robot: job.robot.urdf.clone(),
             base: job.robot.base.clone(),
-            tip: job.robot.tip.clone(),
+            mount: job.robot.base_pose,
+            tool: job.tool.clone(),
             part: job.part.mesh.clone(),
             pose: job.part.pose,
             image: job.image.file.clone(),
@@ -142,8 +147,9 @@ const BYTES_PER_FRAME: u64 = 260;
 impl Plan {
     pub fn new(settings: PlanSettings, progress: &dyn Progress) -> Result<Self, PlanError> {
         let mut timings = Timings::default();
-        let chain =
-            timings.time("load_robot", || load_chain(&settings.robot, settings.base.as_deref(), &settings.tip))?;
+        let chain = timings
+            .time("load_robot", || load_chain(&settings.robot, settings.base.as_deref(), &settings.tool.link))?;
+        let chain = Chain { tool: tool_of(&settings.tool), mount: settings.mount.isometry(), ..chain };
         let surface = timings.time("load_part", || {
             Mesh::load(&settings.part).and_then(|mesh| Surface::new(mesh, &settings.pose, &settings.part))
         })?;
@@ -228,7 +234,8 @@ impl Plan {
             pose: self.settings.pose,
             robot: self.settings.robot.display().to_string(),
             base: self.chain.base.clone(),
-            tip: self.chain.tip.clone(),
+            base_pose: self.settings.mount,
+            tool: self.settings.tool.clone(),
             joints: self.chain.joint_names().into_iter().map(String::from).collect(),
             part: self.settings.part.display().to_string(),
             image: self.settings.image.display().to_string(),
@@ -255,7 +262,8 @@ pub struct PlanSummary {
     pub pose: Pose,
     pub robot: String,
     pub base: String,
-    pub tip: String,
+    pub base_pose: Pose,
+    pub tool: ToolKeys,
     pub joints: Vec<String>,
     pub part: String,
     pub image: String,
@@ -263,6 +271,16 @@ pub struct PlanSummary {
     pub invert: bool,
     pub columns: Vec<&'static str>,
     pub timings_s: std::collections::BTreeMap<String, f64>,
+}
+
+/// The tool as the kinematics take it (the job checked the axis is nonzero).
+pub fn tool_of(keys: &ToolKeys) -> Tool {
+    let [x, y, z] = keys.axis;
+    Tool {
+        offset: keys.offset.isometry(),
+        axis: nalgebra::Unit::new_normalize(nalgebra::Vector3::new(x, y, z)),
+        standoff: keys.standoff,
+    }
 }
 
 fn check_memory(raster: Raster, overscan: u32) -> Result<(), PlanError> {

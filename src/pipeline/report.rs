@@ -8,6 +8,7 @@ use serde::Serialize;
 use super::plan::Plan;
 use super::run::{RunOutput, RunSettings};
 use super::solve::{Solution, SolveSettings};
+use super::verdict::{Program, Verdict};
 use crate::memory::peak_rss_bytes;
 use crate::problem::Weights;
 use crate::report::metrics::TrajectoryMetrics;
@@ -36,6 +37,8 @@ pub struct Report {
     pub time_s: Times,
     pub peak_rss_bytes: Option<u64>,
     pub metrics: TrajectoryMetrics,
+    /// Tracking, joint limits and (`run`) the retimed program, against the job's tolerance.
+    pub verdict: Verdict,
     pub weights: Weights,
     pub raster: Raster,
     pub overscan: u32,
@@ -125,6 +128,7 @@ impl Report {
             },
             peak_rss_bytes: peak_rss_bytes(),
             metrics: s.metrics.clone(),
+            verdict: s.verdict.clone(),
             weights: settings.weights.clone(),
             raster: plan.raster,
             overscan: plan.settings.overscan,
@@ -140,6 +144,7 @@ impl Report {
     /// Adds a run's retiming, feed, limits and baseline, and the seconds its files took.
     pub fn add_run(&mut self, run: &RunOutput, settings: &RunSettings, files_s: f64) {
         self.retime = Some(run.retime.clone());
+        self.verdict.program = Some(Program::of(&run.retime, run.nominal_feed_mm_s));
         self.feed_mm_s = Some(run.nominal_feed_mm_s * run.retime.feed);
         self.feed_nominal_mm_s = Some(run.nominal_feed_mm_s);
         self.limits = Some(settings.limits.clone());

@@ -215,7 +215,7 @@ pub fn rate_limits(chain: &Chain, settings: &LimitSettings) -> Result<JointRateL
 
 /// The rate limits of the job's robot, checked before anything is planned.
 pub fn check_rate_limits(job: &JobFile) -> Result<(), RunError> {
-    let chain = crate::robot::load_chain(&job.robot.urdf, job.robot.base.as_deref(), &job.robot.tip)
+    let chain = crate::robot::load_chain(&job.robot.urdf, job.robot.base.as_deref(), &job.tool.link)
         .map_err(PlanError::from)?;
     rate_limits(&chain, &job.limits).map(|_| ())
 }

@@ -344,7 +344,9 @@ fn solve_batch_fixed<const N: usize>(
         None => (out.time_s - out.time_init_s, "cpu".to_string()),
     };
     let metrics = (0..paths.len())
-        .map(|b| solve::evaluate_trajectory(&problem, &nominal.chain, &out.q, b, &paths[b].map))
+        .map(|b| {
+            solve::evaluate_trajectory(&problem, &nominal.chain, &out.q, b, &paths[b].map, settings.tolerance).metrics
+        })
         .collect();
     let timing = BatchTiming { batch: paths.len(), solve_s, init_s: out.time_init_s, iterations: out.lm.iterations };
     Ok((metrics, timing, device))

@@ -6,6 +6,7 @@ use nalgebra::SVector;
 
 use super::device::{self, DeviceError};
 use super::plan::Plan;
+use super::verdict::{JointLimits, Tolerance, Tracking, Verdict};
 use crate::config::{JobFile, JobFileError};
 use crate::error::{ErrorKind, Kinded};
 use crate::memory::shortfall;
@@ -37,6 +38,8 @@ pub struct SolveSettings {
     pub replays: Option<Replays>,
     /// GPU: band and factors in f32 (a measurement option).
     pub single: bool,
+    /// What the verdict allows.
+    pub tolerance: Tolerance,
 }
 
 impl Default for SolveSettings {
@@ -52,6 +55,7 @@ impl Default for SolveSettings {
             deep_segment_length: crate::config::DEFAULT_DEEP_SEGMENT_LENGTH,
             replays: None,
             single: false,
+            tolerance: Tolerance::default(),
         }
     }
 }
@@ -74,6 +78,7 @@ impl SolveSettings {
             pcg: PcgSettings { tolerance: s.cg_tolerance, max_iterations: s.cg_steps },
             single: s.precision == Precision::F32,
             replays: None,
+            tolerance: Tolerance::of(&job.tolerance),
         })
     }
 }
@@ -143,6 +148,7 @@ pub struct Solution {
     /// The solve, initialization included.
     pub time_solve_s: f64,
     pub metrics: TrajectoryMetrics,
+    pub verdict: Verdict,
     pub final_cost: f64,
     /// Present when the solve ran on a GPU.
     pub gpu: Option<GpuRun>,
@@ -214,7 +220,9 @@ fn solve_fixed<const N: usize>(
         None => Start::Initialize(map),
     };
     let out = solve::solve(&problem, start, &mut solver, &settings.lm, progress)?;
-    let metrics = evaluate_trajectory(&problem, &plan.chain, &out.q, 0, &map);
+    let Evaluation { metrics, tracking } =
+        evaluate_trajectory(&problem, &plan.chain, &out.q, 0, &map, settings.tolerance);
+    let verdict = Verdict::new(tracking, JointLimits::of(&out.q, &plan.chain, &map));
     Ok(Solution {
         final_cost: out.final_cost[0],
         q: out.q,
@@ -227,6 +235,7 @@ fn solve_fixed<const N: usize>(
         time_init_s: out.time_init_s,
         time_solve_s: out.time_s,
         metrics,
+        verdict,
         gpu: out.gpu,
     })
 }
@@ -333,14 +342,21 @@ fn check_memory<const N: usize>(frames: usize, frames_per_block: usize) -> Resul
     }
 }
 
-/// The metrics of trajectory `b` of a batch (`q` holds every trajectory).
+/// A trajectory's metrics and how it tracks its image.
+pub struct Evaluation {
+    pub metrics: TrajectoryMetrics,
+    pub tracking: Tracking,
+}
+
+/// The metrics and tracking of trajectory `b` of a batch (`q` holds every trajectory).
 pub fn evaluate_trajectory<const N: usize>(
     problem: &Problem<N>,
     chain: &Chain,
     q: &[f64],
     b: usize,
     map: &FrameMap,
-) -> TrajectoryMetrics {
+    tolerance: Tolerance,
+) -> Evaluation {
     let t = problem.frames();
     let q = &q[b * t * N..(b + 1) * t * N];
     let (mut pos, mut axis) = (vec![0.0; t], vec![0.0; t]);
@@ -349,7 +365,10 @@ pub fn evaluate_trajectory<const N: usize>(
         pos[f] = (p - problem.targets.position[b * t + f]).norm();
         axis[f] = z.angle(&problem.targets.axis[b * t + f]);
     }
-    trajectory_metrics(q, chain, problem.dt, &pos, &axis, &map.image_mask())
+    Evaluation {
+        metrics: trajectory_metrics(q, chain, problem.dt, &pos, &axis, &map.image_mask()),
+        tracking: Tracking::of(&pos, &axis, map, tolerance),
+    }
 }
 
 /// `batch` windows of `horizon` frames spread evenly over trajectory 0 of

@@ -1,4 +1,4 @@
-use nalgebra::{Isometry3, Unit, Vector3};
+use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
 
 use super::RobotError;
 
@@ -35,7 +35,42 @@ pub struct ChainJoint {
     pub limits: JointLimits,
 }
 
-/// A serial kinematic chain from `base` to `tip`.
+/// Moving joints a chain may have: the solver's kernels are built for 1 to 8.
+pub const MAX_JOINTS: usize = 8;
+
+/// The tool on the tip link: where its centre point (TCP) is, which way it
+/// points and how far it stands off the surface.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Tool {
+    /// The TCP in the tip link's frame.
+    pub offset: Isometry3<f64>,
+    /// The tool axis in the TCP frame, pointing at the work.
+    pub axis: Unit<Vector3<f64>>,
+    /// Metres from the TCP to the surface along the axis (a laser's focal distance).
+    pub standoff: f64,
+}
+
+impl Default for Tool {
+    /// The tip link's frame, its +z axis, touching the surface.
+    fn default() -> Self {
+        Self { offset: Isometry3::identity(), axis: Vector3::z_axis(), standoff: 0.0 }
+    }
+}
+
+impl Tool {
+    /// TCP frame -> working frame: `standoff` along the axis, z turned onto
+    /// the axis. The objectives put this frame's origin on the surface point
+    /// and its z axis along the inward normal, so the TCP sits `standoff` above.
+    pub fn working_frame(&self) -> Isometry3<f64> {
+        let axis = self.axis.into_inner();
+        // Any turn taking z to the axis will do: only the axis is constrained.
+        let turn = UnitQuaternion::rotation_between(&Vector3::z(), &axis)
+            .unwrap_or_else(|| UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI));
+        Isometry3::from_parts(Translation3::from(axis * self.standoff), turn)
+    }
+}
+
+/// A serial kinematic chain from `base` to `tip`, mounted in the cell, with its tool.
 #[derive(Debug, Clone)]
 pub struct Chain {
     pub base: String,
@@ -43,9 +78,22 @@ pub struct Chain {
     pub joints: Vec<ChainJoint>,
     /// Fixed transform from the last moving joint's frame to the tip frame.
     pub tip_offset: Isometry3<f64>,
+    pub tool: Tool,
+    /// The base link's pose in the world (cell) frame, where the part is placed.
+    pub mount: Isometry3<f64>,
 }
 
 impl Chain {
+    /// Last moving joint's frame -> the working frame (see [`Tool::working_frame`]).
+    pub fn working_offset(&self) -> Isometry3<f64> {
+        self.tip_offset * self.tool.offset * self.tool.working_frame()
+    }
+
+    /// The first joint's frame in the world: the mount, then its URDF origin.
+    pub fn first_origin(&self) -> Isometry3<f64> {
+        self.mount * self.joints[0].origin
+    }
+
     pub fn dofs(&self) -> usize {
         self.joints.len()
     }

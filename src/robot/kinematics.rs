@@ -7,7 +7,8 @@ use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, SMatrix, SVector, Translat
 
 use super::{Chain, ChainJoint, JointKind, RobotError};
 
-/// Tool position and axis (the tip frame's z axis) with their Jacobians.
+/// The working point and the tool axis (the working frame's z axis, see
+/// [`super::Tool`]) in the world frame, with their Jacobians.
 #[derive(Debug, Clone, Copy)]
 pub struct ToolState<const N: usize> {
     pub rotation: Rotation3<f64>,
@@ -64,10 +65,15 @@ impl<const N: usize> Kinematics<N> {
             axis: j.axis,
             along_z: j.axis.into_inner() == Vector3::z(),
         };
+        let mut joints: [JointStep; N] = std::array::from_fn(|i| step(&chain.joints[i]));
+        let first = chain.first_origin();
+        joints[0].rotation = *first.rotation.to_rotation_matrix().matrix();
+        joints[0].translation = first.translation.vector;
+        let working = chain.working_offset();
         Ok(Self {
-            joints: std::array::from_fn(|i| step(&chain.joints[i])),
-            tip_rotation: *chain.tip_offset.rotation.to_rotation_matrix().matrix(),
-            tip_translation: chain.tip_offset.translation.vector,
+            joints,
+            tip_rotation: *working.rotation.to_rotation_matrix().matrix(),
+            tip_translation: working.translation.vector,
         })
     }
 
@@ -83,14 +89,14 @@ impl<const N: usize> Kinematics<N> {
         (joints, self.tip_rotation, self.tip_translation)
     }
 
-    /// Pose of the tip frame in the base frame.
+    /// Pose of the working frame in the world frame.
     pub fn tip_pose(&self, q: &SVector<f64, N>) -> Isometry3<f64> {
         let f = self.frames(q);
         let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(f.rotation));
         Isometry3::from_parts(Translation3::from(f.position), rotation)
     }
 
-    /// Tool point and tool axis (tip z axis) only: the cheapest evaluation.
+    /// Working point and tool axis only: the cheapest evaluation.
     pub fn tool_point_axis(&self, q: &SVector<f64, N>) -> (Point3<f64>, Vector3<f64>) {
         let f = self.frames(q);
         (Point3::from(f.position), f.rotation.column(2).into_owned())
@@ -121,7 +127,7 @@ impl<const N: usize> Kinematics<N> {
         }
     }
 
-    /// The full 6 x N geometric Jacobian of the tip (linear rows, then angular rows).
+    /// The full 6 x N geometric Jacobian of the working frame (linear rows, then angular rows).
     pub fn geometric_jacobian(&self, q: &SVector<f64, N>) -> SMatrix<f64, 6, N> {
         let f = self.frames(q);
         let mut jac = SMatrix::<f64, 6, N>::zeros();

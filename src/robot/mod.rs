@@ -6,7 +6,7 @@ mod kinematics;
 mod reach;
 mod urdf;
 
-pub use chain::{Chain, ChainJoint, JointKind, JointLimits};
+pub use chain::{Chain, ChainJoint, JointKind, JointLimits, MAX_JOINTS, Tool};
 pub use kinematics::{JointDescription, Kinematics, ToolState};
 pub use reach::Reach;
 pub use urdf::load_chain;
@@ -40,12 +40,21 @@ pub enum RobotError {
     DofMismatch { base: String, tip: String, expected: usize, found: usize },
     #[error("the chain from '{base}' to '{tip}' has no moving joint")]
     NoMovingJoint { base: String, tip: String },
+    #[error(
+        "the chain has locked joints (lower and upper limits equal): '{joints}'; make them fixed joints in the URDF or end the chain before them (tool.link)"
+    )]
+    Locked { joints: String },
+    #[error(
+        "the chain from '{base}' to '{tip}' has {found} moving joints; engrave solves chains of 1 to {max} (end the chain earlier with tool.link, or fix joints in the URDF)",
+        max = MAX_JOINTS
+    )]
+    TooManyJoints { base: String, tip: String, found: usize },
     #[error("joint '{0}' has no <limit> (a {1} joint needs lower, upper and velocity limits)")]
     NoLimit(String, &'static str),
     #[error("{path}: two {what}s are named '{name}'; names must be unique")]
     Duplicate { path: PathBuf, what: &'static str, name: String },
     #[error(
-        "joint '{joint}' of the chain mimics joint '{master}': coupled joints are not supported; end the chain before it (--tip) or remove the <mimic>"
+        "joint '{joint}' of the chain mimics joint '{master}': coupled joints are not supported; end the chain before it (tool.link) or remove the <mimic>"
     )]
     Mimic { joint: String, master: String },
 }

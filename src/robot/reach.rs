@@ -2,7 +2,7 @@
 //! any solve: the tool cannot be farther from the shoulder than the sum of
 //! the link lengths beyond it.
 
-use nalgebra::{Isometry3, Point3, Vector3};
+use nalgebra::{Point3, Vector3};
 
 use super::{Chain, JointKind};
 
@@ -21,7 +21,7 @@ pub struct Reach {
 
 impl Reach {
     pub fn of(chain: &Chain) -> Self {
-        let mut frame = Isometry3::identity();
+        let mut frame = chain.mount;
         let mut frames = Vec::with_capacity(chain.dofs());
         for joint in &chain.joints {
             frame *= joint.origin;
@@ -45,8 +45,9 @@ impl Reach {
             .map(|j| j.limits.lower.abs().max(j.limits.upper.abs()))
             .sum();
         let beyond_shoulder = links + travel;
-        let offset = chain.tip_offset.translation.vector;
-        let tool_axis = chain.tip_offset.rotation * Vector3::z();
+        let working = chain.working_offset();
+        let offset = working.translation.vector;
+        let tool_axis = working.rotation * Vector3::z();
         let last_is_revolute = chain.joints[last].kind == JointKind::Revolute;
         let wrist = (last_is_revolute && offset.cross(&tool_axis).norm() <= 1e-9 * offset.norm().max(1.0))
             .then(|| (offset.dot(&tool_axis), beyond_shoulder));

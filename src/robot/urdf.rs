@@ -5,7 +5,7 @@ use std::path::Path;
 
 use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
 
-use super::{Chain, ChainJoint, JointKind, JointLimits, RobotError};
+use super::{Chain, ChainJoint, JointKind, JointLimits, MAX_JOINTS, RobotError, Tool};
 
 /// Loads the serial chain from `base` (default: the URDF's root link) to `tip`.
 pub fn load_chain(path: &Path, base: Option<&str>, tip: &str) -> Result<Chain, RobotError> {
@@ -123,7 +123,22 @@ pub fn chain_from_str(text: &str, path: &Path, base: Option<&str>, tip: &str) ->
     if joints.is_empty() {
         return Err(RobotError::NoMovingJoint { base, tip: tip.to_string() });
     }
-    Ok(Chain { base, tip: tip.to_string(), joints, tip_offset: pending })
+    let locked: Vec<String> =
+        joints.iter().filter(|j| j.limits.lower == j.limits.upper).map(|j| j.name.clone()).collect();
+    if !locked.is_empty() {
+        return Err(RobotError::Locked { joints: locked.join("', '") });
+    }
+    if joints.len() > MAX_JOINTS {
+        return Err(RobotError::TooManyJoints { base, tip: tip.to_string(), found: joints.len() });
+    }
+    Ok(Chain {
+        base,
+        tip: tip.to_string(),
+        joints,
+        tip_offset: pending,
+        tool: Tool::default(),
+        mount: Isometry3::identity(),
+    })
 }
 
 /// Acceleration and jerk limits per joint as the file writes them, also
@@ -216,8 +231,8 @@ fn limits_of(joint: &urdf_rs::Joint) -> Result<JointLimits, RobotError> {
         if !l.lower.is_finite() {
             return Err(bad(joint, "lower limit", l.lower, "expected a finite number"));
         }
-        if !(l.upper.is_finite() && l.upper > l.lower) {
-            return Err(bad(joint, "upper limit", l.upper, "expected a finite number above the lower limit"));
+        if !(l.upper.is_finite() && l.upper >= l.lower) {
+            return Err(bad(joint, "upper limit", l.upper, "expected a finite number not below the lower limit"));
         }
         (l.lower, l.upper)
     };
