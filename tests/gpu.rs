@@ -3,6 +3,7 @@
 //! ends with a summary line. On the device machine: `cargo test --test gpu`
 //! (or the copied binary, see scripts/gpu-check.sh).
 
+use std::f64::consts::FRAC_PI_2;
 use std::panic::{AssertUnwindSafe, catch_unwind};
 
 use engrave::pipeline::{self, Plan, PlanSettings, SolveSettings, build_problem, gpu_settings, solve_plan, windows};
@@ -161,6 +162,53 @@ fn the_sample_matches_the_cpu_at_288x228() {
     }
 }
 
+/// A 6-joint arm on the card: the UR5e mounted off the world origin, with a
+/// tool offset from the job (both folded into the kinematics the kernels
+/// get), solves like the CPU in f64 with every device backend.
+fn a_six_joint_arm_with_a_tool_and_a_mount_matches_the_cpu() {
+    use engrave::config::ToolKeys;
+    use engrave::part::Pose;
+    let mount = Pose { x: 0.1, y: 0.2, z: 0.05, roll: 0.0, pitch: 0.0, yaw: 0.3 };
+    let part = mount.isometry() * Pose { x: 0.6, y: 0.0, z: 0.1, roll: 0.0, pitch: 0.0, yaw: FRAC_PI_2 }.isometry();
+    let (roll, pitch, yaw) = part.rotation.euler_angles();
+    let t = part.translation.vector;
+    let arm = PlanSettings {
+        robot: std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("parts/robots/ur5e.urdf"),
+        mount,
+        tool: ToolKeys { link: "flange".into(), offset: Pose { z: 0.05, ..Pose::IDENTITY }, ..ToolKeys::default() },
+        pose: Pose { x: t.x, y: t.y, z: t.z, roll, pitch, yaw },
+        raster: Some("96x76".parse().unwrap()),
+        overscan: 8,
+        ..PlanSettings::sample()
+    };
+    let plan = Plan::new(arm, &Silent).unwrap();
+    assert_eq!(plan.chain.dofs(), 6);
+    let (problem, _) = build_problem::<6>(&plan, &Weights::default()).unwrap();
+    let errors = |q: &[f64]| -> Vec<f64> {
+        (0..problem.frames())
+            .map(|f| {
+                let (p, _) = problem.kin.tool_point_axis(&nalgebra::SVector::from_column_slice(&q[f * 6..f * 6 + 6]));
+                1e3 * (p - problem.targets.position[f]).norm()
+            })
+            .collect()
+    };
+    for backend in [Backend::Spike, Backend::Direct, Backend::Pcg] {
+        let cpu = solve_plan(&plan, &settings(backend, DeviceChoice::Cpu, 32), &Silent).unwrap();
+        let gpu = solve_plan(&plan, &settings(backend, DeviceChoice::Gpu, 32), &Silent).unwrap();
+        assert!(gpu.gpu.is_some(), "{backend} did not run on the GPU");
+        assert!(cpu.verdict.tracking.ok, "{backend}: the CPU solve does not track: {:?}", cpu.verdict.tracking);
+        let rel = (gpu.final_cost - cpu.final_cost).abs() / cpu.final_cost;
+        assert!(rel <= 1e-3, "{backend}: final cost {} vs cpu {} ({rel:e})", gpu.final_cost, cpu.final_cost);
+        let diff = max_abs_diff(&errors(&gpu.q), &errors(&cpu.q));
+        assert!(diff <= 0.01, "{backend}: position errors differ by up to {diff} mm");
+        assert_eq!(gpu.verdict.tracking.outside, cpu.verdict.tracking.outside, "{backend}");
+        println!(
+            "    {backend}: final cost {:.6e} (cpu {:.6e}, rel {rel:.1e}), position-error difference {diff:.1e} mm",
+            gpu.final_cost, cpu.final_cost
+        );
+    }
+}
+
 /// spike and direct on the device give the same LM trace as each other and
 /// as the CPU, iteration by iteration (f64: to rounding).
 fn spike_and_direct_traces_agree_with_each_other_and_the_cpu() {
@@ -291,7 +339,7 @@ fn the_second_compile_comes_from_the_cache() {
 }
 
 fn main() {
-    let tests: [(&str, fn()); 9] = [
+    let tests: [(&str, fn()); 10] = [
         ("random_bands_match_the_cpu_oracle", random_bands_match_the_cpu_oracle),
         ("a_non_positive_pivot_names_the_same_frame_as_the_cpu", a_non_positive_pivot_names_the_same_frame_as_the_cpu),
         (
@@ -303,6 +351,10 @@ fn main() {
         ("a_solve_on_another_thread_matches", a_solve_on_another_thread_matches),
         ("the_per_frame_baseline_matches_the_cpu", the_per_frame_baseline_matches_the_cpu),
         ("the_second_compile_comes_from_the_cache", the_second_compile_comes_from_the_cache),
+        (
+            "a_six_joint_arm_with_a_tool_and_a_mount_matches_the_cpu",
+            a_six_joint_arm_with_a_tool_and_a_mount_matches_the_cpu,
+        ),
         ("the_sample_matches_the_cpu_at_288x228", the_sample_matches_the_cpu_at_288x228),
     ];
     let filter: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with('-')).collect();
