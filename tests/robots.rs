@@ -384,3 +384,16 @@ fn the_tool_folds_into_the_kinematics_tcp_then_standoff_along_the_axis() {
     let expected_point = tcp.translation.vector + expected_axis * 0.05;
     assert!((point.coords - expected_point).norm() < 1e-12 && (tool_axis - expected_axis).norm() < 1e-12);
 }
+
+#[test]
+fn the_readme_cell_job_runs_and_passes_its_verdict() {
+    let dir = tempfile::tempdir().unwrap();
+    let job = Path::new(env!("CARGO_MANIFEST_DIR")).join("parts/jobs/ur5e-pedestal.toml").display().to_string();
+    let out = engrave(&["run", &job, "--raster", "96x76", "--device", "cpu", "--out", "cell", "--strict"], dir.path());
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(text(&out).contains("tracking: ok") && text(&out).contains("joint limits: ok"), "{}", text(&out));
+    let plan: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("cell/plan.json")).unwrap()).unwrap();
+    assert_eq!((plan["tool"]["link"].as_str(), plan["tool"]["standoff"].as_f64()), (Some("flange"), Some(0.008)));
+    assert_eq!(plan["base_pose"]["z"], 0.4);
+}

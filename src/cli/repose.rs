@@ -47,8 +47,8 @@ impl ReposeArgs {
 /// The commands, one per line.
 pub const HELP: &str = "\
 commands (one per line; lengths mm unless noted, angles degrees):
-  move DX DY DZ                 translate the part in the robot base frame (mm)
-  rotate x|y|z DEG              turn the part about a base-frame axis through the part origin
+  move DX DY DZ                 translate the part in the world frame (mm)
+  rotate x|y|z DEG              turn the part about a world-frame axis through the part origin
   pose X Y Z ROLL PITCH YAW     place the part: X Y Z in metres, angles in degrees (as show prints it)
   solve [cold]                  re-solve the current pose (warm, or cold from the initialization)
   write [DIR]                   write the programs, report, pictures and job.toml [default: the job's output dir]

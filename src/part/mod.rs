@@ -1,4 +1,4 @@
-//! The workpiece: its mesh, its pose in the robot base frame, and ray casting
+//! The workpiece: its mesh, its pose in the world frame, and ray casting
 //! onto it (the only module that sees parry).
 
 mod dome;

@@ -1,7 +1,7 @@
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use serde::{Deserialize, Serialize};
 
-/// Workpiece placement in the robot base frame: translation in metres,
+/// A placement in the world (cell) frame: translation in metres,
 /// then rotation Rz(yaw) Ry(pitch) Rx(roll) in radians (the URDF convention).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -25,7 +25,7 @@ pub enum PoseError {
 const FIELDS: [&str; 6] = ["x", "y", "z", "roll", "pitch", "yaw"];
 
 impl Pose {
-    /// The part frame coincides with the robot base frame.
+    /// The placed frame coincides with the world frame.
     pub const IDENTITY: Pose = Pose { x: 0.0, y: 0.0, z: 0.0, roll: 0.0, pitch: 0.0, yaw: 0.0 };
 
     pub fn isometry(&self) -> Isometry3<f64> {

@@ -29,7 +29,7 @@ impl Footprint {
     }
 }
 
-/// Where a ray met the surface, in the robot base frame.
+/// Where a ray met the surface, in the world frame.
 #[derive(Debug, Clone, Copy)]
 pub struct SurfaceHit {
     pub point: Point3<f64>,
@@ -38,7 +38,7 @@ pub struct SurfaceHit {
     pub triangle: u32,
 }
 
-/// A workpiece mesh placed in the robot base frame, ready for ray casts.
+/// A workpiece mesh placed in the world frame, ready for ray casts.
 pub struct Surface {
     mesh: Mesh,
     shape: TriMesh,

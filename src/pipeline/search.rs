@@ -23,7 +23,7 @@ pub struct Candidate {
 }
 
 /// The cartesian product of offsets from `nominal`: translations in mm in
-/// the robot base frame, and turns in degrees about the base z axis through
+/// the world frame, and turns in degrees about the world z axis through
 /// the part origin (which add to the yaw). An empty list is `[0]`; every
 /// offset must be a finite number.
 pub fn grid(nominal: &Pose, dx: &[f64], dy: &[f64], dz: &[f64], dyaw: &[f64]) -> Result<Vec<Candidate>, SearchError> {

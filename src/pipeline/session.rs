@@ -29,7 +29,7 @@ use crate::report::metrics::TrajectoryMetrics;
 /// no `solver.tolerance`.
 pub const DEFAULT_TOLERANCE: f64 = 1e-4;
 
-/// A base-frame axis.
+/// A world-frame axis.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Axis {
     X,
@@ -58,9 +58,9 @@ impl Axis {
 /// A change of the part's pose.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Change {
-    /// Translate by (dx, dy, dz) millimetres in the robot base frame.
+    /// Translate by (dx, dy, dz) millimetres in the world frame.
     Move([f64; 3]),
-    /// Turn by `degrees` about a base-frame axis through the part origin.
+    /// Turn by `degrees` about a world-frame axis through the part origin.
     Rotate(Axis, f64),
     /// Place the part here.
     Pose(Pose),

@@ -17,7 +17,7 @@ const POSE_RATE: f64 = 10.0;
 type Curve<'a> = Box<dyn Fn(usize) -> f64 + 'a>;
 
 pub struct Scene<'a> {
-    /// Workpiece in the robot base frame (m) and its triangles.
+    /// Workpiece in the world frame (m) and its triangles.
     pub vertices: Vec<[f32; 3]>,
     pub triangles: Vec<[u32; 3]>,
     /// Tool targets per frame (m) and the peak joint jerk at each frame (rad/s^3).

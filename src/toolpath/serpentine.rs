@@ -24,7 +24,7 @@ impl Default for ToolpathSpec {
     }
 }
 
-/// Per-frame targets in the robot base frame, in execution order.
+/// Per-frame targets in the world frame, in execution order.
 #[derive(Debug, Clone, Default)]
 pub struct Toolpath {
     pub position: Vec<Point3<f64>>,
