@@ -8,7 +8,7 @@ use std::time::Instant;
 use clap::{ArgMatches, Args};
 
 use engrave::config::JobFile;
-use engrave::pipeline::{self, Plan, PlanSettings, Program, Report, RunOutput, RunSettings};
+use engrave::pipeline::{self, Plan, PlanSettings, Report, RunOutput, RunSettings};
 use engrave::progress::Progress;
 use engrave::report::OutputSet;
 use engrave::retime::JointUtilisation;
@@ -96,9 +96,7 @@ pub fn run(args: RunArgs, given: &ArgMatches) -> Result<ExitCode, Failure> {
 /// What a run made: the verdict, then three lines of figures.
 pub fn print_summary(result: &RunOutput, out_dir: &Path) {
     let s = &result.solution;
-    let mut verdict = s.verdict.clone();
-    verdict.program = Some(Program::of(&result.retime, result.nominal_feed_mm_s));
-    for line in verdict.lines() {
+    for line in s.verdict.lines() {
         println!("{line}");
     }
     let m = &s.metrics;

@@ -8,7 +8,7 @@ use serde::Serialize;
 use super::plan::Plan;
 use super::run::{RunOutput, RunSettings};
 use super::solve::{Solution, SolveSettings};
-use super::verdict::{Program, Verdict};
+use super::verdict::Verdict;
 use crate::memory::peak_rss_bytes;
 use crate::problem::Weights;
 use crate::report::metrics::TrajectoryMetrics;
@@ -144,7 +144,7 @@ impl Report {
     /// Adds a run's retiming, feed, limits and baseline, and the seconds its files took.
     pub fn add_run(&mut self, run: &RunOutput, settings: &RunSettings, files_s: f64) {
         self.retime = Some(run.retime.clone());
-        self.verdict.program = Some(Program::of(&run.retime, run.nominal_feed_mm_s));
+        self.verdict = run.solution.verdict.clone();
         self.feed_mm_s = Some(run.nominal_feed_mm_s * run.retime.feed);
         self.feed_nominal_mm_s = Some(run.nominal_feed_mm_s);
         self.limits = Some(settings.limits.clone());

@@ -150,7 +150,7 @@ pub fn finish(
 fn retime_solution(
     plan: &Plan,
     settings: &RunSettings,
-    solution: Solution,
+    mut solution: Solution,
     Checked { feed_mm_s, limits }: Checked,
     progress: &dyn Progress,
 ) -> Result<RunOutput, RunError> {
@@ -175,6 +175,7 @@ fn retime_solution(
         dynamic_power: settings.dynamic_power,
     };
     let (scaling, program, retime) = retime::retime(&input, settings.rate)?;
+    solution.verdict.program = Some(super::verdict::Program::of(&retime, nominal, &plan.chain));
     progress.finish();
     Ok(RunOutput {
         solution,

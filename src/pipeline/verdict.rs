@@ -194,26 +194,31 @@ pub struct Program {
     pub feed_reduction: f64,
     /// The joint limit that set the feed, or "requested feed".
     pub limiting: String,
+    /// The name of that limit's joint.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub limiting_joint: Option<String>,
 }
 
 impl Program {
-    pub fn of(retime: &RetimeReport, nominal_feed_mm_s: f64) -> Self {
+    pub fn of(retime: &RetimeReport, nominal_feed_mm_s: f64, chain: &Chain) -> Self {
         Self {
             feed_mm_s: nominal_feed_mm_s * retime.feed,
             feed_requested_mm_s: nominal_feed_mm_s * retime.feed_requested,
             feed_reduction: retime.feed_reduction,
             limiting: retime.limiting.clone(),
+            limiting_joint: retime.limiting_joint.and_then(|j| chain.joints.get(j)).map(|j| j.name.clone()),
         }
     }
 
     pub fn line(&self) -> String {
         if self.feed_reduction > 0.0 {
             format!(
-                "program: inside the rate limits at {:.1} mm/s, the feed lowered {:.1}% from {:.1} mm/s by {}",
+                "program: inside the rate limits at {:.1} mm/s, the feed lowered {:.1}% from {:.1} mm/s by {}{}",
                 self.feed_mm_s,
                 100.0 * self.feed_reduction,
                 self.feed_requested_mm_s,
-                self.limiting
+                self.limiting,
+                self.limiting_joint.as_ref().map_or(String::new(), |name| format!(" ({name})"))
             )
         } else {
             format!("program: inside the rate limits at the requested {:.1} mm/s", self.feed_mm_s)

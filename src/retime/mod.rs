@@ -97,6 +97,8 @@ pub struct RetimeReport {
     pub utilisation: Vec<JointUtilisation>,
     /// Which joint limit where set the feed, or "requested feed".
     pub limiting: String,
+    /// The joint (index) of that limit, if a joint's.
+    pub limiting_joint: Option<usize>,
     pub rate: f64,
     pub samples: usize,
 }
@@ -213,12 +215,14 @@ pub fn retime(input: &RetimeInput, rate: f64) -> Result<(TimeScaling, Program, R
     let sigma_requested = input.feed / input.dt;
     let mut sigma = sigma_requested;
     let mut limiting = "requested feed".to_string();
+    let mut limiting_joint = None;
     if !input.dynamic_power {
         let (i, cap) = caps.iter().enumerate().fold((0, f64::INFINITY), |m, (i, &c)| if c < m.1 { (i, c) } else { m });
         if cap < sigma {
             let b = path.segment_binding(i);
             sigma = b.sigma;
             limiting = describe(&b, &format!("in the image at frame {}", b.s.round()));
+            limiting_joint = Some(b.joint);
         }
     }
 
@@ -230,6 +234,7 @@ pub fn retime(input: &RetimeInput, rate: f64) -> Result<(TimeScaling, Program, R
         }
         let (f0, f1) = (short.p0.round(), short.p1.round());
         limiting = describe(b, &format!("in the stretch over frames {f0}..{f1} (at frame {})", b.s.round()));
+        limiting_joint = Some(b.joint);
     }
     let sigma = planned.sigma;
     let stretches = planned.stretches;
@@ -281,6 +286,7 @@ pub fn retime(input: &RetimeInput, rate: f64) -> Result<(TimeScaling, Program, R
         lower_bound_s,
         utilisation: program.utilisation(lim),
         limiting,
+        limiting_joint,
         rate,
         samples: program.t.len(),
     };
