@@ -4,7 +4,9 @@ use std::path::Path;
 
 use engrave::part::{Mesh, Pose, Surface};
 use engrave::progress::Silent;
-use engrave::toolpath::{FrameKind, PowerRange, ProcessImage, Raster, Toolpath, ToolpathError, ToolpathSpec};
+use engrave::toolpath::{
+    FrameKind, Placement, PlacementSpec, PowerRange, ProcessImage, Raster, Toolpath, ToolpathError, ToolpathSpec,
+};
 use nalgebra::{Point3, Vector3};
 
 /// A flat 0.4 m x 0.3 m plate at z = 0, as two triangles (or one, half the plate).
@@ -23,6 +25,12 @@ fn plate(both_halves: bool) -> Surface {
     Surface::new(mesh, &Pose::IDENTITY, Path::new("plate")).unwrap()
 }
 
+/// `image` over the whole footprint of `surface`, as by default.
+fn plan(image: &ProcessImage, surface: &Surface, spec: ToolpathSpec) -> Result<Toolpath, ToolpathError> {
+    let placement = Placement::new(&PlacementSpec::default(), &surface.footprint(), image.raster);
+    Toolpath::plan(image, surface, &placement, spec, &Silent)
+}
+
 /// A 4x3 image whose luminance encodes the pixel index.
 fn image(power: PowerRange) -> ProcessImage {
     let luma = image::ImageBuffer::from_fn(4, 3, |c, r| image::Luma([(r * 4 + c) as f32 / 11.0]));
@@ -32,7 +40,7 @@ fn image(power: PowerRange) -> ProcessImage {
 #[test]
 fn serpentine_order_and_overscan_layout() {
     let spec = ToolpathSpec { overscan: 2, dt: 0.01 };
-    let path = Toolpath::plan(&image(PowerRange::default()), &plate(true), spec, &Silent).unwrap();
+    let path = plan(&image(PowerRange::default()), &plate(true), spec).unwrap();
     assert_eq!(path.len(), 3 * (4 + 2 * 2));
     assert_eq!(path.map.frames_per_row(), 8);
     let (rows, cols): (Vec<u32>, Vec<i64>) = (0..path.len()).map(|f| path.map.cell(f)).unzip();
@@ -76,8 +84,7 @@ fn power_range_and_inversion() {
 
 #[test]
 fn rays_that_miss_the_part_are_counted_and_named() {
-    let err =
-        Toolpath::plan(&image(PowerRange::default()), &plate(false), ToolpathSpec::default(), &Silent).unwrap_err();
+    let err = plan(&image(PowerRange::default()), &plate(false), ToolpathSpec::default()).unwrap_err();
     let ToolpathError::RaysMiss { count, total, row, col, .. } = err else {
         panic!("expected a ray-miss error, got {err}");
     };
@@ -99,7 +106,7 @@ fn rays_that_miss_the_part_are_counted_and_named() {
 fn single_column_rows_still_get_overscan_along_the_row() {
     let luma = image::ImageBuffer::from_pixel(1, 2, image::Luma([0.0f32]));
     let img = ProcessImage::from_luma(&luma, PowerRange::default(), false);
-    let path = Toolpath::plan(&img, &plate(true), ToolpathSpec { overscan: 1, dt: 0.01 }, &Silent).unwrap();
+    let path = plan(&img, &plate(true), ToolpathSpec { overscan: 1, dt: 0.01 }).unwrap();
     let cols: Vec<i64> = (0..path.len()).map(|f| path.map.cell(f).1).collect();
     assert_eq!(cols, [-1, 0, 1, 1, 0, -1]);
     assert!((path.position[0].x - (-0.4 - 0.0)).abs() < 1e-12, "{}", path.position[0]);

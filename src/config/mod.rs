@@ -14,11 +14,11 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
-use crate::part::Pose;
+use crate::part::{PartOrigin, Pose, Units, UpAxis};
 use crate::problem::{WeightError, Weights};
 use crate::retime::LimitSettings;
 use crate::solve::{Backend, DeviceChoice, LmSettings, PcgSettings, Precision};
-use crate::toolpath::{PowerRange, Raster};
+use crate::toolpath::{ImageSize, PlacementSpec, PowerRange, Raster};
 
 pub use document::{JobDocument, JobFileError, Origin};
 pub use sample::{
@@ -95,6 +95,12 @@ pub struct ToleranceKeys {
 #[serde(default, deny_unknown_fields)]
 pub struct PartKeys {
     pub mesh: PathBuf,
+    /// The length unit of the mesh file.
+    pub units: Units,
+    /// The mesh axis that points up, away from the surface to engrave.
+    pub up: UpAxis,
+    /// Where the part frame's origin sits on the mesh (before the pose).
+    pub origin: PartOrigin,
     pub pose: Pose,
 }
 
@@ -109,6 +115,14 @@ pub struct ImageKeys {
     /// [min, max].
     pub power: [f64; 2],
     pub invert: bool,
+    /// Width and height on the part, mm; `None`: the part's whole footprint.
+    #[serde(with = "image_size_text", skip_serializing_if = "Option::is_none")]
+    pub size: Option<ImageSize>,
+    /// Part-frame (x, y) of the image centre, mm; `None`: the footprint centre.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub center: Option<[f64; 2]>,
+    /// Turn about the projection axis, degrees.
+    pub rotation: f64,
 }
 
 /// `[path]`
@@ -185,14 +199,22 @@ impl Default for ToleranceKeys {
 
 impl Default for PartKeys {
     fn default() -> Self {
-        Self { mesh: sample_part(), pose: SAMPLE_POSE }
+        Self { mesh: sample_part(), units: Units::M, up: UpAxis::PlusZ, origin: PartOrigin::Mesh, pose: SAMPLE_POSE }
     }
 }
 
 impl Default for ImageKeys {
     fn default() -> Self {
         let power = PowerRange::default();
-        Self { file: sample_image(), raster: None, power: [power.min, power.max], invert: false }
+        Self {
+            file: sample_image(),
+            raster: None,
+            power: [power.min, power.max],
+            invert: false,
+            size: None,
+            center: None,
+            rotation: 0.0,
+        }
     }
 }
 
@@ -259,6 +281,25 @@ impl JobFile {
             let value = toml::Value::from(vec![min, max]);
             return Err(invalid("image.power", value, &format!("must be [MIN, MAX] with {}", PowerRange::ALLOWED)));
         }
+        let image = &self.image;
+        if let Some(size) = image.size {
+            for (name, value) in [("width", size.width_mm), ("height", size.height_mm)] {
+                if let Some(v) = value {
+                    check(
+                        v.is_finite() && v > 0.0,
+                        "image.size",
+                        v,
+                        &format!("{name} must be a positive number of mm"),
+                    )?;
+                }
+            }
+        }
+        if let Some([x, y]) = image.center {
+            for v in [x, y] {
+                check(v.is_finite(), "image.center", v, "must be [x, y] in mm in the part frame, finite")?;
+            }
+        }
+        check(image.rotation.is_finite(), "image.rotation", image.rotation, "must be a finite number of degrees")?;
         let rate = self.path.rate;
         check(rate.is_finite() && rate > 0.0, "path.rate", rate, "must be a positive number of Hz")?;
         if let Some(feed) = self.process.feed_mm_s {
@@ -333,6 +374,48 @@ fn invalid(key: &str, value: impl Into<toml::Value>, expected: &str) -> JobFileE
 
 fn check(ok: bool, key: &str, value: f64, expected: &str) -> Result<(), JobFileError> {
     if ok { Ok(()) } else { Err(invalid(key, value, expected)) }
+}
+
+impl ImageKeys {
+    /// Where the image lies on the part.
+    pub fn placement(&self) -> PlacementSpec {
+        PlacementSpec { size: self.size, center_mm: self.center, rotation_deg: self.rotation }
+    }
+}
+
+/// An image size as `[WIDTH, HEIGHT]` in mm, either of them `"auto"` (the raster's aspect ratio).
+mod image_size_text {
+    use serde::{Deserialize, Deserializer, Serializer, de};
+    use toml::Value;
+
+    use crate::toolpath::ImageSize;
+
+    const FORMAT: &str = "[WIDTH, HEIGHT] in mm, one of them may be \"auto\", e.g. [150, 110] or [150, \"auto\"]";
+
+    pub fn serialize<S: Serializer>(size: &Option<ImageSize>, s: S) -> Result<S::Ok, S::Error> {
+        use serde::Serialize;
+        let side = |v: Option<f64>| v.map_or(Value::from("auto"), Value::from);
+        match size {
+            Some(size) => vec![side(size.width_mm), side(size.height_mm)].serialize(s),
+            None => s.serialize_none(),
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<ImageSize>, D::Error> {
+        let value = Value::deserialize(d)?;
+        let side = |v: &Value| match v {
+            Value::String(text) if text == "auto" => Some(None),
+            Value::Integer(i) => Some(Some(*i as f64)),
+            Value::Float(f) => Some(Some(*f)),
+            _ => None,
+        };
+        let size = match value.as_array().map(Vec::as_slice) {
+            Some([w, h]) => side(w).zip(side(h)).filter(|(w, h)| w.is_some() || h.is_some()),
+            _ => None,
+        };
+        size.map(|(width_mm, height_mm)| Some(ImageSize { width_mm, height_mm }))
+            .ok_or_else(|| de::Error::invalid_value(de::Unexpected::Other("an image size"), &FORMAT))
+    }
 }
 
 /// A raster as the text `WxH`, checked by `Raster`'s parser.

@@ -55,7 +55,16 @@ const TABLES: &[(&str, &str, &[Key])] = &[
         "part",
         "The workpiece",
         &[
-            key("mesh", "Mesh: OBJ (vertex normals used when present) or STL, metres, up axis +z"),
+            key("mesh", "Mesh: OBJ (vertex normals used when present) or STL"),
+            key("units", "The mesh file's length unit: \"m\", \"mm\" or \"in\""),
+            key(
+                "up",
+                "The mesh axis that points up, away from the surface to engrave: \"+z\", \"-z\", \"+y\", \"-y\", \"+x\" or \"-x\"",
+            ),
+            key(
+                "origin",
+                "The part frame's origin, before the pose: \"mesh\" (the file's own), \"center\" (of the bounding box) or \"bottom-center\" (of its lower face)",
+            ),
             key(
                 "pose",
                 "Pose in the world (cell) frame: x, y, z in metres, roll, pitch, yaw in radians, rotation Rz(yaw) Ry(pitch) Rx(roll)",
@@ -64,7 +73,7 @@ const TABLES: &[(&str, &str, &[Key])] = &[
     ),
     (
         "image",
-        "The picture, projected onto the part along its up axis",
+        "The picture, placed on the part and projected onto it along its up axis",
         &[
             key("file", "Image to engrave: PNG, JPEG or BMP; dark pixels get more power"),
             optional(
@@ -77,6 +86,17 @@ const TABLES: &[(&str, &str, &[Key])] = &[
                 "Process value range [MIN, MAX], 0 <= MIN <= MAX <= 1: white pixels get MIN, black pixels MAX",
             ),
             key("invert", "Give light pixels more power instead of dark ones"),
+            optional(
+                "size",
+                "[WIDTH, HEIGHT] on the part in mm, one of them may be \"auto\" to keep the raster's aspect ratio (left out: the part's whole footprint)",
+                "[150, \"auto\"]",
+            ),
+            optional(
+                "center",
+                "[x, y] of the image centre in the part frame, mm (left out: the footprint centre)",
+                "[0.0, 0.0]",
+            ),
+            key("rotation", "Turn of the image about the projection axis, degrees, counter-clockwise seen from above"),
         ],
     ),
     (

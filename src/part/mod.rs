@@ -2,12 +2,14 @@
 //! onto it (the only module that sees parry).
 
 mod dome;
+mod frame;
 mod mesh;
 mod pose;
 mod pose_text;
 mod surface;
 
 pub use dome::{Dome, DomeError};
+pub use frame::{PartFrame, PartFrameReport, PartOrigin, Units, UpAxis};
 pub use mesh::{Mesh, MeshError, MeshProblem};
 pub use pose::{Pose, PoseError};
 pub use pose_text::{PoseText, PoseWordsError, pose_in_degrees};

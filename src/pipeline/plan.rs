@@ -9,11 +9,14 @@ use rayon::prelude::*;
 use crate::config::{self, JobFile, JobFileError, ToolKeys};
 use crate::error::{ErrorKind, Kinded};
 use crate::memory::shortfall;
-use crate::part::{Footprint, Mesh, MeshError, Pose, Surface};
+use crate::part::{Footprint, Mesh, MeshError, PartFrame, PartFrameReport, Pose, Surface};
 use crate::progress::Progress;
 use crate::report::{self, OutputError, OutputSet};
 use crate::robot::{Chain, Reach, RobotError, Tool, load_chain};
-use crate::toolpath::{PowerRange, ProcessImage, ProcessImageError, Raster, Toolpath, ToolpathError, ToolpathSpec};
+use crate::toolpath::{
+    Placement, PlacementSpec, PowerRange, ProcessImage, ProcessImageError, Raster, Toolpath, ToolpathError,
+    ToolpathSpec,
+};
 
 /// Everything that defines a plan.
 #[derive(Debug, Clone, serde::Serialize)]
@@ -26,8 +29,12 @@ pub struct PlanSettings {
     /// The tip link and the tool on it.
     pub tool: ToolKeys,
     pub part: PathBuf,
+    /// How the mesh file's coordinates become the part frame.
+    pub part_frame: PartFrame,
     pub pose: Pose,
     pub image: PathBuf,
+    /// Where the image lies on the part.
+    pub placement: PlacementSpec,
     /// Resample the image to this raster; `None` keeps its own size.
     pub raster: Option<Raster>,
     pub power: PowerRange,
@@ -45,8 +52,10 @@ impl PlanSettings {
             mount: Pose::IDENTITY,
             tool: ToolKeys::default(),
             part: config::sample_part(),
+            part_frame: PartFrame::default(),
             pose: config::SAMPLE_POSE,
             image: config::sample_image(),
+            placement: PlacementSpec::default(),
             raster: None,
             power: PowerRange::default(),
             invert: false,
@@ -65,8 +74,10 @@ impl PlanSettings {
             mount: job.robot.base_pose,
             tool: job.tool.clone(),
             part: job.part.mesh.clone(),
+            part_frame: PartFrame { origin: job.part.origin, units: job.part.units, up: job.part.up },
             pose: job.part.pose,
             image: job.image.file.clone(),
+            placement: job.image.placement(),
             raster: job.image.raster,
             power: PowerRange { min, max },
             invert: job.image.invert,
@@ -137,6 +148,9 @@ pub struct Plan {
     pub chain: Chain,
     pub raster: Raster,
     pub footprint: Footprint,
+    /// The mesh's bounding box and the part frame's origin in the file.
+    pub part_frame: PartFrameReport,
+    pub placement: Placement,
     pub toolpath: Toolpath,
     pub timings: Timings,
 }
@@ -150,8 +164,9 @@ impl Plan {
         let chain = timings
             .time("load_robot", || load_chain(&settings.robot, settings.base.as_deref(), &settings.tool.link))?;
         let chain = Chain { tool: tool_of(&settings.tool), mount: settings.mount.isometry(), ..chain };
-        let surface = timings.time("load_part", || {
-            Mesh::load(&settings.part).and_then(|mesh| Surface::new(mesh, &settings.pose, &settings.part))
+        let (surface, part_frame) = timings.time("load_part", || {
+            let (mesh, report) = settings.part_frame.apply(Mesh::load(&settings.part)?);
+            Surface::new(mesh, &settings.pose, &settings.part).map(|s| (s, report))
         })?;
         let raster = match settings.raster {
             Some(raster) => raster,
@@ -162,9 +177,19 @@ impl Plan {
             ProcessImage::load(&settings.image, settings.raster, settings.power, settings.invert)
         })?;
         let spec = ToolpathSpec { overscan: settings.overscan, dt: settings.dt };
-        let toolpath = timings.time("ray_cast", || Toolpath::plan(&image, &surface, spec, progress))?;
+        let placement = Placement::new(&settings.placement, &surface.footprint(), image.raster);
+        let toolpath = timings.time("ray_cast", || Toolpath::plan(&image, &surface, &placement, spec, progress))?;
         timings.time("reach_check", || check_reach(&chain, &toolpath))?;
-        Ok(Self { raster: image.raster, footprint: surface.footprint(), settings, chain, toolpath, timings })
+        Ok(Self {
+            raster: image.raster,
+            footprint: surface.footprint(),
+            part_frame,
+            placement,
+            settings,
+            chain,
+            toolpath,
+            timings,
+        })
     }
 
     /// This plan with the part moved to `pose`, without ray casting: the
@@ -187,6 +212,8 @@ impl Plan {
             chain: self.chain.clone(),
             raster: self.raster,
             footprint: self.footprint,
+            part_frame: self.part_frame,
+            placement: self.placement,
             toolpath,
             timings,
         })
@@ -227,10 +254,9 @@ impl Plan {
             dt: self.settings.dt,
             duration_s: self.frames() as f64 * self.settings.dt,
             footprint: self.footprint,
-            pixel_pitch_m: [
-                self.footprint.width() / self.raster.width as f64,
-                self.footprint.depth() / self.raster.height as f64,
-            ],
+            part_frame: self.part_frame,
+            placement: self.placement,
+            pixel_pitch_m: self.placement.pitch(),
             pose: self.settings.pose,
             robot: self.settings.robot.display().to_string(),
             base: self.chain.base.clone(),
@@ -258,6 +284,8 @@ pub struct PlanSummary {
     pub dt: f64,
     pub duration_s: f64,
     pub footprint: Footprint,
+    pub part_frame: PartFrameReport,
+    pub placement: Placement,
     pub pixel_pitch_m: [f64; 2],
     pub pose: Pose,
     pub robot: String,

@@ -105,7 +105,7 @@ pub struct RunOutput {
 
 /// Image pixel pitch along the rows, mm.
 fn pitch_mm(plan: &Plan) -> f64 {
-    1e3 * plan.footprint.width() / plan.raster.width as f64
+    1e3 * plan.placement.pitch()[0]
 }
 
 /// Solves and retimes a plan.

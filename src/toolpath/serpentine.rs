@@ -5,7 +5,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use nalgebra::{Point3, Vector3};
 use rayon::prelude::*;
 
-use super::{FrameMap, ProcessImage};
+use super::{FrameMap, Placement, ProcessImage};
 use crate::part::Surface;
 use crate::progress::Progress;
 
@@ -67,12 +67,13 @@ impl Toolpath {
         frame as f64 * self.dt
     }
 
-    /// Projects each pixel centre of `image` onto `surface` along the part's
-    /// up axis (pixel pitch = footprint / raster) and orders the frames
+    /// Projects each pixel centre of `image`, placed on the part by
+    /// `placement`, onto `surface` along the part's up axis and orders the frames
     /// serpentine: even rows left to right, odd rows right to left.
     pub fn plan(
         image: &ProcessImage,
         surface: &Surface,
+        placement: &Placement,
         spec: ToolpathSpec,
         progress: &dyn Progress,
     ) -> Result<Self, ToolpathError> {
@@ -80,11 +81,12 @@ impl Toolpath {
             return Err(ToolpathError::BadPeriod(spec.dt));
         }
         let (w, h) = (image.raster.width, image.raster.height);
-        let f = surface.footprint();
-        let (pitch_x, pitch_y) = (f.width() / w as f64, f.depth() / h as f64);
-        let local =
-            |row: u32, col: u32| (f.x_min + (col as f64 + 0.5) * pitch_x, f.y_max - (row as f64 + 0.5) * pitch_y);
-        let row_step = surface.placement().rotation * Vector3::new(pitch_x, 0.0, 0.0);
+        let local = |row: u32, col: u32| {
+            let [x, y] = placement.point(row as f64, col as f64);
+            (x, y)
+        };
+        let [step_x, step_y] = placement.column_step;
+        let row_step = surface.placement().rotation * Vector3::new(step_x, step_y, 0.0);
         let n = spec.overscan as usize;
         let map = FrameMap { width: w as usize, height: h as usize, overscan: n };
 
