@@ -5,7 +5,8 @@ use std::path::Path;
 use engrave::part::{Mesh, Pose, Surface};
 use engrave::progress::Silent;
 use engrave::toolpath::{
-    FrameKind, Placement, PlacementSpec, PowerRange, ProcessImage, Raster, Toolpath, ToolpathError, ToolpathSpec,
+    FrameKind, ImageSize, Placement, PlacementSpec, PowerRange, ProcessImage, Raster, Toolpath, ToolpathError,
+    ToolpathSpec,
 };
 use nalgebra::{Point3, Vector3};
 
@@ -85,9 +86,10 @@ fn power_range_and_inversion() {
 #[test]
 fn rays_that_miss_the_part_are_counted_and_named() {
     let err = plan(&image(PowerRange::default()), &plate(false), ToolpathSpec::default()).unwrap_err();
-    let ToolpathError::RaysMiss { count, total, row, col, .. } = err else {
-        panic!("expected a ray-miss error, got {err}");
+    let ToolpathError::OffPart(off) = &err else {
+        panic!("expected an off-part error, got {err}");
     };
+    let (count, total, row, col) = (off.count, off.total, off.row, off.col);
     assert_eq!(total, 12);
     // The missing half is the upper-left triangle: pixel centres with y > 0.75 x.
     let misses = (0..3)
@@ -99,7 +101,26 @@ fn rays_that_miss_the_part_are_counted_and_named() {
         .count();
     assert_eq!(count, misses);
     assert_eq!((row, col), (0, 0));
-    assert!(err.to_string().contains(&format!("{count} of 12")));
+    assert!(err.to_string().contains(&format!("{count} of 12 image pixels miss the part")), "{err}");
+    // The missing pixels' box, in mm of the part frame, and the view of them.
+    let [x0, _, _, y1] = off.missing_mm;
+    assert!((x0 + 150.0).abs() < 1e-9 && (y1 - 100.0).abs() < 1e-9, "{:?}", off.missing_mm);
+    assert_eq!(off.view.missing.len(), count);
+    assert!(off.view.on_part.iter().any(|&on| on) && off.view.on_part.iter().any(|&on| !on));
+    // The image's centre is on the cut: no size fits around it.
+    assert!(err.to_string().contains("no size of the image fits around its centre (0.0, 0.0) mm"), "{err}");
+    // Moved into the remaining half, a smaller image fits there.
+    let spec = PlacementSpec { center_mm: Some([100.0, -60.0]), ..PlacementSpec::default() };
+    let img = image(PowerRange::default());
+    let placement = Placement::new(&spec, &plate(false).footprint(), img.raster);
+    let err = Toolpath::plan(&img, &plate(false), &placement, ToolpathSpec::default(), &Silent).unwrap_err();
+    let message = err.to_string();
+    let suggested = message.split("image.size = [").nth(1).and_then(|rest| rest.split(']').next()).expect(&message);
+    let [w, h]: [f64; 2] = suggested.split(", ").map(|v| v.parse().unwrap()).collect::<Vec<_>>().try_into().unwrap();
+    // The suggested size plans.
+    let size = Some(ImageSize { width_mm: Some(w), height_mm: Some(h) });
+    let placement = Placement::new(&PlacementSpec { size, ..spec }, &plate(false).footprint(), img.raster);
+    Toolpath::plan(&img, &plate(false), &placement, ToolpathSpec::default(), &Silent).expect(&message);
 }
 
 #[test]

@@ -36,7 +36,7 @@ pub fn plan(args: PlanArgs, given: &ArgMatches) -> Result<ExitCode, Failure> {
     })?;
     let mut out = job_folder(&job, "plan", &job.output.dir, &args.source.inputs())?;
     let progress = Bars::new(args.quiet);
-    let mut plan = Plan::new(PlanSettings::of(&job)?, &progress)?;
+    let mut plan = Plan::new_in(PlanSettings::of(&job)?, &job.output.dir, &progress)?;
     progress.spinner("writing targets.npy, targets.csv, toolpath.png, plan.json");
     plan.stage_outputs(&mut out)?;
     let written = out.commit().map_err(PlanError::from)?;

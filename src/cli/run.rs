@@ -72,7 +72,7 @@ pub fn run(args: RunArgs, given: &ArgMatches) -> Result<ExitCode, Failure> {
     print_device(&settings.solve, &pool, args.quiet)?;
     let (mut plan, plan_s) = {
         let t = Instant::now();
-        (Plan::new(PlanSettings::of(&job)?, &progress)?, t.elapsed().as_secs_f64())
+        (Plan::new_in(PlanSettings::of(&job)?, &job.output.dir, &progress)?, t.elapsed().as_secs_f64())
     };
     let result = pool.install(|| pipeline::run(&plan, &settings, &progress))?;
     let report = Report::new(&plan, &settings.solve, &result.solution, pool.current_num_threads(), plan_s, start);

@@ -45,7 +45,7 @@ pub fn solve(args: SolveArgs, given: &ArgMatches) -> Result<ExitCode, Failure> {
     print_device(&settings, &pool, args.quiet)?;
     let (mut plan, plan_s) = {
         let t = Instant::now();
-        (Plan::new(PlanSettings::of(&job)?, &progress)?, t.elapsed().as_secs_f64())
+        (Plan::new_in(PlanSettings::of(&job)?, &job.output.dir, &progress)?, t.elapsed().as_secs_f64())
     };
     let solution = pool.install(|| pipeline::solve_plan(&plan, &settings, &progress))?;
     progress.spinner("writing outputs");

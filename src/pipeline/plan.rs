@@ -1,7 +1,7 @@
 //! The first step of every job: robot + placed part + image -> checked
 //! per-frame targets, and the files that describe them.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use rayon::prelude::*;
@@ -14,7 +14,7 @@ use crate::progress::Progress;
 use crate::report::{self, OutputError, OutputSet};
 use crate::robot::{Chain, Reach, RobotError, Tool, load_chain};
 use crate::toolpath::{
-    Placement, PlacementSpec, PowerRange, ProcessImage, ProcessImageError, Raster, Toolpath, ToolpathError,
+    OffPart, Placement, PlacementSpec, PowerRange, ProcessImage, ProcessImageError, Raster, Toolpath, ToolpathError,
     ToolpathSpec,
 };
 
@@ -114,6 +114,11 @@ pub enum PlanError {
         "a {raster} raster with overscan {overscan} is {frames} frames and needs about {need_mib} MiB to plan, but only {available_mib} MiB of memory is available; use a smaller raster (image.raster)"
     )]
     TooLarge { raster: Raster, overscan: u32, frames: usize, need_mib: u64, available_mib: u64 },
+    #[error("{off}; {}", match picture {
+        Ok(path) => format!("{} shows where", path.display()),
+        Err(why) => format!("(no picture of it: {why})"),
+    })]
+    OffPart { off: Box<OffPart>, picture: Result<PathBuf, String> },
     #[error(transparent)]
     Output(#[from] OutputError),
 }
@@ -123,7 +128,9 @@ impl Kinded for PlanError {
         match self {
             Self::Robot(_) | Self::Mesh(_) | Self::Image(_) => ErrorKind::Input,
             Self::Toolpath(ToolpathError::BadPeriod(_)) => ErrorKind::Input,
-            Self::Toolpath(_) | Self::Unreachable { .. } | Self::TooLarge { .. } => ErrorKind::Infeasible,
+            Self::Toolpath(_) | Self::OffPart { .. } | Self::Unreachable { .. } | Self::TooLarge { .. } => {
+                ErrorKind::Infeasible
+            }
             Self::Output(_) => ErrorKind::Output,
         }
     }
@@ -190,6 +197,18 @@ impl Plan {
             toolpath,
             timings,
         })
+    }
+
+    /// As [`Plan::new`]; where image pixels miss the part, their picture is
+    /// also written into `dir` (beside its job, which it leaves as it was).
+    pub fn new_in(settings: PlanSettings, dir: &Path, progress: &dyn Progress) -> Result<Self, PlanError> {
+        match Self::new(settings, progress) {
+            Err(PlanError::Toolpath(ToolpathError::OffPart(off))) => {
+                let picture = write_off_part_picture(&off, dir).map_err(|e| e.to_string());
+                Err(PlanError::OffPart { off, picture })
+            }
+            other => other,
+        }
     }
 
     /// This plan with the part moved to `pose`, without ray casting: the
@@ -299,6 +318,16 @@ pub struct PlanSummary {
     pub invert: bool,
     pub columns: Vec<&'static str>,
     pub timings_s: std::collections::BTreeMap<String, f64>,
+}
+
+/// The picture of the pixels off the part, written after a failed plan.
+pub const OFF_PART_PICTURE: &str = "toolpath_off_part.png";
+
+fn write_off_part_picture(off: &OffPart, dir: &Path) -> Result<PathBuf, OutputError> {
+    let mut out = OutputSet::new(dir)?;
+    let picture = report::off_part_picture(&off.view);
+    out.stage(OFF_PART_PICTURE, |w| report::write_png(&picture, w))?;
+    Ok(out.commit()?.remove(0))
 }
 
 /// The tool as the kinematics take it (the job checked the axis is nonzero).

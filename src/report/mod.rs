@@ -15,7 +15,7 @@ mod toolpath_png;
 pub use atomic::{OutputError, OutputSet, Stamp};
 pub use folder::{MANIFEST, Manifest, abandon_staging};
 pub use targets::{TARGET_COLUMNS, target_rows, write_csv, write_joints_csv, write_npy};
-pub use toolpath_png::toolpath_picture;
+pub use toolpath_png::{off_part_picture, toolpath_picture};
 
 /// Encodes an image as PNG into `w`.
 pub fn write_png<P, C>(picture: &image::ImageBuffer<P, C>, w: &mut dyn std::io::Write) -> std::io::Result<()>

@@ -5,7 +5,7 @@
 use image::{Rgb, RgbImage};
 
 use super::canvas::{self, BLACK, WHITE};
-use crate::toolpath::{FrameKind, Toolpath};
+use crate::toolpath::{FrameKind, OffPartView, Toolpath};
 
 const OVERSCAN: Rgb<u8> = Rgb([150, 190, 255]);
 const TRAVEL: Rgb<u8> = Rgb([220, 30, 30]);
@@ -77,5 +77,41 @@ pub fn toolpath_picture(path: &Toolpath) -> RgbImage {
     canvas::fill_rect(&mut img, legend_x, 24, 8, 8, OVERSCAN);
     canvas::text(&mut img, legend_x + 12, 24, 1, "overscan", BLACK);
     canvas::text(&mut img, margin, h - 20, 1, footer_text, TRAVEL);
+    img
+}
+
+const PART: Rgb<u8> = Rgb([200, 200, 200]);
+const OUTLINE: Rgb<u8> = Rgb([30, 90, 220]);
+const MISSING: Rgb<u8> = Rgb([220, 30, 30]);
+
+/// toolpath_off_part.png: the part seen from above (grey), the image's
+/// outline on it (blue) and the pixels that miss the part (red).
+pub fn off_part_picture(view: &OffPartView) -> RgbImage {
+    let (margin, header, footer) = (24i64, 40i64, 28i64);
+    let scale = (720 / view.columns.max(view.rows) as i64).max(1);
+    let (cols, rows) = (view.columns as i64 * scale, view.rows as i64 * scale);
+    let footer_text = "grey: the part from above; blue: the image outline; red: pixels off the part";
+    let w = (cols + 2 * margin).max(canvas::text_width(footer_text, 1) + 2 * margin);
+    let mut img = RgbImage::from_pixel(w as u32, (rows + header + footer) as u32, WHITE);
+    let origin_x = (w - cols) / 2;
+    for (i, _) in view.on_part.iter().enumerate().filter(|(_, on)| **on) {
+        let (r, c) = ((i / view.columns) as i64, (i % view.columns) as i64);
+        canvas::fill_rect(&mut img, origin_x + c * scale, header + r * scale, scale, scale, PART);
+    }
+    let [x0, x1, y0, y1] = view.bounds;
+    let to_pixel = |[x, y]: [f64; 2]| {
+        let px = origin_x as f64 + (x - x0) / (x1 - x0) * cols as f64;
+        let py = header as f64 + (y1 - y) / (y1 - y0) * rows as f64;
+        (px.round() as i64, py.round() as i64)
+    };
+    for p in &view.missing {
+        let (x, y) = to_pixel(*p);
+        canvas::fill_rect(&mut img, x - 1, y - 1, 3, 3, MISSING);
+    }
+    for k in 0..4 {
+        canvas::line(&mut img, to_pixel(view.outline[k]), to_pixel(view.outline[(k + 1) % 4]), 2, OUTLINE);
+    }
+    canvas::text(&mut img, margin, 12, 2, "image pixels off the part", BLACK);
+    canvas::text(&mut img, margin, header + rows + 10, 1, footer_text, BLACK);
     img
 }

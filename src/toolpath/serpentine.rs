@@ -5,7 +5,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use nalgebra::{Point3, Vector3};
 use rayon::prelude::*;
 
-use super::{FrameMap, Placement, ProcessImage};
+use super::{FrameMap, OffPart, Placement, ProcessImage};
 use crate::part::Surface;
 use crate::progress::Progress;
 
@@ -38,10 +38,8 @@ pub struct Toolpath {
 
 #[derive(Debug, thiserror::Error)]
 pub enum ToolpathError {
-    #[error(
-        "{count} of {total} pixel rays miss the part (first: row {row}, column {col}, part-local x = {x:.4} m, y = {y:.4} m); the image footprint must lie on the mesh"
-    )]
-    RaysMiss { count: usize, total: usize, row: u32, col: u32, x: f64, y: f64 },
+    #[error("{0}")]
+    OffPart(Box<OffPart>),
     #[error("frame period dt = {0} s must be positive and finite")]
     BadPeriod(f64),
 }
@@ -50,8 +48,9 @@ pub enum ToolpathError {
 type RowHits = (Vec<(Point3<f64>, Vector3<f64>)>, Miss);
 
 struct Miss {
-    count: usize,
-    first: Option<(u32, u32, f64, f64)>,
+    first: Option<(u32, u32)>,
+    /// Part-frame (x, y) of each missing pixel centre.
+    points: Vec<[f64; 2]>,
 }
 
 impl Toolpath {
@@ -96,14 +95,14 @@ impl Toolpath {
             .into_par_iter()
             .map(|row| {
                 let mut hits = Vec::with_capacity(w as usize);
-                let mut miss = Miss { count: 0, first: None };
+                let mut miss = Miss { first: None, points: Vec::new() };
                 for col in 0..w {
                     let (x, y) = local(row, col);
                     match surface.cast_down(x, y) {
                         Some(hit) => hits.push((hit.point, -hit.normal)),
                         None => {
-                            miss.count += 1;
-                            miss.first.get_or_insert((row, col, x, y));
+                            miss.first.get_or_insert((row, col));
+                            miss.points.push([x, y]);
                         }
                     }
                 }
@@ -113,9 +112,10 @@ impl Toolpath {
             .collect();
         progress.finish();
 
-        let count: usize = rows.iter().map(|(_, m)| m.count).sum();
-        if let Some(&(row, col, x, y)) = rows.iter().find_map(|(_, m)| m.first.as_ref()) {
-            return Err(ToolpathError::RaysMiss { count, total: image.raster.pixels(), row, col, x, y });
+        if let Some(&first) = rows.iter().find_map(|(_, m)| m.first.as_ref()) {
+            let missing = rows.iter().flat_map(|(_, m)| m.points.iter().copied()).collect();
+            let off = OffPart::new(surface, placement, image.raster, first, missing);
+            return Err(ToolpathError::OffPart(Box::new(off)));
         }
 
         let total = map.frames();
