@@ -12,6 +12,7 @@ mod run;
 pub mod search;
 mod session;
 mod solve;
+mod surface_speed;
 mod verdict;
 
 pub use device::{DeviceError, default_backend, describe as describe_device, gpu, on_gpu};
@@ -28,4 +29,5 @@ pub use solve::{
     Evaluation, JobError, Solution, SolveFrom, SolveSettings, build_problem, evaluate_trajectory, gpu_settings,
     problem_with_rest, solve_plan, solve_plan_from, solver, targets, windows,
 };
+pub use surface_speed::{SurfaceSpeed, surface_speed};
 pub use verdict::{Closest, JointLimits, Pixel, Program, Tolerance, TrackedPixel, Tracking, Verdict};

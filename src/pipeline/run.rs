@@ -175,7 +175,8 @@ fn retime_solution(
         dynamic_power: settings.dynamic_power,
     };
     let (scaling, program, retime) = retime::retime(&input, settings.rate)?;
-    solution.verdict.program = Some(super::verdict::Program::of(&retime, nominal, &plan.chain));
+    let speed = super::surface_speed::surface_speed(plan, &program)?;
+    solution.verdict.program = Some(super::verdict::Program::of(&retime, nominal, &plan.chain, speed));
     progress.finish();
     Ok(RunOutput {
         solution,

@@ -4,6 +4,7 @@
 
 use serde::Serialize;
 
+use super::surface_speed::SurfaceSpeed;
 use crate::config::ToleranceKeys;
 use crate::retime::RetimeReport;
 use crate::robot::Chain;
@@ -197,20 +198,35 @@ pub struct Program {
     /// The name of that limit's joint.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub limiting_joint: Option<String>,
+    /// The working point's measured speed over the surface while the process is on.
+    pub surface_speed_mm_s: Option<SurfaceSpeed>,
 }
 
 impl Program {
-    pub fn of(retime: &RetimeReport, nominal_feed_mm_s: f64, chain: &Chain) -> Self {
+    pub fn of(
+        retime: &RetimeReport,
+        nominal_feed_mm_s: f64,
+        chain: &Chain,
+        surface_speed_mm_s: Option<SurfaceSpeed>,
+    ) -> Self {
         Self {
             feed_mm_s: nominal_feed_mm_s * retime.feed,
             feed_requested_mm_s: nominal_feed_mm_s * retime.feed_requested,
             feed_reduction: retime.feed_reduction,
             limiting: retime.limiting.clone(),
             limiting_joint: retime.limiting_joint.and_then(|j| chain.joints.get(j)).map(|j| j.name.clone()),
+            surface_speed_mm_s,
         }
     }
 
     pub fn line(&self) -> String {
+        let measured = self.surface_speed_mm_s.as_ref().map_or(String::new(), |v| {
+            format!("; over the surface {:.1}-{:.1} mm/s (p1-p99, spread {:.1}%)", v.p1, v.p99, 100.0 * v.spread())
+        });
+        format!("{}{measured}", self.feed_line())
+    }
+
+    fn feed_line(&self) -> String {
         if self.feed_reduction > 0.0 {
             format!(
                 "program: inside the rate limits at {:.1} mm/s, the feed lowered {:.1}% from {:.1} mm/s by {}{}",
