@@ -357,7 +357,7 @@ fn run_writes_a_job_file_and_runs_it() {
     // Bad keys and values name the key, the value and what is allowed, and write nothing.
     std::fs::write(dir.path().join("bad.toml"), "[image]\nrastr = \"8x6\"\n").unwrap();
     let cases: [(&[&str], i32, &str); 3] = [
-        (&["run", "bad.toml"], 3, "bad.toml: unknown key image.rastr (allowed: file, raster, power, invert)"),
+        (&["run", "bad.toml"], 3, "bad.toml: unknown key image.rastr (allowed: file, raster, power, invert, size,"),
         (
             &["run", "jobs/tiny.toml", "--set", "solver.iterations=0"],
             2,

@@ -171,7 +171,7 @@ fn the_iiwa_runs_end_to_end_and_its_verdict_says_how_it_tracks() {
     }
 }
 
-/// Joints of the FR3 sample at 48x38 on one thread, with these extra flags.
+/// Joints of the sample job (the FR3 unless the flags say otherwise) at 48x38 on one thread, with these flags.
 fn fr3_joints(dir: &Path, name: &str, flags: &[&str]) -> Vec<f64> {
     let base = ["solve", "--raster", "48x38", "--device", "cpu", "--threads", "1", "--out", name, "-q"];
     let out = engrave(&[&base[..], flags].concat(), dir);
@@ -244,16 +244,51 @@ fn a_standoff_holds_the_tcp_above_each_surface_point_along_the_normal() {
 #[test]
 fn moving_the_robot_and_the_part_together_leaves_the_joints_unchanged() {
     let dir = tempfile::tempdir().unwrap();
-    let fixed = fr3_joints(dir.path(), "fixed", &[]);
     // Hung from a ceiling 1.2 m up, turned and shifted; the part moves with it.
     let mount = Pose { x: 0.3, y: -0.2, z: 1.2, roll: std::f64::consts::PI, pitch: 0.0, yaw: 0.4 };
-    let moved = mount.isometry() * engrave::config::SAMPLE_POSE.isometry();
-    let (roll, pitch, yaw) = moved.rotation.euler_angles();
-    let t = moved.translation.vector;
-    let part = Pose { x: t.x, y: t.y, z: t.z, roll, pitch, yaw };
-    let flags = ["--base-pose", &pose_text(&mount), "--pose", &pose_text(&part)];
+    let carried = |pose: Pose| {
+        let moved = mount.isometry() * pose.isometry();
+        let (roll, pitch, yaw) = moved.rotation.euler_angles();
+        let t = moved.translation.vector;
+        Pose { x: t.x, y: t.y, z: t.z, roll, pitch, yaw }
+    };
+    // The tool's spin about its axis (and the FR3's elbow swivel) is held only by the weak rest term: the
+    // targets' rounding (1e-16 m) reaches those joints amplified by (position / rest weight)^2 = 1e10, to
+    // 3e-9 (FR3) and 2e-8 rad (UR5e) when measured; the tool paths in the base frame agree to 3 nm.
+    let ur = robot("ur5e.urdf").display().to_string();
+    let ur_pose = Pose { x: 0.6, y: 0.0, z: 0.1, roll: 0.0, pitch: 0.0, yaw: FRAC_PI_2 };
+    let ur_arm = ["--robot", &ur, "--tip", "flange", "--tool-offset", "0,0,0.05,0,0,0"];
+    for (name, arm, pose) in [("ur", &ur_arm[..], ur_pose), ("fr3", &[][..], engrave::config::SAMPLE_POSE)] {
+        let fixed = fr3_joints(dir.path(), &format!("{name}-fixed"), &[arm, &["--pose", &pose_text(&pose)]].concat());
+        let flags = ["--base-pose", &pose_text(&mount), "--pose", &pose_text(&carried(pose))];
+        let mounted = fr3_joints(dir.path(), &format!("{name}-mounted"), &[arm, &flags].concat());
+        assert!(max_difference(&fixed, &mounted) < 1e-7, "{name}: {}", max_difference(&fixed, &mounted));
+        let (urdf, link, offset) = if name == "ur" {
+            (robot("ur5e.urdf"), "flange", 0.05)
+        } else {
+            (engrave::config::sample_robot(), "tool", 0.0)
+        };
+        let mut chain = load_chain(&urdf, None, link).unwrap();
+        chain.tool.offset = Pose { z: offset, ..Pose::IDENTITY }.isometry();
+        let tool_path = |q: &[f64]| -> Vec<Vector3<f64>> {
+            let n = chain.dofs();
+            q.chunks_exact(n)
+                .map(|qf| match n {
+                    6 => {
+                        Kinematics::<6>::new(&chain).unwrap().tool_point_axis(&SVector::from_column_slice(qf)).0.coords
+                    }
+                    _ => {
+                        Kinematics::<7>::new(&chain).unwrap().tool_point_axis(&SVector::from_column_slice(qf)).0.coords
+                    }
+                })
+                .collect()
+        };
+        let worst = tool_path(&fixed).iter().zip(tool_path(&mounted)).map(|(a, b)| (a - b).norm()).fold(0.0, f64::max);
+        assert!(worst < 1e-8, "{name}: the tool paths differ by {worst} m");
+    }
+    let fixed = fr3_joints(dir.path(), "fixed", &[]);
+    let flags = ["--base-pose", &pose_text(&mount), "--pose", &pose_text(&carried(engrave::config::SAMPLE_POSE))];
     let mounted = fr3_joints(dir.path(), "mounted", &flags);
-    assert!(max_difference(&fixed, &mounted) < 1e-9, "{}", max_difference(&fixed, &mounted));
     // The targets are written in the world frame.
     let (_, a) = read_npy(&dir.path().join("fixed/targets.npy"));
     let (_, b) = read_npy(&dir.path().join("mounted/targets.npy"));

@@ -5,8 +5,8 @@ use std::path::Path;
 use engrave::part::{Mesh, Pose, Surface};
 use engrave::progress::Silent;
 use engrave::toolpath::{
-    FrameKind, ImageSize, Placement, PlacementSpec, PowerRange, ProcessImage, Raster, Toolpath, ToolpathError,
-    ToolpathSpec,
+    FrameKind, ImageSize, OffPartPolicy, Placement, PlacementSpec, PowerRange, ProcessImage, Raster, Toolpath,
+    ToolpathError, ToolpathSpec,
 };
 use nalgebra::{Point3, Vector3};
 
@@ -40,7 +40,7 @@ fn image(power: PowerRange) -> ProcessImage {
 
 #[test]
 fn serpentine_order_and_overscan_layout() {
-    let spec = ToolpathSpec { overscan: 2, dt: 0.01 };
+    let spec = ToolpathSpec { overscan: 2, dt: 0.01, ..ToolpathSpec::default() };
     let path = plan(&image(PowerRange::default()), &plate(true), spec).unwrap();
     assert_eq!(path.len(), 3 * (4 + 2 * 2));
     assert_eq!(path.map.frames_per_row(), 8);
@@ -127,8 +127,53 @@ fn rays_that_miss_the_part_are_counted_and_named() {
 fn single_column_rows_still_get_overscan_along_the_row() {
     let luma = image::ImageBuffer::from_pixel(1, 2, image::Luma([0.0f32]));
     let img = ProcessImage::from_luma(&luma, PowerRange::default(), false);
-    let path = plan(&img, &plate(true), ToolpathSpec { overscan: 1, dt: 0.01 }).unwrap();
+    let path = plan(&img, &plate(true), ToolpathSpec { overscan: 1, dt: 0.01, ..ToolpathSpec::default() }).unwrap();
     let cols: Vec<i64> = (0..path.len()).map(|f| path.map.cell(f).1).collect();
     assert_eq!(cols, [-1, 0, 1, 1, 0, -1]);
     assert!((path.position[0].x - (-0.4 - 0.0)).abs() < 1e-12, "{}", path.position[0]);
+}
+
+#[test]
+fn white_pixels_may_lie_off_the_part_and_follow_the_smooth_surface() {
+    // All white: power 0 everywhere; half the plate is missing.
+    let luma = image::ImageBuffer::from_pixel(4, 3, image::Luma([1.0f32]));
+    let white = ProcessImage::from_luma(&luma, PowerRange::default(), false);
+    let (smooth, _) = cut_grid_plate().with_fit().unwrap();
+    let allow = ToolpathSpec { off_part: OffPartPolicy::White, ..ToolpathSpec::default() };
+    let path = plan(&white, &smooth, allow).unwrap();
+    assert_eq!(path.len(), 12);
+    assert!(path.position.iter().all(|p| p.z.abs() < 1e-9) && path.axis.iter().all(|a| (a.z + 1.0).abs() < 1e-9));
+    // Without the policy, or without a smooth surface to follow, they are still an error.
+    assert!(matches!(plan(&white, &smooth, ToolpathSpec::default()), Err(ToolpathError::OffPart(_))));
+    assert!(matches!(plan(&white, &cut_grid_plate(), allow), Err(ToolpathError::OffPart(_))));
+    // A powered pixel off the part is an error whatever the policy.
+    assert!(matches!(plan(&image(PowerRange::default()), &smooth, allow), Err(ToolpathError::OffPart(_))));
+}
+
+/// The plate of `plate`, meshed 8 x 6, with the triangles above y = 0.75 x cut away.
+fn cut_grid_plate() -> Surface {
+    let (nx, ny) = (8, 6);
+    let vertices: Vec<Point3<f64>> = (0..=ny)
+        .flat_map(|j| {
+            (0..=nx)
+                .map(move |i| Point3::new(-0.2 + 0.4 * i as f64 / nx as f64, -0.15 + 0.3 * j as f64 / ny as f64, 0.0))
+        })
+        .collect();
+    let index = |i: usize, j: usize| (j * (nx + 1) + i) as u32;
+    let mut triangles = Vec::new();
+    for j in 0..ny {
+        for i in 0..nx {
+            for t in [
+                [index(i, j), index(i + 1, j), index(i + 1, j + 1)],
+                [index(i, j), index(i + 1, j + 1), index(i, j + 1)],
+            ] {
+                let c = t.iter().fold(Vector3::zeros(), |s, &v| s + vertices[v as usize].coords) / 3.0;
+                if c.y <= 0.75 * c.x {
+                    triangles.push(t);
+                }
+            }
+        }
+    }
+    let mesh = Mesh::new(vertices, triangles, None).unwrap();
+    Surface::new(mesh, &Pose::IDENTITY, Path::new("cut plate")).unwrap()
 }

@@ -14,11 +14,11 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
-use crate::part::{PartOrigin, Pose, Units, UpAxis};
+use crate::part::{PartOrigin, Pose, SurfaceModel, Units, UpAxis};
 use crate::problem::{WeightError, Weights};
 use crate::retime::LimitSettings;
 use crate::solve::{Backend, DeviceChoice, LmSettings, PcgSettings, Precision};
-use crate::toolpath::{ImageSize, PlacementSpec, PowerRange, Raster};
+use crate::toolpath::{ImageSize, OffPartPolicy, PlacementSpec, PowerRange, Raster};
 
 pub use document::{JobDocument, JobFileError, Origin};
 pub use sample::{
@@ -102,6 +102,10 @@ pub struct PartKeys {
     /// Where the part frame's origin sits on the mesh (before the pose).
     pub origin: PartOrigin,
     pub pose: Pose,
+    /// Targets from the smooth surface fitted to the mesh, or from its triangles.
+    pub surface: SurfaceModel,
+    /// The smooth surface may lie this far from a mesh vertex, mm.
+    pub fit_tolerance_mm: f64,
 }
 
 /// `[image]`
@@ -123,6 +127,8 @@ pub struct ImageKeys {
     pub center: Option<[f64; 2]>,
     /// Turn about the projection axis, degrees.
     pub rotation: f64,
+    /// Whether white pixels may lie off the part.
+    pub off_part: OffPartPolicy,
 }
 
 /// `[path]`
@@ -199,7 +205,15 @@ impl Default for ToleranceKeys {
 
 impl Default for PartKeys {
     fn default() -> Self {
-        Self { mesh: sample_part(), units: Units::M, up: UpAxis::PlusZ, origin: PartOrigin::Mesh, pose: SAMPLE_POSE }
+        Self {
+            mesh: sample_part(),
+            units: Units::M,
+            up: UpAxis::PlusZ,
+            origin: PartOrigin::Mesh,
+            pose: SAMPLE_POSE,
+            surface: SurfaceModel::Smooth,
+            fit_tolerance_mm: 0.05,
+        }
     }
 }
 
@@ -214,6 +228,7 @@ impl Default for ImageKeys {
             size: None,
             center: None,
             rotation: 0.0,
+            off_part: OffPartPolicy::Error,
         }
     }
 }
@@ -281,6 +296,8 @@ impl JobFile {
             let value = toml::Value::from(vec![min, max]);
             return Err(invalid("image.power", value, &format!("must be [MIN, MAX] with {}", PowerRange::ALLOWED)));
         }
+        let tol = self.part.fit_tolerance_mm;
+        check(tol.is_finite() && tol > 0.0, "part.fit_tolerance_mm", tol, "must be a positive number of mm")?;
         let image = &self.image;
         if let Some(size) = image.size {
             for (name, value) in [("width", size.width_mm), ("height", size.height_mm)] {

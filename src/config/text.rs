@@ -69,6 +69,14 @@ const TABLES: &[(&str, &str, &[Key])] = &[
                 "pose",
                 "Pose in the world (cell) frame: x, y, z in metres, roll, pitch, yaw in radians, rotation Rz(yaw) Ry(pitch) Rx(roll)",
             ),
+            key(
+                "surface",
+                "Targets from \"smooth\" (a C2 surface fitted to the mesh's vertices) or \"mesh\" (its triangles, for comparison)",
+            ),
+            key(
+                "fit_tolerance_mm",
+                "The smooth surface may deviate this far from a mesh vertex, mm; beyond it the plan stops",
+            ),
         ],
     ),
     (
@@ -97,6 +105,10 @@ const TABLES: &[(&str, &str, &[Key])] = &[
                 "[0.0, 0.0]",
             ),
             key("rotation", "Turn of the image about the projection axis, degrees, counter-clockwise seen from above"),
+            key(
+                "off_part",
+                "\"error\": every pixel must lie on the part; \"white\": pixels of power 0 may miss it (a hole, an outline), their frames follow the smooth surface's continuation",
+            ),
         ],
     ),
     (

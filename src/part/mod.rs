@@ -2,6 +2,7 @@
 //! onto it (the only module that sees parry).
 
 mod dome;
+mod fit;
 mod frame;
 mod mesh;
 mod pose;
@@ -9,8 +10,9 @@ mod pose_text;
 mod surface;
 
 pub use dome::{Dome, DomeError};
+pub use fit::{FitError, FitReport, HeightField};
 pub use frame::{PartFrame, PartFrameReport, PartOrigin, Units, UpAxis};
 pub use mesh::{Mesh, MeshError, MeshProblem};
 pub use pose::{Pose, PoseError};
 pub use pose_text::{PoseText, PoseWordsError, pose_in_degrees};
-pub use surface::{Footprint, Surface, SurfaceHit};
+pub use surface::{Footprint, Surface, SurfaceHit, SurfaceModel};

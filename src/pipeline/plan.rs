@@ -9,13 +9,15 @@ use rayon::prelude::*;
 use crate::config::{self, JobFile, JobFileError, ToolKeys};
 use crate::error::{ErrorKind, Kinded};
 use crate::memory::shortfall;
-use crate::part::{Footprint, Mesh, MeshError, PartFrame, PartFrameReport, Pose, Surface};
+use crate::part::{
+    FitError, FitReport, Footprint, Mesh, MeshError, PartFrame, PartFrameReport, Pose, Surface, SurfaceModel,
+};
 use crate::progress::Progress;
 use crate::report::{self, OutputError, OutputSet};
 use crate::robot::{Chain, Reach, RobotError, Tool, load_chain};
 use crate::toolpath::{
-    OffPart, Placement, PlacementSpec, PowerRange, ProcessImage, ProcessImageError, Raster, Toolpath, ToolpathError,
-    ToolpathSpec,
+    OffPart, OffPartPolicy, Placement, PlacementSpec, PowerRange, ProcessImage, ProcessImageError, Raster, Toolpath,
+    ToolpathError, ToolpathSpec,
 };
 
 /// Everything that defines a plan.
@@ -31,10 +33,13 @@ pub struct PlanSettings {
     pub part: PathBuf,
     /// How the mesh file's coordinates become the part frame.
     pub part_frame: PartFrame,
+    pub surface: SurfaceModel,
+    pub fit_tolerance_mm: f64,
     pub pose: Pose,
     pub image: PathBuf,
     /// Where the image lies on the part.
     pub placement: PlacementSpec,
+    pub off_part: OffPartPolicy,
     /// Resample the image to this raster; `None` keeps its own size.
     pub raster: Option<Raster>,
     pub power: PowerRange,
@@ -53,9 +58,12 @@ impl PlanSettings {
             tool: ToolKeys::default(),
             part: config::sample_part(),
             part_frame: PartFrame::default(),
+            surface: SurfaceModel::Smooth,
+            fit_tolerance_mm: 0.05,
             pose: config::SAMPLE_POSE,
             image: config::sample_image(),
             placement: PlacementSpec::default(),
+            off_part: OffPartPolicy::Error,
             raster: None,
             power: PowerRange::default(),
             invert: false,
@@ -75,9 +83,12 @@ impl PlanSettings {
             tool: job.tool.clone(),
             part: job.part.mesh.clone(),
             part_frame: PartFrame { origin: job.part.origin, units: job.part.units, up: job.part.up },
+            surface: job.part.surface,
+            fit_tolerance_mm: job.part.fit_tolerance_mm,
             pose: job.part.pose,
             image: job.image.file.clone(),
             placement: job.image.placement(),
+            off_part: job.image.off_part,
             raster: job.image.raster,
             power: PowerRange { min, max },
             invert: job.image.invert,
@@ -119,8 +130,32 @@ pub enum PlanError {
         Err(why) => format!("(no picture of it: {why})"),
     })]
     OffPart { off: Box<OffPart>, picture: Result<PathBuf, String> },
+    #[error("part: {0}; use part.surface = \"mesh\" to take targets from the triangles")]
+    Fit(#[from] FitError),
+    #[error(
+        "the smooth surface lies up to {:.4} mm from the mesh (RMS {:.4} mm; worst at vertex ({:.1}, {:.1}, {:.1}) mm of the part frame), above part.fit_tolerance_mm = {tolerance_mm}: the mesh has a crease or step there; raise the tolerance or use part.surface = \"mesh\"",
+        fit.max_mm, fit.rms_mm, fit.worst_mm[0], fit.worst_mm[1], fit.worst_mm[2]
+    )]
+    FitTolerance { fit: SurfaceFit, tolerance_mm: f64 },
     #[error(transparent)]
     Output(#[from] OutputError),
+}
+
+/// How far the smooth surface lies from the mesh's vertices.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct SurfaceFit {
+    pub max_mm: f64,
+    pub rms_mm: f64,
+    /// The vertex farthest from the surface, part frame, mm.
+    pub worst_mm: [f64; 3],
+    /// Knot spans along x and y.
+    pub spans: [usize; 2],
+}
+
+impl From<FitReport> for SurfaceFit {
+    fn from(r: FitReport) -> Self {
+        Self { max_mm: r.max_mm, rms_mm: r.rms_mm, worst_mm: (r.worst.coords * 1e3).into(), spans: r.spans }
+    }
 }
 
 impl Kinded for PlanError {
@@ -128,9 +163,12 @@ impl Kinded for PlanError {
         match self {
             Self::Robot(_) | Self::Mesh(_) | Self::Image(_) => ErrorKind::Input,
             Self::Toolpath(ToolpathError::BadPeriod(_)) => ErrorKind::Input,
-            Self::Toolpath(_) | Self::OffPart { .. } | Self::Unreachable { .. } | Self::TooLarge { .. } => {
-                ErrorKind::Infeasible
-            }
+            Self::Toolpath(_)
+            | Self::OffPart { .. }
+            | Self::Fit(_)
+            | Self::FitTolerance { .. }
+            | Self::Unreachable { .. }
+            | Self::TooLarge { .. } => ErrorKind::Infeasible,
             Self::Output(_) => ErrorKind::Output,
         }
     }
@@ -157,6 +195,8 @@ pub struct Plan {
     pub footprint: Footprint,
     /// The mesh's bounding box and the part frame's origin in the file.
     pub part_frame: PartFrameReport,
+    /// How far the smooth surface lies from the mesh (`None`: targets from the mesh).
+    pub fit: Option<SurfaceFit>,
     pub placement: Placement,
     pub toolpath: Toolpath,
     pub timings: Timings,
@@ -175,6 +215,16 @@ impl Plan {
             let (mesh, report) = settings.part_frame.apply(Mesh::load(&settings.part)?);
             Surface::new(mesh, &settings.pose, &settings.part).map(|s| (s, report))
         })?;
+        let (surface, fit) = match settings.surface {
+            SurfaceModel::Mesh => (surface, None),
+            SurfaceModel::Smooth => {
+                let (surface, fit) = timings.time("fit_surface", || surface.with_fit())?;
+                if !(fit.max_mm <= settings.fit_tolerance_mm) {
+                    return Err(PlanError::FitTolerance { fit: fit.into(), tolerance_mm: settings.fit_tolerance_mm });
+                }
+                (surface, Some(fit.into()))
+            }
+        };
         let raster = match settings.raster {
             Some(raster) => raster,
             None => ProcessImage::dimensions(&settings.image)?,
@@ -183,7 +233,7 @@ impl Plan {
         let image = timings.time("load_image", || {
             ProcessImage::load(&settings.image, settings.raster, settings.power, settings.invert)
         })?;
-        let spec = ToolpathSpec { overscan: settings.overscan, dt: settings.dt };
+        let spec = ToolpathSpec { overscan: settings.overscan, dt: settings.dt, off_part: settings.off_part };
         let placement = Placement::new(&settings.placement, &surface.footprint(), image.raster);
         let toolpath = timings.time("ray_cast", || Toolpath::plan(&image, &surface, &placement, spec, progress))?;
         timings.time("reach_check", || check_reach(&chain, &toolpath))?;
@@ -191,6 +241,7 @@ impl Plan {
             raster: image.raster,
             footprint: surface.footprint(),
             part_frame,
+            fit,
             placement,
             settings,
             chain,
@@ -232,6 +283,7 @@ impl Plan {
             raster: self.raster,
             footprint: self.footprint,
             part_frame: self.part_frame,
+            fit: self.fit,
             placement: self.placement,
             toolpath,
             timings,
@@ -274,6 +326,8 @@ impl Plan {
             duration_s: self.frames() as f64 * self.settings.dt,
             footprint: self.footprint,
             part_frame: self.part_frame,
+            surface: self.settings.surface,
+            fit: self.fit,
             placement: self.placement,
             pixel_pitch_m: self.placement.pitch(),
             pose: self.settings.pose,
@@ -304,6 +358,8 @@ pub struct PlanSummary {
     pub duration_s: f64,
     pub footprint: Footprint,
     pub part_frame: PartFrameReport,
+    pub surface: SurfaceModel,
+    pub fit: Option<SurfaceFit>,
     pub placement: Placement,
     pub pixel_pitch_m: [f64; 2],
     pub pose: Pose,

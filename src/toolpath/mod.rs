@@ -10,4 +10,4 @@ pub use frame_map::{FrameKind, FrameMap};
 pub use off_part::{OffPart, OffPartView};
 pub use placement::{ImageSize, Placement, PlacementSpec};
 pub use process::{PowerRange, ProcessImage, ProcessImageError, Raster};
-pub use serpentine::{Toolpath, ToolpathError, ToolpathSpec};
+pub use serpentine::{OffPartPolicy, Toolpath, ToolpathError, ToolpathSpec};

@@ -9,6 +9,18 @@ use super::{FrameMap, OffPart, Placement, ProcessImage};
 use crate::part::Surface;
 use crate::progress::Progress;
 
+/// What a pixel off the part may be.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum OffPartPolicy {
+    /// Every pixel must lie on the part.
+    #[default]
+    Error,
+    /// Pixels of power 0 may miss it (a logo over a hole): their frames
+    /// follow the smooth surface's continuation there.
+    White,
+}
+
 /// How the raster becomes frames.
 #[derive(Debug, Clone, Copy)]
 pub struct ToolpathSpec {
@@ -16,11 +28,12 @@ pub struct ToolpathSpec {
     pub overscan: u32,
     /// Frame period in seconds.
     pub dt: f64,
+    pub off_part: OffPartPolicy,
 }
 
 impl Default for ToolpathSpec {
     fn default() -> Self {
-        Self { overscan: 0, dt: 1.0 / 120.0 }
+        Self { overscan: 0, dt: 1.0 / 120.0, off_part: OffPartPolicy::Error }
     }
 }
 
@@ -98,12 +111,18 @@ impl Toolpath {
                 let mut miss = Miss { first: None, points: Vec::new() };
                 for col in 0..w {
                     let (x, y) = local(row, col);
+                    let white = spec.off_part == OffPartPolicy::White && image.value(row, col) == 0.0;
                     match surface.cast_down(x, y) {
                         Some(hit) => hits.push((hit.point, -hit.normal)),
-                        None => {
-                            miss.first.get_or_insert((row, col));
-                            miss.points.push([x, y]);
-                        }
+                        None => match surface.extension(x, y).filter(|_| white) {
+                            Some((point, normal)) => hits.push((point, -normal)),
+                            None => {
+                                miss.first.get_or_insert((row, col));
+                                miss.points.push([x, y]);
+                                // Keep the row's columns aligned; the plan fails anyway.
+                                hits.push((Point3::origin(), Vector3::z()));
+                            }
+                        },
                     }
                 }
                 progress.advance(done.fetch_add(1, Ordering::Relaxed) + 1);
