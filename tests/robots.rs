@@ -286,12 +286,9 @@ fn moving_the_robot_and_the_part_together_leaves_the_joints_unchanged() {
         let worst = tool_path(&fixed).iter().zip(tool_path(&mounted)).map(|(a, b)| (a - b).norm()).fold(0.0, f64::max);
         assert!(worst < 1e-8, "{name}: the tool paths differ by {worst} m");
     }
-    let fixed = fr3_joints(dir.path(), "fixed", &[]);
-    let flags = ["--base-pose", &pose_text(&mount), "--pose", &pose_text(&carried(engrave::config::SAMPLE_POSE))];
-    let mounted = fr3_joints(dir.path(), "mounted", &flags);
     // The targets are written in the world frame.
-    let (_, a) = read_npy(&dir.path().join("fixed/targets.npy"));
-    let (_, b) = read_npy(&dir.path().join("mounted/targets.npy"));
+    let (_, a) = read_npy(&dir.path().join("fr3-fixed/targets.npy"));
+    let (_, b) = read_npy(&dir.path().join("fr3-mounted/targets.npy"));
     assert!((a[0] - b[0]).abs() > 0.1 || (a[2] - b[2]).abs() > 0.1);
 }
 

@@ -219,7 +219,7 @@ impl Plan {
             SurfaceModel::Mesh => (surface, None),
             SurfaceModel::Smooth => {
                 let (surface, fit) = timings.time("fit_surface", || surface.with_fit())?;
-                if !(fit.max_mm <= settings.fit_tolerance_mm) {
+                if fit.max_mm > settings.fit_tolerance_mm || fit.max_mm.is_nan() {
                     return Err(PlanError::FitTolerance { fit: fit.into(), tolerance_mm: settings.fit_tolerance_mm });
                 }
                 (surface, Some(fit.into()))
