@@ -74,7 +74,8 @@ pub fn stage_program(out: &mut OutputSet, plan: &Plan, run: &RunOutput) -> Resul
     let program = &run.program;
     out.stage("program.csv", |w| write_program_csv(w, &names, program))?;
     out.stage("program.npy", |w| write_npy(w, &program_rows(program), program.dofs + 2))?;
-    let fast = run.scaling.sample(1000.0)?;
+    let mut fast = run.scaling.sample(1000.0)?;
+    fast.s.iter_mut().for_each(|s| *s = run.arc.frame_at(*s));
     out.stage("program_1khz.csv", |w| write_program_csv(w, &names, &fast))?;
     drop(fast);
 

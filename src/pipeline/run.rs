@@ -11,7 +11,8 @@ use crate::error::{ErrorKind, Kinded};
 use crate::progress::Progress;
 use crate::report::OutputError;
 use crate::retime::{
-    self, JointRateLimits, LimitSettings, LimitsError, Program, RetimeError, RetimeInput, RetimeReport, TimeScaling,
+    self, ArcLength, JointRateLimits, LimitSettings, LimitsError, Program, RetimeError, RetimeInput, RetimeReport,
+    TimeScaling,
 };
 use crate::robot::Chain;
 use crate::solve::Backend;
@@ -95,7 +96,10 @@ impl Kinded for RunError {
 pub struct RunOutput {
     pub solution: Solution,
     pub baseline: Option<Solution>,
+    /// The time scaling of the path resampled by distance along the surface (`arc`).
     pub scaling: TimeScaling,
+    pub arc: ArcLength,
+    /// Its samples' `s` are frame parameters (mapped back from distance).
     pub program: Program,
     pub retime: RetimeReport,
     /// Nominal feed (one pixel per frame period), mm/s.
@@ -163,18 +167,29 @@ fn retime_solution(
     };
     progress.start("retiming", 0);
     let start = Instant::now();
-    let in_image = plan.toolpath.map.image_mask();
+    // The feed is a speed over the surface: the path is timed by distance along it, one
+    // pixel pitch per step, so that a constant pace is a constant speed on a curved part.
+    let pitch = nominal * plan.settings.dt * 1e-3;
+    let position = &plan.toolpath.position;
+    let spacing: Vec<f64> = position.windows(2).map(|w| (w[1] - w[0]).norm() / pitch).collect();
+    let arc = ArcLength::new(&spacing);
+    let image = plan.toolpath.map.image_mask();
+    let nearest: Vec<usize> = (0..arc.samples()).map(|k| arc.nearest_frame(k)).collect();
+    let in_image: Vec<bool> = nearest.iter().map(|&f| image[f]).collect();
+    let power: Vec<f64> = nearest.iter().map(|&f| plan.toolpath.power[f]).collect();
+    let q = arc.resample(&solution.q, solution.dofs);
     let input = RetimeInput {
-        q: &solution.q,
+        q: &q,
         dofs: solution.dofs,
         dt: plan.settings.dt,
         in_image: &in_image,
-        power: &plan.toolpath.power,
+        power: &power,
         limits: &limits,
         feed: feed_mm_s / nominal,
         dynamic_power: settings.dynamic_power,
     };
-    let (scaling, program, retime) = retime::retime(&input, settings.rate)?;
+    let (scaling, mut program, retime) = retime::retime(&input, settings.rate)?;
+    program.s.iter_mut().for_each(|s| *s = arc.frame_at(*s));
     let speed = super::surface_speed::surface_speed(plan, &program)?;
     solution.verdict.program = Some(super::verdict::Program::of(&retime, nominal, &plan.chain, speed));
     progress.finish();
@@ -182,6 +197,7 @@ fn retime_solution(
         solution,
         baseline,
         scaling,
+        arc,
         program,
         retime,
         nominal_feed_mm_s: nominal,

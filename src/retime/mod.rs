@@ -25,6 +25,7 @@
 //! Frame f's cell is s in [f - 1/2, f + 1/2): the image cruise covers its frames' cells, so
 //! every sample whose nearest frame is an image frame is at the image speed.
 
+mod arc;
 mod bound;
 mod curve;
 mod limits;
@@ -40,6 +41,7 @@ use profile::Profile;
 use program::Segment;
 use spline::PathSpline;
 
+pub use arc::ArcLength;
 pub use limits::{LimitSettings, LimitsError};
 pub use program::{Program, TimeScaling};
 

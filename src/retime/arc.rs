@@ -1,0 +1,134 @@
+//! The path by distance along it: frames are a pixel apart in the image's
+//! plane, but farther apart on the sloped parts of a curved surface, so a
+//! constant pace in frames is not a constant speed over the surface. The
+//! joint path is resampled at equal steps of distance (u = 0, 1, 2, ...,
+//! one reference spacing apart) for the time scaling, and its samples are
+//! mapped back to frames.
+
+/// Frame positions along the path, in reference spacings.
+#[derive(Debug, Clone)]
+pub struct ArcLength {
+    /// u of each frame: 0 first, strictly increasing.
+    knots: Vec<f64>,
+}
+
+impl ArcLength {
+    /// From the distance between consecutive frames, in reference spacings
+    /// (each clamped to at least a thousandth of one, so u keeps increasing).
+    pub fn new(spacing: &[f64]) -> Self {
+        let mut knots = Vec::with_capacity(spacing.len() + 1);
+        let mut u = 0.0;
+        knots.push(u);
+        for &d in spacing {
+            u += d.max(1e-3);
+            knots.push(u);
+        }
+        // The last frame at a whole number of steps: the resampled path ends where the frames do.
+        let end = u.round().max(1.0);
+        for k in &mut knots {
+            *k *= end / u.max(f64::MIN_POSITIVE);
+        }
+        Self { knots }
+    }
+
+    /// Resampled points u = 0, 1, ..., the last frame's u.
+    pub fn samples(&self) -> usize {
+        self.knots.last().map_or(0, |&u| u.round() as usize + 1)
+    }
+
+    /// Frames x dofs `q` resampled at u = 0, 1, ...: a natural cubic spline
+    /// per joint through the frames at their u.
+    pub fn resample(&self, q: &[f64], dofs: usize) -> Vec<f64> {
+        let m = self.second_derivatives(q, dofs);
+        let mut out = Vec::with_capacity(self.samples() * dofs);
+        let mut i = 0;
+        for k in 0..self.samples() {
+            let u = k as f64;
+            while i + 2 < self.knots.len() && self.knots[i + 1] < u {
+                i += 1;
+            }
+            let (u0, u1) = (self.knots[i], self.knots[i + 1]);
+            let h = u1 - u0;
+            let (a, b) = ((u1 - u) / h, (u - u0) / h);
+            for j in 0..dofs {
+                let (y0, y1) = (q[i * dofs + j], q[(i + 1) * dofs + j]);
+                let (m0, m1) = (m[i * dofs + j], m[(i + 1) * dofs + j]);
+                out.push(a * y0 + b * y1 + ((a * a * a - a) * m0 + (b * b * b - b) * m1) * h * h / 6.0);
+            }
+        }
+        out
+    }
+
+    /// The frame nearest resampled point `k`.
+    pub fn nearest_frame(&self, k: usize) -> usize {
+        let u = k as f64;
+        let after = self.knots.partition_point(|&x| x < u).min(self.knots.len() - 1);
+        if after > 0 && u - self.knots[after - 1] < self.knots[after] - u { after - 1 } else { after }
+    }
+
+    /// The frame parameter (fractional frame index) at `u`.
+    pub fn frame_at(&self, u: f64) -> f64 {
+        let n = self.knots.len();
+        let after = self.knots.partition_point(|&x| x < u).clamp(1, n - 1);
+        let (u0, u1) = (self.knots[after - 1], self.knots[after]);
+        (after - 1) as f64 + ((u - u0) / (u1 - u0)).clamp(0.0, 1.0)
+    }
+
+    /// Natural-spline second derivatives over the non-uniform knots, frames x dofs.
+    fn second_derivatives(&self, q: &[f64], dofs: usize) -> Vec<f64> {
+        let n = self.knots.len();
+        let mut m = vec![0.0; n * dofs];
+        if n < 3 {
+            return m;
+        }
+        let h = |i: usize| self.knots[i + 1] - self.knots[i];
+        // Thomas sweep for h[i-1] M[i-1] + 2 (h[i-1] + h[i]) M[i] + h[i] M[i+1] = 6 (slope[i] - slope[i-1]).
+        let mut c = vec![0.0; n];
+        let mut denominator = vec![0.0; n];
+        for i in 1..n - 1 {
+            denominator[i] = 2.0 * (h(i - 1) + h(i)) - h(i - 1) * c[i - 1];
+            c[i] = h(i) / denominator[i];
+            for j in 0..dofs {
+                let slope = |k: usize| (q[(k + 1) * dofs + j] - q[k * dofs + j]) / h(k);
+                let rhs = 6.0 * (slope(i) - slope(i - 1));
+                m[i * dofs + j] = (rhs - h(i - 1) * m[(i - 1) * dofs + j]) / denominator[i];
+            }
+        }
+        for i in (1..n - 2).rev() {
+            for j in 0..dofs {
+                m[i * dofs + j] -= c[i] * m[(i + 1) * dofs + j];
+            }
+        }
+        m
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn equal_spacing_resamples_to_the_frames_themselves() {
+        let arc = ArcLength::new(&[1.0; 9]);
+        let q: Vec<f64> = (0..10).flat_map(|f| [f as f64 * 0.1, (f as f64).sin()]).collect();
+        assert_eq!(arc.samples(), 10);
+        let r = arc.resample(&q, 2);
+        assert!(r.iter().zip(&q).all(|(a, b)| (a - b).abs() < 1e-12));
+        assert_eq!(arc.nearest_frame(3), 3);
+        assert!((arc.frame_at(4.5) - 4.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_path_twice_as_long_in_its_middle_gets_twice_the_samples_there() {
+        // Frames 0..=4 one step apart, 4..=8 two steps apart: 12 steps in all.
+        let spacing = [1.0, 1.0, 1.0, 1.0, 2.0, 2.0, 2.0, 2.0];
+        let arc = ArcLength::new(&spacing);
+        assert_eq!(arc.samples(), 13);
+        assert_eq!(arc.nearest_frame(12), 8);
+        assert!((arc.frame_at(8.0) - 6.0).abs() < 1e-12);
+        // A path linear in u is resampled exactly: q = u.
+        let u = [0.0, 1.0, 2.0, 3.0, 4.0, 6.0, 8.0, 10.0, 12.0];
+        let r = arc.resample(&u, 1);
+        assert!(r.iter().enumerate().all(|(k, v)| (v - k as f64).abs() < 1e-12), "{r:?}");
+    }
+}
