@@ -52,6 +52,34 @@ pub fn plan(args: PlanArgs, given: &ArgMatches) -> Result<ExitCode, Failure> {
             1.0 / s.dt,
             start.elapsed().as_secs_f64()
         );
+        let f = &s.part_frame;
+        let mm = |v: [f64; 3]| v.map(|c| format!("{:.1}", c * 1e3)).join(", ");
+        println!(
+            "part: box ({}) .. ({}) in the file's units, origin at ({}) there; in the part frame ({}) .. ({}) mm",
+            f.file_min.map(|c| format!("{c:.4}")).join(", "),
+            f.file_max.map(|c| format!("{c:.4}")).join(", "),
+            f.origin_in_file.map(|c| format!("{c:.4}")).join(", "),
+            mm(f.part_min),
+            mm(f.part_max)
+        );
+        match &s.fit {
+            Some(fit) => println!(
+                "surface: smooth, {}x{} knot spans, {:.4} mm from the mesh at most ({:.4} mm RMS)",
+                fit.spans[0], fit.spans[1], fit.max_mm, fit.rms_mm
+            ),
+            None => println!("surface: the mesh's triangles"),
+        }
+        if let Some(st) = &s.stretch {
+            println!(
+                "image: {:.1} x {:.1} mm, pixels stretched up to {:.3}x by the slope (row {}, column {}, {})",
+                s.placement.width_m * 1e3,
+                s.placement.height_m * 1e3,
+                st.factor,
+                st.row,
+                st.column,
+                st.direction
+            );
+        }
         for path in written {
             println!("  {}", path.display());
         }

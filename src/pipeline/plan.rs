@@ -141,6 +141,15 @@ pub enum PlanError {
     Output(#[from] OutputError),
 }
 
+/// A pixel's stretch on the part (see [`Plan::stretch`]).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Stretch {
+    pub factor: f64,
+    pub row: u32,
+    pub column: u32,
+    pub direction: &'static str,
+}
+
 /// How far the smooth surface lies from the mesh's vertices.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct SurfaceFit {
@@ -315,6 +324,33 @@ impl Plan {
         Ok(())
     }
 
+    /// The largest stretch of a pixel on the part: its distance on the
+    /// surface to the next pixel along its row or down its column over the
+    /// pitch in the image's plane (1 on a flat part; above 1 on slopes).
+    pub fn stretch(&self) -> Option<Stretch> {
+        let map = &self.toolpath.map;
+        let p = &self.toolpath.position;
+        let [along, down] = self.placement.pitch();
+        let mut worst: Option<Stretch> = None;
+        for row in 0..map.height {
+            for col in 0..map.width {
+                let here = p[map.frame(row, col)];
+                let steps = [
+                    (col + 1 < map.width)
+                        .then(|| ((p[map.frame(row, col + 1)] - here).norm() / along, "along the row")),
+                    (row + 1 < map.height)
+                        .then(|| ((p[map.frame(row + 1, col)] - here).norm() / down, "down the column")),
+                ];
+                for (factor, direction) in steps.into_iter().flatten() {
+                    if worst.as_ref().is_none_or(|w| factor > w.factor) {
+                        worst = Some(Stretch { factor, row: row as u32, column: col as u32, direction });
+                    }
+                }
+            }
+        }
+        worst
+    }
+
     pub fn summary(&self) -> PlanSummary {
         PlanSummary {
             frames: self.frames(),
@@ -330,6 +366,7 @@ impl Plan {
             fit: self.fit,
             placement: self.placement,
             pixel_pitch_m: self.placement.pitch(),
+            stretch: self.stretch(),
             pose: self.settings.pose,
             robot: self.settings.robot.display().to_string(),
             base: self.chain.base.clone(),
@@ -362,6 +399,8 @@ pub struct PlanSummary {
     pub fit: Option<SurfaceFit>,
     pub placement: Placement,
     pub pixel_pitch_m: [f64; 2],
+    /// The pixel most stretched by the part's slope.
+    pub stretch: Option<Stretch>,
     pub pose: Pose,
     pub robot: String,
     pub base: String,
