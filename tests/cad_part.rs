@@ -69,6 +69,37 @@ fn a_cad_part_in_millimetres_far_from_the_origin_runs_with_a_sized_turned_image(
     );
     assert!((plan["placement"]["width_m"].as_f64().unwrap() - 0.15).abs() < 1e-12);
     assert!((plan["pixel_pitch_m"][0].as_f64().unwrap() - 0.15 / 288.0).abs() < 1e-12);
+    // The feed is a speed over the surface: constant while the process is on.
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("out/report.json")).unwrap()).unwrap();
+    let speed = &report["verdict"]["program"]["surface_speed_mm_s"];
+    let (p1, p99, median) =
+        (speed["p1"].as_f64().unwrap(), speed["p99"].as_f64().unwrap(), speed["median"].as_f64().unwrap());
+    assert!((p99 - p1) / median <= 0.01, "{speed}");
+}
+
+#[test]
+fn the_smooth_surface_makes_the_jerk_independent_of_the_mesh_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let made = engrave(&["make-dome", "--out", ".", "--cells", "32x24"], dir.path());
+    assert!(made.status.success(), "{}", text(&made));
+    let jerk = |mesh: &str, surface: &str| -> f64 {
+        let name = format!("{mesh}-{surface}");
+        let set = format!("part.surface=\"{surface}\"");
+        let args =
+            ["solve", "--part", mesh, "--raster", "96x76", "--device", "cpu", "--set", &set, "--out", &name, "-q"];
+        let out = engrave(&args, dir.path());
+        assert!(out.status.success(), "{}", text(&out));
+        let report: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.path().join(&name).join("report.json")).unwrap())
+                .unwrap();
+        report["metrics"]["image"]["qddd_mean"].as_f64().unwrap()
+    };
+    let (obj, stl) = (jerk("dome.obj", "smooth"), jerk("dome.stl", "smooth"));
+    assert!((obj - stl).abs() <= 0.1 * obj, "smooth: OBJ {obj} against STL {stl}");
+    // From the triangles, the STL's face normals put a jerk at every edge.
+    let stl_mesh = jerk("dome.stl", "mesh");
+    assert!(stl_mesh > 1.5 * stl, "mesh STL {stl_mesh} against smooth {stl}");
 }
 
 #[test]
