@@ -429,3 +429,20 @@ fn the_readme_cell_job_runs_and_passes_its_verdict() {
     assert_eq!((plan["tool"]["link"].as_str(), plan["tool"]["standoff"].as_f64()), (Some("flange"), Some(0.008)));
     assert_eq!(plan["base_pose"]["z"], 0.4);
 }
+
+#[test]
+fn a_slower_feed_lets_the_solve_use_joint_speeds_the_nominal_pace_would_not() {
+    // The iiwa's wrist turns fast near its singularity: at the 96x76 raster's nominal 500 mm/s that is beyond
+    // its velocity limits, at 50 mm/s it is not, and the solve can track there.
+    let dir = tempfile::tempdir().unwrap();
+    let urdf = robot("iiwa14.urdf").display().to_string();
+    let outside = |feed: &[&str], name: &str| -> u64 {
+        let base = ["solve", "--robot", &urdf, "--tip", "iiwa_link_ee", "--raster", "96x76", "--overscan", "8"];
+        let more = ["--pose=0.6,0,0,0,-0.785,0", "--device", "cpu", "--out", name, "-q"];
+        let out = engrave(&[&base[..], &more, feed].concat(), dir.path());
+        assert!(out.status.success(), "{}", text(&out));
+        report(&dir.path().join(name))["verdict"]["tracking"]["outside"].as_u64().unwrap()
+    };
+    let (nominal, slow) = (outside(&[], "nominal"), outside(&["--set", "process.feed_mm_s=50"], "slow"));
+    assert!(slow * 4 < nominal, "outside tolerance: {slow} at 50 mm/s, {nominal} at the nominal pace");
+}

@@ -335,7 +335,8 @@ fn solve_batch_fixed<const N: usize>(
         return Err(JobError::NotLm);
     }
     let mut solver = solve::solver::<N>(settings, nominal.frames() * paths.len())?;
-    let (problem, _) = solve::problem_with_rest::<N>(nominal, Some(paths), &settings.weights, None)?;
+    let weights = solve::paced(&settings.weights, nominal, settings);
+    let (problem, _) = solve::problem_with_rest::<N>(nominal, Some(paths), &weights, None)?;
     let map = nominal.toolpath.map;
     let out = crate::solve::solve(&problem, Start::Initialize(map), &mut solver, &settings.lm, progress)?;
     let (solve_s, device) = match &out.gpu {

@@ -40,6 +40,8 @@ pub struct SolveSettings {
     pub single: bool,
     /// What the verdict allows.
     pub tolerance: Tolerance,
+    /// The feed the program will run at, mm/s (`None`: the nominal pace).
+    pub feed_mm_s: Option<f64>,
 }
 
 impl Default for SolveSettings {
@@ -56,6 +58,7 @@ impl Default for SolveSettings {
             replays: None,
             single: false,
             tolerance: Tolerance::default(),
+            feed_mm_s: None,
         }
     }
 }
@@ -79,6 +82,7 @@ impl SolveSettings {
             single: s.precision == Precision::F32,
             replays: None,
             tolerance: Tolerance::of(&job.tolerance),
+            feed_mm_s: job.process.feed_mm_s,
         })
     }
 }
@@ -213,7 +217,7 @@ fn solve_fixed<const N: usize>(
         return Err(JobError::Rest { got: rest.len(), dofs: N });
     }
     let mut solver = solver::<N>(settings, plan.frames())?;
-    let (problem, rest) = problem_with_rest::<N>(plan, None, &settings.weights, from.rest)?;
+    let (problem, rest) = problem_with_rest::<N>(plan, None, &paced(&settings.weights, plan, settings), from.rest)?;
     let map = plan.toolpath.map;
     let start = match from.warm {
         Some(warm) => Start::Warm { map, q: &warm.q, init: &warm.init },
@@ -328,6 +332,16 @@ pub fn problem_with_rest<const N: usize>(
     }
     let rest = problem.rest;
     Ok((problem, rest))
+}
+
+/// `weights` for a program that runs at the job's feed: frames come one per
+/// period at the nominal pace, but a slower feed stretches time, so the
+/// joint speeds the velocity-limit term sees at the nominal pace are allowed
+/// to be higher by nominal / feed (a faster feed is left to the retiming).
+pub fn paced(weights: &Weights, plan: &Plan, settings: &SolveSettings) -> Weights {
+    let nominal_mm_s = 1e3 * plan.placement.pitch()[0] / plan.settings.dt;
+    let stretch = settings.feed_mm_s.map_or(1.0, |feed| (nominal_mm_s / feed).max(1.0));
+    Weights { velocity_limit_fraction: weights.velocity_limit_fraction * stretch, ..weights.clone() }
 }
 
 /// Refuses problems of `frames` frames (all trajectories) whose band and
