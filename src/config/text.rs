@@ -151,7 +151,7 @@ const TABLES: &[(&str, &str, &[Key])] = &[
             key("velocity_limit", "Penalty on joint speed beyond velocity_limit_fraction of each joint's limit, s/rad"),
             key(
                 "velocity_limit_fraction",
-                "Where the speed penalty starts: fraction of each joint's velocity limit, 0 < value <= 1",
+                "Where the speed penalty starts: fraction of each joint's velocity limit at the job's feed (process.feed_mm_s), 0 < value <= 1",
             ),
             key("dof_scale", "Per-joint factors on the smoothness weights ([]: all 1)"),
         ],
