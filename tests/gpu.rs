@@ -112,6 +112,16 @@ fn a_non_positive_pivot_names_the_same_frame_as_the_cpu() {
     }
 }
 
+/// Each frame's tool position error at joints `q`, mm.
+fn position_errors_mm<const N: usize>(problem: &Problem<N>, q: &[f64]) -> Vec<f64> {
+    (0..problem.frames())
+        .map(|f| {
+            let (p, _) = problem.kin.tool_point_axis(&nalgebra::SVector::from_column_slice(&q[f * N..(f + 1) * N]));
+            1e3 * (p - problem.targets.position[f]).norm()
+        })
+        .collect()
+}
+
 /// Solves `problem` from `q0` on the GPU with the settings of `s`.
 fn on_gpu(problem: &Problem<7>, q0: Vec<f64>, s: &SolveSettings) -> LmReport {
     let mut solver = Solver::Gpu { gpu: pipeline::gpu().unwrap(), settings: gpu_settings(s), replays: None };
@@ -133,14 +143,7 @@ fn settings(backend: Backend, device: DeviceChoice, iterations: usize) -> SolveS
 fn the_sample_matches_the_cpu_at_288x228() {
     let plan = plan("288x228", 16);
     let (problem, _) = build_problem::<7>(&plan, &Weights::default()).unwrap();
-    let errors = |q: &[f64]| -> Vec<f64> {
-        (0..problem.frames())
-            .map(|f| {
-                let (p, _) = problem.kin.tool_point_axis(&nalgebra::SVector::from_column_slice(&q[f * 7..f * 7 + 7]));
-                1e3 * (p - problem.targets.position[f]).norm()
-            })
-            .collect()
-    };
+    let errors = |q: &[f64]| position_errors_mm(&problem, q);
     let direct = solve_plan(&plan, &settings(Backend::Direct, DeviceChoice::Cpu, 32), &Silent).unwrap();
     for backend in [Backend::Spike, Backend::Direct, Backend::Pcg] {
         let cpu = match backend {
@@ -184,14 +187,7 @@ fn a_six_joint_arm_with_a_tool_and_a_mount_matches_the_cpu() {
     let plan = Plan::new(arm, &Silent).unwrap();
     assert_eq!(plan.chain.dofs(), 6);
     let (problem, _) = build_problem::<6>(&plan, &Weights::default()).unwrap();
-    let errors = |q: &[f64]| -> Vec<f64> {
-        (0..problem.frames())
-            .map(|f| {
-                let (p, _) = problem.kin.tool_point_axis(&nalgebra::SVector::from_column_slice(&q[f * 6..f * 6 + 6]));
-                1e3 * (p - problem.targets.position[f]).norm()
-            })
-            .collect()
-    };
+    let errors = |q: &[f64]| position_errors_mm(&problem, q);
     for backend in [Backend::Spike, Backend::Direct, Backend::Pcg] {
         let cpu = solve_plan(&plan, &settings(backend, DeviceChoice::Cpu, 32), &Silent).unwrap();
         let gpu = solve_plan(&plan, &settings(backend, DeviceChoice::Gpu, 32), &Silent).unwrap();
