@@ -6,6 +6,7 @@ use nalgebra::{Point3, Rotation3, Vector3};
 use serde::{Deserialize, Serialize};
 
 use super::Mesh;
+use super::mesh::bounds;
 
 /// Where the part frame's origin sits on the mesh.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -122,12 +123,6 @@ impl PartFrame {
         // A rigid turn, a positive scale and a shift keep every triangle and normal valid.
         (Mesh { vertices, triangles: mesh.triangles, normals }, report)
     }
-}
-
-fn bounds(points: &[Point3<f64>]) -> (Point3<f64>, Point3<f64>) {
-    points.iter().fold((Point3::from([f64::INFINITY; 3]), Point3::from([f64::NEG_INFINITY; 3])), |(lo, hi), p| {
-        (lo.inf(p), hi.sup(p))
-    })
 }
 
 #[cfg(test)]

@@ -169,7 +169,7 @@ impl Mesh {
     }
 }
 
-fn bounds(vertices: &[Point3<f64>]) -> (Point3<f64>, Point3<f64>) {
+pub(super) fn bounds(vertices: &[Point3<f64>]) -> (Point3<f64>, Point3<f64>) {
     let mut lo = Point3::from([f64::INFINITY; 3]);
     let mut hi = Point3::from([f64::NEG_INFINITY; 3]);
     for p in vertices {

@@ -208,6 +208,8 @@ pub struct Plan {
     pub fit: Option<SurfaceFit>,
     pub placement: Placement,
     pub toolpath: Toolpath,
+    /// The pixel most stretched by the part's slope (rigid with the part: `reposed` keeps it).
+    pub stretch: Option<Stretch>,
     pub timings: Timings,
 }
 
@@ -254,6 +256,7 @@ impl Plan {
             placement,
             settings,
             chain,
+            stretch: stretch(&toolpath, &placement),
             toolpath,
             timings,
         })
@@ -295,6 +298,7 @@ impl Plan {
             fit: self.fit,
             placement: self.placement,
             toolpath,
+            stretch: self.stretch,
             timings,
         })
     }
@@ -324,33 +328,6 @@ impl Plan {
         Ok(())
     }
 
-    /// The largest stretch of a pixel on the part: its distance on the
-    /// surface to the next pixel along its row or down its column over the
-    /// pitch in the image's plane (1 on a flat part; above 1 on slopes).
-    pub fn stretch(&self) -> Option<Stretch> {
-        let map = &self.toolpath.map;
-        let p = &self.toolpath.position;
-        let [along, down] = self.placement.pitch();
-        let mut worst: Option<Stretch> = None;
-        for row in 0..map.height {
-            for col in 0..map.width {
-                let here = p[map.frame(row, col)];
-                let steps = [
-                    (col + 1 < map.width)
-                        .then(|| ((p[map.frame(row, col + 1)] - here).norm() / along, "along the row")),
-                    (row + 1 < map.height)
-                        .then(|| ((p[map.frame(row + 1, col)] - here).norm() / down, "down the column")),
-                ];
-                for (factor, direction) in steps.into_iter().flatten() {
-                    if worst.as_ref().is_none_or(|w| factor > w.factor) {
-                        worst = Some(Stretch { factor, row: row as u32, column: col as u32, direction });
-                    }
-                }
-            }
-        }
-        worst
-    }
-
     pub fn summary(&self) -> PlanSummary {
         PlanSummary {
             frames: self.frames(),
@@ -366,7 +343,7 @@ impl Plan {
             fit: self.fit,
             placement: self.placement,
             pixel_pitch_m: self.placement.pitch(),
-            stretch: self.stretch(),
+            stretch: self.stretch,
             pose: self.settings.pose,
             robot: self.settings.robot.display().to_string(),
             base: self.chain.base.clone(),
@@ -415,6 +392,31 @@ pub struct PlanSummary {
     pub timings_s: std::collections::BTreeMap<String, f64>,
 }
 
+/// The largest stretch of a pixel on the part: its distance on the
+/// surface to the next pixel along its row or down its column over the
+/// pitch in the image's plane (1 on a flat part; above 1 on slopes).
+fn stretch(toolpath: &Toolpath, placement: &Placement) -> Option<Stretch> {
+    let map = &toolpath.map;
+    let p = &toolpath.position;
+    let [along, down] = placement.pitch();
+    let mut worst: Option<Stretch> = None;
+    for row in 0..map.height {
+        for col in 0..map.width {
+            let here = p[map.frame(row, col)];
+            let steps = [
+                (col + 1 < map.width).then(|| ((p[map.frame(row, col + 1)] - here).norm() / along, "along the row")),
+                (row + 1 < map.height).then(|| ((p[map.frame(row + 1, col)] - here).norm() / down, "down the column")),
+            ];
+            for (factor, direction) in steps.into_iter().flatten() {
+                if worst.as_ref().is_none_or(|w| factor > w.factor) {
+                    worst = Some(Stretch { factor, row: row as u32, column: col as u32, direction });
+                }
+            }
+        }
+    }
+    worst
+}
+
 /// The picture of the pixels off the part, written after a failed plan.
 pub const OFF_PART_PICTURE: &str = "toolpath_off_part.png";
 
@@ -426,7 +428,7 @@ fn write_off_part_picture(off: &OffPart, dir: &Path) -> Result<PathBuf, OutputEr
 }
 
 /// The tool as the kinematics take it (the job checked the axis is nonzero).
-pub fn tool_of(keys: &ToolKeys) -> Tool {
+fn tool_of(keys: &ToolKeys) -> Tool {
     let [x, y, z] = keys.axis;
     Tool {
         offset: keys.offset.isometry(),

@@ -38,11 +38,12 @@ pub fn surface_speed(plan: &Plan, program: &Program) -> Result<Option<SurfaceSpe
 
 fn fixed<const N: usize>(plan: &Plan, program: &Program) -> Result<Option<SurfaceSpeed>, JobError> {
     let kin = Kinematics::<N>::new(&plan.chain)?;
-    let point = |k: usize| kin.tool_point_axis(&SVector::from_column_slice(&program.q[k * N..(k + 1) * N])).0;
-    let mut speeds: Vec<f64> = (0..program.t.len().saturating_sub(1))
+    let points: Vec<_> =
+        program.q.par_chunks_exact(N).map(|q| kin.tool_point_axis(&SVector::from_column_slice(q)).0).collect();
+    let mut speeds: Vec<f64> = (0..points.len().saturating_sub(1))
         .into_par_iter()
         .filter(|&k| program.power[k] > 0.0 && program.power[k + 1] > 0.0)
-        .map(|k| 1e3 * (point(k + 1) - point(k)).norm() * program.rate)
+        .map(|k| 1e3 * (points[k + 1] - points[k]).norm() * program.rate)
         .collect();
     if speeds.is_empty() {
         return Ok(None);

@@ -59,10 +59,7 @@ impl Placement {
         let corner = if spec.size.is_none() && spec.center_mm.is_none() && spec.rotation_deg == 0.0 {
             [footprint.x_min, footprint.y_max]
         } else {
-            [
-                center[0] - 0.5 * (w * column_step[0] + h * row_step[0]),
-                center[1] - 0.5 * (w * column_step[1] + h * row_step[1]),
-            ]
+            corner_of(center, column_step, row_step, raster)
         };
         Self { corner, column_step, row_step, width_m, height_m, center, rotation_deg: spec.rotation_deg }
     }
@@ -89,15 +86,17 @@ impl Placement {
 
     /// The same placement at `scale` times the size, about the same centre.
     pub fn scaled(&self, scale: f64, raster: Raster) -> Self {
-        let (w, h) = (raster.width as f64, raster.height as f64);
         let column_step = self.column_step.map(|c| c * scale);
         let row_step = self.row_step.map(|r| r * scale);
-        let corner = [
-            self.center[0] - 0.5 * (w * column_step[0] + h * row_step[0]),
-            self.center[1] - 0.5 * (w * column_step[1] + h * row_step[1]),
-        ];
+        let corner = corner_of(self.center, column_step, row_step, raster);
         Self { corner, column_step, row_step, width_m: self.width_m * scale, height_m: self.height_m * scale, ..*self }
     }
+}
+
+/// The corner from which `raster` pixels of these steps are centred on `center`.
+fn corner_of(center: [f64; 2], column_step: [f64; 2], row_step: [f64; 2], raster: Raster) -> [f64; 2] {
+    let (w, h) = (raster.width as f64, raster.height as f64);
+    [center[0] - 0.5 * (w * column_step[0] + h * row_step[0]), center[1] - 0.5 * (w * column_step[1] + h * row_step[1])]
 }
 
 #[cfg(test)]
