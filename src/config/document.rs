@@ -178,6 +178,18 @@ impl JobDocument {
         if let Some(path) = &mut job.output.rerun {
             self.resolve("output.rerun", path);
         }
+        if let Some(path) = &mut job.collision.srdf {
+            self.resolve("collision.srdf", path);
+        }
+        // The sample's clamp belongs to the sample's cell, not to a job's own part.
+        if self.origin("part.mesh") != Origin::Sample && self.origin("fixture") == Origin::Sample {
+            job.fixture.clear();
+        }
+        for (i, fixture) in job.fixture.iter_mut().enumerate() {
+            if let Some(path) = &mut fixture.file {
+                self.resolve(&format!("fixture[{i}].file"), path);
+            }
+        }
         job.validate().map_err(|e| match e {
             // The value as written, rather than as read (`0`, not `0.0`).
             JobFileError::Value { key, value, expected, .. } => JobFileError::Value {

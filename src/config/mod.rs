@@ -5,6 +5,7 @@
 //! Nothing here runs anything: the pipeline turns a job into work, and
 //! picks the device when the job runs.
 
+mod collision;
 mod de;
 mod document;
 mod sample;
@@ -20,6 +21,7 @@ use crate::retime::LimitSettings;
 use crate::solve::{Backend, DeviceChoice, LmSettings, PcgSettings, Precision};
 use crate::toolpath::{ImageSize, OffPartPolicy, PlacementSpec, PowerRange, Raster};
 
+pub use collision::{CapsuleKeys, CollisionKeys, CollisionMode, FixtureKeys, FixtureKind, sample_fixtures};
 pub use document::{JobDocument, JobFileError, Origin};
 pub use sample::{
     SAMPLE_OUTPUT_DIR, SAMPLE_OVERSCAN, SAMPLE_POSE, SAMPLE_RATE_HZ, SAMPLE_TIP, sample_image, sample_part,
@@ -36,7 +38,7 @@ pub const DEFAULT_DEEP_SEGMENT_LENGTH: usize = 4;
 
 /// A whole job. `Default` is the built-in sample (what `engrave run` does
 /// with no arguments). Angles are radians, lengths metres, as on the command line.
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct JobFile {
     pub robot: RobotKeys,
@@ -50,6 +52,29 @@ pub struct JobFile {
     pub tolerance: ToleranceKeys,
     pub solver: SolverKeys,
     pub output: OutputKeys,
+    pub collision: CollisionKeys,
+    /// The cell's objects (`[[fixture]]`); the sample has a clamp.
+    pub fixture: Vec<FixtureKeys>,
+}
+
+impl Default for JobFile {
+    fn default() -> Self {
+        Self {
+            robot: RobotKeys::default(),
+            tool: ToolKeys::default(),
+            part: PartKeys::default(),
+            image: ImageKeys::default(),
+            path: PathKeys::default(),
+            process: ProcessKeys::default(),
+            weights: Weights::default(),
+            limits: LimitSettings::default(),
+            tolerance: ToleranceKeys::default(),
+            solver: SolverKeys::default(),
+            output: OutputKeys::default(),
+            collision: CollisionKeys::default(),
+            fixture: sample_fixtures(),
+        }
+    }
 }
 
 /// `[robot]`
@@ -376,6 +401,8 @@ impl JobFile {
         }
         let tol = solver.cg_tolerance;
         check(tol > 0.0 && tol < 1.0, "solver.cg_tolerance", tol, "must be a fraction of |rhs|, 0 < value < 1")?;
+        self.collision.validate()?;
+        collision::validate_fixtures(&self.fixture)?;
         Ok(())
     }
 }

@@ -80,6 +80,40 @@ fn everything_set(dir: &Path) -> JobFile {
             threads: Some(3),
         },
         output: OutputKeys { dir: dir.join("results"), compare: true, rerun: Some(dir.join("job.rrd")) },
+        collision: super::CollisionKeys {
+            mode: super::CollisionMode::On,
+            padding: 0.005,
+            margin_self: 0.015,
+            margin_world: 0.04,
+            tool_margin: 0.004,
+            floor_z: Some(-0.01),
+            ignore: vec![["fr3_link2".into(), "fr3_link5".into()]],
+            capsule: vec![super::CapsuleKeys { link: "tool".into(), a: [0.0; 3], b: [0.0, 0.0, -0.05], radius: 0.03 }],
+            srdf: Some(dir.join("arm.srdf")),
+            grid_mm: 6.0,
+        },
+        fixture: vec![
+            super::FixtureKeys {
+                name: "wall".into(),
+                kind: super::FixtureKind::Plane,
+                size: None,
+                pose: Pose::IDENTITY,
+                normal: Some([-1.0, 0.0, 0.0]),
+                offset: Some(-0.9),
+                file: None,
+                units: crate::part::Units::M,
+            },
+            super::FixtureKeys {
+                name: "vise".into(),
+                kind: super::FixtureKind::Mesh,
+                size: None,
+                pose: Pose { x: 0.5, y: 0.3, z: 0.2, roll: 0.0, pitch: 0.0, yaw: 0.3 },
+                normal: None,
+                offset: None,
+                file: Some(dir.join("vise.stl")),
+                units: crate::part::Units::Mm,
+            },
+        ],
     }
 }
 

@@ -4,6 +4,8 @@
 //! they take and what they print.
 
 pub mod bench;
+mod cell;
+mod clearance;
 mod device;
 mod outputs;
 mod plan;
@@ -15,6 +17,8 @@ mod solve;
 mod surface_speed;
 mod verdict;
 
+pub use clearance::{CLEARANCE_CAP_M, ClearanceVerdict};
+pub use cell::{Cell, CellError, CellSummary, FieldReport};
 pub use device::{DeviceError, default_backend, describe as describe_device, gpu, on_gpu};
 #[cfg(feature = "rerun")]
 pub use outputs::write_recording;

@@ -64,6 +64,11 @@ pub fn write_solve(
         serde_json::to_writer_pretty(&mut *w, report)?;
         writeln!(w)
     })?;
+    if let Some(c) = &solution.verdict.clearance {
+        let title = "minimum clearance of the arm to the part, the fixtures and itself";
+        let picture = crate::report::clearance_picture(&plan.toolpath.map, &c.per_frame, c.margin_m, c.cap_m, title);
+        out.stage("clearance.png", |w| write_png(&picture, w))?;
+    }
     plan.stage_outputs(&mut out)?;
     Ok(out.commit().map_err(PlanError::from)?)
 }

@@ -6,13 +6,14 @@ use std::time::Instant;
 
 use rayon::prelude::*;
 
-use crate::config::{self, JobFile, JobFileError, ToolKeys};
+use crate::config::{self, CollisionKeys, FixtureKeys, JobFile, JobFileError, ToolKeys};
 use crate::error::{ErrorKind, Kinded};
 use crate::memory::shortfall;
 use crate::part::{
     FitError, FitReport, Footprint, Mesh, MeshError, PartFrame, PartFrameReport, Pose, Surface, SurfaceModel,
 };
 use crate::progress::Progress;
+use super::cell::{Cell, CellError, CellSummary};
 use crate::report::{self, OutputError, OutputSet};
 use crate::robot::{Chain, Reach, RobotError, Tool, load_chain};
 use crate::toolpath::{
@@ -46,6 +47,9 @@ pub struct PlanSettings {
     pub invert: bool,
     pub overscan: u32,
     pub dt: f64,
+    /// The arm's capsules and what they must keep clear of.
+    pub collision: CollisionKeys,
+    pub fixtures: Vec<FixtureKeys>,
 }
 
 impl PlanSettings {
@@ -69,6 +73,8 @@ impl PlanSettings {
             invert: false,
             overscan: 0,
             dt: 1.0 / config::SAMPLE_RATE_HZ,
+            collision: CollisionKeys::default(),
+            fixtures: config::sample_fixtures(),
         }
     }
 
@@ -94,6 +100,8 @@ impl PlanSettings {
             invert: job.image.invert,
             overscan: job.path.overscan,
             dt: 1.0 / job.path.rate,
+            collision: job.collision.clone(),
+            fixtures: job.fixture.clone(),
         })
     }
 }
@@ -139,6 +147,8 @@ pub enum PlanError {
     FitTolerance { fit: SurfaceFit, tolerance_mm: f64 },
     #[error(transparent)]
     Output(#[from] OutputError),
+    #[error(transparent)]
+    Cell(#[from] CellError),
 }
 
 /// A pixel's stretch on the part (see [`Plan::stretch`]).
@@ -170,7 +180,7 @@ impl From<FitReport> for SurfaceFit {
 impl Kinded for PlanError {
     fn kind(&self) -> ErrorKind {
         match self {
-            Self::Robot(_) | Self::Mesh(_) | Self::Image(_) => ErrorKind::Input,
+            Self::Robot(_) | Self::Mesh(_) | Self::Image(_) | Self::Cell(_) => ErrorKind::Input,
             Self::Toolpath(ToolpathError::BadPeriod(_)) => ErrorKind::Input,
             Self::Toolpath(_)
             | Self::OffPart { .. }
@@ -210,6 +220,8 @@ pub struct Plan {
     pub toolpath: Toolpath,
     /// The pixel most stretched by the part's slope (rigid with the part: `reposed` keeps it).
     pub stretch: Option<Stretch>,
+    /// The collision world, where clearance is checked.
+    pub cell: Option<Cell>,
     pub timings: Timings,
 }
 
@@ -248,7 +260,11 @@ impl Plan {
         let placement = Placement::new(&settings.placement, &surface.footprint(), image.raster);
         let toolpath = timings.time("ray_cast", || Toolpath::plan(&image, &surface, &placement, spec, progress))?;
         timings.time("reach_check", || check_reach(&chain, &toolpath))?;
+        let cell = timings.time("collision_world", || {
+            Cell::new(&settings.collision, &settings.fixtures, &chain, &settings.robot, &surface)
+        })?;
         Ok(Self {
+            cell,
             raster: image.raster,
             footprint: surface.footprint(),
             part_frame,
@@ -299,6 +315,7 @@ impl Plan {
             placement: self.placement,
             toolpath,
             stretch: self.stretch,
+            cell: self.cell.as_ref().map(|c| c.reposed(&pose)),
             timings,
         })
     }
@@ -355,6 +372,7 @@ impl Plan {
             power: self.settings.power,
             invert: self.settings.invert,
             columns: report::TARGET_COLUMNS.to_vec(),
+            collision: self.cell.as_ref().map(CellSummary::of),
             timings_s: self.timings.0.iter().cloned().collect(),
         }
     }
@@ -389,6 +407,8 @@ pub struct PlanSummary {
     pub power: PowerRange,
     pub invert: bool,
     pub columns: Vec<&'static str>,
+    /// The collision world (`None`: clearance off).
+    pub collision: Option<CellSummary>,
     pub timings_s: std::collections::BTreeMap<String, f64>,
 }
 

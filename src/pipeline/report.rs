@@ -39,6 +39,8 @@ pub struct Report {
     pub metrics: TrajectoryMetrics,
     /// Tracking, joint limits and (`run`) the retimed program, against the job's tolerance.
     pub verdict: Verdict,
+    /// The closest approach of the arm to the cell and itself (`None`: not checked).
+    pub clearance: Option<super::clearance::ClearanceVerdict>,
     pub weights: Weights,
     pub raster: Raster,
     pub overscan: u32,
@@ -129,6 +131,7 @@ impl Report {
             peak_rss_bytes: peak_rss_bytes(),
             metrics: s.metrics.clone(),
             verdict: s.verdict.clone(),
+            clearance: s.verdict.clearance.clone(),
             weights: settings.weights.clone(),
             raster: plan.raster,
             overscan: plan.settings.overscan,

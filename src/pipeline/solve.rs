@@ -6,6 +6,7 @@ use nalgebra::SVector;
 
 use super::device::{self, DeviceError};
 use super::plan::Plan;
+use super::clearance::ClearanceVerdict;
 use super::verdict::{JointLimits, Tolerance, Tracking, Verdict};
 use crate::config::{JobFile, JobFileError};
 use crate::error::{ErrorKind, Kinded};
@@ -226,7 +227,8 @@ fn solve_fixed<const N: usize>(
     let out = solve::solve(&problem, start, &mut solver, &settings.lm, progress)?;
     let Evaluation { metrics, tracking } =
         evaluate_trajectory(&problem, &plan.chain, &out.q, 0, &map, settings.tolerance);
-    let verdict = Verdict::new(tracking, JointLimits::of(&out.q, &plan.chain, &map));
+    let clearance = problem.clearance.as_ref().map(|c| ClearanceVerdict::of(&problem.kin, c, &out.q, &map));
+    let verdict = Verdict::new(tracking, JointLimits::of(&out.q, &plan.chain, &map), clearance);
     Ok(Solution {
         final_cost: out.final_cost[0],
         q: out.q,
@@ -330,6 +332,7 @@ pub fn problem_with_rest<const N: usize>(
     if let Some(paths) = batch {
         problem = problem.with_targets(targets(paths, weights));
     }
+    problem.clearance = plan.cell.as_ref().map(|c| c.objective(weights.collision));
     let rest = problem.rest;
     Ok((problem, rest))
 }

@@ -4,6 +4,7 @@
 
 use serde::Serialize;
 
+use super::clearance::ClearanceVerdict;
 use super::surface_speed::SurfaceSpeed;
 use crate::config::ToleranceKeys;
 use crate::retime::RetimeReport;
@@ -39,7 +40,7 @@ pub struct Pixel {
 }
 
 impl Pixel {
-    fn of(map: &FrameMap, frame: usize) -> Self {
+    pub(super) fn of(map: &FrameMap, frame: usize) -> Self {
         let (row, column) = map.cell(frame);
         Self { frame, row, column }
     }
@@ -252,16 +253,21 @@ pub struct Verdict {
     /// `run` only: the retimed program.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub program: Option<Program>,
+    /// Where the job checks it (report.json has it at the top level).
+    #[serde(skip)]
+    pub clearance: Option<ClearanceVerdict>,
 }
 
 impl Verdict {
-    pub fn new(tracking: Tracking, joint_limits: JointLimits) -> Self {
-        Self { ok: tracking.ok && joint_limits.ok, tracking, joint_limits, program: None }
+    pub fn new(tracking: Tracking, joint_limits: JointLimits, clearance: Option<ClearanceVerdict>) -> Self {
+        let ok = tracking.ok && joint_limits.ok && clearance.as_ref().is_none_or(|c| c.ok);
+        Self { ok, tracking, joint_limits, program: None, clearance }
     }
 
     /// The summary lines, tracking first.
     pub fn lines(&self) -> Vec<String> {
         let mut lines = vec![self.tracking.line(), self.joint_limits.line()];
+        lines.extend(self.clearance.as_ref().map(ClearanceVerdict::line));
         lines.extend(self.program.as_ref().map(Program::line));
         lines
     }
@@ -274,6 +280,9 @@ impl Verdict {
         }
         if !self.joint_limits.ok {
             parts.push(format!("{} frames beyond a joint limit", self.joint_limits.frames_beyond));
+        }
+        if let Some(c) = self.clearance.as_ref().filter(|c| !c.ok) {
+            parts.push(format!("{} frames in collision", c.frames_colliding));
         }
         (!parts.is_empty()).then(|| parts.join(" and "))
     }

@@ -2,9 +2,13 @@
 //! residuals, their cost, and the Gauss-Newton system assembled straight
 //! into the reblocked block-tridiagonal band (no global Jacobian).
 
+mod clearance;
 mod weights;
 
+pub use clearance::{Clearance, MAX_CAPSULES, Margins, Other, Pair, PairState, TooManyCapsules, hinge};
 pub use weights::{WeightError, Weights};
+
+use std::sync::Arc;
 
 use nalgebra::{Point3, SMatrix, SVector, Vector3};
 use rayon::prelude::*;
@@ -109,6 +113,8 @@ pub struct Problem<const N: usize> {
     pub pinned: Vec<bool>,
     /// Frames per superblock: the largest stencil order (>= 1).
     pub k: usize,
+    /// Collision clearance, where the job checks it.
+    pub clearance: Option<Arc<Clearance>>,
 }
 
 /// Binomial finite-difference coefficients of order d (forward difference).
@@ -168,6 +174,7 @@ impl<const N: usize> Problem<N> {
             w_velocity_limit: weights.velocity_limit,
             pinned: vec![false; frames],
             k,
+            clearance: None,
         })
     }
 
@@ -188,6 +195,7 @@ impl<const N: usize> Problem<N> {
             w_velocity_limit: self.w_velocity_limit,
             pinned: vec![false; frames],
             k: self.k,
+            clearance: self.clearance.clone(),
         }
     }
 
@@ -216,6 +224,7 @@ impl<const N: usize> Problem<N> {
     /// Per-frame cost of frame `index` (trajectory-major) at configuration `qt`.
     pub fn frame_cost(&self, index: usize, qt: &SVector<f64, N>) -> f64 {
         let (p, z) = self.kin.tool_point_axis(qt);
+        let clearance = self.clearance.as_ref().map_or(0.0, |c| c.cost(&self.kin.body_state(qt).1));
         let (wp, wa) = (self.targets.w_position[index], self.targets.w_axis[index]);
         let mut cost = wp * wp * (p - self.targets.position[index]).norm_squared()
             + wa * wa * (z - self.targets.axis[index]).norm_squared();
@@ -225,7 +234,7 @@ impl<const N: usize> Problem<N> {
             let d = qt[j] - self.rest[j];
             cost += self.w_rest * self.w_rest * d * d;
         }
-        0.5 * cost
+        0.5 * cost + clearance
     }
 
     fn limit_excess(&self, j: usize, v: f64) -> f64 {
@@ -303,6 +312,9 @@ impl<const N: usize> Problem<N> {
             for j in 0..N {
                 out.push(self.w_limit * self.limit_excess(j, qt[j]));
                 out.push(self.w_rest * (qt[j] - self.rest[j]));
+            }
+            if let Some(c) = &self.clearance {
+                out.extend(c.residuals(&self.kin.body_state(&qt).1).into_iter().map(|(r, _)| r));
             }
         }
         for b in 0..self.batch() {
@@ -405,7 +417,13 @@ impl<const N: usize> Problem<N> {
 
     /// Gauss-Newton block and gradient of the per-frame terms of frame `index`.
     pub fn frame_system(&self, index: usize, qt: &SVector<f64, N>) -> (SMatrix<f64, N, N>, SVector<f64, N>) {
-        let s = self.kin.tool_state(qt);
+        let (s, body) = match &self.clearance {
+            Some(_) => {
+                let (s, body) = self.kin.body_state(qt);
+                (s, Some(body))
+            }
+            None => (self.kin.tool_state(qt), None),
+        };
         let (wp, wa) = (self.targets.w_position[index], self.targets.w_axis[index]);
         let ep = (s.position - self.targets.position[index]) * (wp * wp);
         let ea = (s.axis - self.targets.axis[index]) * (wa * wa);
@@ -421,6 +439,9 @@ impl<const N: usize> Problem<N> {
             }
             h[(j, j)] += wr2;
             grad[j] += wr2 * (qt[j] - self.rest[j]);
+        }
+        if let (Some(c), Some(body)) = (&self.clearance, body) {
+            c.add_system(&body, &mut h, &mut grad);
         }
         (h, grad)
     }

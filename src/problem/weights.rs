@@ -26,6 +26,8 @@ pub struct Weights {
     /// One-sided penalty on joint speed beyond `velocity_limit_fraction` of each joint's limit, s/rad.
     pub velocity_limit: f64,
     pub velocity_limit_fraction: f64,
+    /// Collision clearance hinge (see `[collision]`), 1/m.
+    pub collision: f64,
     /// Per-joint factors on the smoothness weights (empty: all 1).
     pub dof_scale: Vec<f64>,
 }
@@ -51,6 +53,7 @@ impl Default for Weights {
             jerk: 0.0,
             velocity_limit: 10.0,
             velocity_limit_fraction: 0.9,
+            collision: 1e4,
             dof_scale: Vec::new(),
         }
     }
@@ -64,7 +67,7 @@ pub enum WeightError {
     Range { name: String, value: f64, range: &'static str },
 }
 
-const SCALARS: [&str; 12] = [
+const SCALARS: [&str; 13] = [
     "position",
     "axis",
     "overscan_position",
@@ -77,6 +80,7 @@ const SCALARS: [&str; 12] = [
     "jerk",
     "velocity_limit",
     "velocity_limit_fraction",
+    "collision",
 ];
 
 impl Weights {
@@ -107,6 +111,7 @@ impl Weights {
             "jerk" => &mut self.jerk,
             "velocity_limit" => &mut self.velocity_limit,
             "velocity_limit_fraction" => &mut self.velocity_limit_fraction,
+            "collision" => &mut self.collision,
             _ => return None,
         })
     }

@@ -2,6 +2,7 @@
 
 mod atomic;
 pub mod canvas;
+mod clearance_map;
 mod folder;
 pub mod maps;
 pub mod metrics;
@@ -13,6 +14,7 @@ mod targets;
 mod toolpath_png;
 
 pub use atomic::{OutputError, OutputSet, Stamp};
+pub use clearance_map::clearance_picture;
 pub use folder::{MANIFEST, Manifest, abandon_staging};
 pub use targets::{TARGET_COLUMNS, target_rows, write_csv, write_joints_csv, write_npy};
 pub use toolpath_png::{off_part_picture, toolpath_picture};

@@ -1,4 +1,4 @@
-use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 
 use super::RobotError;
 
@@ -81,6 +81,31 @@ pub struct Chain {
     pub tool: Tool,
     /// The base link's pose in the world (cell) frame, where the part is placed.
     pub mount: Isometry3<f64>,
+    /// Every link moving rigidly with the chain and where its frame is.
+    pub links: Vec<ChainLink>,
+    /// Collision capsules from the URDF's `<collision>` primitives.
+    pub capsules: Vec<LinkCapsule>,
+    /// `<collision>` meshes on those links, which give no capsule.
+    pub mesh_collisions: usize,
+}
+
+/// A link fixed to one of the chain's moving frames (see [`super::BodyFrames`]).
+#[derive(Debug, Clone)]
+pub struct ChainLink {
+    pub name: String,
+    /// 0: the base link; i + 1: the child of moving joint i.
+    pub frame: usize,
+    /// The link's frame in that moving frame.
+    pub offset: Isometry3<f64>,
+}
+
+/// A capsule (segment a-b swept by `radius`) in a link's own frame, metres.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LinkCapsule {
+    pub link: String,
+    pub a: Point3<f64>,
+    pub b: Point3<f64>,
+    pub radius: f64,
 }
 
 impl Chain {

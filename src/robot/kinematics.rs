@@ -35,6 +35,9 @@ pub struct Kinematics<const N: usize> {
     joints: [JointStep; N],
     tip_rotation: Matrix3<f64>,
     tip_translation: Vector3<f64>,
+    /// The base link's frame in the world (frame 0 of [`BodyFrames`]).
+    mount_rotation: Matrix3<f64>,
+    mount_translation: Vector3<f64>,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -53,6 +56,39 @@ struct Frames<const N: usize> {
     position: Vector3<f64>,
     axes: [Vector3<f64>; N],
     origins: [Vector3<f64>; N],
+    /// Each moving joint's child frame (after its motion).
+    links: [(Matrix3<f64>, Vector3<f64>); N],
+}
+
+/// Where every moving frame of the chain is, for points fixed on links
+/// (collision capsules): frame 0 is the base link, frame i + 1 the child of
+/// moving joint i.
+#[derive(Debug, Clone, Copy)]
+pub struct BodyFrames<const N: usize> {
+    pub base: (Matrix3<f64>, Vector3<f64>),
+    pub links: [(Matrix3<f64>, Vector3<f64>); N],
+    axes: [Vector3<f64>; N],
+    origins: [Vector3<f64>; N],
+    revolute: [bool; N],
+}
+
+impl<const N: usize> BodyFrames<N> {
+    /// World position of `local`, a point fixed in moving frame `frame`.
+    pub fn point(&self, frame: usize, local: &Point3<f64>) -> Point3<f64> {
+        let (r, p) = if frame == 0 { &self.base } else { &self.links[frame - 1] };
+        Point3::from(r * local.coords + p)
+    }
+
+    /// d/dq of a world point `at` that moves with frame `frame` (3 x N):
+    /// only the joints before that frame move it.
+    pub fn point_jacobian(&self, frame: usize, at: &Point3<f64>) -> SMatrix<f64, 3, N> {
+        let mut jac = SMatrix::<f64, 3, N>::zeros();
+        for i in 0..frame.min(N) {
+            let column = if self.revolute[i] { self.axes[i].cross(&(at.coords - self.origins[i])) } else { self.axes[i] };
+            jac.set_column(i, &column);
+        }
+        jac
+    }
 }
 
 impl<const N: usize> Kinematics<N> {
@@ -74,6 +110,8 @@ impl<const N: usize> Kinematics<N> {
             joints,
             tip_rotation: *working.rotation.to_rotation_matrix().matrix(),
             tip_translation: working.translation.vector,
+            mount_rotation: *chain.mount.rotation.to_rotation_matrix().matrix(),
+            mount_translation: chain.mount.translation.vector,
         })
     }
 
@@ -87,6 +125,11 @@ impl<const N: usize> Kinematics<N> {
             revolute: j.kind == JointKind::Revolute,
         });
         (joints, self.tip_rotation, self.tip_translation)
+    }
+
+    /// The base link's frame in the world (frame 0 of [`BodyFrames`]).
+    pub fn mount(&self) -> (Matrix3<f64>, Vector3<f64>) {
+        (self.mount_rotation, self.mount_translation)
     }
 
     /// Pose of the working frame in the world frame.
@@ -104,7 +147,10 @@ impl<const N: usize> Kinematics<N> {
 
     /// Tip rotation, tool position/axis and their Jacobians in one pass.
     pub fn tool_state(&self, q: &SVector<f64, N>) -> ToolState<N> {
-        let f = self.frames(q);
+        self.tool_state_of(&self.frames(q))
+    }
+
+    fn tool_state_of(&self, f: &Frames<N>) -> ToolState<N> {
         let axis: Vector3<f64> = f.rotation.column(2).into_owned();
         let mut jac_position = SMatrix::<f64, 3, N>::zeros();
         let mut jac_axis = SMatrix::<f64, 3, N>::zeros();
@@ -143,11 +189,25 @@ impl<const N: usize> Kinematics<N> {
         jac
     }
 
+    /// Tool state and every link frame of one configuration, from one pass.
+    pub fn body_state(&self, q: &SVector<f64, N>) -> (ToolState<N>, BodyFrames<N>) {
+        let f = self.frames(q);
+        let body = BodyFrames {
+            base: (self.mount_rotation, self.mount_translation),
+            links: f.links,
+            axes: f.axes,
+            origins: f.origins,
+            revolute: self.joints.map(|j| j.kind == JointKind::Revolute),
+        };
+        (self.tool_state_of(&f), body)
+    }
+
     fn frames(&self, q: &SVector<f64, N>) -> Frames<N> {
         let mut r = Matrix3::identity();
         let mut p = Vector3::zeros();
         let mut axes = [Vector3::zeros(); N];
         let mut origins = [Vector3::zeros(); N];
+        let mut links = [(Matrix3::identity(), Vector3::zeros()); N];
         for (i, (joint, &qj)) in self.joints.iter().zip(q.iter()).enumerate() {
             p += r * joint.translation;
             r *= joint.rotation;
@@ -163,9 +223,10 @@ impl<const N: usize> Kinematics<N> {
                 JointKind::Revolute => r *= Rotation3::from_axis_angle(&joint.axis, qj).matrix(),
                 JointKind::Prismatic => p += r * (joint.axis.into_inner() * qj),
             }
+            links[i] = (r, p);
         }
         p += r * self.tip_translation;
         r *= self.tip_rotation;
-        Frames { rotation: r, position: p, axes, origins }
+        Frames { rotation: r, position: p, axes, origins, links }
     }
 }

@@ -1,13 +1,15 @@
 //! Robot model: a serial kinematic chain from a base link to a tip link,
 //! loaded from URDF, with forward kinematics and geometric Jacobians.
 
+mod body;
 mod chain;
 mod kinematics;
 mod reach;
 mod urdf;
 
-pub use chain::{Chain, ChainJoint, JointKind, JointLimits, MAX_JOINTS, Tool};
-pub use kinematics::{JointDescription, Kinematics, ToolState};
+pub use body::{Body, Capsule, disabled_pairs};
+pub use chain::{Chain, ChainJoint, ChainLink, JointKind, JointLimits, LinkCapsule, MAX_JOINTS, Tool};
+pub use kinematics::{BodyFrames, JointDescription, Kinematics, ToolState};
 pub use reach::Reach;
 pub use urdf::load_chain;
 
@@ -49,6 +51,12 @@ pub enum RobotError {
         max = MAX_JOINTS
     )]
     TooManyJoints { base: String, tip: String, found: usize },
+    #[error("link '{link}': bad collision capsule {message}")]
+    BadCapsule { link: String, message: String },
+    #[error("collision capsule on link '{link}', which does not move with the chain (links that do: {available})")]
+    CapsuleLink { link: String, available: String },
+    #[error("cannot read the disabled collision pairs from {path}: {message}")]
+    Srdf { path: PathBuf, message: String },
     #[error("joint '{0}' has no <limit> (a {1} joint needs lower, upper and velocity limits)")]
     NoLimit(String, &'static str),
     #[error("{path}: two {what}s are named '{name}'; names must be unique")]

@@ -3,9 +3,9 @@
 use std::collections::{HashMap, HashSet};
 use std::path::Path;
 
-use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 
-use super::{Chain, ChainJoint, JointKind, JointLimits, MAX_JOINTS, RobotError, Tool};
+use super::{Chain, ChainJoint, ChainLink, JointKind, JointLimits, LinkCapsule, MAX_JOINTS, RobotError, Tool};
 
 /// Loads the serial chain from `base` (default: the URDF's root link) to `tip`.
 pub fn load_chain(path: &Path, base: Option<&str>, tip: &str) -> Result<Chain, RobotError> {
@@ -93,6 +93,8 @@ pub fn chain_from_str(text: &str, path: &Path, base: Option<&str>, tip: &str) ->
         return Err(RobotError::Mimic { joint: joint.name.clone(), master });
     }
 
+    let links = link_frames(&robot, &base, &path_joints)?;
+    let (capsules, mesh_collisions) = collision_capsules(&robot, &links)?;
     let mut joints = Vec::new();
     let mut pending = Isometry3::identity();
     for joint in path_joints {
@@ -138,7 +140,85 @@ pub fn chain_from_str(text: &str, path: &Path, base: Option<&str>, tip: &str) ->
         tip_offset: pending,
         tool: Tool::default(),
         mount: Isometry3::identity(),
+        links,
+        capsules,
+        mesh_collisions,
     })
+}
+
+/// Every link that moves rigidly with the chain: those on it, and those
+/// hung from them by fixed joints (a tool, a camera), with their frames.
+fn link_frames(robot: &urdf_rs::Robot, base: &str, path: &[&urdf_rs::Joint]) -> Result<Vec<ChainLink>, RobotError> {
+    let mut links = vec![ChainLink { name: base.to_string(), frame: 0, offset: Isometry3::identity() }];
+    let (mut frame, mut offset) = (0, Isometry3::identity());
+    for joint in path {
+        if joint.joint_type == urdf_rs::JointType::Fixed {
+            offset *= origin_of(joint)?;
+        } else {
+            frame += 1;
+            offset = Isometry3::identity();
+        }
+        links.push(ChainLink { name: joint.child.link.clone(), frame, offset });
+    }
+    loop {
+        let known: HashMap<&str, (usize, Isometry3<f64>)> =
+            links.iter().map(|l| (l.name.as_str(), (l.frame, l.offset))).collect();
+        let mut added = Vec::new();
+        for joint in robot.joints.iter().filter(|j| j.joint_type == urdf_rs::JointType::Fixed) {
+            if let (Some(&(frame, offset)), false) =
+                (known.get(joint.parent.link.as_str()), known.contains_key(joint.child.link.as_str()))
+            {
+                added.push(ChainLink { name: joint.child.link.clone(), frame, offset: offset * origin_of(joint)? });
+            }
+        }
+        if added.is_empty() {
+            return Ok(links);
+        }
+        links.extend(added);
+    }
+}
+
+/// The links' `<collision>` primitives as capsules in each link's frame: a
+/// cylinder or capsule as itself, a sphere as a point capsule, a box as the
+/// capsule along its longest side that holds it. Meshes are counted, not used.
+fn collision_capsules(robot: &urdf_rs::Robot, links: &[ChainLink]) -> Result<(Vec<LinkCapsule>, usize), RobotError> {
+    let (mut capsules, mut meshes) = (Vec::new(), 0);
+    for link in robot.links.iter().filter(|l| links.iter().any(|c| c.name == l.name)) {
+        for collision in &link.collision {
+            let [x, y, z] = collision.origin.xyz.0;
+            let [roll, pitch, yaw] = collision.origin.rpy.0;
+            let at = Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_euler_angles(roll, pitch, yaw));
+            let (half, radius) = match collision.geometry {
+                urdf_rs::Geometry::Cylinder { radius, length } | urdf_rs::Geometry::Capsule { radius, length } => {
+                    (Vector3::new(0.0, 0.0, 0.5 * length), radius)
+                }
+                urdf_rs::Geometry::Sphere { radius } => (Vector3::zeros(), radius),
+                urdf_rs::Geometry::Box { ref size } => {
+                    let mut sides = size.0;
+                    let long = (0..3).max_by(|&a, &b| sides[a].total_cmp(&sides[b])).unwrap_or(2);
+                    let mut half = Vector3::zeros();
+                    half[long] = 0.5 * sides[long];
+                    sides[long] = 0.0;
+                    (half, 0.5 * sides.iter().map(|s| s * s).sum::<f64>().sqrt())
+                }
+                urdf_rs::Geometry::Mesh { .. } => {
+                    meshes += 1;
+                    continue;
+                }
+            };
+            let capsule = LinkCapsule {
+                link: link.name.clone(),
+                a: at * Point3::from(-half),
+                b: at * Point3::from(half),
+                radius,
+            };
+            if !(capsule.radius.is_finite() && capsule.radius >= 0.0 && capsule.a.coords.iter().chain(capsule.b.coords.iter()).all(|v| v.is_finite())) {
+                return Err(RobotError::BadCapsule { link: link.name.clone(), message: format!("{capsule:?}") });
+            }
+            capsules.push(capsule);
+        }
+    }
+    Ok((capsules, meshes))
 }
 
 /// Acceleration and jerk limits per joint as the file writes them, also

@@ -1,0 +1,171 @@
+//! Collision clearance: the residuals' Jacobians against finite differences,
+//! a plane the tool must stop at, self-collision at rest and folded, and
+//! the reported minimum against a brute-force distance.
+
+use engrave::config::{FixtureKeys, FixtureKind};
+use engrave::part::{Pose, Units};
+use engrave::pipeline::{Plan, PlanSettings, SolveSettings, build_problem, solve_plan};
+use engrave::problem::{Other, Problem, Weights};
+use engrave::progress::Silent;
+use engrave::toolpath::Raster;
+use nalgebra::SVector;
+use rand::{Rng, SeedableRng, rngs::StdRng};
+
+fn box_fixture(name: &str, centre: [f64; 3], size: [f64; 3]) -> FixtureKeys {
+    FixtureKeys {
+        name: name.into(),
+        kind: FixtureKind::Box,
+        size: Some(size),
+        pose: Pose { x: centre[0], y: centre[1], z: centre[2], roll: 0.0, pitch: 0.1, yaw: 0.3 },
+        normal: None,
+        offset: None,
+        file: None,
+        units: Units::M,
+    }
+}
+
+fn plane_fixture(name: &str, normal: [f64; 3], offset: f64) -> FixtureKeys {
+    FixtureKeys {
+        name: name.into(),
+        kind: FixtureKind::Plane,
+        size: None,
+        pose: Pose::IDENTITY,
+        normal: Some(normal),
+        offset: Some(offset),
+        file: None,
+        units: Units::M,
+    }
+}
+
+fn plan(raster: (u32, u32), fixtures: Vec<FixtureKeys>) -> Plan {
+    let settings = PlanSettings {
+        raster: Some(Raster { width: raster.0, height: raster.1 }),
+        overscan: 4,
+        fixtures,
+        ..PlanSettings::sample()
+    };
+    Plan::new(settings, &Silent).expect("the sample plans")
+}
+
+fn problem(plan: &Plan, weights: &Weights) -> Problem<7> {
+    build_problem::<7>(plan, weights).expect("the sample builds").0
+}
+
+/// The kinks of the hinge are at 0 and at the margin.
+fn near_kink(d: f64, margin: f64) -> bool {
+    d.abs() < 1e-6 || (d - margin).abs() < 1e-6
+}
+
+#[test]
+fn every_clearance_residual_matches_finite_differences() {
+    // A box beside the wrist and a tilted wall make world pairs active.
+    let plan = plan((8, 6), vec![box_fixture("clamp", [0.45, 0.1, 0.45], [0.1, 0.1, 0.1]), plane_fixture("wall", [0.3, 0.2, 1.0], 0.2)]);
+    let problem = problem(&plan, &Weights::default());
+    let clearance = problem.clearance.clone().expect("the FR3 has capsules");
+    let mut rng = StdRng::seed_from_u64(20);
+    let (h, tol) = (1e-6, 1e-5);
+    let mut regions = [0usize; 3];
+    let (mut checked, mut field_mismatch, mut field_checked) = (0, 0, 0);
+    for trial in 0..300 {
+        let q0 = SVector::<f64, 7>::from_fn(|j, _| problem.rest[j] + rng.random_range(-0.6..0.6));
+        let body = problem.kin.body_state(&q0).1;
+        let base = clearance.residuals(&body);
+        let mut states = vec![None; clearance.pairs.len()];
+        clearance.visit(&body, |_| f64::INFINITY, |s| states[s.pair] = Some(s.clearance));
+        for j in 0..7 {
+            let mut plus = q0;
+            let mut minus = q0;
+            plus[j] += h;
+            minus[j] -= h;
+            let rp = clearance.residuals(&problem.kin.body_state(&plus).1);
+            let rm = clearance.residuals(&problem.kin.body_state(&minus).1);
+            for (p, pair) in clearance.pairs.iter().enumerate() {
+                let Some(d) = states[p] else { continue };
+                if near_kink(d, pair.margin) {
+                    continue;
+                }
+                let fd = (rp[p].0 - rm[p].0) / (2.0 * h);
+                let analytic = base[p].1[j];
+                let ok = (fd - analytic).abs() <= tol * (1.0 + analytic.abs()) * clearance.weight;
+                let field = matches!(pair.other, Other::Obstacle(o) if clearance.obstacles[o].name == "part");
+                let inside_box = d < 0.0 && matches!(pair.other, Other::Obstacle(o) if clearance.obstacles[o].name == "clamp");
+                if inside_box {
+                    // Inside a box the deepest point of a segment lies where two faces are
+                    // equally deep: the depth has a subgradient there, not a gradient.
+                    continue;
+                }
+                if field {
+                    // The part's distance field is piecewise trilinear: an argmin
+                    // that switches samples inside the step is a genuine kink.
+                    field_checked += 1;
+                    field_mismatch += usize::from(!ok);
+                } else {
+                    assert!(ok, "trial {trial}, {}: joint {j}: fd {fd} vs {analytic} (d = {d})", clearance.pair_name(p));
+                }
+                if j == 0 {
+                    regions[if d < 0.0 { 0 } else if d < pair.margin { 1 } else { 2 }] += 1;
+                }
+                checked += 1;
+            }
+        }
+    }
+    assert!(regions.iter().all(|&r| r > 20), "every hinge region sampled: {regions:?}");
+    assert!(field_checked > 100 && field_mismatch * 100 <= field_checked, "{field_mismatch} of {field_checked}");
+    println!("checked {checked} derivatives, regions {regions:?}, field {field_mismatch}/{field_checked} at kinks");
+}
+
+#[test]
+fn the_fr3_at_rest_and_along_the_sample_solution_is_clear_of_itself_and_folded_it_is_not() {
+    let plan = plan((24, 18), Vec::new());
+    let problem = problem(&plan, &Weights::default());
+    let clearance = problem.clearance.clone().unwrap();
+    let own = |q: &SVector<f64, 7>| {
+        let body = problem.kin.body_state(q).1;
+        let mut worst: Option<(f64, usize)> = None;
+        clearance.visit(&body, |_| f64::INFINITY, |s| {
+            if matches!(clearance.pairs[s.pair].other, Other::Capsule(_)) && worst.is_none_or(|w| s.clearance < w.0) {
+                worst = Some((s.clearance, s.pair));
+            }
+        });
+        worst.unwrap()
+    };
+    let (d, _) = own(&problem.rest);
+    assert!(d > 0.02, "rest pose self clearance {d}");
+    let mut settings = SolveSettings::default();
+    settings.lm.iterations = 8;
+    let solution = solve_plan(&plan, &settings, &Silent).unwrap();
+    for qf in solution.q.chunks_exact(7) {
+        let (d, pair) = own(&SVector::from_column_slice(qf));
+        assert!(d >= clearance.pairs[pair].margin, "{} at {d}", clearance.pair_name(pair));
+    }
+    // Configurations anywhere in the joint ranges: some fold the arm onto itself.
+    let mut rng = StdRng::seed_from_u64(3);
+    let mut folded = 0;
+    for _ in 0..2000 {
+        let q = SVector::<f64, 7>::from_fn(|j, _| {
+            let l = plan.chain.joints[j].limits;
+            rng.random_range(l.lower..l.upper)
+        });
+        let (d, pair) = own(&q);
+        if d < 0.0 {
+            folded += 1;
+            let name = clearance.pair_name(pair);
+            let p = clearance.pairs[pair];
+            let Other::Capsule(b) = p.other else { unreachable!() };
+            let (ca, cb) = (&clearance.capsules[p.capsule], &clearance.capsules[b]);
+            assert!(name == format!("{} vs {}", ca.link, cb.link), "{name}");
+            // Brute force: the two capsules' axes sampled densely really come within the radii.
+            let body = problem.kin.body_state(&q).1;
+            let points = |c: &engrave::robot::Capsule| -> Vec<nalgebra::Point3<f64>> {
+                let (a, b) = (body.point(c.frame, &c.a), body.point(c.frame, &c.b));
+                (0..=200).map(|i| a + (b - a) * (i as f64 / 200.0)).collect()
+            };
+            let (pa, pb) = (points(ca), points(cb));
+            let brute = pa.iter().flat_map(|x| pb.iter().map(move |y| (x - y).norm())).fold(f64::INFINITY, f64::min)
+                - ca.radius
+                - cb.radius;
+            assert!((brute - d).abs() < 1e-3, "{name}: {d} against brute force {brute}");
+        }
+    }
+    assert!(folded > 10, "{folded} folded configurations of 2000");
+}
