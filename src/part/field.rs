@@ -18,10 +18,6 @@ use super::Mesh;
 const MAX_NODES: usize = 64 << 20;
 /// About this many cell centres are checked against the exact distance.
 const CHECK_CELLS: usize = 2000;
-/// Golden-section iterations in `segment_min`: the bracket shrinks by 0.618^40 = 4.3e-9.
-const GOLDEN_ITERATIONS: usize = 40;
-/// 1 / golden ratio = (sqrt 5 - 1) / 2.
-const INV_PHI: f64 = 0.618_033_988_749_894_9;
 /// Sideways step (metres) of a vertical ray retried after slipping through a shared edge.
 const NUDGE: f64 = 1e-9;
 
@@ -40,6 +36,9 @@ pub enum FieldKind {
 }
 
 /// Signed distances at the nodes of a regular grid, trilinear in between.
+/// Cells between the spheres that sweep a segment in [`DistanceField::segment_min`].
+pub const SAMPLE_CELLS: f64 = 2.0;
+
 #[derive(Debug, Clone)]
 pub struct DistanceField {
     /// Position of grid node (0, 0, 0).
@@ -199,42 +198,23 @@ impl DistanceField {
         (value + gap, gradient)
     }
 
-    /// Minimum of `value` along the segment a-b, by this exact procedure (mirrored in CUDA):
-    /// n = max(2, ceil(|b-a| / cell) + 1) evenly spaced samples s_i = i/(n-1) (ends included);
-    /// i* = the first index of the smallest value; then golden-section search on
-    /// [s_{i*-1}, s_{i*+1}] clamped to [0,1] with a fixed 40 iterations: x1 = hi - g (hi - lo),
-    /// x2 = lo + g (hi - lo), g = 1/phi; keep [lo, x2] if f(x1) < f(x2), else [x1, hi], reusing the
-    /// surviving interior point. The golden-section point is the final bracket's midpoint; the
-    /// result is it if its value is below the sample's, else the sample. Points are a + s (b - a).
+    /// Minimum of `value` along the segment a-b over n = max(2, ceil(|b - a| /
+    /// (2 cell)) + 1) evenly spaced samples, ends included: the first sample
+    /// with the smallest value, and the gradient there. The capsule is swept
+    /// by spheres two cells apart; between them the field's curvature near the
+    /// part costs well under a millimetre (see BENCHMARKS). Mirrored in CUDA.
     pub fn segment_min(&self, a: &Point3<f64>, b: &Point3<f64>) -> SegmentContact {
         let d = b - a;
-        let n = ((d.norm() / self.cell).ceil() as usize).saturating_add(1).max(2);
-        let f = |s: f64| self.value(&(a + d * s));
+        let n = ((d.norm() / (SAMPLE_CELLS * self.cell)).ceil() as usize).saturating_add(1).max(2);
         let last = (n - 1) as f64;
-        let (mut best, mut best_value) = (0, f(0.0));
+        let (mut best, mut best_value) = (0, self.value(a));
         for i in 1..n {
-            let v = f(i as f64 / last);
+            let v = self.value(&(a + d * (i as f64 / last)));
             if v < best_value {
                 (best, best_value) = (i, v);
             }
         }
-        let mut lo = best.saturating_sub(1) as f64 / last;
-        let mut hi = (best + 1).min(n - 1) as f64 / last;
-        let (mut x1, mut x2) = (hi - INV_PHI * (hi - lo), lo + INV_PHI * (hi - lo));
-        let (mut f1, mut f2) = (f(x1), f(x2));
-        for _ in 0..GOLDEN_ITERATIONS {
-            if f1 < f2 {
-                (hi, x2, f2) = (x2, x1, f1);
-                x1 = hi - INV_PHI * (hi - lo);
-                f1 = f(x1);
-            } else {
-                (lo, x1, f1) = (x1, x2, f2);
-                x2 = lo + INV_PHI * (hi - lo);
-                f2 = f(x2);
-            }
-        }
-        let golden = 0.5 * (lo + hi);
-        let s = if f(golden) < best_value { golden } else { best as f64 / last };
+        let s = best as f64 / last;
         let point = a + d * s;
         let (value, gradient) = self.value_gradient(&point);
         SegmentContact { s, point, value, gradient }

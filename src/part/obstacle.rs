@@ -85,8 +85,11 @@ impl Obstacle {
         match &self.shape {
             Shape::Plane { normal, offset } => normal.dot(&centre.coords) - offset - reach,
             Shape::Box { pose, half } => box_distance(&pose.inverse_transform_point(centre), half).0 - reach,
-            // The trilinear field and its extension change at most 3 m per metre.
-            Shape::Field { pose, field } => field.value(&pose.inverse_transform_point(centre)) - 3.0 * reach,
+            // The distance it samples changes by at most a metre per metre, and
+            // the field lies within its error of it.
+            Shape::Field { pose, field } => {
+                field.value(&pose.inverse_transform_point(centre)) - reach - 2.0 * field.error_m
+            }
         }
     }
 }
