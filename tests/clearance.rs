@@ -71,7 +71,7 @@ fn every_clearance_residual_matches_finite_differences() {
         let body = problem.kin.body_state(&q0).1;
         let base = clearance.residuals(&body);
         let mut states = vec![None; clearance.pairs.len()];
-        clearance.visit(&body, |_| f64::INFINITY, |s| states[s.pair] = Some(s.clearance));
+        clearance.visit::<7, false>(&body, |_| f64::INFINITY, |s| states[s.pair] = Some(s.clearance));
         for j in 0..7 {
             let mut plus = q0;
             let mut minus = q0;
@@ -122,7 +122,7 @@ fn the_fr3_at_rest_and_along_the_sample_solution_is_clear_of_itself_and_folded_i
     let own = |q: &SVector<f64, 7>| {
         let body = problem.kin.body_state(q).1;
         let mut worst: Option<(f64, usize)> = None;
-        clearance.visit(&body, |_| f64::INFINITY, |s| {
+        clearance.visit::<7, false>(&body, |_| f64::INFINITY, |s| {
             if matches!(clearance.pairs[s.pair].other, Other::Capsule(_)) && worst.is_none_or(|w| s.clearance < w.0) {
                 worst = Some((s.clearance, s.pair));
             }

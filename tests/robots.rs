@@ -171,9 +171,14 @@ fn the_iiwa_runs_end_to_end_and_its_verdict_says_how_it_tracks() {
     }
 }
 
-/// Joints of the sample job (the FR3 unless the flags say otherwise) at 48x38 on one thread, with these flags.
+/// Joints of the sample job (the FR3 unless the flags say otherwise) at 48x38 on one thread, with these
+/// flags, without clearance: these tests compare kinematics, and the sample's clamp stays in the world
+/// while they move the arm.
 fn fr3_joints(dir: &Path, name: &str, flags: &[&str]) -> Vec<f64> {
-    let base = ["solve", "--raster", "48x38", "--device", "cpu", "--threads", "1", "--out", name, "-q"];
+    let base = [
+        "solve", "--raster", "48x38", "--device", "cpu", "--threads", "1", "--out", name, "-q", "--set",
+        "collision.mode=\"off\"",
+    ];
     let out = engrave(&[&base[..], flags].concat(), dir);
     assert!(out.status.success(), "{flags:?}: {}", text(&out));
     read_npy(&dir.join(name).join("joints.npy")).1

@@ -4,6 +4,7 @@
 mod args;
 mod bars;
 mod bench;
+mod check;
 mod failure;
 mod make;
 mod plan;
@@ -53,6 +54,9 @@ enum Command {
     /// writes search.csv and best.toml (the job at the best pose)
     #[command(after_help = search_pose::SCORE)]
     SearchPose(search_pose::SearchArgs),
+    /// Check a joint path (joints.npy) against a job without solving: tracking, joint limits and
+    /// collision clearance; exits 4 when it fails
+    Check(check::CheckArgs),
     /// Time raster sizes x backends on the sample and print a table (and JSON)
     Bench(bench::BenchArgs),
     /// Write the sample domed panel mesh (spherical cap) as OBJ and STL
@@ -81,6 +85,7 @@ pub fn run() -> Result<ExitCode, Failure> {
         Command::Run(args) => run::run(args, given),
         Command::Repose(args) => repose::repose(args, given),
         Command::SearchPose(args) => search_pose::search_pose(args, given),
+        Command::Check(args) => check::check(args, given),
         Command::Bench(args) => bench::bench(args, given),
         Command::MakeDome(args) => make::make_dome(args),
         Command::MakeImages(args) => make::make_images(args),

@@ -145,9 +145,13 @@ fn every_key_is_documented_in_the_written_file() {
     let table = toml::Table::try_from(everything_set(dir.path())).unwrap();
     let documented: Vec<(String, Vec<&str>)> =
         text::documented_keys().map(|(t, keys)| (t.to_string(), keys.collect())).collect();
-    let serialized: Vec<(String, Vec<&str>)> =
-        table.iter().map(|(t, v)| (t.clone(), v.as_table().unwrap().keys().map(String::as_str).collect())).collect();
+    let serialized: Vec<(String, Vec<&str>)> = table
+        .iter()
+        .filter(|(t, _)| !text::ARRAYS.contains(&t.as_str()))
+        .map(|(t, v)| (t.clone(), v.as_table().unwrap().keys().map(String::as_str).collect()))
+        .collect();
     assert_eq!(documented, serialized);
+    assert!(table.keys().any(|t| t == "fixture"), "every array of tables is written too");
 }
 
 #[test]

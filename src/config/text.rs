@@ -153,6 +153,7 @@ const TABLES: &[(&str, &str, &[Key])] = &[
                 "velocity_limit_fraction",
                 "Where the speed penalty starts: fraction of each joint's velocity limit at the job's feed (process.feed_mm_s), 0 < value <= 1",
             ),
+            key("collision", "Collision clearance hinge (see [collision]), 1/m"),
             key("dof_scale", "Per-joint factors on the smoothness weights ([]: all 1)"),
         ],
     ),
@@ -230,7 +231,29 @@ const TABLES: &[(&str, &str, &[Key])] = &[
             optional("rerun", "Write a rerun recording here (needs a build with --features rerun)", "\"job.rrd\""),
         ],
     ),
+    (
+        "collision",
+        "Collision clearance: the arm's capsules against the part, the [[fixture]]s, the floor and the arm itself",
+        &[
+            key("mode", "\"auto\" (on when the robot has capsules), \"on\" or \"off\""),
+            key("padding", "Added to every capsule radius, m"),
+            key("margin_self", "Clearance below which the arm against itself costs, m"),
+            key("margin_world", "Clearance below which the arm against the part, fixtures and floor costs, m"),
+            key("tool_margin", "The same for capsules on the tool link against the part they work at, m"),
+            optional("floor_z", "Height of the floor the robot stands on, m (its base and first link are not checked)", "0.0"),
+            key("ignore", "Link pairs never checked, besides neighbours and the SRDF's: [[\"link_a\", \"link_b\"], ...]"),
+            key(
+                "capsule",
+                "Capsules that add to or replace (per link) the URDF's: [{ link = \"tool\", a = [x, y, z], b = [x, y, z], radius = r }] in the link's frame, m",
+            ),
+            optional("srdf", "SRDF whose disable_collisions pairs are skipped (left out: the URDF's name with .srdf, if it exists)", "\"arm.srdf\""),
+            key("grid_mm", "Node spacing of the distance field of the part and mesh fixtures, mm"),
+        ],
+    ),
 ];
+
+/// How `[[fixture]]` blocks are introduced.
+const FIXTURES: &str = "\n# The cell's objects, in the world frame: type = \"box\" (size = [x, y, z] m, pose),\n# \"plane\" (solid below normal . p = offset m) or \"mesh\" (file, units, pose)\n";
 
 const HEADER: &str = "\
 # engrave job: `engrave run THIS.toml` runs it, `--set KEY=VALUE` overrides a key
@@ -251,6 +274,12 @@ impl JobFile {
         if let Some(path) = &mut job.output.rerun {
             *path = relative(path, dir);
         }
+        if let Some(path) = &mut job.collision.srdf {
+            *path = relative(path, dir);
+        }
+        for path in job.fixture.iter_mut().filter_map(|f| f.file.as_mut()) {
+            *path = relative(path, dir);
+        }
         // Every field is a number, string, boolean, array or table, which TOML holds.
         let table = Table::try_from(&job).expect("a job is representable in TOML");
         let mut out = String::from(HEADER);
@@ -268,6 +297,13 @@ impl JobFile {
                 }
             }
         }
+        out += FIXTURES;
+        for fixture in table.get("fixture").and_then(Value::as_array).into_iter().flatten() {
+            out += "[[fixture]]\n";
+            for (name, value) in fixture.as_table().into_iter().flatten() {
+                out += &format!("{name} = {value}\n");
+            }
+        }
         out
     }
 }
@@ -277,6 +313,10 @@ impl JobFile {
 pub(super) fn documented_keys() -> impl Iterator<Item = (&'static str, impl Iterator<Item = &'static str>)> {
     TABLES.iter().map(|(name, _, keys)| (*name, keys.iter().map(|k| k.name)))
 }
+
+/// The array of tables written after them.
+#[cfg(test)]
+pub(super) const ARRAYS: [&str; 1] = ["fixture"];
 
 /// A pose's angles in degrees, as a comment line (easier to read than
 /// radians); nothing for a value that is not a pose.

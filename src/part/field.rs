@@ -37,6 +37,8 @@ pub enum FieldKind {
 
 /// Signed distances at the nodes of a regular grid, trilinear in between.
 /// Cells between the spheres that sweep a segment in [`DistanceField::segment_min`].
+/// The steepest the field and its extension can be, m per m.
+const STEEPEST: f64 = 1.0 + 1.732_050_807_568_877_2;
 pub const SAMPLE_CELLS: f64 = 2.0;
 
 #[derive(Debug, Clone)]
@@ -52,6 +54,9 @@ pub struct DistanceField {
     pub kind: FieldKind,
     /// Largest |interpolated - exact| found at build time over check points, metres.
     pub error_m: f64,
+    /// A box holding the solid (a panel's reaches down without end): what
+    /// lets far segments be skipped without reading the grid.
+    pub solid_box: [Point3<f64>; 2],
 }
 
 /// Where `value` is smallest along a segment.
@@ -140,7 +145,8 @@ impl DistanceField {
                 }
             }
         });
-        let mut field = Self { origin, cell, dims, values, kind, error_m: 0.0 };
+        let low = if kind == FieldKind::Panel { Point3::new(lo.x, lo.y, f64::NEG_INFINITY) } else { lo };
+        let mut field = Self { origin, cell, dims, values, kind, error_m: 0.0, solid_box: [low, hi] };
         field.error_m = field.check_error(&exact, band);
         Ok(field)
     }
@@ -154,7 +160,28 @@ impl DistanceField {
     /// Trilinear interpolation of the node values. Outside the grid box: the value at the point
     /// clamped into the box plus the distance from the point to the box (continuous, a valid upper bound).
     pub fn value(&self, p: &Point3<f64>) -> f64 {
-        self.value_gradient(p).0
+        // The same arithmetic as `value_gradient`, without the gradient: the hot path.
+        let mut base = [0; 3];
+        let mut t = [0.0; 3];
+        let mut gap2 = 0.0;
+        for a in 0..3 {
+            let r = p[a] - self.origin[a];
+            let q = r.clamp(0.0, (self.dims[a] - 1) as f64 * self.cell);
+            let u = q / self.cell;
+            // u >= 0: truncation is floor, without a libm call.
+            base[a] = (u as usize).min(self.dims[a] - 2);
+            t[a] = u - base[a] as f64;
+            gap2 += (r - q) * (r - q);
+        }
+        let (nx, nxy) = (self.dims[0], self.dims[0] * self.dims[1]);
+        let at = base[0] + nx * base[1] + nxy * base[2];
+        let c = |dx: usize, dy: usize, dz: usize| self.values[at + dx + nx * dy + nxy * dz];
+        let lerp = |a: f64, b: f64, t: f64| a + t * (b - a);
+        let [tx, ty, tz] = t;
+        let (c00, c10) = (lerp(c(0, 0, 0), c(1, 0, 0), tx), lerp(c(0, 1, 0), c(1, 1, 0), tx));
+        let (c01, c11) = (lerp(c(0, 0, 1), c(1, 0, 1), tx), lerp(c(0, 1, 1), c(1, 1, 1), tx));
+        let (c0, c1) = (lerp(c00, c10, ty), lerp(c01, c11, ty));
+        lerp(c0, c1, tz) + gap2.sqrt()
     }
 
     /// The value and the exact gradient of that same piecewise-trilinear function (not normalized).
@@ -169,7 +196,8 @@ impl DistanceField {
             let r = p[a] - self.origin[a];
             let q = r.clamp(0.0, (self.dims[a] - 1) as f64 * self.cell);
             let u = q / self.cell;
-            base[a] = (u.floor() as usize).min(self.dims[a] - 2);
+            // u >= 0: truncation is floor, without a libm call.
+            base[a] = (u as usize).min(self.dims[a] - 2);
             t[a] = u - base[a] as f64;
             beyond[a] = r - q;
         }
@@ -204,20 +232,47 @@ impl DistanceField {
     /// by spheres two cells apart; between them the field's curvature near the
     /// part costs well under a millimetre (see BENCHMARKS). Mirrored in CUDA.
     pub fn segment_min(&self, a: &Point3<f64>, b: &Point3<f64>) -> SegmentContact {
+        self.segment_min_below(a, b, f64::INFINITY).expect("every value is below infinity")
+    }
+
+    /// [`Self::segment_min`] where it is below `threshold`, else `None`.
+    /// Samples that cannot be below it are skipped: the interpolated field
+    /// changes by at most sqrt 3 per metre in the grid, and its extension
+    /// outside by one more.
+    pub fn segment_min_below(&self, a: &Point3<f64>, b: &Point3<f64>, threshold: f64) -> Option<SegmentContact> {
         let d = b - a;
-        let n = ((d.norm() / (SAMPLE_CELLS * self.cell)).ceil() as usize).saturating_add(1).max(2);
+        let length = d.norm();
+        // The field is never below the distance to the solid's box by more
+        // than its proven interpolation error, sqrt 3 / 2 cells.
+        let [lo, hi] = &self.solid_box;
+        let mid = nalgebra::center(a, b);
+        let outside = Vector3::from_fn(|i, _| (lo[i] - mid[i]).max(mid[i] - hi[i]).max(0.0));
+        if outside.norm() - 0.5 * length - 0.866_025_403_784_438_6 * self.cell >= threshold {
+            return None;
+        }
+        let n = ((length / (SAMPLE_CELLS * self.cell)).ceil() as usize).saturating_add(1).max(2);
         let last = (n - 1) as f64;
-        let (mut best, mut best_value) = (0, self.value(a));
-        for i in 1..n {
+        let step = length / last;
+        let mut best: Option<(usize, f64)> = None;
+        let mut i = 0;
+        while i < n {
             let v = self.value(&(a + d * (i as f64 / last)));
-            if v < best_value {
-                (best, best_value) = (i, v);
+            if v < threshold {
+                if best.is_none_or(|(_, b)| v < b) {
+                    best = Some((i, v));
+                }
+                i += 1;
+            } else {
+                let skip = if step > 0.0 { (v - threshold) / (STEEPEST * step) } else { f64::INFINITY };
+                // Non-negative: truncation is floor.
+                i += 1 + skip.clamp(0.0, n as f64) as usize;
             }
         }
+        let (best, _) = best?;
         let s = best as f64 / last;
         let point = a + d * s;
         let (value, gradient) = self.value_gradient(&point);
-        SegmentContact { s, point, value, gradient }
+        Some(SegmentContact { s, point, value, gradient })
     }
 
     /// Memory held by the field, bytes.

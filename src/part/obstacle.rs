@@ -58,7 +58,13 @@ pub struct Approach {
 impl Obstacle {
     /// The closest approach of segment a-b to the object.
     pub fn approach(&self, a: &Point3<f64>, b: &Point3<f64>) -> Approach {
-        match &self.shape {
+        self.approach_below(a, b, f64::INFINITY).expect("every approach is below infinity")
+    }
+
+    /// The closest approach where it comes below `threshold` (metres from
+    /// the segment), else `None`; far objects cost next to nothing.
+    pub fn approach_below(&self, a: &Point3<f64>, b: &Point3<f64>, threshold: f64) -> Option<Approach> {
+        let approach = match &self.shape {
             Shape::Plane { normal, offset } => {
                 let (va, vb) = (normal.dot(&a.coords) - offset, normal.dot(&b.coords) - offset);
                 let (s, point, value) = if vb < va { (1.0, *b, vb) } else { (0.0, *a, va) };
@@ -66,6 +72,11 @@ impl Obstacle {
             }
             Shape::Box { pose, half } => {
                 let (la, lb) = (pose.inverse_transform_point(a), pose.inverse_transform_point(b));
+                // The box's distance changes by at most a metre per metre.
+                let reach = 0.5 * (lb - la).norm();
+                if box_distance(&nalgebra::center(&la, &lb), half).0 - reach >= threshold {
+                    return None;
+                }
                 let at = |s: f64| la + (lb - la) * s;
                 let s = golden_min(0.0, 1.0, |s| box_distance(&at(s), half).0);
                 let (value, gradient) = box_distance(&at(s), half);
@@ -73,24 +84,11 @@ impl Obstacle {
             }
             Shape::Field { pose, field } => {
                 let (la, lb) = (pose.inverse_transform_point(a), pose.inverse_transform_point(b));
-                let c = field.segment_min(&la, &lb);
+                let c = field.segment_min_below(&la, &lb, threshold)?;
                 Approach { value: c.value, s: c.s, point: a + (b - a) * c.s, gradient: pose.rotation * c.gradient }
             }
-        }
-    }
-
-    /// A lower bound on the distance from any point within `reach` of `centre`
-    /// to the object: what lets far pairs be skipped.
-    pub fn lower_bound(&self, centre: &Point3<f64>, reach: f64) -> f64 {
-        match &self.shape {
-            Shape::Plane { normal, offset } => normal.dot(&centre.coords) - offset - reach,
-            Shape::Box { pose, half } => box_distance(&pose.inverse_transform_point(centre), half).0 - reach,
-            // The distance it samples changes by at most a metre per metre, and
-            // the field lies within its error of it.
-            Shape::Field { pose, field } => {
-                field.value(&pose.inverse_transform_point(centre)) - reach - 2.0 * field.error_m
-            }
-        }
+        };
+        (approach.value < threshold).then_some(approach)
     }
 }
 

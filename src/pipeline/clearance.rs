@@ -33,44 +33,61 @@ pub struct ClearanceVerdict {
     pub cap_m: f64,
     /// The smallest margin of any pair, metres (for the map).
     pub margin_m: f64,
-    /// Per frame: the smallest clearance (at most the cap), metres.
+    /// Per frame: the smallest clearance (at most the cap), metres, of
+    /// every pair but the tool head against the part outside its margin.
     #[serde(skip)]
     pub per_frame: Vec<f64>,
+}
+
+/// One frame's closest approach.
+struct FrameClearance {
+    min: f64,
+    pair: Option<usize>,
+    inside: bool,
+    map: f64,
 }
 
 impl ClearanceVerdict {
     /// Checks every frame of `q` (frames x N).
     pub fn of<const N: usize>(kin: &Kinematics<N>, clearance: &Clearance, q: &[f64], map: &FrameMap) -> Self {
-        let per: Vec<(f64, Option<usize>, bool)> = q
+        let per: Vec<FrameClearance> = q
             .par_chunks_exact(N)
             .map(|qf| {
                 let body = kin.body_state(&SVector::from_column_slice(qf)).1;
-                let (d, pair) = clearance.closest(&body, CLEARANCE_CAP_M);
-                // Inside a margin: some pair below its own margin.
-                let mut inside = false;
-                clearance.visit(&body, |p| p.margin, |_| inside = true);
-                (d, pair, inside)
+                let mut frame = FrameClearance { min: CLEARANCE_CAP_M, pair: None, inside: false, map: CLEARANCE_CAP_M };
+                clearance.visit::<N, false>(&body, |_| CLEARANCE_CAP_M, |s| {
+                    let pair = &clearance.pairs[s.pair];
+                    if s.clearance < frame.min {
+                        (frame.min, frame.pair) = (s.clearance, Some(s.pair));
+                    }
+                    frame.inside |= s.clearance < pair.margin;
+                    // The tool head works at the part: it shows only inside its margin.
+                    if !clearance.works_at_part(pair) || s.clearance < pair.margin {
+                        frame.map = frame.map.min(s.clearance);
+                    }
+                });
+                frame
             })
             .collect();
         let (mut best, mut at) = (CLEARANCE_CAP_M, None);
-        for (f, &(d, pair, _)) in per.iter().enumerate() {
-            if d < best || (d.is_nan() && !best.is_nan()) {
-                best = d;
-                at = Some((f, pair));
+        for (f, c) in per.iter().enumerate() {
+            if c.min < best || (c.min.is_nan() && !best.is_nan()) {
+                best = c.min;
+                at = Some((f, c.pair));
             }
         }
-        let frames_colliding = per.iter().filter(|(d, _, _)| d.is_nan() || *d < 0.0).count();
+        let frames_colliding = per.iter().filter(|c| c.min.is_nan() || c.min < 0.0).count();
         Self {
             ok: frames_colliding == 0,
             min_m: best,
             pixel: Pixel::of(map, at.map_or(0, |(f, _)| f)),
             pair: at.and_then(|(_, p)| p).map(|p| clearance.pair_name(p)),
-            frames_below_margin: per.iter().filter(|(_, _, inside)| *inside).count(),
+            frames_below_margin: per.iter().filter(|c| c.inside).count(),
             frames_colliding,
             frames: per.len(),
             cap_m: CLEARANCE_CAP_M,
             margin_m: clearance.pairs.iter().map(|p| p.margin).fold(f64::INFINITY, f64::min),
-            per_frame: per.into_iter().map(|(d, _, _)| d).collect(),
+            per_frame: per.into_iter().map(|c| c.map).collect(),
         }
     }
 

@@ -5,6 +5,7 @@
 
 pub mod bench;
 mod cell;
+mod check;
 mod clearance;
 mod device;
 mod outputs;
@@ -18,6 +19,7 @@ mod surface_speed;
 mod verdict;
 
 pub use clearance::{CLEARANCE_CAP_M, ClearanceVerdict};
+pub use check::{CheckError, check_joints};
 pub use cell::{Cell, CellError, CellSummary, FieldReport};
 pub use device::{DeviceError, default_backend, describe as describe_device, gpu, on_gpu};
 #[cfg(feature = "rerun")]

@@ -65,7 +65,7 @@ pub fn write_solve(
         writeln!(w)
     })?;
     if let Some(c) = &solution.verdict.clearance {
-        let title = "minimum clearance of the arm to the part, the fixtures and itself";
+        let title = "smallest clearance of the arm to the part, fixtures and itself (the tool head: inside its margin)";
         let picture = crate::report::clearance_picture(&plan.toolpath.map, &c.per_frame, c.margin_m, c.cap_m, title);
         out.stage("clearance.png", |w| write_png(&picture, w))?;
     }

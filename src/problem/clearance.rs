@@ -43,6 +43,13 @@ pub struct PairState<const N: usize> {
     pub gradient: SMatrix<f64, 1, N>,
 }
 
+/// Where a pair comes closest: on an object (point on the capsule's axis,
+/// the object's distance gradient there) or between two capsules' axes.
+enum Witness {
+    Object(Point3<f64>, nalgebra::Vector3<f64>),
+    Capsules(Point3<f64>, Point3<f64>, usize),
+}
+
 /// The clearance objective and the geometry it checks.
 #[derive(Debug, Clone)]
 pub struct Clearance {
@@ -118,68 +125,76 @@ impl Clearance {
         }
     }
 
-    /// Visits every pair whose clearance may be below `cutoff(pair)`, with
-    /// its exact clearance and gradient; pairs surely beyond are skipped.
-    pub fn visit<const N: usize>(
+    /// Visits every pair whose clearance is below `cutoff(pair)`, with its
+    /// exact clearance and, with `GRADIENT`, its gradient (else zero); pairs
+    /// surely beyond are skipped at the cost of a bound.
+    pub fn visit<const N: usize, const GRADIENT: bool>(
         &self,
         body: &BodyFrames<N>,
         cutoff: impl Fn(&Pair) -> f64,
         mut f: impl FnMut(PairState<N>),
     ) {
         let mut ends = [(Point3::origin(), Point3::origin()); MAX_CAPSULES];
-        for (end, c) in ends.iter_mut().zip(&self.capsules) {
+        // Each capsule's bounding sphere: centre and radius.
+        let mut spheres = [(Point3::origin(), 0.0); MAX_CAPSULES];
+        for ((end, sphere), c) in ends.iter_mut().zip(spheres.iter_mut()).zip(&self.capsules) {
             *end = (body.point(c.frame, &c.a), body.point(c.frame, &c.b));
+            *sphere = (nalgebra::center(&end.0, &end.1), 0.5 * (end.1 - end.0).norm() + c.radius);
         }
         for (index, pair) in self.pairs.iter().enumerate() {
             let capsule = &self.capsules[pair.capsule];
             let (a, b) = ends[pair.capsule];
             let limit = cutoff(pair);
-            let (mid, half) = (nalgebra::center(&a, &b), 0.5 * (b - a).norm());
-            let state = match pair.other {
+            let (clearance, witness) = match pair.other {
                 Other::Obstacle(o) => {
-                    let obstacle = &self.obstacles[o];
-                    if obstacle.lower_bound(&mid, half) - capsule.radius >= limit {
+                    let Some(approach) = self.obstacles[o].approach_below(&a, &b, limit + capsule.radius) else {
                         continue;
-                    }
-                    let approach = obstacle.approach(&a, &b);
-                    let jac = body.point_jacobian(capsule.frame, &approach.point);
-                    PairState {
-                        pair: index,
-                        clearance: approach.value - capsule.radius,
-                        gradient: approach.gradient.transpose() * jac,
-                    }
+                    };
+                    (approach.value - capsule.radius, Witness::Object(approach.point, approach.gradient))
                 }
                 Other::Capsule(j) => {
                     let other = &self.capsules[j];
                     let (c, d) = ends[j];
-                    let reach = half + 0.5 * (d - c).norm() + capsule.radius + other.radius;
-                    if (nalgebra::center(&c, &d) - mid).norm() - reach >= limit {
+                    let ((ca, ra), (cb, rb)) = (spheres[pair.capsule], spheres[j]);
+                    let reach = ra + rb + limit;
+                    if reach > 0.0 && (ca - cb).norm_squared() >= reach * reach {
                         continue;
                     }
                     let (s, t) = segment_segment(&a, &b, &c, &d);
                     let (p, q) = (a + (b - a) * s, c + (d - c) * t);
-                    let gap = p - q;
-                    let distance = gap.norm();
-                    // Coincident axes have no direction: any unit vector is a subgradient.
-                    let n = if distance > 1e-12 { gap / distance } else { nalgebra::Vector3::z() };
-                    let jac = body.point_jacobian(capsule.frame, &p) - body.point_jacobian(other.frame, &q);
-                    PairState {
-                        pair: index,
-                        clearance: distance - capsule.radius - other.radius,
-                        gradient: n.transpose() * jac,
+                    let distance = (p - q).norm();
+                    (distance - capsule.radius - other.radius, Witness::Capsules(p, q, j))
+                }
+            };
+            if clearance >= limit {
+                continue;
+            }
+            let gradient = if !GRADIENT {
+                SMatrix::zeros()
+            } else {
+                match witness {
+                    Witness::Object(point, gradient) => {
+                        gradient.transpose() * body.point_jacobian(capsule.frame, &point)
+                    }
+                    Witness::Capsules(p, q, j) => {
+                        let gap = p - q;
+                        let distance = gap.norm();
+                        // Coincident axes have no direction: any unit vector is a subgradient.
+                        let n = if distance > 1e-12 { gap / distance } else { nalgebra::Vector3::z() };
+                        let jac =
+                            body.point_jacobian(capsule.frame, &p) - body.point_jacobian(self.capsules[j].frame, &q);
+                        n.transpose() * jac
                     }
                 }
             };
-            if state.clearance < limit {
-                f(state);
-            }
+            f(PairState { pair: index, clearance, gradient });
         }
     }
 
     /// Cost 1/2 sum (w h)^2 of one configuration.
     pub fn cost<const N: usize>(&self, body: &BodyFrames<N>) -> f64 {
         let mut cost = 0.0;
-        self.visit(body, |p| p.margin, |s| {
+        self.visit::<N, false>(body, |p| p.margin, |s| {
             let h = hinge(s.clearance, self.pairs[s.pair].margin).0;
             cost += 0.5 * self.weight * self.weight * h * h;
         });
@@ -194,7 +209,7 @@ impl Clearance {
         grad: &mut SMatrix<f64, N, 1>,
     ) {
         let w2 = self.weight * self.weight;
-        self.visit(body, |p| p.margin, |s| {
+        self.visit::<N, true>(body, |p| p.margin, |s| {
             let (value, slope) = hinge(s.clearance, self.pairs[s.pair].margin);
             let row = s.gradient * slope;
             *h += row.transpose() * row * w2;
@@ -206,23 +221,15 @@ impl Clearance {
     /// (for diagnostics and finite-difference checks).
     pub fn residuals<const N: usize>(&self, body: &BodyFrames<N>) -> Vec<(f64, SMatrix<f64, 1, N>)> {
         let mut out = vec![(0.0, SMatrix::zeros()); self.pairs.len()];
-        self.visit(body, |_| f64::INFINITY, |s| {
+        self.visit::<N, true>(body, |_| f64::INFINITY, |s| {
             let (value, slope) = hinge(s.clearance, self.pairs[s.pair].margin);
             out[s.pair] = (self.weight * value, s.gradient * (self.weight * slope));
         });
         out
     }
 
-    /// The smallest clearance of one configuration and its pair, where it
-    /// is below `cap` (else `cap` and no pair).
-    pub fn closest<const N: usize>(&self, body: &BodyFrames<N>, cap: f64) -> (f64, Option<usize>) {
-        let (best, pair) = (std::cell::Cell::new(cap), std::cell::Cell::new(None));
-        self.visit(body, |_| best.get(), |s| {
-            if s.clearance < best.get() {
-                best.set(s.clearance);
-                pair.set(Some(s.pair));
-            }
-        });
-        (best.get(), pair.get())
+    /// A tool capsule against the part: the pair that works at close range.
+    pub fn works_at_part(&self, pair: &Pair) -> bool {
+        matches!(pair.other, Other::Obstacle(o) if self.obstacles[o].role == Role::Part) && self.capsules[pair.capsule].tool
     }
 }

@@ -223,8 +223,16 @@ impl<const N: usize> Problem<N> {
 
     /// Per-frame cost of frame `index` (trajectory-major) at configuration `qt`.
     pub fn frame_cost(&self, index: usize, qt: &SVector<f64, N>) -> f64 {
-        let (p, z) = self.kin.tool_point_axis(qt);
-        let clearance = self.clearance.as_ref().map_or(0.0, |c| c.cost(&self.kin.body_state(qt).1));
+        let (p, z, clearance) = match &self.clearance {
+            Some(c) => {
+                let (tool, body) = self.kin.body_state(qt);
+                (tool.position, tool.axis, c.cost(&body))
+            }
+            None => {
+                let (p, z) = self.kin.tool_point_axis(qt);
+                (p, z, 0.0)
+            }
+        };
         let (wp, wa) = (self.targets.w_position[index], self.targets.w_axis[index]);
         let mut cost = wp * wp * (p - self.targets.position[index]).norm_squared()
             + wa * wa * (z - self.targets.axis[index]).norm_squared();

@@ -16,7 +16,7 @@ mod toolpath_png;
 pub use atomic::{OutputError, OutputSet, Stamp};
 pub use clearance_map::clearance_picture;
 pub use folder::{MANIFEST, Manifest, abandon_staging};
-pub use targets::{TARGET_COLUMNS, target_rows, write_csv, write_joints_csv, write_npy};
+pub use targets::{NpyError, TARGET_COLUMNS, read_npy, target_rows, write_csv, write_joints_csv, write_npy};
 pub use toolpath_png::{off_part_picture, toolpath_picture};
 
 /// Encodes an image as PNG into `w`.

@@ -112,3 +112,25 @@ pub fn write_joints_csv(out: &mut dyn Write, names: &[&str], q: &[f64], dt: f64)
         }
     })
 }
+
+/// Why a joints file cannot be read.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot read {path} as a float64 .npy of frames x joints: {message}")]
+pub struct NpyError {
+    pub path: std::path::PathBuf,
+    pub message: String,
+}
+
+/// A 2-D float64 .npy (as `write_npy` writes it): values row-major, and the columns.
+pub fn read_npy(path: &std::path::Path) -> Result<(Vec<f64>, usize), NpyError> {
+    let fail = |message: String| NpyError { path: path.to_path_buf(), message };
+    let bytes = std::fs::read(path).map_err(|e| fail(e.to_string()))?;
+    let npy = npyz::NpyFile::new(&bytes[..]).map_err(|e| fail(e.to_string()))?;
+    let shape = npy.shape().to_vec();
+    if shape.len() != 2 || npy.order() != npyz::Order::C {
+        return Err(fail(format!("shape {shape:?}; expected (frames, joints), C order")));
+    }
+    let columns = shape[1] as usize;
+    let values: Vec<f64> = npy.into_vec().map_err(|e| fail(e.to_string()))?;
+    Ok((values, columns))
+}

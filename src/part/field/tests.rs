@@ -223,7 +223,7 @@ fn brute_min(field: &DistanceField, a: &Point3<f64>, b: &Point3<f64>) -> f64 {
 }
 
 #[test]
-fn segment_min_agrees_with_brute_force() {
+fn segment_min_is_the_smallest_sample() {
     let field = cap_field();
     let mut rng = StdRng::seed_from_u64(19);
     let near = |rng: &mut StdRng| {
@@ -239,23 +239,30 @@ fn segment_min_agrees_with_brute_force() {
     }));
     let a = near(&mut rng);
     segments.push((a, a));
-    let mut misses = 0;
+    let (mut worst, mut sum) = (0.0f64, 0.0);
     for (a, b) in &segments {
         let contact = field.segment_min(a, b);
-        assert!((0.0..=1.0).contains(&contact.s));
-        assert_eq!(contact.point, a + (b - a) * contact.s);
+        // The procedure the CUDA kernel mirrors: the first smallest of n evenly spaced samples.
+        let n = (((b - a).norm() / (SAMPLE_CELLS * CAP_CELL)).ceil() as usize + 1).max(2);
+        let at = |i: usize| a + (b - a) * (i as f64 / (n - 1) as f64);
+        let samples: Vec<f64> = (0..n).map(|i| field.value(&at(i))).collect();
+        let smallest = samples.iter().copied().fold(f64::INFINITY, f64::min);
+        let first = samples.iter().position(|&v| v == smallest).unwrap();
+        assert_eq!(contact.s, first as f64 / (n - 1) as f64);
+        assert_eq!(contact.point, at(first));
         assert_eq!((contact.value, contact.gradient), field.value_gradient(&contact.point));
-        let brute = brute_min(&field, a, b);
-        let miss = contact.value - brute;
-        // Never below the minimum (the refined brute force is within 1e-8 of it); where the interpolant has several shallow minima (its wiggles
-        // at kinks of the distance, tens of micrometres) the samples can pick the wrong one, but
-        // the smallest sample is within half a sample spacing (<= cell) of the minimum, at a
-        // slope of at most sqrt 3.
-        assert!(miss > -1e-8 && miss <= 0.75f64.sqrt() * CAP_CELL, "{a:?}-{b:?}: {} vs {brute}", contact.value);
-        misses += usize::from(miss > 1e-6);
+        // The minimum between the samples is at most half a spacing (SAMPLE_CELLS / 2 cells) from
+        // a sample, and the interpolant's slope is at most sqrt 3.
+        let miss = contact.value - brute_min(&field, a, b);
+        assert!(miss > -1e-8 && miss <= 3f64.sqrt() * SAMPLE_CELLS / 2.0 * CAP_CELL, "{a:?}-{b:?}: {miss}");
+        (worst, sum) = (worst.max(miss), sum + miss);
     }
-    println!("segment_min: {misses} of {} segments above the brute-force minimum by more than 1e-6 m", segments.len());
-    assert!(misses * 100 <= segments.len(), "{misses}");
+    println!(
+        "segment_min: above the minimum along the segment by {:.4} mm at most, {:.4} mm on average ({} segments)",
+        worst * 1e3,
+        sum / segments.len() as f64 * 1e3,
+        segments.len()
+    );
 }
 
 #[test]
@@ -315,16 +322,5 @@ fn vertical_rays_through_shared_edges_find_the_sheet() {
             assert!(top.is_some_and(|z| (z - p.z).abs() < 1e-6), "{p:?}: {top:?}");
             checked += 1;
         }
-    }
-}
-
-#[test]
-fn scratch_dome() {
-    let mesh = Mesh::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/parts/workpieces/dome.obj"))).unwrap();
-    let cells: Vec<f64> = std::env::var("CELLS").unwrap().split(',').map(|c| c.parse().unwrap()).collect();
-    for cell in cells {
-        let t = std::time::Instant::now();
-        let f = DistanceField::build(&mesh, FieldKind::Panel, 0.12, cell).unwrap();
-        println!("cell {cell}: build {:?} dims {:?} {:.1} MB error_m {:.3} mm", t.elapsed(), f.dims, f.bytes() as f64 * 1e-6, f.error_m * 1e3);
     }
 }
