@@ -169,3 +169,110 @@ fn the_fr3_at_rest_and_along_the_sample_solution_is_clear_of_itself_and_folded_i
     }
     assert!(folded > 10, "{folded} folded configurations of 2000");
 }
+
+/// The smallest clearance of `pair_of` pairs over a solution's frames.
+fn smallest(problem: &Problem<7>, q: &[f64], pair_of: impl Fn(&engrave::problem::Pair) -> bool) -> f64 {
+    let clearance = problem.clearance.clone().unwrap();
+    let mut least = f64::INFINITY;
+    for qf in q.chunks_exact(7) {
+        let body = problem.kin.body_state(&SVector::from_column_slice(qf)).1;
+        clearance.visit::<7, false>(&body, |_| f64::INFINITY, |s| {
+            if pair_of(&clearance.pairs[s.pair]) {
+                least = least.min(s.clearance);
+            }
+        });
+    }
+    least
+}
+
+#[test]
+fn a_plane_over_the_targets_stops_the_tool_head_at_the_margin() {
+    // A plate 30 mm above the dome's highest target: the head (its capsule ends 20 mm above the tip) must go through it.
+    let probe = plan((16, 12), Vec::new());
+    let top = probe.toolpath.position.iter().map(|p| p.z).fold(f64::NEG_INFINITY, f64::max);
+    let plate = plan((16, 12), vec![plane_fixture("plate", [0.0, 0.0, 1.0], top + 0.03)]);
+    let head_vs_plate = |problem: &Problem<7>| {
+        let c = problem.clearance.clone().unwrap();
+        move |p: &engrave::problem::Pair| {
+            c.capsules[p.capsule].tool && matches!(p.other, Other::Obstacle(o) if c.obstacles[o].name == "plate")
+        }
+    };
+    let mut settings = SolveSettings::default();
+    settings.lm.iterations = 60;
+    settings.weights.collision = 0.0;
+    let free = solve_plan(&plate, &settings, &Silent).unwrap();
+    let problem = problem(&plate, &settings.weights);
+    let through = smallest(&problem, &free.q, head_vs_plate(&problem));
+    assert!(through < 0.0, "without the objective the head goes through the plate: {through}");
+    // The hinge is quadratic inside the margin: where tracking pulls against it the head settles
+    // inside the margin by (2 m^2 e w_position^2 / w_collision^2)^(1/3), 13 mm at the default
+    // weight here, 2 mm at 3e5.
+    let margin = plate.settings.collision.margin_world;
+    settings.weights.collision = Weights::default().collision;
+    let kept = solve_plan(&plate, &settings, &Silent).unwrap();
+    let held = smallest(&problem, &kept.q, head_vs_plate(&problem));
+    assert!(held > 0.5 * margin, "at the default weight the head stays clear: {held}");
+    settings.weights.collision = 3e5;
+    let stiff = solve_plan(&plate, &settings, &Silent).unwrap();
+    let held = smallest(&problem, &stiff.q, head_vs_plate(&problem));
+    assert!((held - margin).abs() < 2e-3, "with a stiff hinge the head stops at the margin {margin}: {held}");
+}
+
+#[test]
+fn the_reported_minimum_matches_a_brute_force_distance_to_the_mesh_the_clamp_and_the_arm() {
+    use parry3d_f64::math::Vector as PVector;
+    use parry3d_f64::query::PointQuery;
+    use parry3d_f64::shape::TriMesh;
+    let plan = plan((24, 18), engrave::config::sample_fixtures());
+    let mut settings = SolveSettings::default();
+    settings.lm.iterations = 8;
+    let solution = solve_plan(&plan, &settings, &Silent).unwrap();
+    let reported = solution.verdict.clearance.clone().expect("the sample checks clearance");
+    let problem = problem(&plan, &Weights::default());
+    let clearance = problem.clearance.clone().unwrap();
+    // The part's own mesh in its frame, and the clamp box, queried directly.
+    let mesh = engrave::part::Mesh::load(&engrave::config::sample_part()).unwrap();
+    let vertices = mesh.vertices.iter().map(|p| PVector::new(p.x, p.y, p.z)).collect();
+    let part = TriMesh::new(vertices, mesh.triangles.clone()).unwrap();
+    let part_pose = plan.settings.pose.isometry();
+    let clamp = &plan.settings.fixtures[0];
+    let (clamp_pose, half) = (clamp.pose.isometry(), nalgebra::Vector3::from(clamp.size.unwrap()) * 0.5);
+    let mut brute = f64::INFINITY;
+    for qf in solution.q.chunks_exact(7) {
+        let body = problem.kin.body_state(&SVector::from_column_slice(qf)).1;
+        let points: Vec<Vec<nalgebra::Point3<f64>>> = clearance
+            .capsules
+            .iter()
+            .map(|c| {
+                let (a, b) = (body.point(c.frame, &c.a), body.point(c.frame, &c.b));
+                let n = ((b - a).norm() / 1e-3).ceil().max(1.0) as usize;
+                (0..=n).map(|i| a + (b - a) * (i as f64 / n as f64)).collect()
+            })
+            .collect();
+        for pair in &clearance.pairs {
+            let (c, pts) = (&clearance.capsules[pair.capsule], &points[pair.capsule]);
+            let d = match pair.other {
+                Other::Capsule(j) => {
+                    let other = &points[j];
+                    pts.iter().flat_map(|x| other.iter().map(move |y| (x - y).norm())).fold(f64::INFINITY, f64::min)
+                        - clearance.capsules[j].radius
+                }
+                Other::Obstacle(o) if clearance.obstacles[o].name == "part" => pts
+                    .iter()
+                    .map(|p| {
+                        let local = part_pose.inverse_transform_point(p);
+                        part.distance_to_local_point(PVector::new(local.x, local.y, local.z), false)
+                    })
+                    .fold(f64::INFINITY, f64::min),
+                Other::Obstacle(_) => pts
+                    .iter()
+                    .map(|p| engrave::part::box_distance(&clamp_pose.inverse_transform_point(p), &half).0)
+                    .fold(f64::INFINITY, f64::min),
+            };
+            brute = brute.min(d - c.radius);
+        }
+    }
+    let brute = brute.min(reported.cap_m);
+    assert!((reported.min_m - brute).abs() < 1e-3, "reported {} m, brute force {} m ({:?})", reported.min_m, brute, reported.pair);
+    println!("reported {:.4} mm, brute force {:.4} mm ({:?})", 1e3 * reported.min_m, 1e3 * brute, reported.pair);
+}

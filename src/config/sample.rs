@@ -43,4 +43,4 @@ pub fn sample_image() -> PathBuf {
 
 /// The sample cell's clamp: sides [x, y, z] in metres, and its centre.
 pub const SAMPLE_CLAMP_SIZE: [f64; 3] = [0.06, 0.10, 0.12];
-pub const SAMPLE_CLAMP_POSE: Pose = Pose { x: 0.24, y: 0.285, z: 0.66, roll: 0.0, pitch: 0.0, yaw: 0.0 };
+pub const SAMPLE_CLAMP_POSE: Pose = Pose { x: 0.24, y: 0.30, z: 0.66, roll: 0.0, pitch: 0.0, yaw: 0.0 };

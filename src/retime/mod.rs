@@ -184,8 +184,34 @@ fn describe(b: &Binding, place: &str) -> String {
     format!("joint {} {} {place}", b.joint, b.kind.name())
 }
 
-/// Time-scales the path and samples it at `rate` Hz.
+/// Replans with the limits lowered by what the samples overshoot, at most this often.
+const REPLANS: usize = 3;
+
+/// Time-scales the path and samples it at `rate` Hz. The plan bounds the
+/// rates on a spline through the frames; where the sampled program still
+/// overshoots a limit (a sharp path between knots), it is planned again
+/// against limits lowered by the overshoot, and judged against the true ones.
 pub fn retime(input: &RetimeInput, rate: f64) -> Result<(TimeScaling, Program, RetimeReport), RetimeError> {
+    let mut planned = input.limits.clone();
+    for attempt in 0..=REPLANS {
+        let (scaling, program, mut report) = retime_once(&RetimeInput { limits: &planned, ..*input }, rate)?;
+        report.utilisation = program.utilisation(input.limits);
+        let over = |u: &JointUtilisation| u.velocity.max(u.acceleration).max(u.jerk);
+        if attempt == REPLANS || report.utilisation.iter().all(|u| over(u) <= 1.0 + 1e-9) {
+            return Ok((scaling, program, report));
+        }
+        // A little below the overshoot, so that the next plan lands inside.
+        for u in &report.utilisation {
+            let j = u.joint;
+            planned.velocity[j] /= u.velocity.max(1.0) * 1.002;
+            planned.acceleration[j] /= u.acceleration.max(1.0) * 1.002;
+            planned.jerk[j] /= u.jerk.max(1.0) * 1.002;
+        }
+    }
+    unreachable!("the last attempt returns")
+}
+
+fn retime_once(input: &RetimeInput, rate: f64) -> Result<(TimeScaling, Program, RetimeReport), RetimeError> {
     let frames = validate(input, rate)?;
     let lim = input.limits;
     let spline = PathSpline::new(input.q, input.dofs);
