@@ -118,34 +118,56 @@ impl JobDocument {
         Ok(doc)
     }
 
-    /// Sets the dotted `key` (e.g. `part.pose.z`) to `value`; a table
-    /// value merges into the table that is there.
+    /// Sets the dotted `key` (e.g. `part.pose.z`, `fixture[0].pose.y`,
+    /// `limits.jerk[2]`) to `value`; a table value merges into the table
+    /// that is there. An index names an element that exists.
     pub fn set(&mut self, key: &str, value: Value, origin: Origin) -> Result<(), JobFileError> {
         let names: Vec<&str> = key.split('.').map(str::trim).collect();
         if names.iter().any(|n| n.is_empty()) {
             return Err(JobFileError::Assignment { origin, text: shorten(key) });
         }
-        let (last, parents) = names.split_last().expect("split yields at least one name");
-        let mut table = &mut self.table;
-        for (depth, name) in parents.iter().enumerate() {
-            table = match table.entry(name.to_string()).or_insert(Value::Table(Table::new())) {
-                Value::Table(inner) => inner,
-                other => {
-                    return Err(JobFileError::Value {
-                        origin,
-                        key: names[..=depth].join("."),
-                        value: other.to_string(),
-                        expected: format!("expected a table (to set {key})"),
-                    });
-                }
-            };
-        }
-        match (table.get_mut(*last), value) {
-            (Some(Value::Table(existing)), Value::Table(new)) => merge(existing, new),
-            (_, value) => {
-                table.insert(last.to_string(), value);
+        let steps = steps(&names.join("."));
+        let (last, parents) = steps.split_last().expect("split yields at least one step");
+        let mut root = Value::Table(std::mem::take(&mut self.table));
+        let result = (|| {
+            let mut at = &mut root;
+            for (depth, step) in parents.iter().enumerate() {
+                let here = dotted_steps(&steps[..=depth]);
+                let indexed = matches!(steps[depth + 1], Step::Index(_));
+                at = match (step, at) {
+                    // An array to index must be there already; a missing table is made.
+                    (Step::Key(name), Value::Table(table)) => {
+                        if indexed && !table.contains_key(name) {
+                            return Err(out_of_range(&origin, &here, 0, 0));
+                        }
+                        table.entry(name.clone()).or_insert(Value::Table(Table::new()))
+                    }
+                    (Step::Index(i), Value::Array(items)) => {
+                        let len = items.len();
+                        items.get_mut(*i).ok_or_else(|| out_of_range(&origin, &here, *i, len))?
+                    }
+                    (_, other) => return Err(not_a_container(&origin, &here, other, key)),
+                };
             }
+            match (last, at) {
+                (Step::Key(name), Value::Table(table)) => match (table.get_mut(name), value) {
+                    (Some(Value::Table(existing)), Value::Table(new)) => merge(existing, new),
+                    (_, value) => {
+                        table.insert(name.clone(), value);
+                    }
+                },
+                (Step::Index(i), Value::Array(items)) => {
+                    let len = items.len();
+                    *items.get_mut(*i).ok_or_else(|| out_of_range(&origin, key, *i, len))? = value;
+                }
+                (_, other) => return Err(not_a_container(&origin, &dotted_steps(parents), other, key)),
+            }
+            Ok(())
+        })();
+        if let Value::Table(table) = root {
+            self.table = table;
         }
+        result?;
         self.overrides.push((names.join("."), origin));
         Ok(())
     }
@@ -246,6 +268,37 @@ fn merge(base: &mut Table, top: Table) {
             }
         }
     }
+}
+
+fn out_of_range(origin: &Origin, key: &str, index: usize, len: usize) -> JobFileError {
+    JobFileError::Value {
+        origin: origin.clone(),
+        key: key.to_string(),
+        value: format!("[{index}]"),
+        expected: format!("an index below {len} (it has {len} entries; write the whole array to add one)"),
+    }
+}
+
+fn not_a_container(origin: &Origin, at: &str, found: &Value, key: &str) -> JobFileError {
+    JobFileError::Value {
+        origin: origin.clone(),
+        key: at.to_string(),
+        value: shorten(&found.to_string()),
+        expected: format!("expected a table or an array (to set {key})"),
+    }
+}
+
+/// Steps written back as a dotted key.
+fn dotted_steps(steps: &[Step]) -> String {
+    let mut out = String::new();
+    for step in steps {
+        match step {
+            Step::Key(name) if out.is_empty() => out += name,
+            Step::Key(name) => out += &format!(".{name}"),
+            Step::Index(i) => out += &format!("[{i}]"),
+        }
+    }
+    out
 }
 
 /// `weights.dof_scale[2]` as steps.

@@ -222,6 +222,23 @@ fn set_overrides_the_file_and_reads_toml_values() {
 }
 
 #[test]
+fn set_reaches_into_arrays_of_tables_and_arrays() {
+    let mut doc = JobDocument::sample();
+    doc.assign("fixture[0].pose.y=0.4", Origin::Set).unwrap();
+    doc.assign("weights.dof_scale=[1, 1, 1, 1, 1, 1, 1]", Origin::Set).unwrap();
+    doc.assign("weights.dof_scale[2]=0.5", Origin::Set).unwrap();
+    let job = doc.job().unwrap();
+    assert_eq!((job.fixture[0].pose.y, job.fixture[0].pose.z), (0.4, sample_fixtures()[0].pose.z));
+    assert_eq!(job.weights.dof_scale[2], 0.5);
+    let beyond = doc.assign("fixture[1].pose.y=0.4", Origin::Set).unwrap_err().to_string();
+    assert!(beyond.contains("fixture[1]") && beyond.contains("below 1"), "{beyond}");
+    let missing = doc.assign("limits.jerk[0]=1", Origin::Set).unwrap_err().to_string();
+    assert!(missing.contains("limits.jerk") && missing.contains("below 0"), "{missing}");
+    // A failed assignment leaves the document as it was.
+    assert_eq!(doc.job().unwrap(), job);
+}
+
+#[test]
 fn errors_name_the_key_the_value_and_what_is_allowed() {
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("job.toml").display().to_string();
