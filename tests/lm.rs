@@ -10,8 +10,12 @@ use engrave::solve::{self, Backend, DenseOracle, Direct, LinearSolver, LmSetting
 use nalgebra::SVector;
 use rand::{Rng, SeedableRng, rngs::StdRng};
 
+/// The sample without clearance: these tests check the smooth objectives and the linear backends
+/// at random configurations, where the arm would pass through the clamp and the part (clearance,
+/// whose distance field and box depth have kinks there, is checked in tests/clearance.rs).
 fn plan(raster: &str, overscan: u32) -> Plan {
-    let settings = PlanSettings { raster: Some(raster.parse().unwrap()), overscan, ..PlanSettings::sample() };
+    let mut settings = PlanSettings { raster: Some(raster.parse().unwrap()), overscan, ..PlanSettings::sample() };
+    settings.collision.mode = engrave::config::CollisionMode::Off;
     Plan::new(settings, &Silent).unwrap()
 }
 

@@ -9,7 +9,7 @@ use nalgebra::{Unit, Vector3};
 
 use crate::config::{CollisionKeys, CollisionMode, FixtureKeys, FixtureKind};
 use crate::part::{DistanceField, FieldError, Mesh, MeshError, Obstacle, PartFrame, PartOrigin, Pose, Role, Shape, Surface, UpAxis};
-use crate::problem::{Clearance, Margins, TooManyCapsules};
+use crate::problem::{Clearance, Margins, Other, TooManyCapsules};
 use crate::robot::{Body, Chain, LinkCapsule, RobotError, disabled_pairs};
 
 /// Why the cell could not be built.
@@ -152,6 +152,19 @@ impl Cell {
     pub fn objective(&self, weight: f64) -> Arc<Clearance> {
         Arc::new(Clearance { weight, ..self.clearance.clone() })
     }
+
+    /// The objective for a batch of part poses: the part sits elsewhere in
+    /// each, so only the fixtures, the floor and the arm itself are checked.
+    pub fn objective_without_part(&self, weight: f64) -> Arc<Clearance> {
+        let c = &self.clearance;
+        let pairs = c
+            .pairs
+            .iter()
+            .filter(|p| !matches!(p.other, Other::Obstacle(o) if c.obstacles[o].role == Role::Part))
+            .copied()
+            .collect();
+        Arc::new(Clearance { weight, pairs, ..c.clone() })
+    }
 }
 
 /// What plan.json says of the cell.
@@ -183,7 +196,7 @@ impl CellSummary {
                 .collect(),
             objects: c.obstacles.iter().map(|o| o.name.clone()).collect(),
             pairs: c.pairs.len(),
-            self_pairs: c.pairs.iter().filter(|p| matches!(p.other, crate::problem::Other::Capsule(_))).count(),
+            self_pairs: c.pairs.iter().filter(|p| matches!(p.other, Other::Capsule(_))).count(),
             srdf: cell.srdf.as_ref().map(|p| p.display().to_string()),
             fields: cell.fields.clone(),
         }

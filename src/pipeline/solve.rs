@@ -332,7 +332,10 @@ pub fn problem_with_rest<const N: usize>(
     if let Some(paths) = batch {
         problem = problem.with_targets(targets(paths, weights));
     }
-    problem.clearance = plan.cell.as_ref().map(|c| c.objective(weights.collision));
+    problem.clearance = plan.cell.as_ref().map(|c| match batch {
+        None => c.objective(weights.collision),
+        Some(_) => c.objective_without_part(weights.collision),
+    });
     let rest = problem.rest;
     Ok((problem, rest))
 }

@@ -53,7 +53,7 @@ impl Default for Weights {
             jerk: 0.0,
             velocity_limit: 10.0,
             velocity_limit_fraction: 0.9,
-            collision: 1e4,
+            collision: 3e3,
             dof_scale: Vec::new(),
         }
     }
