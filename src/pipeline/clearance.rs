@@ -53,7 +53,7 @@ impl ClearanceVerdict {
         let per: Vec<FrameClearance> = q
             .par_chunks_exact(N)
             .map(|qf| {
-                let body = kin.body_state(&SVector::from_column_slice(qf)).1;
+                let body = kin.point_axis_body(&SVector::from_column_slice(qf)).2;
                 let mut frame = FrameClearance { min: CLEARANCE_CAP_M, pair: None, inside: false, map: CLEARANCE_CAP_M };
                 clearance.visit::<N, false>(&body, |_| CLEARANCE_CAP_M, |s| {
                     let pair = &clearance.pairs[s.pair];

@@ -225,8 +225,8 @@ impl<const N: usize> Problem<N> {
     pub fn frame_cost(&self, index: usize, qt: &SVector<f64, N>) -> f64 {
         let (p, z, clearance) = match &self.clearance {
             Some(c) => {
-                let (tool, body) = self.kin.body_state(qt);
-                (tool.position, tool.axis, c.cost(&body))
+                let (p, z, body) = self.kin.point_axis_body(qt);
+                (p, z, c.cost(&body))
             }
             None => {
                 let (p, z) = self.kin.tool_point_axis(qt);

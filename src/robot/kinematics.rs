@@ -192,14 +192,23 @@ impl<const N: usize> Kinematics<N> {
     /// Tool state and every link frame of one configuration, from one pass.
     pub fn body_state(&self, q: &SVector<f64, N>) -> (ToolState<N>, BodyFrames<N>) {
         let f = self.frames(q);
-        let body = BodyFrames {
+        (self.tool_state_of(&f), self.body_of(&f))
+    }
+
+    /// Working point, tool axis and every link frame, without Jacobians: what a cost needs.
+    pub fn point_axis_body(&self, q: &SVector<f64, N>) -> (Point3<f64>, Vector3<f64>, BodyFrames<N>) {
+        let f = self.frames(q);
+        (Point3::from(f.position), f.rotation.column(2).into_owned(), self.body_of(&f))
+    }
+
+    fn body_of(&self, f: &Frames<N>) -> BodyFrames<N> {
+        BodyFrames {
             base: (self.mount_rotation, self.mount_translation),
             links: f.links,
             axes: f.axes,
             origins: f.origins,
             revolute: self.joints.map(|j| j.kind == JointKind::Revolute),
-        };
-        (self.tool_state_of(&f), body)
+        }
     }
 
     fn frames(&self, q: &SVector<f64, N>) -> Frames<N> {
