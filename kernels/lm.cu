@@ -101,7 +101,8 @@ extern "C" __global__ void frame_systems(Params p, LmState s, int iteration, con
 // Trial cost of q + delta (or q when delta is null), with g.delta and
 // sum diag(H) delta^2, reduced per block into `partial` (3 per block).
 // Grid: x over frames of one trajectory, y over trajectories.
-extern "C" __global__ void evaluate(Params p, LmState s, int iteration, const double* q, const double* delta,
+// Two blocks per SM, as before the clearance terms grew its registers.
+extern "C" __global__ void __launch_bounds__(256, 2) evaluate(Params p, LmState s, int iteration, const double* q, const double* delta,
                                     const double* g, const double* hdiag, double* partial) {
     if (finished(s, iteration)) return;
     int b = blockIdx.y;

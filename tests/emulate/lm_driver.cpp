@@ -1,10 +1,13 @@
 // Runs frame_systems, evaluate and pcg (cg_fused, and the per-step cg_*
-// kernels) on a problem (one trajectory) written by tests/kernel_emulation.rs
-// and writes what the LM reads: the gradient, diag(H), the band composed by
-// diag_entry / lower_entry (undamped), the cost, and both pcg solutions of
-// the damped system (A + lambda diag A) x = -g, for the test to check
-// against the CPU's.
-// argv: input file, output file, damping lambda.
+// kernels) on a problem (one trajectory, with its clearance records and
+// distance fields) written by tests/kernel_emulation.rs and writes what the
+// LM reads: the gradient, diag(H), the band composed by diag_entry /
+// lower_entry (undamped), the cost, the clearance term alone (the pairs
+// visited below their margins over all frames, and per frame its cost,
+// block and gradient), and both pcg solutions of the damped system
+// (A + lambda diag A) x = -g, for the test to check against the CPU's.
+// argv: input file, output file, damping lambda, and "pcg" or "systems"
+// (frame_systems and evaluate only).
 #include <cstdint>
 #include <cstdio>
 #include <cstring>
@@ -24,8 +27,9 @@ template <class T> static void put(FILE* f, const std::vector<T>& v) {
 }
 
 int main(int argc, char** argv) {
-    if (argc != 4) return 2;
+    if (argc != 5) return 2;
     const double lambda = atof(argv[3]);
+    const bool pcg = strcmp(argv[4], "pcg") == 0;
     FILE* in = fopen(argv[1], "rb");
     auto raw = take<unsigned char>(in);
     if (raw.size() != sizeof(Params)) { fprintf(stderr, "Params: %zu bytes from the host, %zu here\n", raw.size(), sizeof(Params)); return 2; }
@@ -34,7 +38,27 @@ int main(int argc, char** argv) {
     auto target_pos = take<double>(in), target_axis = take<double>(in), w_pos = take<double>(in), w_axis = take<double>(in);
     auto pinned = take<unsigned char>(in);
     auto q = take<double>(in);
+    // Clearance: the records, each obstacle's field (-1: none), the fields.
+    auto capsules = take<unsigned char>(in), obstacle_bytes = take<unsigned char>(in), pairs = take<unsigned char>(in);
+    auto obstacle_field = take<int64_t>(in);
+    const size_t n_fields = take<unsigned char>(in).size();
+    std::vector<std::vector<double>> fields;
+    for (size_t i = 0; i < n_fields; ++i) fields.push_back(take<double>(in));
     fclose(in);
+    if (capsules.size() != p.n_capsules * sizeof(Capsule) || obstacle_bytes.size() != p.n_obstacles * sizeof(Obstacle) ||
+        pairs.size() != p.n_pairs * sizeof(ClearancePair) || obstacle_field.size() != (size_t)p.n_obstacles) {
+        fprintf(stderr, "clearance records: %zu / %zu / %zu bytes from the host for %d / %d / %d records of %zu / %zu / %zu\n",
+                capsules.size(), obstacle_bytes.size(), pairs.size(), p.n_capsules, p.n_obstacles, p.n_pairs,
+                sizeof(Capsule), sizeof(Obstacle), sizeof(ClearancePair));
+        return 2;
+    }
+    std::vector<Obstacle> obstacles(p.n_obstacles);
+    if (p.n_obstacles) memcpy(obstacles.data(), obstacle_bytes.data(), obstacle_bytes.size());
+    for (int o = 0; o < p.n_obstacles; ++o)
+        if (obstacle_field[o] >= 0) obstacles[o].values = fields.at(obstacle_field[o]).data();
+    p.capsules = (const Capsule*)capsules.data();
+    p.obstacles = obstacles.data();
+    p.pairs = (const ClearancePair*)pairs.data();
     p.target_pos = target_pos.data(); p.target_axis = target_axis.data();
     p.w_pos = w_pos.data(); p.w_axis = w_axis.data(); p.pinned = pinned.data();
     const int batch = p.batch, frames = p.frames, blocks = p.blocks, dim = p.dim;
@@ -61,6 +85,24 @@ int main(int argc, char** argv) {
     std::vector<double> partial(3 * eval_blocks), cost(1, 0.0);
     launch(eval_blocks, per, 32, [&] { evaluate(p, s, 0, q.data(), nullptr, g.data(), hdiag.data(), partial.data()); });
     for (unsigned i = 0; i < eval_blocks; ++i) cost[0] += partial[3 * i];
+    // The clearance term alone, per frame: the pairs the device visits (below
+    // their margins), its cost, Gauss-Newton block (lower-packed) and gradient.
+    std::vector<double> visited(1, 0.0), c_cost(frames, 0.0), c_h((size_t)frames * NP, 0.0), c_g((size_t)frames * NDOF, 0.0);
+    for (int f = 0; f < frames && p.n_pairs > 0; ++f) {
+        Tool tool;
+        Links links;
+        forward(p, q.data() + (size_t)f * NDOF, tool, false, &links);
+        clearance_visit<false>(p, links, [&](int, double, const double*) { visited[0] += 1.0; });
+        c_cost[f] = clearance_cost(p, links);
+        clearance_system(p, links, c_h.data() + (size_t)f * NP, c_g.data() + (size_t)f * NDOF);
+    }
+    if (!pcg) {
+        FILE* out = fopen(argv[2], "wb");
+        put(out, g); put(out, hdiag); put(out, d); put(out, l); put(out, cost); put(out, visited);
+        put(out, c_cost); put(out, c_h); put(out, c_g);
+        fclose(out);
+        return 0;
+    }
     // pcg (one thread block per trajectory), run to a tight residual.
     // The host's test for cg_fused: the trajectory's blocks fit one thread block.
     if (blocks > CG_ROWS * CG_THREADS / M) { fprintf(stderr, "cg_fused: %d blocks, at most %d\n", blocks, CG_ROWS * CG_THREADS / M); return 2; }
@@ -109,7 +151,8 @@ int main(int argc, char** argv) {
     }
     printf("cg_* kernels: %d CG steps\n", steps[0]);
     FILE* out = fopen(argv[2], "wb");
-    put(out, g); put(out, hdiag); put(out, d); put(out, l); put(out, cost); put(out, x); put(out, x_steps); put(out, warm); put(out, warm_steps);
+    put(out, g); put(out, hdiag); put(out, d); put(out, l); put(out, cost); put(out, visited);
+    put(out, c_cost); put(out, c_h); put(out, c_g); put(out, x); put(out, x_steps); put(out, warm); put(out, warm_steps);
     fclose(out);
     return 0;
 }

@@ -10,11 +10,12 @@
 #define __global__
 #define __device__
 #define __shared__ static
-#define __launch_bounds__(x)
+#define __launch_bounds__(...)
 struct dim3 { unsigned x = 0, y = 0, z = 0; };
 thread_local dim3 threadIdx, blockIdx;
 dim3 blockDim, gridDim;
 using std::isfinite; using std::sqrt; using std::fabs; using std::fmax; using std::fmin; using std::max; using std::min;
+using std::floor; using std::ceil; using std::copysign;
 inline double rsqrt(double x) { return 1.0 / std::sqrt(x); }
 inline float rsqrtf(float x) { return 1.0f / std::sqrt(x); }
 inline void sincos(double a, double* s, double* c) { *s = std::sin(a); *c = std::cos(a); }

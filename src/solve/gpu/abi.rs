@@ -1,10 +1,11 @@
 //! The structs the kernels take by value, laid out exactly as in
 //! `kernels/common.cuh` and `kernels/pcg.cu` (and `LmRule`, which the CPU
-//! driver shares, in `solve/lm.rs`). Device pointers are u64.
+//! driver shares, in `solve/lm.rs`), and the clearance records the
+//! parameters point at. Device pointers are u64; every pad is explicit.
 
-use cudarc::driver::DeviceRepr;
+use cudarc::driver::{DeviceRepr, ValidAsZeroBits};
 
-use crate::problem::Problem;
+use crate::problem::{Clearance, Problem};
 
 #[repr(C)]
 #[derive(Clone, Copy)]
@@ -43,6 +44,21 @@ pub struct Params<const N: usize> {
     pub w_pos: u64,
     pub w_axis: u64,
     pub pinned: u64,
+    /// Collision clearance (`Problem::clearance`; all 0 without it): the
+    /// record counts, the golden-section steps of a box approach.
+    pub n_capsules: i32,
+    pub n_obstacles: i32,
+    pub n_pairs: i32,
+    pub golden_iterations: i32,
+    pub w_collision: f64,
+    /// Frame 0 of the body (the base link in the world), rotation row-major.
+    pub mount_rot: [f64; 9],
+    pub mount_trans: [f64; 3],
+    /// Device arrays of [`Capsule`], [`Obstacle`] and [`ClearancePair`]
+    /// (set by the upload; 0 here).
+    pub capsules: u64,
+    pub obstacles: u64,
+    pub pairs: u64,
 }
 
 /// Target and pin buffers the parameters point at.
@@ -66,6 +82,9 @@ impl<const N: usize> Params<N> {
             coeff[s][..st.coeffs.len()].copy_from_slice(&st.coeffs);
             sw2[s] = st.weight.map(|w| w * w);
         }
+        let clearance = problem.clearance.as_deref();
+        let count = |n: fn(&Clearance) -> usize| clearance.map_or(0, |c| n(c) as i32);
+        let (mount_rotation, mount_translation) = problem.kin.mount();
         Self {
             batch: problem.batch() as i32,
             frames: problem.frames() as i32,
@@ -97,9 +116,89 @@ impl<const N: usize> Params<N> {
             w_pos: ptr.w_pos,
             w_axis: ptr.w_axis,
             pinned: ptr.pinned,
+            n_capsules: count(|c| c.capsules.len()),
+            n_obstacles: count(|c| c.obstacles.len()),
+            n_pairs: count(|c| c.pairs.len()),
+            golden_iterations: crate::part::GOLDEN_ITERATIONS as i32,
+            w_collision: clearance.map_or(0.0, |c| c.weight),
+            mount_rot: row_major(&mount_rotation),
+            mount_trans: mount_translation.into(),
+            capsules: 0,
+            obstacles: 0,
+            pairs: 0,
         }
     }
 }
+
+/// A collision capsule, fixed in moving frame `frame` (0: the base link,
+/// i + 1: the child of moving joint i), as `robot::Capsule`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Capsule {
+    pub frame: i32,
+    /// 1 on the tool link.
+    pub tool: i32,
+    pub a: [f64; 3],
+    pub b: [f64; 3],
+    pub radius: f64,
+}
+
+/// `Obstacle::kind`.
+pub const OBSTACLE_PLANE: i32 = 0;
+pub const OBSTACLE_BOX: i32 = 1;
+pub const OBSTACLE_FIELD: i32 = 2;
+
+/// An object of the cell, as `part::Shape`. A pose's rotation is the
+/// unit quaternion nalgebra's `Isometry3` holds, (i, j, k, w): the kernels
+/// apply it by the same formula, so that they round as the CPU does.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Obstacle {
+    pub kind: i32,
+    /// Field: nodes per axis.
+    pub dims: [i32; 3],
+    /// Box / field: the pose (rotation as a quaternion, translation).
+    pub quat: [f64; 4],
+    pub trans: [f64; 3],
+    /// Plane: solid below normal . p = offset.
+    pub normal: [f64; 3],
+    pub offset: f64,
+    /// Box: half sides along the pose's axes.
+    pub half: [f64; 3],
+    /// Field: node (0, 0, 0) in the field's frame, node spacing, build error,
+    /// and the box holding the solid (corners, the field's frame).
+    pub origin: [f64; 3],
+    pub cell: f64,
+    pub error_m: f64,
+    pub solid_lo: [f64; 3],
+    pub solid_hi: [f64; 3],
+    /// Field: device pointer to its node values (f64, x fastest), shared by
+    /// every obstacle of the same field.
+    pub values: u64,
+}
+
+/// `ClearancePair::other_kind`.
+pub const OTHER_CAPSULE: i32 = 0;
+pub const OTHER_OBSTACLE: i32 = 1;
+
+/// A checked pair, as `problem::Pair`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ClearancePair {
+    pub capsule: i32,
+    pub other_kind: i32,
+    pub other: i32,
+    pub pad: i32,
+    pub margin: f64,
+}
+
+// The sizes common.cuh's records have (tests/emulate/lm_driver.cpp checks
+// them against the compiled C++ too).
+const _: () = assert!(size_of::<Capsule>() == 64 && align_of::<Capsule>() == 8);
+const _: () = assert!(size_of::<Obstacle>() == 224 && align_of::<Obstacle>() == 8);
+const _: () = assert!(size_of::<ClearancePair>() == 24 && align_of::<ClearancePair>() == 8);
+const _: () = assert!(size_of::<Params<7>>() == 1728 && std::mem::offset_of!(Params<7>, n_capsules) == 1584);
+const _: () = assert!(std::mem::offset_of!(Params<7>, pairs) == 1720);
 
 #[repr(C)]
 #[derive(Clone, Copy)]
@@ -167,6 +266,14 @@ pub struct Cg {
 }
 
 unsafe impl<const N: usize> DeviceRepr for Params<N> {}
+// SAFETY: the clearance records are repr(C) plain numbers with explicit
+// pads (all zeros is a valid record of each).
+unsafe impl DeviceRepr for Capsule {}
+unsafe impl DeviceRepr for Obstacle {}
+unsafe impl DeviceRepr for ClearancePair {}
+unsafe impl ValidAsZeroBits for Capsule {}
+unsafe impl ValidAsZeroBits for Obstacle {}
+unsafe impl ValidAsZeroBits for ClearancePair {}
 unsafe impl DeviceRepr for crate::solve::LmRule {}
 unsafe impl DeviceRepr for LmState {}
 unsafe impl DeviceRepr for Band {}

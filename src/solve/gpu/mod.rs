@@ -5,6 +5,7 @@
 mod abi;
 mod arena;
 mod baseline;
+mod clearance;
 mod explicit;
 mod kernels;
 mod linear;
@@ -15,6 +16,7 @@ mod settings;
 mod state;
 
 pub use baseline::per_frame_baseline;
+pub use clearance::{KernelClearance, kernel_clearance_bytes};
 pub use explicit::band_solve;
 pub use lm::DeviceSolve;
 pub use registry::{CompileStats, Spec, cache_dir};
