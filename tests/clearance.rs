@@ -59,7 +59,10 @@ fn near_kink(d: f64, margin: f64) -> bool {
 #[test]
 fn every_clearance_residual_matches_finite_differences() {
     // A box beside the wrist and a tilted wall make world pairs active.
-    let plan = plan((8, 6), vec![box_fixture("clamp", [0.45, 0.1, 0.45], [0.1, 0.1, 0.1]), plane_fixture("wall", [0.3, 0.2, 1.0], 0.2)]);
+    let plan = plan(
+        (8, 6),
+        vec![box_fixture("clamp", [0.45, 0.1, 0.45], [0.1, 0.1, 0.1]), plane_fixture("wall", [0.3, 0.2, 1.0], 0.2)],
+    );
     let problem = problem(&plan, &Weights::default());
     let clearance = problem.clearance.clone().expect("the FR3 has capsules");
     let mut rng = StdRng::seed_from_u64(20);
@@ -88,7 +91,8 @@ fn every_clearance_residual_matches_finite_differences() {
                 let analytic = base[p].1[j];
                 let ok = (fd - analytic).abs() <= tol * (1.0 + analytic.abs()) * clearance.weight;
                 let field = matches!(pair.other, Other::Obstacle(o) if clearance.obstacles[o].name == "part");
-                let inside_box = d < 0.0 && matches!(pair.other, Other::Obstacle(o) if clearance.obstacles[o].name == "clamp");
+                let inside_box =
+                    d < 0.0 && matches!(pair.other, Other::Obstacle(o) if clearance.obstacles[o].name == "clamp");
                 if inside_box {
                     // Inside a box the deepest point of a segment lies where two faces are
                     // equally deep: the depth has a subgradient there, not a gradient.
@@ -100,10 +104,20 @@ fn every_clearance_residual_matches_finite_differences() {
                     field_checked += 1;
                     field_mismatch += usize::from(!ok);
                 } else {
-                    assert!(ok, "trial {trial}, {}: joint {j}: fd {fd} vs {analytic} (d = {d})", clearance.pair_name(p));
+                    assert!(
+                        ok,
+                        "trial {trial}, {}: joint {j}: fd {fd} vs {analytic} (d = {d})",
+                        clearance.pair_name(p)
+                    );
                 }
                 if j == 0 {
-                    regions[if d < 0.0 { 0 } else if d < pair.margin { 1 } else { 2 }] += 1;
+                    regions[if d < 0.0 {
+                        0
+                    } else if d < pair.margin {
+                        1
+                    } else {
+                        2
+                    }] += 1;
                 }
                 checked += 1;
             }
@@ -122,11 +136,16 @@ fn the_fr3_at_rest_and_along_the_sample_solution_is_clear_of_itself_and_folded_i
     let own = |q: &SVector<f64, 7>| {
         let body = problem.kin.body_state(q).1;
         let mut worst: Option<(f64, usize)> = None;
-        clearance.visit::<7, false>(&body, |_| f64::INFINITY, |s| {
-            if matches!(clearance.pairs[s.pair].other, Other::Capsule(_)) && worst.is_none_or(|w| s.clearance < w.0) {
-                worst = Some((s.clearance, s.pair));
-            }
-        });
+        clearance.visit::<7, false>(
+            &body,
+            |_| f64::INFINITY,
+            |s| {
+                if matches!(clearance.pairs[s.pair].other, Other::Capsule(_)) && worst.is_none_or(|w| s.clearance < w.0)
+                {
+                    worst = Some((s.clearance, s.pair));
+                }
+            },
+        );
         worst.unwrap()
     };
     let (d, _) = own(&problem.rest);
@@ -176,11 +195,15 @@ fn smallest(problem: &Problem<7>, q: &[f64], pair_of: impl Fn(&engrave::problem:
     let mut least = f64::INFINITY;
     for qf in q.chunks_exact(7) {
         let body = problem.kin.body_state(&SVector::from_column_slice(qf)).1;
-        clearance.visit::<7, false>(&body, |_| f64::INFINITY, |s| {
-            if pair_of(&clearance.pairs[s.pair]) {
-                least = least.min(s.clearance);
-            }
-        });
+        clearance.visit::<7, false>(
+            &body,
+            |_| f64::INFINITY,
+            |s| {
+                if pair_of(&clearance.pairs[s.pair]) {
+                    least = least.min(s.clearance);
+                }
+            },
+        );
     }
     least
 }
@@ -273,6 +296,12 @@ fn the_reported_minimum_matches_a_brute_force_distance_to_the_mesh_the_clamp_and
         }
     }
     let brute = brute.min(reported.cap_m);
-    assert!((reported.min_m - brute).abs() < 1e-3, "reported {} m, brute force {} m ({:?})", reported.min_m, brute, reported.pair);
+    assert!(
+        (reported.min_m - brute).abs() < 1e-3,
+        "reported {} m, brute force {} m ({:?})",
+        reported.min_m,
+        brute,
+        reported.pair
+    );
     println!("reported {:.4} mm, brute force {:.4} mm ({:?})", 1e3 * reported.min_m, 1e3 * brute, reported.pair);
 }

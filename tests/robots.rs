@@ -176,7 +176,17 @@ fn the_iiwa_runs_end_to_end_and_its_verdict_says_how_it_tracks() {
 /// while they move the arm.
 fn fr3_joints(dir: &Path, name: &str, flags: &[&str]) -> Vec<f64> {
     let base = [
-        "solve", "--raster", "48x38", "--device", "cpu", "--threads", "1", "--out", name, "-q", "--set",
+        "solve",
+        "--raster",
+        "48x38",
+        "--device",
+        "cpu",
+        "--threads",
+        "1",
+        "--out",
+        name,
+        "-q",
+        "--set",
         "collision.mode=\"off\"",
     ];
     let out = engrave(&[&base[..], flags].concat(), dir);

@@ -50,7 +50,9 @@ pub fn check(args: CheckArgs, given: &ArgMatches) -> Result<ExitCode, Failure> {
     }
     // A check is a verdict: a program that fails it exits 4.
     match verdict.failure() {
-        Some(what) => Err(Failure::new(ErrorKind::Infeasible, anyhow::anyhow!("the joint path fails the check: {what}"))),
+        Some(what) => {
+            Err(Failure::new(ErrorKind::Infeasible, anyhow::anyhow!("the joint path fails the check: {what}")))
+        }
         None => Ok(ExitCode::SUCCESS),
     }
 }

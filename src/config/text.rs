@@ -240,13 +240,24 @@ const TABLES: &[(&str, &str, &[Key])] = &[
             key("margin_self", "Clearance below which the arm against itself costs, m"),
             key("margin_world", "Clearance below which the arm against the part, fixtures and floor costs, m"),
             key("tool_margin", "The same for capsules on the tool link against the part they work at, m"),
-            optional("floor_z", "Height of the floor the robot stands on, m (its base and first link are not checked)", "0.0"),
-            key("ignore", "Link pairs never checked, besides neighbours and the SRDF's: [[\"link_a\", \"link_b\"], ...]"),
+            optional(
+                "floor_z",
+                "Height of the floor the robot stands on, m (its base and first link are not checked)",
+                "0.0",
+            ),
+            key(
+                "ignore",
+                "Link pairs never checked, besides neighbours and the SRDF's: [[\"link_a\", \"link_b\"], ...]",
+            ),
             key(
                 "capsule",
                 "Capsules that add to or replace (per link) the URDF's: [{ link = \"tool\", a = [x, y, z], b = [x, y, z], radius = r }] in the link's frame, m",
             ),
-            optional("srdf", "SRDF whose disable_collisions pairs are skipped (left out: the URDF's name with .srdf, if it exists)", "\"arm.srdf\""),
+            optional(
+                "srdf",
+                "SRDF whose disable_collisions pairs are skipped (left out: the URDF's name with .srdf, if it exists)",
+                "\"arm.srdf\"",
+            ),
             key("grid_mm", "Node spacing of the distance field of the part and mesh fixtures, mm"),
         ],
     ),

@@ -36,6 +36,12 @@ pub enum FieldKind {
 }
 
 /// Signed distances at the nodes of a regular grid, trilinear in between.
+/// a + t (b - a), the interpolation every axis uses.
+#[inline]
+fn lerp(a: f64, b: f64, t: f64) -> f64 {
+    a + t * (b - a)
+}
+
 /// Cells between the spheres that sweep a segment in [`DistanceField::segment_min`].
 /// The steepest the field and its extension can be, m per m.
 const STEEPEST: f64 = 1.0 + 1.732_050_807_568_877_2;
@@ -160,35 +166,16 @@ impl DistanceField {
     /// Trilinear interpolation of the node values. Outside the grid box: the value at the point
     /// clamped into the box plus the distance from the point to the box (continuous, a valid upper bound).
     pub fn value(&self, p: &Point3<f64>) -> f64 {
-        // The same arithmetic as `value_gradient`, without the gradient: the hot path.
-        let mut base = [0; 3];
-        let mut t = [0.0; 3];
-        let mut gap2 = 0.0;
-        for a in 0..3 {
-            let r = p[a] - self.origin[a];
-            let q = r.clamp(0.0, (self.dims[a] - 1) as f64 * self.cell);
-            let u = q / self.cell;
-            // u >= 0: truncation is floor, without a libm call.
-            base[a] = (u as usize).min(self.dims[a] - 2);
-            t[a] = u - base[a] as f64;
-            gap2 += (r - q) * (r - q);
-        }
-        let (nx, nxy) = (self.dims[0], self.dims[0] * self.dims[1]);
-        let at = base[0] + nx * base[1] + nxy * base[2];
-        let c = |dx: usize, dy: usize, dz: usize| self.values[at + dx + nx * dy + nxy * dz];
-        let lerp = |a: f64, b: f64, t: f64| a + t * (b - a);
-        let [tx, ty, tz] = t;
+        let (at, [tx, ty, tz], beyond) = self.locate(p);
+        let c = |dx: usize, dy: usize, dz: usize| self.node(at, dx, dy, dz);
         let (c00, c10) = (lerp(c(0, 0, 0), c(1, 0, 0), tx), lerp(c(0, 1, 0), c(1, 1, 0), tx));
         let (c01, c11) = (lerp(c(0, 0, 1), c(1, 0, 1), tx), lerp(c(0, 1, 1), c(1, 1, 1), tx));
-        let (c0, c1) = (lerp(c00, c10, ty), lerp(c01, c11, ty));
-        lerp(c0, c1, tz) + gap2.sqrt()
+        lerp(lerp(c00, c10, ty), lerp(c01, c11, ty), tz) + beyond.norm()
     }
 
-    /// The value and the exact gradient of that same piecewise-trilinear function (not normalized).
-    /// Per axis: q = clamp(p - origin, 0, (dims - 1) cell), u = q / cell, i = min(floor u, dims - 2),
-    /// t = u - i; then lerp(a, b, t) = a + t (b - a) along x, then y, then z. On a cell face the
-    /// gradient is the upper cell's (the lower one's on the last face).
-    pub fn value_gradient(&self, p: &Point3<f64>) -> (f64, Vector3<f64>) {
+    /// The cell holding `p` clamped into the grid (its first node's index and the position in
+    /// it per axis), and how far `p` lies outside the grid per axis.
+    fn locate(&self, p: &Point3<f64>) -> (usize, [f64; 3], Vector3<f64>) {
         let mut base = [0; 3];
         let mut t = [0.0; 3];
         let mut beyond = Vector3::zeros();
@@ -201,11 +188,21 @@ impl DistanceField {
             t[a] = u - base[a] as f64;
             beyond[a] = r - q;
         }
+        (base[0] + self.dims[0] * (base[1] + self.dims[1] * base[2]), t, beyond)
+    }
+
+    fn node(&self, at: usize, dx: usize, dy: usize, dz: usize) -> f64 {
         let (nx, nxy) = (self.dims[0], self.dims[0] * self.dims[1]);
-        let at = base[0] + nx * base[1] + nxy * base[2];
-        let c = |dx: usize, dy: usize, dz: usize| self.values[at + dx + nx * dy + nxy * dz];
-        let lerp = |a: f64, b: f64, t: f64| a + t * (b - a);
-        let [tx, ty, tz] = t;
+        self.values[at + dx + nx * dy + nxy * dz]
+    }
+
+    /// The value and the exact gradient of that same piecewise-trilinear function (not normalized).
+    /// Per axis: q = clamp(p - origin, 0, (dims - 1) cell), u = q / cell, i = min(floor u, dims - 2),
+    /// t = u - i; then lerp(a, b, t) = a + t (b - a) along x, then y, then z. On a cell face the
+    /// gradient is the upper cell's (the lower one's on the last face).
+    pub fn value_gradient(&self, p: &Point3<f64>) -> (f64, Vector3<f64>) {
+        let (at, [tx, ty, tz], beyond) = self.locate(p);
+        let c = |dx: usize, dy: usize, dz: usize| self.node(at, dx, dy, dz);
         let (c00, c10) = (lerp(c(0, 0, 0), c(1, 0, 0), tx), lerp(c(0, 1, 0), c(1, 1, 0), tx));
         let (c01, c11) = (lerp(c(0, 0, 1), c(1, 0, 1), tx), lerp(c(0, 1, 1), c(1, 1, 1), tx));
         let (c0, c1) = (lerp(c00, c10, ty), lerp(c01, c11, ty));

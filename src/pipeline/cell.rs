@@ -8,7 +8,9 @@ use std::time::Instant;
 use nalgebra::{Unit, Vector3};
 
 use crate::config::{CollisionKeys, CollisionMode, FixtureKeys, FixtureKind};
-use crate::part::{DistanceField, FieldError, Mesh, MeshError, Obstacle, PartFrame, PartOrigin, Pose, Role, Shape, Surface, UpAxis};
+use crate::part::{
+    DistanceField, FieldError, Mesh, MeshError, Obstacle, PartFrame, PartOrigin, Pose, Role, Shape, Surface, UpAxis,
+};
 use crate::problem::{Clearance, Margins, Other, TooManyCapsules};
 use crate::robot::{Body, Chain, LinkCapsule, RobotError, disabled_pairs};
 
@@ -23,7 +25,9 @@ pub enum CellError {
     Field { what: String, source: FieldError },
     #[error(transparent)]
     Capsules(#[from] TooManyCapsules),
-    #[error("collision.mode = \"on\", but the robot has no capsules: its URDF has no <collision> primitives on the chain's links ({meshes} meshes, which give none); list them in [[collision.capsule]]")]
+    #[error(
+        "collision.mode = \"on\", but the robot has no capsules: its URDF has no <collision> primitives on the chain's links ({meshes} meshes, which give none); list them in [[collision.capsule]]"
+    )]
     NoCapsules { meshes: usize },
 }
 
@@ -112,7 +116,8 @@ impl Cell {
                 }
                 FixtureKind::Mesh => {
                     let path = f.file.clone().unwrap_or_default();
-                    let loaded = Mesh::load(&path).map_err(|source| CellError::Mesh { name: f.name.clone(), source })?;
+                    let loaded =
+                        Mesh::load(&path).map_err(|source| CellError::Mesh { name: f.name.clone(), source })?;
                     let frame = PartFrame { origin: PartOrigin::Mesh, units: f.units, up: UpAxis::PlusZ };
                     let (mesh, _) = frame.apply(loaded);
                     Shape::Field { pose: f.pose.isometry(), field: field(&format!("fixture '{}'", f.name), &mesh)? }

@@ -54,18 +54,23 @@ impl ClearanceVerdict {
             .par_chunks_exact(N)
             .map(|qf| {
                 let body = kin.point_axis_body(&SVector::from_column_slice(qf)).2;
-                let mut frame = FrameClearance { min: CLEARANCE_CAP_M, pair: None, inside: false, map: CLEARANCE_CAP_M };
-                clearance.visit::<N, false>(&body, |_| CLEARANCE_CAP_M, |s| {
-                    let pair = &clearance.pairs[s.pair];
-                    if s.clearance < frame.min {
-                        (frame.min, frame.pair) = (s.clearance, Some(s.pair));
-                    }
-                    frame.inside |= s.clearance < pair.margin;
-                    // The tool head works at the part: it shows only inside its margin.
-                    if !clearance.works_at_part(pair) || s.clearance < pair.margin {
-                        frame.map = frame.map.min(s.clearance);
-                    }
-                });
+                let mut frame =
+                    FrameClearance { min: CLEARANCE_CAP_M, pair: None, inside: false, map: CLEARANCE_CAP_M };
+                clearance.visit::<N, false>(
+                    &body,
+                    |_| CLEARANCE_CAP_M,
+                    |s| {
+                        let pair = &clearance.pairs[s.pair];
+                        if s.clearance < frame.min {
+                            (frame.min, frame.pair) = (s.clearance, Some(s.pair));
+                        }
+                        frame.inside |= s.clearance < pair.margin;
+                        // The tool head works at the part: it shows only inside its margin.
+                        if !clearance.works_at_part(pair) || s.clearance < pair.margin {
+                            frame.map = frame.map.min(s.clearance);
+                        }
+                    },
+                );
                 frame
             })
             .collect();
@@ -95,7 +100,8 @@ impl ClearanceVerdict {
         let pair = self.pair.as_deref().unwrap_or("nothing within 100 mm");
         let at = format!("row {}, column {}", self.pixel.row, self.pixel.column);
         if self.ok {
-            let min = if self.pair.is_some() { format!("min {:.1} mm", 1e3 * self.min_m) } else { "min >= 100 mm".into() };
+            let min =
+                if self.pair.is_some() { format!("min {:.1} mm", 1e3 * self.min_m) } else { "min >= 100 mm".into() };
             let inside = if self.frames_below_margin > 0 {
                 format!("; {} frames inside a margin", self.frames_below_margin)
             } else {

@@ -18,9 +18,9 @@ mod solve;
 mod surface_speed;
 mod verdict;
 
-pub use clearance::{CLEARANCE_CAP_M, ClearanceVerdict};
-pub use check::{CheckError, check_joints};
 pub use cell::{Cell, CellError, CellSummary, FieldReport};
+pub use check::{CheckError, check_joints};
+pub use clearance::{CLEARANCE_CAP_M, ClearanceVerdict};
 pub use device::{DeviceError, default_backend, describe as describe_device, gpu, on_gpu};
 #[cfg(feature = "rerun")]
 pub use outputs::write_recording;

@@ -6,6 +6,7 @@ use std::time::Instant;
 
 use rayon::prelude::*;
 
+use super::cell::{Cell, CellError, CellSummary};
 use crate::config::{self, CollisionKeys, FixtureKeys, JobFile, JobFileError, ToolKeys};
 use crate::error::{ErrorKind, Kinded};
 use crate::memory::shortfall;
@@ -13,7 +14,6 @@ use crate::part::{
     FitError, FitReport, Footprint, Mesh, MeshError, PartFrame, PartFrameReport, Pose, Surface, SurfaceModel,
 };
 use crate::progress::Progress;
-use super::cell::{Cell, CellError, CellSummary};
 use crate::report::{self, OutputError, OutputSet};
 use crate::robot::{Chain, Reach, RobotError, Tool, load_chain};
 use crate::toolpath::{

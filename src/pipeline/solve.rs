@@ -4,9 +4,9 @@
 
 use nalgebra::SVector;
 
+use super::clearance::ClearanceVerdict;
 use super::device::{self, DeviceError};
 use super::plan::Plan;
-use super::clearance::ClearanceVerdict;
 use super::verdict::{JointLimits, Tolerance, Tracking, Verdict};
 use crate::config::{JobFile, JobFileError};
 use crate::error::{ErrorKind, Kinded};

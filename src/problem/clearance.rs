@@ -194,10 +194,14 @@ impl Clearance {
     /// Cost 1/2 sum (w h)^2 of one configuration.
     pub fn cost<const N: usize>(&self, body: &BodyFrames<N>) -> f64 {
         let mut cost = 0.0;
-        self.visit::<N, false>(body, |p| p.margin, |s| {
-            let h = hinge(s.clearance, self.pairs[s.pair].margin).0;
-            cost += 0.5 * self.weight * self.weight * h * h;
-        });
+        self.visit::<N, false>(
+            body,
+            |p| p.margin,
+            |s| {
+                let h = hinge(s.clearance, self.pairs[s.pair].margin).0;
+                cost += 0.5 * self.weight * self.weight * h * h;
+            },
+        );
         cost
     }
 
@@ -209,27 +213,36 @@ impl Clearance {
         grad: &mut SMatrix<f64, N, 1>,
     ) {
         let w2 = self.weight * self.weight;
-        self.visit::<N, true>(body, |p| p.margin, |s| {
-            let (value, slope) = hinge(s.clearance, self.pairs[s.pair].margin);
-            let row = s.gradient * slope;
-            *h += row.transpose() * row * w2;
-            *grad += row.transpose() * (w2 * value);
-        });
+        self.visit::<N, true>(
+            body,
+            |p| p.margin,
+            |s| {
+                let (value, slope) = hinge(s.clearance, self.pairs[s.pair].margin);
+                let row = s.gradient * slope;
+                *h += row.transpose() * row * w2;
+                *grad += row.transpose() * (w2 * value);
+            },
+        );
     }
 
     /// Every pair's residual w h(d; m) and its Jacobian row, in pair order
     /// (for diagnostics and finite-difference checks).
     pub fn residuals<const N: usize>(&self, body: &BodyFrames<N>) -> Vec<(f64, SMatrix<f64, 1, N>)> {
         let mut out = vec![(0.0, SMatrix::zeros()); self.pairs.len()];
-        self.visit::<N, true>(body, |_| f64::INFINITY, |s| {
-            let (value, slope) = hinge(s.clearance, self.pairs[s.pair].margin);
-            out[s.pair] = (self.weight * value, s.gradient * (self.weight * slope));
-        });
+        self.visit::<N, true>(
+            body,
+            |_| f64::INFINITY,
+            |s| {
+                let (value, slope) = hinge(s.clearance, self.pairs[s.pair].margin);
+                out[s.pair] = (self.weight * value, s.gradient * (self.weight * slope));
+            },
+        );
         out
     }
 
     /// A tool capsule against the part: the pair that works at close range.
     pub fn works_at_part(&self, pair: &Pair) -> bool {
-        matches!(pair.other, Other::Obstacle(o) if self.obstacles[o].role == Role::Part) && self.capsules[pair.capsule].tool
+        matches!(pair.other, Other::Obstacle(o) if self.obstacles[o].role == Role::Part)
+            && self.capsules[pair.capsule].tool
     }
 }

@@ -84,7 +84,8 @@ impl<const N: usize> BodyFrames<N> {
     pub fn point_jacobian(&self, frame: usize, at: &Point3<f64>) -> SMatrix<f64, 3, N> {
         let mut jac = SMatrix::<f64, 3, N>::zeros();
         for i in 0..frame.min(N) {
-            let column = if self.revolute[i] { self.axes[i].cross(&(at.coords - self.origins[i])) } else { self.axes[i] };
+            let column =
+                if self.revolute[i] { self.axes[i].cross(&(at.coords - self.origins[i])) } else { self.axes[i] };
             jac.set_column(i, &column);
         }
         jac

@@ -187,7 +187,8 @@ fn collision_capsules(robot: &urdf_rs::Robot, links: &[ChainLink]) -> Result<(Ve
         for collision in &link.collision {
             let [x, y, z] = collision.origin.xyz.0;
             let [roll, pitch, yaw] = collision.origin.rpy.0;
-            let at = Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_euler_angles(roll, pitch, yaw));
+            let at =
+                Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_euler_angles(roll, pitch, yaw));
             let (half, radius) = match collision.geometry {
                 urdf_rs::Geometry::Cylinder { radius, length } | urdf_rs::Geometry::Capsule { radius, length } => {
                     (Vector3::new(0.0, 0.0, 0.5 * length), radius)
@@ -212,7 +213,10 @@ fn collision_capsules(robot: &urdf_rs::Robot, links: &[ChainLink]) -> Result<(Ve
                 b: at * Point3::from(half),
                 radius,
             };
-            if !(capsule.radius.is_finite() && capsule.radius >= 0.0 && capsule.a.coords.iter().chain(capsule.b.coords.iter()).all(|v| v.is_finite())) {
+            if !(capsule.radius.is_finite()
+                && capsule.radius >= 0.0
+                && capsule.a.coords.iter().chain(capsule.b.coords.iter()).all(|v| v.is_finite()))
+            {
                 return Err(RobotError::BadCapsule { link: link.name.clone(), message: format!("{capsule:?}") });
             }
             capsules.push(capsule);
