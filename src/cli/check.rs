@@ -43,8 +43,7 @@ pub fn check(args: CheckArgs, given: &ArgMatches) -> Result<ExitCode, Failure> {
         println!("{line}");
     }
     if let (Some(path), Some(c)) = (&args.picture, &verdict.clearance) {
-        let title = "smallest clearance of the arm to the part, fixtures and itself (the tool head: inside its margin)";
-        let picture = report::clearance_picture(&plan.toolpath.map, &c.per_frame, c.margin_m, c.cap_m, title);
+        let picture = c.picture(&plan.toolpath.map);
         picture.save(path).map_err(|e| Failure::new(ErrorKind::Output, e))?;
         println!("  {}", path.display());
     }

@@ -56,11 +56,6 @@ pub struct Approach {
 }
 
 impl Obstacle {
-    /// The closest approach of segment a-b to the object.
-    pub fn approach(&self, a: &Point3<f64>, b: &Point3<f64>) -> Approach {
-        self.approach_below(a, b, f64::INFINITY).expect("every approach is below infinity")
-    }
-
     /// The closest approach where it comes below `threshold` (metres from
     /// the segment), else `None`; far objects cost next to nothing.
     pub fn approach_below(&self, a: &Point3<f64>, b: &Point3<f64>, threshold: f64) -> Option<Approach> {
@@ -207,9 +202,11 @@ mod tests {
             shape: Shape::Box { pose: Isometry3::translation(1.0, 0.0, 0.0), half: Vector3::new(0.1, 0.2, 0.3) },
             role: Role::Fixture,
         };
-        let a = obstacle.approach(&Point3::new(1.0, -1.0, 0.0), &Point3::new(1.0, 1.0, 0.0));
+        let a =
+            obstacle.approach_below(&Point3::new(1.0, -1.0, 0.0), &Point3::new(1.0, 1.0, 0.0), f64::INFINITY).unwrap();
         assert!((a.value + 0.1).abs() < 1e-9 && (a.gradient.x.abs() - 1.0).abs() < 1e-12, "{a:?}");
-        let b = obstacle.approach(&Point3::new(1.5, -1.0, 0.0), &Point3::new(1.5, 1.0, 0.0));
+        let b =
+            obstacle.approach_below(&Point3::new(1.5, -1.0, 0.0), &Point3::new(1.5, 1.0, 0.0), f64::INFINITY).unwrap();
         assert!((b.value - 0.4).abs() < 1e-9, "{b:?}");
     }
 }

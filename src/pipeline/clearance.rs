@@ -96,6 +96,12 @@ impl ClearanceVerdict {
         }
     }
 
+    /// clearance.png: the smallest clearance per frame over the raster.
+    pub fn picture(&self, map: &FrameMap) -> image::RgbImage {
+        let title = "smallest clearance of the arm to the part, fixtures and itself (the tool head: inside its margin)";
+        crate::report::clearance_picture(map, &self.per_frame, self.margin_m, self.cap_m, title)
+    }
+
     pub fn line(&self) -> String {
         let pair = self.pair.as_deref().unwrap_or("nothing within 100 mm");
         let at = format!("row {}, column {}", self.pixel.row, self.pixel.column);

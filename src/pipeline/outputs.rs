@@ -65,8 +65,7 @@ pub fn write_solve(
         writeln!(w)
     })?;
     if let Some(c) = &solution.verdict.clearance {
-        let title = "smallest clearance of the arm to the part, fixtures and itself (the tool head: inside its margin)";
-        let picture = crate::report::clearance_picture(&plan.toolpath.map, &c.per_frame, c.margin_m, c.cap_m, title);
+        let picture = c.picture(&plan.toolpath.map);
         out.stage("clearance.png", |w| write_png(&picture, w))?;
     }
     plan.stage_outputs(&mut out)?;
