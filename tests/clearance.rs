@@ -305,3 +305,64 @@ fn the_reported_minimum_matches_a_brute_force_distance_to_the_mesh_the_clamp_and
     );
     println!("reported {:.4} mm, brute force {:.4} mm ({:?})", 1e3 * reported.min_m, 1e3 * brute, reported.pair);
 }
+
+#[test]
+fn the_levers_bound_how_far_every_capsule_moves() {
+    let plan = plan((8, 6), vec![]);
+    let body = engrave::robot::Body::new(&plan.chain, &[], 0.01).expect("the FR3's capsules");
+    let kin = engrave::robot::Kinematics::<7>::new(&plan.chain).expect("seven joints");
+    let mut rng = StdRng::seed_from_u64(21);
+    let mut tightest = 0.0f64;
+    for trial in 0..500 {
+        let q0 = SVector::<f64, 7>::from_fn(|_, _| rng.random_range(-2.5..2.5));
+        let scale = [1e-4, 1e-2, 0.3][trial % 3];
+        let dq = SVector::<f64, 7>::from_fn(|_, _| rng.random_range(-scale..scale));
+        let bound: f64 = body.levers.iter().zip(dq.iter()).map(|(l, d)| l * d.abs()).sum();
+        let (f0, f1) = (kin.body_state(&q0).1, kin.body_state(&(q0 + dq)).1);
+        for c in &body.capsules {
+            for s in [0.0, 0.3, 1.0] {
+                let local = c.a + (c.b - c.a) * s;
+                let moved = (f1.point(c.frame, &local) - f0.point(c.frame, &local)).norm();
+                assert!(moved <= bound * (1.0 + 1e-9) + 1e-15, "{} moved {moved} > bound {bound}", c.link);
+                tightest = tightest.max(moved / bound);
+            }
+        }
+    }
+    // A bound that is never approached would skip nothing.
+    assert!(tightest > 0.3, "the levers are loose: at most {tightest} of the bound is used");
+}
+
+#[test]
+fn a_frame_the_memo_calls_clear_has_no_pair_inside_its_margin() {
+    let plan = plan((8, 6), vec![box_fixture("clamp", [0.45, 0.1, 0.45], [0.1, 0.1, 0.1])]);
+    let problem = problem(&plan, &Weights::default());
+    let clearance = problem.clearance.clone().expect("the FR3 has capsules");
+    let mut settings = SolveSettings::default();
+    settings.lm.iterations = 4;
+    let solution = solve_plan(&plan, &settings, &Silent).unwrap();
+    let mut rng = StdRng::seed_from_u64(22);
+    let (mut skipped, mut evaluated) = (0, 0);
+    for trial in 0..400 {
+        let index = trial % problem.frames();
+        let spread = [0.0, 0.05, 0.3][trial % 3];
+        let q0 = SVector::<f64, 7>::from_column_slice(&solution.q[index * 7..index * 7 + 7])
+            + SVector::<f64, 7>::from_fn(|_, _| rng.random_range(-spread..=spread));
+        problem.frame_cost(index, &q0);
+        for scale in [1e-5, 1e-4, 1e-3, 3e-3, 1e-2] {
+            let q = q0 + SVector::<f64, 7>::from_fn(|_, _| rng.random_range(-scale..scale));
+            if !clearance.surely_clear(index, q.as_slice()) {
+                evaluated += 1;
+                continue;
+            }
+            skipped += 1;
+            let body = problem.kin.body_state(&q).1;
+            clearance.visit::<7, false>(
+                &body,
+                |p| p.margin,
+                |s| panic!("skipped, yet {} is {} m inside its margin", clearance.pair_name(s.pair), s.clearance),
+            );
+            assert_eq!(clearance.cost(&body).0, 0.0);
+        }
+    }
+    assert!(skipped > 200 && evaluated > 200, "both sides were tried: {skipped} skipped, {evaluated} evaluated");
+}

@@ -314,7 +314,7 @@ fn clearance_kernels_match_the_cpu(exe: &Path, spec: Spec, dir: &Path) {
         let (_, body) = problem.kin.body_state(&nalgebra::SVector::from_column_slice(qt));
         let (mut hf, mut gf) = (nalgebra::SMatrix::<f64, 7, 7>::zeros(), nalgebra::SVector::<f64, 7>::zeros());
         c.add_system(&body, &mut hf, &mut gf);
-        cost.push(c.cost(&body));
+        cost.push(c.cost(&body).0);
         h.extend((0..7).flat_map(|r| (0..=r).map(move |col| hf[(r, col)])));
         g.extend(gf.iter());
     }

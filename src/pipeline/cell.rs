@@ -155,20 +155,14 @@ impl Cell {
 
     /// The clearance objective at `weight`.
     pub fn objective(&self, weight: f64) -> Arc<Clearance> {
-        Arc::new(Clearance { weight, ..self.clearance.clone() })
+        Arc::new(self.clearance.with_weight(weight))
     }
 
     /// The objective for a batch of part poses: the part sits elsewhere in
     /// each, so only the fixtures, the floor and the arm itself are checked.
     pub fn objective_without_part(&self, weight: f64) -> Arc<Clearance> {
         let c = &self.clearance;
-        let pairs = c
-            .pairs
-            .iter()
-            .filter(|p| !matches!(p.other, Other::Obstacle(o) if c.obstacles[o].role == Role::Part))
-            .copied()
-            .collect();
-        Arc::new(Clearance { weight, pairs, ..c.clone() })
+        Arc::new(c.with_pairs(weight, |p| !matches!(p.other, Other::Obstacle(o) if c.obstacles[o].role == Role::Part)))
     }
 }
 

@@ -5,6 +5,7 @@
 
 use nalgebra::{Point3, SMatrix};
 
+use super::clearance_memo::{MEMO_RESERVE, Memo};
 use crate::part::{Obstacle, Role, segment_segment};
 use crate::robot::{Body, BodyFrames, Capsule};
 
@@ -50,13 +51,16 @@ enum Witness {
     Capsules(Point3<f64>, Point3<f64>, usize),
 }
 
-/// The clearance objective and the geometry it checks.
+/// The clearance objective and the geometry it checks. What it learns of
+/// frames (the memo) is for this geometry: a clone starts afresh, so change
+/// the geometry only on a clone.
 #[derive(Debug, Clone)]
 pub struct Clearance {
     pub capsules: Vec<Capsule>,
     pub obstacles: Vec<Obstacle>,
     pub pairs: Vec<Pair>,
     pub weight: f64,
+    memo: Memo,
 }
 
 /// The hinge h(d; m): 0 beyond the margin, quadratic inside it, linear
@@ -105,7 +109,30 @@ impl Clearance {
         for (a, b) in body.self_pairs(disabled) {
             pairs.push(Pair { capsule: a, other: Other::Capsule(b), margin: margins.own });
         }
-        Ok(Self { capsules: body.capsules.clone(), obstacles, pairs, weight })
+        Ok(Self { capsules: body.capsules.clone(), obstacles, pairs, weight, memo: Memo::new(body.levers.clone()) })
+    }
+
+    /// The same geometry at another weight.
+    pub fn with_weight(&self, weight: f64) -> Self {
+        Self { weight, ..self.clone() }
+    }
+
+    /// The same geometry checking only `keep` of its pairs.
+    pub fn with_pairs(&self, weight: f64, keep: impl Fn(&Pair) -> bool) -> Self {
+        let pairs = self.pairs.iter().copied().filter(|p| keep(p)).collect();
+        Self { weight, pairs, ..self.clone() }
+    }
+
+    /// True where frame `index` surely costs nothing at `q` (all its hinges
+    /// are zero), as learnt from earlier evaluations of the frame.
+    pub fn surely_clear(&self, index: usize, q: &[f64]) -> bool {
+        self.memo.clear(index, q)
+    }
+
+    /// Learns frame `index`'s slack at `q` (of `frames` in all), as
+    /// [`Self::cost`] or [`Self::add_system`] returned it.
+    pub fn note(&self, index: usize, frames: usize, q: &[f64], slack: f64) {
+        self.memo.note(index, frames, q, slack);
     }
 
     /// "fr3_link6 vs fixture 'clamp'".
@@ -191,38 +218,52 @@ impl Clearance {
         }
     }
 
-    /// Cost 1/2 sum (w h)^2 of one configuration.
-    pub fn cost<const N: usize>(&self, body: &BodyFrames<N>) -> f64 {
-        let mut cost = 0.0;
-        self.visit::<N, false>(
+    /// Calls `f(pair, value, slope, gradient)` for every pair inside its
+    /// margin; returns the slack, how far beyond its margin the closest
+    /// other pair is (at most `MEMO_RESERVE`).
+    fn inside<const N: usize, const GRADIENT: bool>(
+        &self,
+        body: &BodyFrames<N>,
+        mut f: impl FnMut(f64, f64, SMatrix<f64, 1, N>),
+    ) -> f64 {
+        let mut slack = MEMO_RESERVE;
+        self.visit::<N, GRADIENT>(
             body,
-            |p| p.margin,
+            |p| p.margin + MEMO_RESERVE,
             |s| {
-                let h = hinge(s.clearance, self.pairs[s.pair].margin).0;
-                cost += 0.5 * self.weight * self.weight * h * h;
+                let margin = self.pairs[s.pair].margin;
+                if s.clearance < margin {
+                    let (value, slope) = hinge(s.clearance, margin);
+                    f(value, slope, s.gradient);
+                }
+                slack = slack.min(s.clearance - margin);
             },
         );
-        cost
+        slack
     }
 
-    /// Adds the Gauss-Newton block and gradient of one configuration.
+    /// Cost 1/2 sum (w h)^2 of one configuration, and its slack.
+    pub fn cost<const N: usize>(&self, body: &BodyFrames<N>) -> (f64, f64) {
+        let mut cost = 0.0;
+        let w2 = self.weight * self.weight;
+        let slack = self.inside::<N, false>(body, |h, _, _| cost += 0.5 * w2 * h * h);
+        (cost, slack)
+    }
+
+    /// Adds the Gauss-Newton block and gradient of one configuration;
+    /// returns its slack.
     pub fn add_system<const N: usize>(
         &self,
         body: &BodyFrames<N>,
         h: &mut SMatrix<f64, N, N>,
         grad: &mut SMatrix<f64, N, 1>,
-    ) {
+    ) -> f64 {
         let w2 = self.weight * self.weight;
-        self.visit::<N, true>(
-            body,
-            |p| p.margin,
-            |s| {
-                let (value, slope) = hinge(s.clearance, self.pairs[s.pair].margin);
-                let row = s.gradient * slope;
-                *h += row.transpose() * row * w2;
-                *grad += row.transpose() * (w2 * value);
-            },
-        );
+        self.inside::<N, true>(body, |value, slope, gradient| {
+            let row = gradient * slope;
+            *h += row.transpose() * row * w2;
+            *grad += row.transpose() * (w2 * value);
+        })
     }
 
     /// Every pair's residual w h(d; m) and its Jacobian row, in pair order

@@ -3,6 +3,7 @@
 //! into the reblocked block-tridiagonal band (no global Jacobian).
 
 mod clearance;
+mod clearance_memo;
 mod weights;
 
 pub use clearance::{Clearance, MAX_CAPSULES, Margins, Other, Pair, PairState, TooManyCapsules, hinge};
@@ -223,10 +224,12 @@ impl<const N: usize> Problem<N> {
 
     /// Per-frame cost of frame `index` (trajectory-major) at configuration `qt`.
     pub fn frame_cost(&self, index: usize, qt: &SVector<f64, N>) -> f64 {
-        let (p, z, clearance) = match &self.clearance {
+        let (p, z, clearance) = match self.clearance.as_deref().filter(|c| !c.surely_clear(index, qt.as_slice())) {
             Some(c) => {
                 let (p, z, body) = self.kin.point_axis_body(qt);
-                (p, z, c.cost(&body))
+                let (cost, slack) = c.cost(&body);
+                c.note(index, self.batch() * self.frames(), qt.as_slice(), slack);
+                (p, z, cost)
             }
             None => {
                 let (p, z) = self.kin.tool_point_axis(qt);
@@ -425,7 +428,8 @@ impl<const N: usize> Problem<N> {
 
     /// Gauss-Newton block and gradient of the per-frame terms of frame `index`.
     pub fn frame_system(&self, index: usize, qt: &SVector<f64, N>) -> (SMatrix<f64, N, N>, SVector<f64, N>) {
-        let (s, body) = match &self.clearance {
+        let clearance = self.clearance.as_deref().filter(|c| !c.surely_clear(index, qt.as_slice()));
+        let (s, body) = match clearance {
             Some(_) => {
                 let (s, body) = self.kin.body_state(qt);
                 (s, Some(body))
@@ -448,8 +452,9 @@ impl<const N: usize> Problem<N> {
             h[(j, j)] += wr2;
             grad[j] += wr2 * (qt[j] - self.rest[j]);
         }
-        if let (Some(c), Some(body)) = (&self.clearance, body) {
-            c.add_system(&body, &mut h, &mut grad);
+        if let (Some(c), Some(body)) = (clearance, body) {
+            let slack = c.add_system(&body, &mut h, &mut grad);
+            c.note(index, self.batch() * self.frames(), qt.as_slice(), slack);
         }
         (h, grad)
     }

@@ -5,7 +5,7 @@ use std::path::Path;
 
 use nalgebra::Point3;
 
-use super::{Chain, LinkCapsule, RobotError};
+use super::{Chain, JointKind, LinkCapsule, RobotError};
 
 /// A capsule fixed in one moving frame of the chain (see [`super::BodyFrames`]).
 #[derive(Debug, Clone, PartialEq)]
@@ -25,6 +25,11 @@ pub struct Capsule {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Body {
     pub capsules: Vec<Capsule>,
+    /// Per moving joint, how far a capsule point moves per unit of that
+    /// joint at most, in any configuration (metres per radian, 1 for a
+    /// prismatic joint; infinite behind an unlimited prismatic joint): the
+    /// capsules move at most sum_j levers[j] |dq_j|.
+    pub levers: Vec<f64>,
 }
 
 impl Body {
@@ -48,7 +53,8 @@ impl Body {
                 tool: c.link == chain.tip,
             });
         }
-        Ok(Self { capsules })
+        let levers = levers(chain, &capsules);
+        Ok(Self { capsules, levers })
     }
 
     /// Capsule pairs that can touch: on frames at least two apart (a joint
@@ -65,6 +71,33 @@ impl Body {
         }
         pairs
     }
+}
+
+/// A revolute joint turns a point at most as far as the point is from the
+/// joint's origin, which the joints between bound whatever their angles.
+fn levers(chain: &Chain, capsules: &[Capsule]) -> Vec<f64> {
+    let joints = &chain.joints;
+    // Frame f hangs at joint f - 1's origin, moved along its axis if prismatic.
+    let stroke = |k: usize| match joints[k].kind {
+        JointKind::Revolute => 0.0,
+        JointKind::Prismatic => joints[k].limits.lower.abs().max(joints[k].limits.upper.abs()),
+    };
+    (0..joints.len())
+        .map(|i| {
+            if joints[i].kind == JointKind::Prismatic {
+                return 1.0;
+            }
+            capsules
+                .iter()
+                .filter(|c| c.frame > i)
+                .map(|c| {
+                    let between: f64 =
+                        (i + 1..c.frame).map(|k| joints[k].origin.translation.vector.norm() + stroke(k)).sum();
+                    between + c.a.coords.norm().max(c.b.coords.norm())
+                })
+                .fold(0.0, f64::max)
+        })
+        .collect()
 }
 
 /// The `<disable_collisions link1 link2>` pairs of an SRDF (MoveIt's
