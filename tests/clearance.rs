@@ -366,3 +366,32 @@ fn a_frame_the_memo_calls_clear_has_no_pair_inside_its_margin() {
     }
     assert!(skipped > 200 && evaluated > 200, "both sides were tried: {skipped} skipped, {evaluated} evaluated");
 }
+
+/// The 96x76 sample with a clamp on its table beside the dome's +y edge,
+/// where the flange turns at the rows' right ends (at this raster: the
+/// sample's own clamp sits where the 1152x912 program turns).
+#[test]
+fn a_clamp_the_arm_would_hit_is_kept_at_its_margin_while_the_tool_tracks() {
+    let settings = PlanSettings {
+        raster: Some(Raster { width: 96, height: 76 }),
+        overscan: 16,
+        fixtures: vec![FixtureKeys {
+            pose: Pose { x: 0.45, y: 0.36, z: 0.22, roll: 0.0, pitch: 0.0, yaw: 0.0 },
+            ..box_fixture("clamp", [0.0; 3], [0.06, 0.10, 0.12])
+        }],
+        ..PlanSettings::sample()
+    };
+    let plan = Plan::new(settings, &Silent).expect("the sample plans");
+    let solve = |collision: f64| {
+        let mut settings = SolveSettings::default();
+        settings.weights.collision = collision;
+        let solution = solve_plan(&plan, &settings, &Silent).unwrap();
+        (solution.verdict.clearance.clone().expect("the sample checks clearance"), solution.verdict.tracking.clone())
+    };
+    let (free, tracking) = solve(0.0);
+    assert!(tracking.ok, "{tracking:?}");
+    assert!(free.min_m < -0.002 && free.pair.as_deref() == Some("fr3_link7 vs fixture 'clamp'"), "{}", free.line());
+    let (kept, tracking) = solve(Weights::default().collision);
+    assert!(tracking.ok, "{tracking:?}");
+    assert!(kept.ok && kept.inside_m <= 0.001, "{}", kept.line());
+}

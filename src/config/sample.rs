@@ -41,6 +41,9 @@ pub fn sample_image() -> PathBuf {
     sample_path("images/engrave-sample.png")
 }
 
-/// The sample cell's clamp: sides [x, y, z] in metres, and its centre.
+/// The sample cell's clamp: sides [x, y, z] in metres, and its centre. It
+/// stands on the dome's table (z 0.16 to 0.28) 12 cm beside its -y edge,
+/// where the flange turns at the rows' left ends: without the clearance
+/// terms the 1152x912 program passes link 7 1.5 mm into it.
 pub const SAMPLE_CLAMP_SIZE: [f64; 3] = [0.06, 0.10, 0.12];
-pub const SAMPLE_CLAMP_POSE: Pose = Pose { x: 0.24, y: 0.30, z: 0.66, roll: 0.0, pitch: 0.0, yaw: 0.0 };
+pub const SAMPLE_CLAMP_POSE: Pose = Pose { x: 0.44, y: -0.37, z: 0.22, roll: 0.0, pitch: 0.0, yaw: 0.0 };

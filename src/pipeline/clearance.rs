@@ -26,6 +26,11 @@ pub struct ClearanceVerdict {
     pub pixel: Pixel,
     /// "fr3_link6 vs fixture 'clamp'"; `None` when nothing comes within the cap.
     pub pair: Option<String>,
+    /// How far the pair deepest inside its own margin is inside it, metres
+    /// (0: every pair keeps its margin), which pair and where.
+    pub inside_m: f64,
+    pub inside_pair: Option<String>,
+    pub inside_pixel: Pixel,
     /// Frames with a pair inside its margin, and below zero.
     pub frames_below_margin: usize,
     pub frames_colliding: usize,
@@ -43,7 +48,8 @@ pub struct ClearanceVerdict {
 struct FrameClearance {
     min: f64,
     pair: Option<usize>,
-    inside: bool,
+    /// The deepest a pair is inside its margin (0 if none), and which.
+    inside: (f64, Option<usize>),
     map: f64,
 }
 
@@ -55,7 +61,7 @@ impl ClearanceVerdict {
             .map(|qf| {
                 let body = kin.point_axis_body(&SVector::from_column_slice(qf)).2;
                 let mut frame =
-                    FrameClearance { min: CLEARANCE_CAP_M, pair: None, inside: false, map: CLEARANCE_CAP_M };
+                    FrameClearance { min: CLEARANCE_CAP_M, pair: None, inside: (0.0, None), map: CLEARANCE_CAP_M };
                 clearance.visit::<N, false>(
                     &body,
                     |_| CLEARANCE_CAP_M,
@@ -64,7 +70,9 @@ impl ClearanceVerdict {
                         if s.clearance < frame.min {
                             (frame.min, frame.pair) = (s.clearance, Some(s.pair));
                         }
-                        frame.inside |= s.clearance < pair.margin;
+                        if pair.margin - s.clearance > frame.inside.0 {
+                            frame.inside = (pair.margin - s.clearance, Some(s.pair));
+                        }
                         // The tool head works at the part: it shows only inside its margin.
                         if !clearance.works_at_part(pair) || s.clearance < pair.margin {
                             frame.map = frame.map.min(s.clearance);
@@ -81,13 +89,22 @@ impl ClearanceVerdict {
                 at = Some((f, c.pair));
             }
         }
+        let (mut deepest, mut deepest_at) = (0.0, None);
+        for (f, c) in per.iter().enumerate() {
+            if c.inside.0 > deepest {
+                (deepest, deepest_at) = (c.inside.0, Some((f, c.inside.1)));
+            }
+        }
         let frames_colliding = per.iter().filter(|c| c.min.is_nan() || c.min < 0.0).count();
         Self {
             ok: frames_colliding == 0,
             min_m: best,
             pixel: Pixel::of(map, at.map_or(0, |(f, _)| f)),
             pair: at.and_then(|(_, p)| p).map(|p| clearance.pair_name(p)),
-            frames_below_margin: per.iter().filter(|c| c.inside).count(),
+            inside_m: deepest,
+            inside_pair: deepest_at.and_then(|(_, p)| p).map(|p| clearance.pair_name(p)),
+            inside_pixel: Pixel::of(map, deepest_at.map_or(0, |(f, _)| f)),
+            frames_below_margin: per.iter().filter(|c| c.inside.1.is_some()).count(),
             frames_colliding,
             frames: per.len(),
             cap_m: CLEARANCE_CAP_M,
@@ -108,8 +125,14 @@ impl ClearanceVerdict {
         if self.ok {
             let min =
                 if self.pair.is_some() { format!("min {:.1} mm", 1e3 * self.min_m) } else { "min >= 100 mm".into() };
-            let inside = if self.frames_below_margin > 0 {
-                format!("; {} frames inside a margin", self.frames_below_margin)
+            let inside = if let Some(pair) = self.inside_pair.as_deref().filter(|_| self.frames_below_margin > 0) {
+                format!(
+                    "; {} frames inside a margin, deepest {:.1} mm: {pair} at row {}, column {}",
+                    self.frames_below_margin,
+                    1e3 * self.inside_m,
+                    self.inside_pixel.row,
+                    self.inside_pixel.column
+                )
             } else {
                 String::new()
             };
