@@ -28,6 +28,7 @@ for name in ['clr', 'ur']:
     print(name, 'final cost gpu', g['final_cost'], 'cpu', c['final_cost'], 'rel', abs(g['final_cost'] - c['final_cost']) / c['final_cost'])
     if g.get('clearance') and c.get('clearance'):
         print(name, 'min clearance gpu', g['clearance']['min_m'], 'cpu', c['clearance']['min_m'], 'diff mm', 1e3 * abs(g['clearance']['min_m'] - c['clearance']['min_m']), g['clearance']['pair'], c['clearance']['pair'])
+        print(name, 'deepest inside a margin gpu', g['clearance']['inside_m'], g['clearance']['inside_pair'], 'cpu', c['clearance']['inside_m'], c['clearance']['inside_pair'])
     print(name, 'tracking gpu', g['verdict']['tracking']['outside'], 'cpu', c['verdict']['tracking']['outside'], 'solve s', g['time_s']['solve'], c['time_s']['solve'])
 PY
 for i in 1 2; do
