@@ -182,6 +182,8 @@ fn a_six_joint_arm_with_a_tool_and_a_mount_matches_the_cpu() {
         pose: Pose { x: t.x, y: t.y, z: t.z, roll, pitch, yaw },
         raster: Some("96x76".parse().unwrap()),
         overscan: 8,
+        // The sample clamp stands where the FR3 turns, not this arm.
+        fixtures: Vec::new(),
         ..PlanSettings::sample()
     };
     let plan = Plan::new(arm, &Silent).unwrap();

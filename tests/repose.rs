@@ -22,6 +22,9 @@ fn tiny_job(dir: &Path) -> JobFile {
     job.path.overscan = 4;
     job.path.rate = 20.0;
     job.solver.device = DeviceChoice::Cpu;
+    // The sample clamp stands where the sample's fine raster turns; this
+    // coarse one turns wider, into it (tests/clearance.rs has clamps).
+    job.fixture.clear();
     job
 }
 
