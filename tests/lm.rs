@@ -6,7 +6,7 @@ use engrave::band::BlockTridiagonal;
 use engrave::pipeline::{Plan, PlanSettings, SolveSettings, build_problem, solve_plan, targets};
 use engrave::problem::{Problem, Weights};
 use engrave::progress::Silent;
-use engrave::solve::{self, Backend, DenseOracle, Direct, LinearSolver, LmSettings, Solved, Spike};
+use engrave::solve::{self, Backend, DenseOracle, Direct, LinearSolver, LmSettings, Solved, Spike, Stop};
 use nalgebra::SVector;
 use rand::{Rng, SeedableRng, rngs::StdRng};
 
@@ -148,6 +148,31 @@ fn accepted_steps_never_raise_the_cost_and_the_sample_converges() {
     let m = &solution.metrics.image;
     assert!(m.pos_err_mm.max < 0.2 && m.axis_err_deg.max < 0.5, "{m:?}");
     assert!(solution.metrics.all.limit_margin_rad > 0.05);
+}
+
+#[test]
+fn a_tolerance_stops_the_solve_once_converged_and_says_why() {
+    // Coarser rasters keep lowering the cost by ~0.1% an iteration for long (their pace is
+    // near the velocity limits); this one settles in a few.
+    let plan = plan("288x228", 16);
+    let solve = |tolerance: Option<f64>| {
+        let lm = LmSettings { iterations: 12, tolerance, ..LmSettings::default() };
+        solve_plan(&plan, &SolveSettings { lm, ..SolveSettings::default() }, &Silent).unwrap()
+    };
+    let (fixed, converged) = (solve(None), solve(Some(1e-4)));
+    assert_eq!((fixed.lm.iterations, fixed.lm.stop), (12, Stop::IterationCap));
+    assert_eq!(converged.lm.stop, Stop::Converged);
+    assert!(converged.lm.iterations < 8, "{} iterations", converged.lm.iterations);
+    // The last accepted step lowered the cost by less than the tolerance; none before did.
+    let trace: Vec<f64> = converged.lm.cost_trace.iter().map(|c| c[0]).collect();
+    let steps: Vec<f64> = trace.windows(2).map(|w| (w[0] - w[1]) / w[1]).collect();
+    let accepted: Vec<bool> = converged.lm.accepted.iter().map(|a| a[0]).collect();
+    let last = steps.len() - 1;
+    assert!(accepted[last] && steps[last] <= 1e-4, "{steps:?}");
+    assert!(steps[..last].iter().zip(&accepted).all(|(s, &a)| !a || *s > 1e-4), "{steps:?}");
+    // Iterations past it change the tracking by nothing that matters.
+    let (a, b) = (&fixed.metrics.image, &converged.metrics.image);
+    assert!((a.pos_err_mm.max - b.pos_err_mm.max).abs() < 0.01 && b.pos_err_mm.max < 0.1, "{a:?} vs {b:?}");
 }
 
 /// Returns NaN once, then solves properly.

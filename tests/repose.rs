@@ -73,7 +73,7 @@ fn a_warm_re_solve_ends_where_a_cold_one_does() {
     (job.image.raster, job.path.overscan, job.path.rate) = (Some("12x9".parse().unwrap()), 2, 10.0);
     // Both to convergence, where the LM tail is slow (the null-space motion is damped).
     job.solver.iterations = 400;
-    job.solver.tolerance = Some(1e-6);
+    job.solver.tolerance = 1e-6;
     let settings = SolveSettings::of(&job).unwrap();
     let mut session = Session::start(job, settings, &Silent).unwrap();
     let warm = session.change(&Change::Move([5.0, 0.0, 0.0]), &Silent).unwrap().clone();

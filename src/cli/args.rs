@@ -102,7 +102,8 @@ pub struct SolverArgs {
     /// Levenberg-Marquardt iterations
     #[arg(long, value_name = "N", default_value_t = LmSettings::default().iterations)]
     pub iters: usize,
-    /// Stop early once every accepted step lowers the cost by less than this fraction
+    /// Stop once every accepted step lowers the cost by less than this fraction, at most --iters
+    /// (solver.tolerance) [default: 1e-4; 0: every iteration; bench: every iteration unless given]
     #[arg(long, value_name = "REL")]
     pub tol: Option<f64>,
     /// Worker threads [default: all cores]
@@ -409,7 +410,6 @@ mod tests {
         "robot.base",
         "process.feed_mm_s",
         "solver.backend",
-        "solver.tolerance",
         "output.rerun",
         "solver.partitions",
         "solver.threads",

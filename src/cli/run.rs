@@ -102,11 +102,13 @@ pub fn print_summary(result: &RunOutput, out_dir: &Path) {
     let m = &s.metrics;
     let r = &result.retime;
     println!(
-        "{} frames, {} on {}, solved in {:.2} s; program {:.1} min, {} samples at {} Hz",
+        "{} frames, {} on {}, solved in {:.2} s ({} LM iterations, {}); program {:.1} min, {} samples at {} Hz",
         s.frames,
         s.backend,
         s.device_name(),
         s.time_solve_s,
+        s.lm.iterations,
+        s.lm.stop.describe(),
         r.duration_s / 60.0,
         r.samples,
         r.rate

@@ -58,13 +58,14 @@ pub fn solve(args: SolveArgs, given: &ArgMatches) -> Result<ExitCode, Failure> {
         }
         let m = &solution.metrics;
         println!(
-            "solved {} frames x {} joints with {} on {} in {:.2} s ({} LM iterations); image: pos err mean {:.3e} mm max {:.3e} mm, axis err mean {:.3e} deg max {:.3e} deg; all: qdd peak {:.3} rad/s^2, qddd max {:.1} rad/s^3, limit margin {:.3} rad",
+            "solved {} frames x {} joints with {} on {} in {:.2} s ({} LM iterations, {}); image: pos err mean {:.3e} mm max {:.3e} mm, axis err mean {:.3e} deg max {:.3e} deg; all: qdd peak {:.3} rad/s^2, qddd max {:.1} rad/s^3, limit margin {:.3} rad",
             solution.frames,
             solution.dofs,
             solution.backend,
             solution.device_name(),
             solution.time_solve_s,
             solution.lm.iterations,
+            solution.lm.stop.describe(),
             m.image.pos_err_mm.mean,
             m.image.pos_err_mm.max,
             m.image.axis_err_deg.mean,

@@ -33,6 +33,10 @@ pub const DEFAULT_SEGMENT_LENGTH: usize = 16;
 /// Levenberg-Marquardt iterations, at most (the sample converges in 4-5;
 /// every iteration is recorded, per trajectory, on the device too).
 pub const MAX_ITERATIONS: usize = 10_000;
+
+/// A solve stops once an accepted step lowers the cost by less than this
+/// fraction (iterations past it change the tracking by nothing measurable).
+pub const DEFAULT_TOLERANCE: f64 = 1e-4;
 /// spike on the GPU: superblocks per segment at the deeper levels.
 pub const DEFAULT_DEEP_SEGMENT_LENGTH: usize = 4;
 
@@ -184,8 +188,9 @@ pub struct SolverKeys {
     pub backend: Option<Backend>,
     pub device: DeviceChoice,
     pub iterations: usize,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub tolerance: Option<f64>,
+    /// Stop once an accepted step lowers the cost by less than this
+    /// fraction; 0: every iteration (the benchmark protocol).
+    pub tolerance: f64,
     pub segment_length: usize,
     pub deep_segment_length: usize,
     pub cg_steps: usize,
@@ -271,7 +276,7 @@ impl Default for SolverKeys {
             backend: None,
             device: DeviceChoice::Auto,
             iterations: LmSettings::default().iterations,
-            tolerance: None,
+            tolerance: DEFAULT_TOLERANCE,
             segment_length: DEFAULT_SEGMENT_LENGTH,
             deep_segment_length: DEFAULT_DEEP_SEGMENT_LENGTH,
             cg_steps: pcg.max_iterations,
@@ -378,9 +383,13 @@ impl JobFile {
             let why = format!("must be from 1 to {MAX_ITERATIONS}");
             return Err(invalid("solver.iterations", solver.iterations.min(i64::MAX as usize) as i64, &why));
         }
-        if let Some(tol) = solver.tolerance {
-            check(tol > 0.0 && tol < 1.0, "solver.tolerance", tol, "must be a fraction of the cost, 0 < value < 1")?;
-        }
+        let tol = solver.tolerance;
+        check(
+            (0.0..1.0).contains(&tol),
+            "solver.tolerance",
+            tol,
+            "must be a fraction of the cost, 0 <= value < 1 (0: every iteration)",
+        )?;
         let why = "must be at least 2 (a segment holds an interior and a separator)";
         for (key, length) in [
             ("solver.segment_length", solver.segment_length),

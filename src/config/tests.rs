@@ -70,7 +70,7 @@ fn everything_set(dir: &Path) -> JobFile {
             backend: Some(Backend::Pcg),
             device: DeviceChoice::Cpu,
             iterations: 7,
-            tolerance: Some(1e-5),
+            tolerance: 1e-5,
             segment_length: 8,
             deep_segment_length: 3,
             cg_steps: 30,
@@ -169,7 +169,7 @@ fn the_sample_job_is_the_sample() {
     assert_eq!((job.image.raster, job.image.power, job.image.invert), (None, [0.0, 1.0], false));
     assert_eq!((job.path.overscan, job.path.rate), (SAMPLE_OVERSCAN, SAMPLE_RATE_HZ));
     let s = &job.solver;
-    assert_eq!((s.iterations, s.tolerance, s.segment_length, s.device), (32, None, 16, DeviceChoice::Auto));
+    assert_eq!((s.iterations, s.tolerance, s.segment_length, s.device), (32, 1e-4, 16, DeviceChoice::Auto));
     assert_eq!((&job.weights, &job.limits), (&Weights::default(), &LimitSettings::default()));
     assert_eq!((job.process.feed_mm_s, job.process.dynamic_power, job.output.compare), (None, false, false));
     assert_eq!((job.output.dir.as_path(), &job.output.rerun), (Path::new("out"), &None));
@@ -279,7 +279,10 @@ fn errors_name_the_key_the_value_and_what_is_allowed() {
         ("[solver]\npartitions = 0", "solver.partitions = 0: must be at least 1"),
         ("[solver]\nthreads = 0", "solver.threads = 0: must be at least 1"),
         ("[solver]\nprecision = \"f16\"", "solver.precision = \"f16\": expected one of f64, f32"),
-        ("[solver]\ntolerance = 2.0", "solver.tolerance = 2.0: must be a fraction of the cost, 0 < value < 1"),
+        (
+            "[solver]\ntolerance = 2.0",
+            "solver.tolerance = 2.0: must be a fraction of the cost, 0 <= value < 1 (0: every iteration)",
+        ),
         ("[solver]\ncg_steps = 0", "solver.cg_steps = 0: must be at least 1"),
         ("[solver]\ncg_tolerance = 0.0", "solver.cg_tolerance = 0.0: must be a fraction of |rhs|, 0 < value < 1"),
         ("[output]\ncompare = \"yes\"", "output.compare = \"yes\": expected a boolean"),

@@ -201,10 +201,9 @@ const TABLES: &[(&str, &str, &[Key])] = &[
             ),
             key("device", "cpu, gpu or auto (the GPU when one can be opened)"),
             key("iterations", "Levenberg-Marquardt iterations, at least 1"),
-            optional(
+            key(
                 "tolerance",
-                "Stop early once every accepted step lowers the cost by less than this fraction (left out: run every iteration)",
-                "1e-6",
+                "Stop once every accepted step lowers the cost by less than this fraction, at most `iterations` (0: every iteration, the benchmark protocol)",
             ),
             key("segment_length", "spike on the GPU: superblocks per first-level segment, at most (at least 2)"),
             key(

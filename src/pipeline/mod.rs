@@ -30,7 +30,7 @@ pub use report::{Baseline, Report, Times};
 pub use run::{RunError, RunOutput, RunSettings, check_rate_limits, finish, limits, rate_limits, run};
 #[cfg(feature = "rerun")]
 pub use session::SessionRecording;
-pub use session::{Axis, Change, DEFAULT_TOLERANCE, ReposeError, Session, SolveRecord};
+pub use session::{Axis, Change, ReposeError, Session, SolveRecord};
 pub use solve::{
     Evaluation, JobError, Solution, SolveFrom, SolveSettings, build_problem, evaluate_trajectory, gpu_settings,
     problem_with_rest, solve_plan, solve_plan_from, solver, targets, windows,

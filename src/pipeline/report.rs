@@ -29,6 +29,8 @@ pub struct Report {
     pub gpu: Option<GpuRun>,
     pub threads: usize,
     pub iterations: usize,
+    /// Why the solve stopped: converged, iteration_cap or damping_limit.
+    pub stop: crate::solve::Stop,
     /// Trajectory 0's cost before the first iteration, then after each.
     pub cost_trace: Vec<f64>,
     pub accepted: Vec<bool>,
@@ -110,6 +112,7 @@ impl Report {
             gpu: s.gpu.clone(),
             threads,
             iterations: s.lm.iterations,
+            stop: s.lm.stop,
             cost_trace: s.lm.cost_trace.iter().map(|c| c[0]).collect(),
             accepted: s.lm.accepted.iter().map(|a| a[0]).collect(),
             damping: s.lm.damping.iter().map(|d| d[0]).collect(),

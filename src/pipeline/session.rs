@@ -25,10 +25,6 @@ use crate::part::{Pose, PoseText};
 use crate::progress::Progress;
 use crate::report::metrics::TrajectoryMetrics;
 
-/// Relative cost decrease below which a re-solve stops, when the job sets
-/// no `solver.tolerance`.
-pub const DEFAULT_TOLERANCE: f64 = 1e-4;
-
 /// A world-frame axis.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Axis {
@@ -175,11 +171,9 @@ pub struct Session {
 }
 
 impl Session {
-    /// Plans `job` and solves it cold. `settings` get [`DEFAULT_TOLERANCE`]
-    /// where they have no tolerance (every solve of the session stops by
-    /// the same rule, so that iteration counts compare), and no timed GPU replays.
+    /// Plans `job` and solves it cold (with the job's `solver.tolerance`,
+    /// like every re-solve of the session), without timed GPU replays.
     pub fn start(job: JobFile, mut settings: SolveSettings, progress: &dyn Progress) -> Result<Self, ReposeError> {
-        settings.lm.tolerance.get_or_insert(DEFAULT_TOLERANCE);
         settings.replays = None;
         let start = Instant::now();
         let plan = Plan::new(PlanSettings::of(&job)?, progress)?;

@@ -74,7 +74,11 @@ impl SolveSettings {
         Ok(Self {
             backend: s.backend.unwrap_or_else(|| device::default_backend(s.device)),
             device: s.device,
-            lm: LmSettings { iterations: s.iterations, tolerance: s.tolerance, ..LmSettings::default() },
+            lm: LmSettings {
+                iterations: s.iterations,
+                tolerance: (s.tolerance > 0.0).then_some(s.tolerance),
+                ..LmSettings::default()
+            },
             weights: job.weights.clone(),
             segment_length: s.segment_length,
             deep_segment_length: s.deep_segment_length,

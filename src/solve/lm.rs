@@ -87,6 +87,29 @@ impl LmRule {
     };
 }
 
+/// Why a solve stopped.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Stop {
+    /// Every trajectory's last accepted step lowered its cost by less than the tolerance.
+    Converged,
+    /// The iteration cap (or the protocol's fixed count).
+    #[default]
+    IterationCap,
+    /// Every trajectory not converged rejected a step at the largest damping.
+    DampingLimit,
+}
+
+impl Stop {
+    pub fn describe(self) -> &'static str {
+        match self {
+            Stop::Converged => "converged",
+            Stop::IterationCap => "stopped at the iteration cap",
+            Stop::DampingLimit => "stopped at the damping limit",
+        }
+    }
+}
+
 /// What happened in one solve.
 #[derive(Debug, Clone, Default, serde::Serialize)]
 pub struct LmReport {
@@ -97,6 +120,7 @@ pub struct LmReport {
     /// Damping used in each iteration, per trajectory.
     pub damping: Vec<Vec<f64>>,
     pub iterations: usize,
+    pub stop: Stop,
     pub time_assemble_s: f64,
     pub time_solve_s: f64,
     pub time_evaluate_s: f64,
@@ -206,6 +230,13 @@ pub fn levenberg_marquardt<const N: usize>(
         report.iterations = iteration + 1;
         progress.advance(iteration as u64 + 1);
         if rule.tolerance > 0.0 && converged.iter().all(|&c| c) {
+            report.stop = Stop::Converged;
+            break;
+        }
+        let last = &report.accepted[iteration];
+        let stalled = (0..batch).all(|b| converged[b] || (!last[b] && lambda[b] >= rule.lambda_max));
+        if stalled && converged.iter().any(|&c| !c) {
+            report.stop = Stop::DampingLimit;
             break;
         }
     }

@@ -6,7 +6,7 @@ use cudarc::driver::CudaSlice;
 use super::abi::LmState;
 use super::arena::{Arena, ptr};
 use super::{Gpu, GpuError};
-use crate::solve::{LmReport, SolveError};
+use crate::solve::{LmReport, SolveError, Stop};
 
 /// The LM's state on the device, one buffer per `LmState` pointer.
 pub(super) struct StateBuffers {
@@ -82,9 +82,11 @@ impl StateBuffers {
         let damping = stream.clone_dtoh(&self.damping).map_err(dl)?;
         let accepted = stream.clone_dtoh(&self.accepted).map_err(dl)?;
         let done = stream.clone_dtoh(&self.done).map_err(dl)?[0];
+        // The device ends only by convergence or the cap (no damping-limit stop).
+        let stop = if done > 0 { Stop::Converged } else { Stop::IterationCap };
         let iterations = if done > 0 { done as usize } else { iterations };
         let b = batch;
-        let mut report = LmReport { iterations, ..Default::default() };
+        let mut report = LmReport { iterations, stop, ..Default::default() };
         report.cost_trace = (0..=iterations).map(|i| trace[i * b..(i + 1) * b].to_vec()).collect();
         report.damping = (0..iterations).map(|i| damping[i * b..(i + 1) * b].to_vec()).collect();
         report.accepted =
