@@ -241,7 +241,20 @@ fn solve_writes_joints_and_a_report() {
 #[test]
 fn run_writes_programs_pictures_and_a_report() {
     let dir = tempfile::tempdir().unwrap();
-    let args = ["run", "--raster", "24x16", "--overscan", "4", "--iters", "8", "--compare", "--out", "job", "-q"];
+    let args = [
+        "run",
+        "--raster",
+        "24x16",
+        "--overscan",
+        "4",
+        "--iters",
+        "8",
+        "--compare",
+        "--csv-1khz",
+        "--out",
+        "job",
+        "-q",
+    ];
     let out = engrave(&args, dir.path());
     assert!(out.status.success(), "{}", stderr(&out));
     let job = dir.path().join("job");
@@ -262,9 +275,22 @@ fn run_writes_programs_pictures_and_a_report() {
     assert!(parsed.iter().zip(&rows).all(|(a, b)| a == b), "program.csv and program.npy differ");
     // Uniform at --rate (120 Hz), and the 1 kHz file spans the same time.
     assert!(rows.chunks(9).enumerate().all(|(k, r)| (r[0] - k as f64 / 120.0).abs() < 1e-9));
-    let fast = std::fs::read_to_string(job.join("program_1khz.csv")).unwrap();
-    let last_fast: f64 = fast.lines().last().unwrap().split(',').next().unwrap().parse().unwrap();
-    assert!((last_fast - rows[(samples - 1) * 9]).abs() < 0.01);
+    // The 1 kHz stream: the .npy always, the CSV on request, the same samples.
+    let (fast_shape, fast) = read_npy(&job.join("program_1khz.npy"));
+    assert_eq!(fast_shape[1], 9);
+    let fast_csv = std::fs::read_to_string(job.join("program_1khz.csv")).unwrap();
+    let parsed: Vec<f64> =
+        fast_csv.lines().skip(1).flat_map(|l| l.split(',').map(|v| v.parse::<f64>().unwrap())).collect();
+    assert!(
+        parsed.len() == fast.len() && parsed.iter().zip(&fast).all(|(a, b)| a == b),
+        "the 1 kHz CSV and .npy differ"
+    );
+    assert!(fast.chunks(9).enumerate().all(|(k, r)| (r[0] - k as f64 / 1000.0).abs() < 1e-9));
+    assert!((fast[fast.len() - 9] - rows[(samples - 1) * 9]).abs() < 0.01);
+    let plain =
+        engrave(&["run", "--raster", "8x6", "--overscan", "1", "--iters", "2", "--out", "plain", "-q"], dir.path());
+    assert!(plain.status.success(), "{}", stderr(&plain));
+    assert!(dir.path().join("plain/program_1khz.npy").exists() && !dir.path().join("plain/program_1khz.csv").exists());
 
     // Pictures: the comparison has the single map's height (same raster, same magnification).
     let single = image::open(job.join("excitation.png")).unwrap();

@@ -275,6 +275,9 @@ pub struct ProgramArgs {
     /// Also solve the per-frame IK baseline and draw compare_excitation.png and reversal.png
     #[arg(long)]
     pub compare: bool,
+    /// Also write the 1 kHz stream as program_1khz.csv (output.csv_1khz; program_1khz.npy is always written)
+    #[arg(long = "csv-1khz")]
+    pub csv_1khz: bool,
     /// Output directory (created if missing; files are replaced atomically)
     #[arg(long, value_name = "DIR", default_value = SAMPLE_OUTPUT_DIR)]
     pub out: PathBuf,
@@ -288,6 +291,7 @@ impl ProgramArgs {
         f.set("feed", value(self.feed))?;
         f.set("dynamic_power", value(self.dynamic_power))?;
         f.set("compare", value(self.compare))?;
+        f.set("csv_1khz", value(self.csv_1khz))?;
         f.set("out", value(&self.out))?;
         Ok(())
     }
@@ -329,6 +333,7 @@ pub const FLAG_KEYS: &[(&str, &str)] = &[
     ("jerk_limits", "limits.jerk"),
     ("out", "output.dir"),
     ("compare", "output.compare"),
+    ("csv_1khz", "output.csv_1khz"),
     ("rerun", "output.rerun"),
 ];
 

@@ -44,7 +44,7 @@ enum Command {
     /// Plan, then solve inverse kinematics for the whole program at once: joints.npy/.csv, report.json
     Solve(solve::SolveArgs),
     /// The main job (with no arguments: the built-in sample): plan, solve, retime to the arm's limits,
-    /// write the joint programs (program.csv/.npy, program_1khz.csv), report and excitation pictures
+    /// write the joint programs (program.csv/.npy, program_1khz.npy; program_1khz.csv with --csv-1khz), report and excitation pictures
     Run(run::RunArgs),
     /// Solve a job, then read commands on stdin (move, rotate, pose, solve, write, show, quit) that move
     /// the part and re-solve warm from the previous solution, one line per solve. Re-solves stop once an

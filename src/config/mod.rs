@@ -210,6 +210,8 @@ pub struct SolverKeys {
 pub struct OutputKeys {
     pub dir: PathBuf,
     pub compare: bool,
+    /// Also write the 1 kHz stream as CSV (program_1khz.npy is always written).
+    pub csv_1khz: bool,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub rerun: Option<PathBuf>,
 }
@@ -290,7 +292,7 @@ impl Default for SolverKeys {
 
 impl Default for OutputKeys {
     fn default() -> Self {
-        Self { dir: SAMPLE_OUTPUT_DIR.into(), compare: false, rerun: None }
+        Self { dir: SAMPLE_OUTPUT_DIR.into(), compare: false, csv_1khz: false, rerun: None }
     }
 }
 

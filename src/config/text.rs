@@ -227,6 +227,10 @@ const TABLES: &[(&str, &str, &[Key])] = &[
         &[
             key("dir", "Output directory (created if missing; files are replaced atomically)"),
             key("compare", "Also solve the per-frame IK baseline and draw compare_excitation.png and reversal.png"),
+            key(
+                "csv_1khz",
+                "Also write the 1 kHz stream as program_1khz.csv (program_1khz.npy is always written; the CSV is about twice its size)",
+            ),
             optional("rerun", "Write a rerun recording here (needs a build with --features rerun)", "\"job.rrd\""),
         ],
     ),

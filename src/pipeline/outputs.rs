@@ -41,7 +41,7 @@ pub fn write_run(
     if !out.is_input("job.toml") {
         out.stage("job.toml", |w| w.write_all(job.to_toml(&dir).as_bytes()))?;
     }
-    stage_program(&mut out, plan, run)?;
+    stage_program(&mut out, plan, run, settings.csv_1khz)?;
     report.add_run(run, settings, files.elapsed().as_secs_f64());
     let written = write_solve(out, plan, &run.solution, &report)?;
     progress.finish();
@@ -72,15 +72,18 @@ pub fn write_solve(
     Ok(out.commit().map_err(PlanError::from)?)
 }
 
-/// Stages the programs and pictures of a run.
-pub fn stage_program(out: &mut OutputSet, plan: &Plan, run: &RunOutput) -> Result<(), RunError> {
+/// Stages the programs and pictures of a run (the 1 kHz stream also as CSV with `csv_1khz`).
+pub fn stage_program(out: &mut OutputSet, plan: &Plan, run: &RunOutput, csv_1khz: bool) -> Result<(), RunError> {
     let names = plan.chain.joint_names();
     let program = &run.program;
     out.stage("program.csv", |w| write_program_csv(w, &names, program))?;
     out.stage("program.npy", |w| write_npy(w, &program_rows(program), program.dofs + 2))?;
     let mut fast = run.scaling.sample(1000.0)?;
     fast.s.iter_mut().for_each(|s| *s = run.arc.frame_at(*s));
-    out.stage("program_1khz.csv", |w| write_program_csv(w, &names, &fast))?;
+    out.stage("program_1khz.npy", |w| write_npy(w, &program_rows(&fast), fast.dofs + 2))?;
+    if csv_1khz {
+        out.stage("program_1khz.csv", |w| write_program_csv(w, &names, &fast))?;
+    }
     drop(fast);
 
     let frames = plan.toolpath.len();

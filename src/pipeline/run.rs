@@ -25,6 +25,8 @@ pub struct RunSettings {
     pub dynamic_power: bool,
     /// Also solve the per-frame baseline, for the comparison pictures.
     pub compare: bool,
+    /// Also write program_1khz.csv.
+    pub csv_1khz: bool,
     /// Program sample rate, Hz.
     pub rate: f64,
     /// Write a rerun recording here (builds with the `rerun` feature).
@@ -41,6 +43,7 @@ impl RunSettings {
             feed_mm_s: job.process.feed_mm_s,
             dynamic_power: job.process.dynamic_power,
             compare: job.output.compare,
+            csv_1khz: job.output.csv_1khz,
             rate: job.path.rate,
             rerun: job.output.rerun.clone(),
             limits: job.limits.clone(),
