@@ -79,7 +79,12 @@ fn everything_set(dir: &Path) -> JobFile {
             precision: Precision::F32,
             threads: Some(3),
         },
-        output: OutputKeys { dir: dir.join("results"), compare: true, rerun: Some(dir.join("job.rrd")) },
+        output: OutputKeys {
+            dir: dir.join("results"),
+            compare: true,
+            csv_1khz: true,
+            rerun: Some(dir.join("job.rrd")),
+        },
         collision: super::CollisionKeys {
             mode: super::CollisionMode::On,
             padding: 0.005,
