@@ -17,8 +17,8 @@ use crate::progress::Progress;
 use crate::report::maps::{self, LogScale, Panel};
 use crate::report::metrics::Derivatives;
 use crate::report::plot::{self, Axes, Series};
-use crate::report::program::{frame_excitation, program_rows, write_program_csv};
-use crate::report::{OutputSet, write_joints_csv, write_npy, write_png};
+use crate::report::program::{frame_excitation, write_program_csv, write_program_npy};
+use crate::report::{OutputSet, StageWriter, write_joints_csv, write_npy, write_png};
 
 /// Writes what `run` leaves: the job as job.toml (whose output folder is
 /// `out`'s, so that `engrave run DIR/job.toml` makes the same files; when
@@ -57,17 +57,24 @@ pub fn write_solve(
     report: &Report,
 ) -> Result<Vec<PathBuf>, RunError> {
     let n = solution.dofs;
-    out.stage("joints.npy", |w| write_npy(w, &solution.q, n))?;
     let names = plan.chain.joint_names();
-    out.stage("joints.csv", |w| write_joints_csv(w, &names, &solution.q, plan.settings.dt))?;
-    out.stage("report.json", |w| {
-        serde_json::to_writer_pretty(&mut *w, report)?;
-        writeln!(w)
-    })?;
+    let dt = plan.settings.dt;
+    let mut files: Vec<(&str, StageWriter)> = vec![
+        ("joints.npy", Box::new(|w| write_npy(w, &solution.q, n))),
+        ("joints.csv", Box::new(|w| write_joints_csv(w, &names, &solution.q, dt))),
+        (
+            "report.json",
+            Box::new(|w| {
+                serde_json::to_writer_pretty(&mut *w, report)?;
+                writeln!(w)
+            }),
+        ),
+    ];
     if let Some(c) = &solution.verdict.clearance {
-        let picture = c.picture(&plan.toolpath.map);
-        out.stage("clearance.png", |w| write_png(&picture, w))?;
+        let map = &plan.toolpath.map;
+        files.push(("clearance.png", Box::new(move |w| write_png(&c.picture(map), w))));
     }
+    out.stage_parallel(files)?;
     plan.stage_outputs(&mut out)?;
     Ok(out.commit().map_err(PlanError::from)?)
 }
@@ -76,29 +83,27 @@ pub fn write_solve(
 pub fn stage_program(out: &mut OutputSet, plan: &Plan, run: &RunOutput, csv_1khz: bool) -> Result<(), RunError> {
     let names = plan.chain.joint_names();
     let program = &run.program;
-    out.stage("program.csv", |w| write_program_csv(w, &names, program))?;
-    out.stage("program.npy", |w| write_npy(w, &program_rows(program), program.dofs + 2))?;
     let mut fast = run.scaling.sample(1000.0)?;
     fast.s.iter_mut().for_each(|s| *s = run.arc.frame_at(*s));
-    out.stage("program_1khz.npy", |w| write_npy(w, &program_rows(&fast), fast.dofs + 2))?;
-    if csv_1khz {
-        out.stage("program_1khz.csv", |w| write_program_csv(w, &names, &fast))?;
-    }
-    drop(fast);
-
-    let frames = plan.toolpath.len();
-    let (acc, jerk) = frame_excitation(program, frames);
-    let c = plan.toolpath.map;
+    let (acc, jerk) = frame_excitation(program, plan.toolpath.len());
     let feed = format!("{:.1} mm/s", run.nominal_feed_mm_s * run.retime.feed);
-    for (name, values, what, units) in [
-        ("excitation.png", &jerk, "peak joint jerk", "rad/s^3"),
-        ("acceleration.png", &acc, "peak joint acceleration", "rad/s^2"),
-    ] {
+    let excitation = |values: &[f64], what: &str, units: &str| {
         let panel = [Panel { name: "joint solve, retimed program", values }];
         let title = format!("{what} at each pixel's frame ({units}), feed {feed}");
-        let picture = maps::excitation_map(&c, &panel, LogScale::spanning(&panel), &title, units);
-        out.stage(name, |w| write_png(&picture, w))?;
+        maps::excitation_map(&plan.toolpath.map, &panel, LogScale::spanning(&panel), &title, units)
+    };
+    let mut files: Vec<(&str, StageWriter)> = vec![
+        ("program.csv", Box::new(|w| write_program_csv(w, &names, program))),
+        ("program.npy", Box::new(|w| write_program_npy(w, program))),
+        ("program_1khz.npy", Box::new(|w| write_program_npy(w, &fast))),
+        ("excitation.png", Box::new(|w| write_png(&excitation(&jerk, "peak joint jerk", "rad/s^3"), w))),
+        ("acceleration.png", Box::new(|w| write_png(&excitation(&acc, "peak joint acceleration", "rad/s^2"), w))),
+    ];
+    if csv_1khz {
+        files.push(("program_1khz.csv", Box::new(|w| write_program_csv(w, &names, &fast))));
     }
+    out.stage_parallel(files)?;
+    drop(fast);
     if let Some(baseline) = &run.baseline {
         let picture = compare_picture(plan, &run.solution, baseline);
         out.stage("compare_excitation.png", |w| write_png(&picture, w))?;

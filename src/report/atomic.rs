@@ -6,6 +6,7 @@
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
+use rayon::prelude::*;
 use tempfile::NamedTempFile;
 
 use super::folder::{Folder, Manifest};
@@ -31,6 +32,9 @@ pub struct Stamp {
     /// The job as its job.toml reads, hashed.
     pub job: String,
 }
+
+/// Produces one staged file's content.
+pub type StageWriter<'a> = Box<dyn FnOnce(&mut dyn Write) -> std::io::Result<()> + Send + 'a>;
 
 /// Files staged in one output directory, committed together.
 pub struct OutputSet {
@@ -74,6 +78,26 @@ impl OutputSet {
         name: &str,
         write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
     ) -> Result<(), OutputError> {
+        let staged = self.write_staged(name, write)?;
+        self.staged.push(staged);
+        Ok(())
+    }
+
+    /// Stages several files, their contents produced in parallel (each
+    /// writer on its own thread of the current rayon pool); they commit in
+    /// the order given.
+    pub fn stage_parallel(&mut self, files: Vec<(&str, StageWriter<'_>)>) -> Result<(), OutputError> {
+        let staged: Vec<_> =
+            files.into_par_iter().map(|(name, write)| self.write_staged(name, write)).collect::<Result<_, _>>()?;
+        self.staged.extend(staged);
+        Ok(())
+    }
+
+    fn write_staged(
+        &self,
+        name: &str,
+        write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
+    ) -> Result<(NamedTempFile, PathBuf), OutputError> {
         let path = self.path_of(name);
         let fail = |error| OutputError { path: path.clone(), error };
         if let Some((folder, _)) = &self.folder {
@@ -89,8 +113,7 @@ impl OutputSet {
         let mut out = BufWriter::with_capacity(1 << 20, temp);
         write(&mut out).map_err(fail)?;
         let temp = out.into_inner().map_err(|e| fail(e.into_error()))?;
-        self.staged.push((temp, path));
-        Ok(())
+        Ok((temp, path))
     }
 
     /// Renames every staged file into place; returns the final paths.

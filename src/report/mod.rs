@@ -13,7 +13,7 @@ pub mod recording;
 mod targets;
 mod toolpath_png;
 
-pub use atomic::{OutputError, OutputSet, Stamp};
+pub use atomic::{OutputError, OutputSet, StageWriter, Stamp};
 pub use clearance_map::clearance_picture;
 pub use folder::{MANIFEST, Manifest, abandon_staging};
 pub use targets::{NpyError, TARGET_COLUMNS, read_npy, target_rows, write_csv, write_joints_csv, write_npy};

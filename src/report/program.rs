@@ -3,22 +3,27 @@
 
 use std::io::Write;
 
-use rayon::prelude::*;
+use npyz::WriterBuilder;
 
 use super::targets::write_lines;
 use crate::diff::Samples;
 use crate::retime::Program;
 
-/// Rows of (t, q_1..q_n, power), sample-major.
-pub fn program_rows(p: &Program) -> Vec<f64> {
+/// The program as a (samples, n + 2) float64 .npy: t, q, power; streamed
+/// row by row, without a copy of the table.
+pub fn write_program_npy(out: &mut dyn Write, p: &Program) -> std::io::Result<()> {
     let n = p.dofs;
-    let mut rows = vec![0.0; p.t.len() * (n + 2)];
-    rows.par_chunks_mut(n + 2).enumerate().for_each(|(k, row)| {
-        row[0] = p.t[k];
-        row[1..=n].copy_from_slice(&p.q[k * n..(k + 1) * n]);
-        row[n + 1] = p.power[k];
-    });
-    rows
+    let mut writer = npyz::WriteOptions::<f64>::new()
+        .default_dtype()
+        .shape(&[p.t.len() as u64, (n + 2) as u64])
+        .writer(out)
+        .begin_nd()?;
+    for k in 0..p.t.len() {
+        writer.push(&p.t[k])?;
+        writer.extend(p.q[k * n..(k + 1) * n].iter().copied())?;
+        writer.push(&p.power[k])?;
+    }
+    writer.finish()
 }
 
 /// CSV with a header naming each column and its unit: `t_s,<joint>_rad...,power`.
@@ -90,8 +95,11 @@ mod tests {
         // The acceleration grows along the path; every frame got a value.
         assert!(acc[1..frames - 1].windows(2).all(|w| w[1] > w[0]));
         assert!((acc[5] - 6.0 * c * (11.0 / rate)).abs() < 0.1, "{}", acc[5]);
-        let rows = program_rows(&p);
-        assert_eq!(rows.len(), samples * 3);
+        let mut bytes = Vec::new();
+        write_program_npy(&mut bytes, &p).unwrap();
+        let npy = npyz::NpyFile::new(&bytes[..]).unwrap();
+        assert_eq!(npy.shape(), [samples as u64, 3]);
+        let rows: Vec<f64> = npy.into_vec().unwrap();
         assert_eq!(rows[3..6], [p.t[1], p.q[1], 0.0]);
     }
 }
