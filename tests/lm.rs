@@ -6,7 +6,7 @@ use engrave::band::BlockTridiagonal;
 use engrave::pipeline::{Plan, PlanSettings, SolveSettings, build_problem, solve_plan, targets};
 use engrave::problem::{Problem, Weights};
 use engrave::progress::Silent;
-use engrave::solve::{self, Backend, DenseOracle, Direct, LinearSolver, LmSettings, Solved, Spike, Stop};
+use engrave::solve::{self, Backend, DenseOracle, Direct, LinearSolver, LmRule, LmSettings, Solved, Spike, Stop};
 use nalgebra::SVector;
 use rand::{Rng, SeedableRng, rngs::StdRng};
 
@@ -213,6 +213,34 @@ fn a_nan_step_is_rejected_and_damping_raised() {
     assert!(report.damping[1][0] > report.damping[0][0]);
     assert!(q.iter().all(|v| v.is_finite()));
     assert!(report.accepted[1..].iter().any(|a| a[0]));
+}
+
+/// Never gives a usable step.
+struct AlwaysNan;
+
+impl LinearSolver for AlwaysNan {
+    fn name(&self) -> &'static str {
+        "always-nan"
+    }
+    fn solve(&mut self, _: &mut BlockTridiagonal, _: &[f64], _: &[f64], x: &mut [f64]) -> Solved {
+        x.fill(f64::NAN);
+        Ok(())
+    }
+}
+
+#[test]
+fn a_solve_that_gets_nowhere_stops_at_the_damping_limit() {
+    let plan = plan("8x6", 2);
+    let (problem, rest) = build_problem::<7>(&plan, &Weights::default()).unwrap();
+    let start = solve::initialize(&problem, plan.toolpath.map, &rest);
+    let mut q = start.clone();
+    let settings = LmSettings { iterations: 100, tolerance: Some(1e-4), ..LmSettings::default() };
+    let report = solve::levenberg_marquardt(&problem, &mut q, &mut AlwaysNan, &settings, &Silent).unwrap();
+    assert_eq!(report.stop, Stop::DampingLimit);
+    assert!(report.iterations < 20, "{} iterations", report.iterations);
+    assert!(report.accepted.iter().all(|a| !a[0]));
+    assert_eq!(*report.damping.last().unwrap(), vec![LmRule::SCHEDULE.lambda_max]);
+    assert_eq!(q, start, "no step was taken");
 }
 
 #[test]

@@ -233,8 +233,9 @@ pub fn levenberg_marquardt<const N: usize>(
             report.stop = Stop::Converged;
             break;
         }
-        let last = &report.accepted[iteration];
-        let stalled = (0..batch).all(|b| converged[b] || (!last[b] && lambda[b] >= rule.lambda_max));
+        // The step just rejected was already at the largest damping.
+        let (last, used) = (&report.accepted[iteration], &report.damping[iteration]);
+        let stalled = (0..batch).all(|b| converged[b] || (!last[b] && used[b] >= rule.lambda_max));
         if stalled && converged.iter().any(|&c| !c) {
             report.stop = Stop::DampingLimit;
             break;
