@@ -14,7 +14,7 @@ use crate::part::{
     FitError, FitReport, Footprint, Mesh, MeshError, PartFrame, PartFrameReport, Pose, Surface, SurfaceModel,
 };
 use crate::progress::Progress;
-use crate::report::{self, OutputError, OutputSet};
+use crate::report::{self, OutputError, OutputSet, StageWriter};
 use crate::robot::{Chain, Reach, RobotError, Tool, load_chain};
 use crate::toolpath::{
     OffPart, OffPartPolicy, Placement, PlacementSpec, PowerRange, ProcessImage, ProcessImageError, Raster, Toolpath,
@@ -225,6 +225,20 @@ pub struct Plan {
     pub timings: Timings,
 }
 
+/// `write`, recording how long it took in `took[slot]`.
+fn timed_writer<'a, const N: usize>(
+    took: &'a std::sync::Mutex<[f64; N]>,
+    slot: usize,
+    write: StageWriter<'a>,
+) -> StageWriter<'a> {
+    Box::new(move |w| {
+        let start = Instant::now();
+        let written = write(w);
+        took.lock().unwrap_or_else(|e| e.into_inner())[slot] = start.elapsed().as_secs_f64();
+        written
+    })
+}
+
 /// Bytes per frame while planning and writing (toolpath, table, CSV chunks).
 const BYTES_PER_FRAME: u64 = 260;
 
@@ -328,15 +342,20 @@ impl Plan {
     pub fn stage_outputs(&mut self, out: &mut OutputSet) -> Result<(), PlanError> {
         let rows = report::target_rows(&self.toolpath);
         let columns = report::TARGET_COLUMNS.len();
-        let mut timings = std::mem::take(&mut self.timings);
-        timings.time("write_npy", || out.stage("targets.npy", |w| report::write_npy(w, &rows, columns)))?;
-        timings.time("write_csv", || out.stage("targets.csv", |w| report::write_csv(w, &rows)))?;
+        // Written in parallel; each records the time it took.
+        let took = std::sync::Mutex::new([0.0; 3]);
+        let timed = |slot, write| timed_writer(&took, slot, write);
+        let toolpath = &self.toolpath;
+        out.stage_parallel(vec![
+            ("targets.npy", timed(0, Box::new(|w| report::write_npy(w, &rows, columns)))),
+            ("targets.csv", timed(1, Box::new(|w| report::write_csv(w, &rows)))),
+            ("toolpath.png", timed(2, Box::new(|w| report::write_png(&report::toolpath_picture(toolpath), w)))),
+        ])?;
         drop(rows);
-        timings.time("write_png", || {
-            let picture = report::toolpath_picture(&self.toolpath);
-            out.stage("toolpath.png", |w| report::write_png(&picture, w))
-        })?;
-        self.timings = timings;
+        let took = took.into_inner().unwrap_or_else(|e| e.into_inner());
+        for (step, seconds) in ["write_npy", "write_csv", "write_png"].into_iter().zip(took) {
+            self.timings.0.push((step.to_string(), seconds));
+        }
         let summary = self.summary();
         out.stage("plan.json", |w| {
             serde_json::to_writer_pretty(&mut *w, &summary)?;
