@@ -83,14 +83,12 @@ impl ClearanceVerdict {
             })
             .collect();
         let (mut best, mut at) = (CLEARANCE_CAP_M, None);
+        let (mut deepest, mut deepest_at) = (0.0, None);
         for (f, c) in per.iter().enumerate() {
             if c.min < best || (c.min.is_nan() && !best.is_nan()) {
                 best = c.min;
                 at = Some((f, c.pair));
             }
-        }
-        let (mut deepest, mut deepest_at) = (0.0, None);
-        for (f, c) in per.iter().enumerate() {
             if c.inside.0 > deepest {
                 (deepest, deepest_at) = (c.inside.0, Some((f, c.inside.1)));
             }

@@ -218,8 +218,8 @@ impl Clearance {
         }
     }
 
-    /// Calls `f(pair, value, slope, gradient)` for every pair inside its
-    /// margin; returns the slack, how far beyond its margin the closest
+    /// Calls `f(value, slope, gradient)` of the hinge for every pair inside
+    /// its margin; returns the slack, how far beyond its margin the closest
     /// other pair is (at most `MEMO_RESERVE`).
     fn inside<const N: usize, const GRADIENT: bool>(
         &self,
