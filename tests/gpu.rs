@@ -336,8 +336,39 @@ fn the_second_compile_comes_from_the_cache() {
     assert!(stats.from_cache || engrave::solve::gpu::cache_dir().is_none(), "the module was compiled twice");
 }
 
+/// With a tolerance the device replays its graph in chunks and the host stops
+/// after the chunk in which it converged: the same iteration count, stop and
+/// final cost as the CPU, and timed replays (the whole chunked solve each) run.
+fn a_tolerance_ends_the_replay_where_the_cpu_stops() {
+    let mut settings = PlanSettings { raster: Some("288x228".parse().unwrap()), ..PlanSettings::sample() };
+    settings.collision.mode = engrave::config::CollisionMode::Off;
+    let plan = Plan::new(settings, &Silent).unwrap();
+    let (problem, rest) = build_problem::<7>(&plan, &Weights::default()).unwrap();
+    let q0 = solve::initialize(&problem, plan.toolpath.map, &rest);
+    let lm = LmSettings { iterations: 12, tolerance: Some(1e-4), ..LmSettings::default() };
+    let s = SolveSettings { backend: Backend::Spike, lm, ..SolveSettings::default() };
+    let mut cpu_solver = Solver::Cpu(Box::new(solve::Spike::new(None)));
+    let cpu = solve::solve(&problem, Start::Joints(q0.clone()), &mut cpu_solver, &lm, &Silent).unwrap();
+    let replays = Some(solve::Replays { warmups: 1, repeats: 3 });
+    let mut gpu_solver = Solver::Gpu { gpu: pipeline::gpu().unwrap(), settings: gpu_settings(&s), replays };
+    let gpu = solve::solve(&problem, Start::Joints(q0), &mut gpu_solver, &lm, &Silent).unwrap();
+    assert_eq!(cpu.lm.stop, solve::Stop::Converged);
+    assert!(cpu.lm.iterations < 12, "the CPU did not converge: {} iterations", cpu.lm.iterations);
+    assert_eq!((gpu.lm.iterations, gpu.lm.stop), (cpu.lm.iterations, cpu.lm.stop));
+    let rel = (gpu.final_cost[0] - cpu.final_cost[0]).abs() / cpu.final_cost[0];
+    assert!(rel <= 1e-9, "final cost {} vs cpu {} ({rel:e})", gpu.final_cost[0], cpu.final_cost[0]);
+    let run = gpu.gpu.expect("ran on the GPU");
+    assert_eq!(run.steady_samples_s.len(), 3);
+    println!(
+        "    converged in {} iterations on both; final cost rel {rel:.1e}; steady {:.2} ms",
+        gpu.lm.iterations,
+        1e3 * run.steady_s.unwrap()
+    );
+}
+
 fn main() {
-    let tests: [(&str, fn()); 10] = [
+    let tests: [(&str, fn()); 11] = [
+        ("a_tolerance_ends_the_replay_where_the_cpu_stops", a_tolerance_ends_the_replay_where_the_cpu_stops),
         ("random_bands_match_the_cpu_oracle", random_bands_match_the_cpu_oracle),
         ("a_non_positive_pivot_names_the_same_frame_as_the_cpu", a_non_positive_pivot_names_the_same_frame_as_the_cpu),
         (

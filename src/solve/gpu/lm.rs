@@ -52,7 +52,9 @@ pub struct DeviceSolve<'g, const N: usize> {
     buffers: LmBuffers,
     state: StateBuffers,
     linear: Linear,
-    graph: CudaGraph,
+    /// The solve in chunks of iterations, replayed in order; with a
+    /// tolerance the host stops after the chunk in which the device converged.
+    graphs: Vec<CudaGraph>,
     device_bytes: usize,
     /// Read by the graph's kernels only.
     _targets: ProblemBuffers,
@@ -111,17 +113,26 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
         let eval_per = eval_blocks as i32;
 
         gpu.stream.synchronize().map_err(GpuError::driver("upload"))?;
-        gpu.stream
-            .begin_capture(CUstreamCaptureMode::CU_STREAM_CAPTURE_MODE_RELAXED)
-            .map_err(GpuError::driver("graph capture"))?;
-        let captured = (|| -> Result<(), GpuError> {
-            let b = &mut buffers;
-            gpu.stream.memcpy_dtod(&b.q0, &mut b.q).map_err(GpuError::driver("copy"))?;
-            // Warm starts (pcg) begin from zero in every solve, as on the CPU.
-            gpu.stream.memset_zeros(&mut b.delta).map_err(GpuError::driver("memset"))?;
-            let b32 = batch as i32;
-            launch!(gpu, spec, Kernel::LmReset, grid(batch, 64), 64, &st, &b32, &rule);
-            let (start, null) = (-1i32, 0u64);
+        let b32 = batch as i32;
+        let (start, null) = (-1i32, 0u64);
+        // One LM iteration's launches, for iteration `it`.
+        let iteration = |it: i32| -> Result<(), GpuError> {
+            launch!(
+                gpu,
+                spec,
+                Kernel::FrameSystems,
+                grid(padded, 128),
+                128,
+                &params,
+                &st,
+                &it,
+                &pq,
+                &phf,
+                &pvs,
+                &pg,
+                &phd
+            );
+            linear.record(gpu, &params, &st, it, band0, pg, -1.0, pdelta)?;
             launch!(
                 gpu,
                 spec,
@@ -130,11 +141,11 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
                 VECTOR_THREADS,
                 &params,
                 &st,
-                &start,
+                &it,
                 &pq,
-                &null,
-                &null,
-                &null,
+                &pdelta,
+                &pg,
+                &phd,
                 &ppart
             );
             launch!(
@@ -145,81 +156,61 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
                 VECTOR_THREADS,
                 &params,
                 &st,
-                &start,
+                &it,
                 &iterations,
                 &rule,
                 &ppart,
                 &eval_per
             );
-            for it in 0..iterations {
-                launch!(
-                    gpu,
-                    spec,
-                    Kernel::FrameSystems,
-                    grid(padded, 128),
-                    128,
-                    &params,
-                    &st,
-                    &it,
-                    &pq,
-                    &phf,
-                    &pvs,
-                    &pg,
-                    &phd
-                );
-                linear.record(gpu, &params, &st, it, band0, pg, -1.0, pdelta)?;
-                launch!(
-                    gpu,
-                    spec,
-                    Kernel::Evaluate,
-                    egrid,
-                    VECTOR_THREADS,
-                    &params,
-                    &st,
-                    &it,
-                    &pq,
-                    &pdelta,
-                    &pg,
-                    &phd,
-                    &ppart
-                );
-                launch!(
-                    gpu,
-                    spec,
-                    Kernel::Accept,
-                    (batch as u32, 1, 1),
-                    VECTOR_THREADS,
-                    &params,
-                    &st,
-                    &it,
-                    &iterations,
-                    &rule,
-                    &ppart,
-                    &eval_per
-                );
-                if rule.tolerance > 0.0 {
-                    launch!(gpu, spec, Kernel::ConvergeCheck, (1, 1, 1), 256, &params, &st, &it, &rule);
-                }
-                launch!(
-                    gpu,
-                    spec,
-                    Kernel::ApplyStep,
-                    grid(batch * frames * N, 256),
-                    256,
-                    &params,
-                    &st,
-                    &it,
-                    &pq,
-                    &pdelta
-                );
+            if rule.tolerance > 0.0 {
+                launch!(gpu, spec, Kernel::ConvergeCheck, (1, 1, 1), 256, &params, &st, &it, &rule);
             }
+            launch!(gpu, spec, Kernel::ApplyStep, grid(batch * frames * N, 256), 256, &params, &st, &it, &pq, &pdelta);
             Ok(())
-        })();
-        // End the capture even after a failed launch, so the stream stays usable.
-        let graph =
-            gpu.stream.end_capture(CUgraphInstantiate_flags(0)).map_err(GpuError::driver("graph instantiation"));
-        captured?;
-        let graph = graph?.ok_or(GpuError::Driver { what: "graph capture", error: "empty graph".into() })?;
+        };
+        let chunks = chunks(settings.lm.iterations, rule.tolerance > 0.0);
+        let mut graphs = Vec::with_capacity(chunks.len());
+        for (c, range) in chunks.iter().enumerate() {
+            let b = &mut buffers;
+            graphs.push(capture(gpu, || {
+                if c == 0 {
+                    gpu.stream.memcpy_dtod(&b.q0, &mut b.q).map_err(GpuError::driver("copy"))?;
+                    // Warm starts (pcg) begin from zero in every solve, as on the CPU.
+                    gpu.stream.memset_zeros(&mut b.delta).map_err(GpuError::driver("memset"))?;
+                    launch!(gpu, spec, Kernel::LmReset, grid(batch, 64), 64, &st, &b32, &rule);
+                    launch!(
+                        gpu,
+                        spec,
+                        Kernel::Evaluate,
+                        egrid,
+                        VECTOR_THREADS,
+                        &params,
+                        &st,
+                        &start,
+                        &pq,
+                        &null,
+                        &null,
+                        &null,
+                        &ppart
+                    );
+                    launch!(
+                        gpu,
+                        spec,
+                        Kernel::Accept,
+                        (batch as u32, 1, 1),
+                        VECTOR_THREADS,
+                        &params,
+                        &st,
+                        &start,
+                        &iterations,
+                        &rule,
+                        &ppart,
+                        &eval_per
+                    );
+                }
+                range.clone().try_for_each(|it| iteration(it as i32))
+            })?);
+        }
         Ok(Self {
             gpu,
             spec,
@@ -228,19 +219,25 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
             buffers,
             state,
             linear,
-            graph,
+            graphs,
             device_bytes: arena.bytes,
             _targets: targets,
         })
     }
 
-    /// Runs the whole solve (one graph launch) and waits for it.
+    /// Runs the solve (the chunks' graphs until converged or the last) and waits for it.
     pub fn run(&self) -> Result<(), GpuError> {
-        self.graph.launch().map_err(GpuError::driver("graph launch"))?;
+        for (c, graph) in self.graphs.iter().enumerate() {
+            graph.launch().map_err(GpuError::driver("graph launch"))?;
+            // Reading the flag waits for the chunk: one round trip per chunk, none per iteration.
+            if c + 1 < self.graphs.len() && self.state.done(self.gpu)? > 0 {
+                break;
+            }
+        }
         self.gpu.stream.synchronize().map_err(GpuError::driver("solve"))
     }
 
-    /// Device time of `repeats` replays after `warmups`, in seconds each.
+    /// Device time of `repeats` solves after `warmups`, in seconds each.
     pub fn time_replays(&self, warmups: usize, repeats: usize) -> Result<Vec<f64>, GpuError> {
         for _ in 0..warmups {
             self.run()?;
@@ -249,7 +246,7 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
         for _ in 0..repeats {
             let timing = Some(CUevent_flags::CU_EVENT_DEFAULT);
             let start = self.gpu.stream.record_event(timing).map_err(GpuError::driver("event"))?;
-            self.graph.launch().map_err(GpuError::driver("graph launch"))?;
+            self.run()?;
             let end = self.gpu.stream.record_event(timing).map_err(GpuError::driver("event"))?;
             let ms = start.elapsed_ms(&end).map_err(GpuError::driver("event timing"))?;
             times.push(ms as f64 / 1e3);
@@ -289,6 +286,30 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
     }
 }
 
+/// Iterations per captured chunk when a tolerance can end the solve early:
+/// short enough that a converged solve replays few skipped iterations, long
+/// enough that the host's check per chunk costs nothing next to it.
+const CHUNK_ITERATIONS: usize = 2;
+
+/// The iteration ranges captured as one graph each: all in one without a
+/// tolerance (the fixed protocol), chunks of [`CHUNK_ITERATIONS`] with one.
+fn chunks(iterations: usize, tolerance: bool) -> Vec<std::ops::Range<usize>> {
+    let step = if tolerance { CHUNK_ITERATIONS } else { iterations };
+    (0..iterations).step_by(step).map(|a| a..(a + step).min(iterations)).collect()
+}
+
+/// Captures the launches `record` makes on the stream as one graph. The
+/// capture ends even after a failed launch, so the stream stays usable.
+fn capture(gpu: &Gpu, record: impl FnOnce() -> Result<(), GpuError>) -> Result<CudaGraph, GpuError> {
+    gpu.stream
+        .begin_capture(CUstreamCaptureMode::CU_STREAM_CAPTURE_MODE_RELAXED)
+        .map_err(GpuError::driver("graph capture"))?;
+    let recorded = record();
+    let graph = gpu.stream.end_capture(CUgraphInstantiate_flags(0)).map_err(GpuError::driver("graph instantiation"));
+    recorded?;
+    graph?.ok_or(GpuError::Driver { what: "graph capture", error: "empty graph".into() })
+}
+
 fn estimate_bytes(spec: Spec, batch: usize, frames: usize, settings: &GpuSettings) -> usize {
     let (n, m, rb) = (spec.dofs, spec.m(), spec.real_bytes());
     let blocks = frames.div_ceil(spec.frames_per_block);
@@ -312,4 +333,16 @@ fn estimate_bytes(spec: Spec, batch: usize, frames: usize, settings: &GpuSetting
             .sum(),
     };
     batch * (frames * per_frame + vectors + linear) + (64 << 20)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::chunks;
+
+    #[test]
+    fn the_protocol_is_one_graph_and_a_tolerance_cuts_chunks() {
+        assert_eq!(chunks(32, false), vec![0..32]);
+        assert_eq!(chunks(5, true), vec![0..2, 2..4, 4..5]);
+        assert_eq!(chunks(1, true), vec![0..1]);
+    }
 }

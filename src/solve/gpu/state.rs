@@ -74,6 +74,11 @@ impl StateBuffers {
         }))
     }
 
+    /// The iteration count at which every trajectory converged (0: not yet); waits for the stream.
+    pub(super) fn done(&self, gpu: &Gpu) -> Result<i32, GpuError> {
+        Ok(gpu.stream.clone_dtoh(&self.done).map_err(GpuError::driver("download"))?[0])
+    }
+
     /// The LM record of a solve of B trajectories and at most `iterations`.
     pub(super) fn report(&self, gpu: &Gpu, batch: usize, iterations: usize) -> Result<LmReport, GpuError> {
         let stream = &gpu.stream;
@@ -81,7 +86,7 @@ impl StateBuffers {
         let trace = stream.clone_dtoh(&self.cost_trace).map_err(dl)?;
         let damping = stream.clone_dtoh(&self.damping).map_err(dl)?;
         let accepted = stream.clone_dtoh(&self.accepted).map_err(dl)?;
-        let done = stream.clone_dtoh(&self.done).map_err(dl)?[0];
+        let done = self.done(gpu)?;
         // The device ends only by convergence or the cap (no damping-limit stop).
         let stop = if done > 0 { Stop::Converged } else { Stop::IterationCap };
         let iterations = if done > 0 { done as usize } else { iterations };
