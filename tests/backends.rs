@@ -83,3 +83,76 @@ fn a_non_positive_pivot_names_trajectory_frame_and_joint() {
         assert_eq!((trajectory, frame, joint), (1, 9, 3), "{}: {err}", solver.name());
     }
 }
+
+/// Solves trajectory 0 of `a` through direct's assembling path, the blocks
+/// handed out by an assembly callback as the LM's problem would.
+fn assemble_and_solve(a: &engrave::band::BlockTridiagonal, lambda: f64, rhs: &[f64]) -> Result<Vec<f64>, SolveError> {
+    let (m, len) = (a.m, a.block_len());
+    let assemble = |range: std::ops::Range<usize>, d: &mut [f64], l: &mut [f64], g: &mut [f64], h: &mut [f64]| {
+        assert_eq!(
+            (d.len(), l.len(), g.len(), h.len()),
+            (range.len() * len, range.len() * len, range.len() * m, range.len() * m)
+        );
+        d.copy_from_slice(&a.diag[range.start * len..range.end * len]);
+        l.copy_from_slice(&a.lower[range.start * len..range.end * len]);
+        for (gi, r) in g.iter_mut().zip(&rhs[range.start * m..range.end * m]) {
+            *gi = -r;
+        }
+        h.fill(1.0);
+    };
+    let mut band = engrave::band::BlockTridiagonal::zeros(1, a.blocks, a.dofs, a.m / a.dofs);
+    let (mut g, mut h, mut x) = (vec![0.0; a.dim()], vec![0.0; a.dim()], vec![0.0; a.dim()]);
+    Direct::default().assemble_and_solve(&mut band, lambda, &assemble, &mut g, &mut h, &mut x)?;
+    assert!(g.iter().zip(rhs).all(|(gi, r)| *gi == -r), "g is the assembled gradient");
+    Ok(x)
+}
+
+fn max_rel_diff(x: &[f64], expected: &[f64]) -> f64 {
+    let scale = expected.iter().fold(0.0f64, |s, v| s.max(v.abs()));
+    x.iter().zip(expected).fold(0.0f64, |s, (p, q)| s.max((p - q).abs())) / scale
+}
+
+#[test]
+fn direct_from_both_ends_matches_the_oracle_and_the_one_way_sweep() {
+    let mut rng = StdRng::seed_from_u64(21);
+    // m = 14 and 7 (fixed-size kernels), 6 and 12 (any size); chains of 1 to 5 blocks,
+    // and across the 1024-block pipeline chunks of both workers.
+    for (dofs, k) in [(7, 2), (7, 1), (3, 2), (6, 2)] {
+        for blocks in [1, 2, 3, 4, 5, 2049, 4100] {
+            for triangular in [true, false] {
+                let a = random_system(&mut rng, 1, blocks, dofs, k, triangular);
+                let rhs: Vec<f64> = (0..a.dim()).map(|_| rng.random_range(-1.0..1.0)).collect();
+                let x = assemble_and_solve(&a, 1e-3, &rhs).unwrap();
+                let mut expected = vec![0.0; a.dim()];
+                let what = format!("m {} blocks {blocks} triangular {triangular}", a.m);
+                if blocks < 100 {
+                    DenseOracle.solve(&mut a.clone(), &[1e-3], &rhs, &mut expected).unwrap();
+                    assert!(
+                        max_rel_diff(&x, &expected) <= 1e-12,
+                        "{what}: vs the oracle {:e}",
+                        max_rel_diff(&x, &expected)
+                    );
+                }
+                Direct::default().solve(&mut a.clone(), &[1e-3], &rhs, &mut expected).unwrap();
+                assert!(max_rel_diff(&x, &expected) <= 1e-11, "{what}: vs one way {:e}", max_rel_diff(&x, &expected));
+            }
+        }
+    }
+}
+
+#[test]
+fn direct_from_both_ends_names_a_failing_pivot_on_either_side_and_in_the_middle() {
+    let mut rng = StdRng::seed_from_u64(23);
+    let blocks = 3000;
+    // Superblocks 0 (first, forward), 1499 (last forward), 1500 (the middle), 1501, 2999 (backward).
+    for block in [0, 1499, 1500, 1501, 2999] {
+        let mut a = random_system(&mut rng, 1, blocks, 7, 2, true);
+        let m = a.m;
+        let j = 7 + 5;
+        let range = a.block_range(0, block);
+        a.diag[range][j * m + j] = -1e3;
+        let err = assemble_and_solve(&a, 0.0, &vec![1.0; a.dim()]).unwrap_err();
+        let SolveError::NotPositiveDefinite { trajectory, frame, joint, .. } = err else { panic!("{err}") };
+        assert_eq!((trajectory, frame, joint), (0, 2 * block + 1, 5), "block {block}: {err}");
+    }
+}

@@ -4,7 +4,7 @@
 
 use rayon::prelude::*;
 
-use super::{LinearSolver, SolveError, Solved};
+use super::{LinearSolver, SolveError, Solved, twisted};
 use crate::band::{BlockTridiagonal, kernels};
 
 /// Column extents of the W blocks, sized once and reused across LM iterations.
@@ -22,7 +22,7 @@ pub(crate) struct Origin {
 }
 
 impl Origin {
-    fn error(&self, m: usize, block: usize, pivot: kernels::NonPositivePivot) -> SolveError {
+    pub(crate) fn error(&self, m: usize, block: usize, pivot: kernels::NonPositivePivot) -> SolveError {
         let frames_per_block = m / self.dofs;
         SolveError::NotPositiveDefinite {
             trajectory: self.trajectory,
@@ -205,20 +205,16 @@ fn transpose(m: usize, a: &[f64], out: &mut [f64]) {
     }
 }
 
-/// Assembles superblocks `range` into chunks holding exactly those blocks:
+/// Assembles superblocks `range` into slices holding exactly those blocks:
 /// (range, diag, lower, gradient, diag(H)).
 pub type AssembleBlocks<'a> =
     dyn Fn(std::ops::Range<usize>, &mut [f64], &mut [f64], &mut [f64], &mut [f64]) + Sync + 'a;
 
-/// Superblocks per pipeline stage: small enough to stay in cache between
-/// being assembled and being factored.
-const PIPELINE_CHUNK: usize = 1024;
-
 impl Direct {
-    /// Assembles and factors one trajectory in a pipeline: while one worker
-    /// factors chunk j (with the forward sweep), the others assemble chunk
-    /// j + 1, so that every block is factored while still in cache; then the
-    /// backward sweep. Fills `g` and `h_diag` and solves (A + lambda diag A) x = -g.
+    /// Assembles and solves one trajectory, (A + lambda diag A) x = -g,
+    /// filling `g` and `h_diag`: from both ends at once, each block factored
+    /// while still in cache (see `twisted`); a chain shorter than that needs
+    /// is assembled whole, then factored.
     pub fn assemble_and_solve(
         &mut self,
         a: &mut BlockTridiagonal,
@@ -228,52 +224,12 @@ impl Direct {
         h_diag: &mut [f64],
         x: &mut [f64],
     ) -> Result<(), SolveError> {
-        let (m, blocks, dofs, len) = (a.m, a.blocks, a.dofs, a.block_len());
-        self.extents.resize(a.dim(), 0);
-        let origin = Origin { trajectory: 0, first_block: 0, dofs };
-        let first = PIPELINE_CHUNK.min(blocks);
-        assemble(
-            0..first,
-            &mut a.diag[..first * len],
-            &mut a.lower[..first * len],
-            &mut g[..first * m],
-            &mut h_diag[..first * m],
-        );
-        let mut start = 0;
-        while start < blocks {
-            let end = (start + PIPELINE_CHUNK).min(blocks);
-            let next = (end + PIPELINE_CHUNK).min(blocks);
-            let (diag_done, diag_next) = a.diag.split_at_mut(end * len);
-            let (lower_done, lower_next) = a.lower.split_at_mut(end * len);
-            let (g_done, g_next) = g.split_at_mut(end * m);
-            let h_next = &mut h_diag[end * m..];
-            let x_done = &mut x[..end * m];
-            let extents = &mut self.extents;
-            let (factored, ()) = rayon::join(
-                || {
-                    for (xi, gi) in x_done[start * m..].iter_mut().zip(&g_done[start * m..]) {
-                        *xi = -gi;
-                    }
-                    factor(m, start, end, lambda, diag_done, lower_done, extents, Some(x_done), origin)
-                },
-                || {
-                    if end < blocks {
-                        let count = next - end;
-                        assemble(
-                            end..next,
-                            &mut diag_next[..count * len],
-                            &mut lower_next[..count * len],
-                            &mut g_next[..count * m],
-                            &mut h_next[..count * m],
-                        );
-                    }
-                },
-            );
-            factored?;
-            start = end;
+        if a.blocks >= twisted::MIN_BLOCKS {
+            return twisted::assemble_and_solve(a, lambda, assemble, &mut self.extents, g, h_diag, x);
         }
-        backward(m, blocks, &a.diag, &a.lower, x);
-        Ok(())
+        assemble(0..a.blocks, &mut a.diag, &mut a.lower, g, h_diag);
+        let rhs: Vec<f64> = g.iter().map(|v| -v).collect();
+        self.solve(a, &[lambda], &rhs, x)
     }
 }
 

@@ -13,6 +13,7 @@ mod oracle;
 mod pcg;
 mod perframe;
 mod spike;
+mod twisted;
 
 pub use choice::{Backend, DeviceChoice, Precision};
 pub use direct::Direct;
