@@ -99,6 +99,8 @@ struct LmState {
     int* accepted;       // iterations * B
     int* error;          // [set, trajectory, frame, joint]
     double* error_pivot;
+    double* step;        // iterations * B: the fraction of the step taken (0: rejected)
+    int* pending;        // B: the full step was rejected, shorter ones are being tried
 };
 
 struct Tool {

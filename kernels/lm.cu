@@ -14,6 +14,7 @@ extern "C" __global__ void lm_reset(LmState s, int batch, LmRule rule) {
     s.lambda[b] = rule.initial_damping;
     s.growth[b] = rule.growth_initial;
     s.converged[b] = 0;
+    s.pending[b] = 0;
 }
 
 // One thread per padded frame: per-frame block, full gradient (frame and
@@ -98,14 +99,16 @@ extern "C" __global__ void frame_systems(Params p, LmState s, int iteration, con
     }
 }
 
-// Trial cost of q + delta (or q when delta is null), with g.delta and
-// sum diag(H) delta^2, reduced per block into `partial` (3 per block).
-// Grid: x over frames of one trajectory, y over trajectories.
-// Two blocks per SM, as before the clearance terms grew its registers.
+// Trial cost of q + scale delta (or q when delta is null), with g.delta and
+// sum diag(H) delta^2, reduced per block into `partial` (3 per block). A
+// scale below 1 is a shorter step along a rejected one: trajectories not
+// trying one skip it. Grid: x over frames of one trajectory, y over
+// trajectories. Two blocks per SM, as before the clearance terms grew its registers.
 extern "C" __global__ void __launch_bounds__(256, 2) evaluate(Params p, LmState s, int iteration, const double* q, const double* delta,
-                                    const double* g, const double* hdiag, double* partial) {
+                                    double scale, const double* g, const double* hdiag, double* partial) {
     if (finished(s, iteration)) return;
     int b = blockIdx.y;
+    if (scale != 1.0 && !s.pending[b]) return;
     int f = blockIdx.x * blockDim.x + threadIdx.x;
     double cost = 0.0, gd = 0.0, hdd = 0.0;
     if (f < p.frames) {
@@ -117,7 +120,8 @@ extern "C" __global__ void __launch_bounds__(256, 2) evaluate(Params p, LmState 
         for (int a = 0; a <= span && a < 4; ++a)
             for (int j = 0; j < NDOF; ++j) {
                 int fa = min(f + a, p.frames - 1);
-                qt[a][j] = qb[fa * NDOF + j] + (db ? db[fa * NDOF + j] : 0.0);
+                // scale is 1 or a power of two: the product is exact, fused or not.
+                qt[a][j] = qb[fa * NDOF + j] + (db ? scale * db[fa * NDOF + j] : 0.0);
             }
         long index = (long)b * p.frames + f;
         cost = frame_cost(p, index, qt[0]);
@@ -162,14 +166,9 @@ extern "C" __global__ void __launch_bounds__(256, 2) evaluate(Params p, LmState 
     }
 }
 
-// One block per trajectory: sums the partials in a fixed order, then
-// either records the initial cost (iteration < 0) or makes the LM decision
-// exactly as the CPU driver does.
-extern "C" __global__ void accept(Params p, LmState s, int iteration, int iterations, LmRule rule,
-                                  const double* partial, int blocks_per_trajectory) {
-    if (iteration >= 0 && finished(s, iteration)) return;
-    int b = blockIdx.x;
-    __shared__ double red[3][256];
+// Sums trajectory b's evaluate partials in a fixed order into red[c][0]
+// (every thread of the block takes part).
+__device__ void sum_partials(const double* partial, int b, int blocks_per_trajectory, double (*red)[256]) {
     double acc[3] = {0, 0, 0};
     for (int i = threadIdx.x; i < blocks_per_trajectory; i += blockDim.x)
         for (int c = 0; c < 3; ++c) acc[c] += partial[((long)b * blocks_per_trajectory + i) * 3 + c];
@@ -180,6 +179,17 @@ extern "C" __global__ void accept(Params p, LmState s, int iteration, int iterat
             for (int c = 0; c < 3; ++c) red[c][threadIdx.x] += red[c][threadIdx.x + w];
         __syncthreads();
     }
+}
+
+// One block per trajectory: sums the partials in a fixed order, then
+// either records the initial cost (iteration < 0) or makes the LM decision
+// exactly as the CPU driver does.
+extern "C" __global__ void accept(Params p, LmState s, int iteration, int iterations, LmRule rule,
+                                  const double* partial, int blocks_per_trajectory) {
+    if (iteration >= 0 && finished(s, iteration)) return;
+    int b = blockIdx.x;
+    __shared__ double red[3][256];
+    sum_partials(partial, b, blocks_per_trajectory, red);
     if (threadIdx.x != 0) return;
     double trial = red[0][0];
     if (iteration < 0) {
@@ -200,13 +210,49 @@ extern "C" __global__ void accept(Params p, LmState s, int iteration, int iterat
         double t = 2.0 * rho - 1.0;
         lambda *= fmax(1.0 - t * t * t, rule.shrink_floor);
         s.growth[b] = rule.growth_initial;
+    } else if (isfinite(trial) && predicted > 0.0) {
+        // Shorter steps follow (backtrack); the damping grows only if they fail too.
+        s.pending[b] = 1;
     } else {
         lambda *= s.growth[b];
         s.growth[b] *= rule.growth_factor;
     }
     s.lambda[b] = fmin(fmax(lambda, rule.lambda_min), rule.lambda_max);
     s.accepted[(long)iteration * p.batch + b] = ok;
+    s.step[(long)iteration * p.batch + b] = ok ? 1.0 : 0.0;
     s.cost_trace[(long)(iteration + 1) * p.batch + b] = s.cost[b];
+}
+
+// One block per trajectory trying the fraction `scale` of its rejected step
+// (evaluate ran at it): accepts it as the CPU driver does (damping and
+// growth kept, never counted as converged), or after the `last` fraction
+// grows the damping as a rejection does.
+extern "C" __global__ void backtrack(Params p, LmState s, int iteration, LmRule rule, double scale, int last,
+                                     const double* partial, int blocks_per_trajectory) {
+    if (finished(s, iteration)) return;
+    int b = blockIdx.x;
+    if (!s.pending[b]) return;
+    __shared__ double red[3][256];
+    sum_partials(partial, b, blocks_per_trajectory, red);
+    if (threadIdx.x != 0) return;
+    double trial = red[0][0], lambda = s.lambda[b];
+    // predicted_decrease in solve/lm.rs, rounded step by step as there.
+    double predicted = __dadd_rn(__dmul_rn(__dmul_rn(-scale, red[1][0]), __dadd_rn(1.0, -__dmul_rn(0.5, scale))),
+                                 __dmul_rn(__dmul_rn(__dmul_rn(__dmul_rn(0.5, scale), scale), lambda), red[2][0]));
+    double rho = (s.cost[b] - trial) / predicted;
+    long at = (long)iteration * p.batch + b;
+    if (isfinite(trial) && rho > rule.accept_ratio) {
+        s.cost[b] = trial;
+        s.converged[b] = 0;
+        s.accepted[at] = 1;
+        s.step[at] = scale;
+        s.pending[b] = 0;
+        s.cost_trace[(long)(iteration + 1) * p.batch + b] = trial;
+    } else if (last) {
+        s.lambda[b] = fmin(fmax(lambda * s.growth[b], rule.lambda_min), rule.lambda_max);
+        s.growth[b] *= rule.growth_factor;
+        s.pending[b] = 0;
+    }
 }
 
 // Marks the solve done when every trajectory converged in this iteration.
@@ -230,7 +276,7 @@ extern "C" __global__ void apply_step(Params p, LmState s, int iteration, double
     if (tid >= (long)p.batch * per) return;
     int b = (int)(tid / per);
     if (!s.accepted[(long)iteration * p.batch + b]) return;
-    q[tid] += delta[(long)b * p.dim + tid % per];
+    q[tid] += s.step[(long)iteration * p.batch + b] * delta[(long)b * p.dim + tid % per];
 }
 
 // The per-frame baseline: one thread per trajectory walks its frames in

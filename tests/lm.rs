@@ -333,3 +333,33 @@ fn the_pipelined_direct_solve_matches_spike_across_chunks() {
     }
     assert!(q_direct.iter().zip(&q_spike).all(|(a, b)| (a - b).abs() < 1e-8));
 }
+
+/// The sample with its clamp, where steps switch joint-speed and clearance
+/// hinges on: a rejected step is tried shorter before the damping grows, a
+/// shortened step lowers the cost by what the model predicts for that
+/// fraction (at least the accept ratio of it) and leaves the damping as it
+/// was, and `step` is 0 exactly where a step was rejected.
+#[test]
+fn a_rejected_step_is_tried_shorter_before_the_damping_grows() {
+    let settings = PlanSettings { raster: Some("288x228".parse().unwrap()), overscan: 16, ..PlanSettings::sample() };
+    let plan = Plan::new(settings, &Silent).unwrap();
+    let lm = LmSettings { iterations: 12, ..LmSettings::default() };
+    let s = solve_plan(&plan, &SolveSettings { lm, ..SolveSettings::default() }, &Silent).unwrap();
+    let (steps, trace, damping): (Vec<f64>, Vec<f64>, Vec<f64>) = (
+        s.lm.step.iter().map(|v| v[0]).collect(),
+        s.lm.cost_trace.iter().map(|v| v[0]).collect(),
+        s.lm.damping.iter().map(|v| v[0]).collect(),
+    );
+    let shortened: Vec<usize> = (0..steps.len()).filter(|&i| solve::BACKTRACK_STEPS.contains(&steps[i])).collect();
+    assert!(!shortened.is_empty(), "no step was shortened: {steps:?}");
+    for (i, (&a, accepted)) in steps.iter().zip(&s.lm.accepted).enumerate() {
+        assert_eq!(a == 0.0, !accepted[0], "iteration {i}: step {a}");
+        assert!(a == 0.0 || a == 1.0 || solve::BACKTRACK_STEPS.contains(&a), "iteration {i}: step {a}");
+        assert!(trace[i + 1] <= trace[i], "iteration {i} raised the cost");
+    }
+    for &i in shortened.iter().filter(|&&i| i + 1 < damping.len()) {
+        assert_eq!(damping[i + 1], damping[i], "iteration {i}: the damping changed after a shortened step");
+        assert!(trace[i + 1] < trace[i], "iteration {i}: a shortened step that lowered nothing");
+    }
+    assert_eq!(solve::predicted_decrease(1.0, -3.0, 2.0, 0.5), 0.5 * (3.0 + 0.5 * 2.0));
+}

@@ -34,6 +34,8 @@ pub struct Report {
     /// Trajectory 0's cost before the first iteration, then after each.
     pub cost_trace: Vec<f64>,
     pub accepted: Vec<bool>,
+    /// The fraction of each iteration's step taken (1 whole, 0.5 to 0.125 shortened, 0 rejected).
+    pub step: Vec<f64>,
     pub damping: Vec<f64>,
     pub final_cost: f64,
     pub time_s: Times,
@@ -115,6 +117,7 @@ impl Report {
             stop: s.lm.stop,
             cost_trace: s.lm.cost_trace.iter().map(|c| c[0]).collect(),
             accepted: s.lm.accepted.iter().map(|a| a[0]).collect(),
+            step: s.lm.step.iter().map(|a| a[0]).collect(),
             damping: s.lm.damping.iter().map(|d| d[0]).collect(),
             final_cost: s.final_cost,
             time_s: Times {

@@ -1,6 +1,7 @@
 //! Whole-trajectory Levenberg-Marquardt: one damping and one accept/reject
 //! decision per trajectory, a fixed iteration count (or an early-stop
-//! tolerance), NaN-safe trial steps.
+//! tolerance), NaN-safe trial steps, and shorter steps along a rejected one
+//! before the damping grows.
 
 use std::time::Instant;
 
@@ -87,6 +88,24 @@ impl LmRule {
     };
 }
 
+/// Fractions of a rejected step tried in turn before the damping grows (a
+/// finite trial only), the CPU driver and the device graph alike. Powers of
+/// two: `q + a * delta` rounds the same with or without a fused multiply-add.
+///
+/// A hinge that a step switches on (a joint speed crossing its limit, a
+/// capsule entering its margin) has no curvature in the model that made the
+/// step, so the full step overshoots it; without these the damping must grow
+/// until the whole step fits, and every trajectory pays for it over the
+/// iterations the damping takes to come back down.
+pub const BACKTRACK_STEPS: [f64; 3] = [0.5, 0.25, 0.125];
+
+/// The cost decrease the model predicts for the fraction `a` of a step
+/// solving (H + lambda D) delta = -g, from g.delta and delta^T D delta.
+pub fn predicted_decrease(a: f64, g_dot: f64, damped: f64, lambda: f64) -> f64 {
+    // delta^T H delta = -g.delta - lambda damped.
+    -a * g_dot * (1.0 - 0.5 * a) + 0.5 * a * a * lambda * damped
+}
+
 /// Why a solve stopped.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -117,6 +136,9 @@ pub struct LmReport {
     pub cost_trace: Vec<Vec<f64>>,
     /// Per iteration, per trajectory: was the step accepted.
     pub accepted: Vec<Vec<bool>>,
+    /// Per iteration, per trajectory: the fraction of the step taken (1: the
+    /// whole step, one of [`BACKTRACK_STEPS`], 0: rejected).
+    pub step: Vec<Vec<f64>>,
     /// Damping used in each iteration, per trajectory.
     pub damping: Vec<Vec<f64>>,
     pub iterations: usize,
@@ -187,45 +209,68 @@ pub fn levenberg_marquardt<const N: usize>(
         }
 
         let start = Instant::now();
-        for b in 0..batch {
-            let (qb, tb, db) = (
-                &q[b * frame_len..(b + 1) * frame_len],
-                &mut trial[b * frame_len..(b + 1) * frame_len],
-                &delta[b * dim..b * dim + frame_len],
-            );
-            tb.par_iter_mut().zip(qb).zip(db).for_each(|((t, &x), &d)| *t = x + d);
-        }
+        set_trial(q, &delta, &mut trial, (frame_len, dim), 1.0, &vec![true; batch]);
         problem.cost(&trial, &mut trial_cost);
         report.damping.push(lambda.clone());
         let mut accepted = vec![false; batch];
+        let mut step = vec![0.0; batch];
+        let mut model = vec![(0.0, 0.0); batch];
+        let mut pending = vec![false; batch];
         for b in 0..batch {
             let range = b * dim..(b + 1) * dim;
             let (gb, db, hb) = (&g[range.clone()], &delta[range.clone()], &h_diag[range]);
             let g_dot: f64 = gb.par_iter().zip(db).map(|(x, y)| x * y).sum();
             let damped: f64 = hb.par_iter().zip(db).map(|(h, d)| h * d * d).sum();
+            model[b] = (g_dot, damped);
             let predicted = 0.5 * (-g_dot + lambda[b] * damped);
             let actual = cost[b] - trial_cost[b];
             let rho = actual / predicted;
             if trial_cost[b].is_finite() && predicted > 0.0 && rho > rule.accept_ratio {
                 accepted[b] = true;
+                step[b] = 1.0;
                 cost[b] = trial_cost[b];
                 converged[b] = rule.tolerance > 0.0 && actual <= rule.tolerance * cost[b];
-                let (qb, tb) = (&mut q[b * frame_len..(b + 1) * frame_len], &trial[b * frame_len..(b + 1) * frame_len]);
-                qb.par_chunks_mut(1 << 16).zip(tb.par_chunks(1 << 16)).for_each(|(x, t)| x.copy_from_slice(t));
+                copy_trial(q, &trial, b, frame_len);
                 // powi(3) here, t * t * t in the kernel: each side keeps the
                 // expression its results were made with (the device may fuse
                 // 1 - t * t * t into one FMA, which rounds differently).
                 lambda[b] *= (1.0 - (2.0 * rho - 1.0).powi(3)).max(rule.shrink_floor);
                 growth[b] = rule.growth_initial;
             } else {
-                // Also taken for NaN/inf trial costs: the step is never written out.
-                lambda[b] *= growth[b];
-                growth[b] *= rule.growth_factor;
+                // A NaN/inf trial is never backtracked along nor written out.
+                pending[b] = trial_cost[b].is_finite() && predicted > 0.0;
             }
-            lambda[b] = lambda[b].clamp(rule.lambda_min, rule.lambda_max);
+        }
+        for a in BACKTRACK_STEPS {
+            if !pending.contains(&true) {
+                break;
+            }
+            set_trial(q, &delta, &mut trial, (frame_len, dim), a, &pending);
+            problem.cost(&trial, &mut trial_cost);
+            for b in 0..batch {
+                if !pending[b] {
+                    continue;
+                }
+                let (g_dot, damped) = model[b];
+                let rho = (cost[b] - trial_cost[b]) / predicted_decrease(a, g_dot, damped, lambda[b]);
+                if trial_cost[b].is_finite() && rho > rule.accept_ratio {
+                    // Damping and growth stay; a shortened step never counts as converged.
+                    (accepted[b], step[b], pending[b], cost[b]) = (true, a, false, trial_cost[b]);
+                    converged[b] = false;
+                    copy_trial(q, &trial, b, frame_len);
+                }
+            }
+        }
+        for b in (0..batch).filter(|&b| !accepted[b]) {
+            lambda[b] *= growth[b];
+            growth[b] *= rule.growth_factor;
+        }
+        for l in &mut lambda {
+            *l = l.clamp(rule.lambda_min, rule.lambda_max);
         }
         report.time_evaluate_s += start.elapsed().as_secs_f64();
         report.accepted.push(accepted);
+        report.step.push(step);
         report.cost_trace.push(cost.clone());
         report.iterations = iteration + 1;
         progress.advance(iteration as u64 + 1);
@@ -243,4 +288,28 @@ pub fn levenberg_marquardt<const N: usize>(
     }
     progress.finish();
     Ok(report)
+}
+
+/// trial = q + a delta for the trajectories marked in `which` (the others
+/// keep what they hold); `shape` is (frames x joints, band dimension).
+fn set_trial(q: &[f64], delta: &[f64], trial: &mut [f64], shape: (usize, usize), a: f64, which: &[bool]) {
+    let (frame_len, dim) = shape;
+    for b in (0..which.len()).filter(|&b| which[b]) {
+        let (qb, tb, db) = (
+            &q[b * frame_len..(b + 1) * frame_len],
+            &mut trial[b * frame_len..(b + 1) * frame_len],
+            &delta[b * dim..b * dim + frame_len],
+        );
+        if a == 1.0 {
+            tb.par_iter_mut().zip(qb).zip(db).for_each(|((t, &x), &d)| *t = x + d);
+        } else {
+            tb.par_iter_mut().zip(qb).zip(db).for_each(|((t, &x), &d)| *t = x + a * d);
+        }
+    }
+}
+
+/// q = trial for trajectory `b`.
+fn copy_trial(q: &mut [f64], trial: &[f64], b: usize, frame_len: usize) {
+    let (qb, tb) = (&mut q[b * frame_len..(b + 1) * frame_len], &trial[b * frame_len..(b + 1) * frame_len]);
+    qb.par_chunks_mut(1 << 16).zip(tb.par_chunks(1 << 16)).for_each(|(x, t)| x.copy_from_slice(t));
 }

@@ -20,7 +20,7 @@ pub use direct::Direct;
 pub use entry::{GpuRun, Replays, SolveOutput, Solver, SolverError, Start, solve};
 pub use frame_ik::solve_frame;
 pub use init::initialize;
-pub use lm::{LmReport, LmRule, LmSettings, Stop, levenberg_marquardt};
+pub use lm::{BACKTRACK_STEPS, LmReport, LmRule, LmSettings, Stop, levenberg_marquardt, predicted_decrease};
 pub use oracle::DenseOracle;
 pub use pcg::{Pcg, PcgSettings};
 pub use perframe::{ITERATIONS_PER_FRAME, per_frame_baseline};

@@ -83,7 +83,7 @@ int main(int argc, char** argv) {
                 }
     const unsigned per = 256, eval_blocks = (unsigned)((frames + per - 1) / per);
     std::vector<double> partial(3 * eval_blocks), cost(1, 0.0);
-    launch(eval_blocks, per, 32, [&] { evaluate(p, s, 0, q.data(), nullptr, g.data(), hdiag.data(), partial.data()); });
+    launch(eval_blocks, per, 32, [&] { evaluate(p, s, 0, q.data(), nullptr, 1.0, g.data(), hdiag.data(), partial.data()); });
     for (unsigned i = 0; i < eval_blocks; ++i) cost[0] += partial[3 * i];
     // The clearance term alone, per frame: the pairs the device visits (below
     // their margins), its cost, Gauss-Newton block (lower-packed) and gradient.

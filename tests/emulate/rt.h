@@ -17,6 +17,9 @@ dim3 blockDim, gridDim;
 using std::isfinite; using std::sqrt; using std::fabs; using std::fmax; using std::fmin; using std::max; using std::min;
 using std::floor; using std::ceil; using std::copysign;
 inline double rsqrt(double x) { return 1.0 / std::sqrt(x); }
+// Round-to-nearest arithmetic the device never fuses (the host does not fuse across calls in ISO C++).
+inline double __dmul_rn(double a, double b) { return a * b; }
+inline double __dadd_rn(double a, double b) { return a + b; }
 inline float rsqrtf(float x) { return 1.0f / std::sqrt(x); }
 inline void sincos(double a, double* s, double* c) { *s = std::sin(a); *c = std::cos(a); }
 static std::barrier<>* g_block;

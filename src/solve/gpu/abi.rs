@@ -213,6 +213,8 @@ pub struct LmState {
     pub accepted: u64,
     pub error: u64,
     pub error_pivot: u64,
+    pub step: u64,
+    pub pending: u64,
 }
 
 #[repr(C)]

@@ -42,6 +42,7 @@ pub enum Kernel {
     FrameSystems,
     Evaluate,
     Accept,
+    Backtrack,
     ConvergeCheck,
     ApplyStep,
     PerFrame,
@@ -65,11 +66,12 @@ pub enum Kernel {
 
 impl Kernel {
     /// Every kernel (loaded before a solve is captured as a graph).
-    pub const ALL: [Kernel; 23] = [
+    pub const ALL: [Kernel; 24] = [
         Kernel::LmReset,
         Kernel::FrameSystems,
         Kernel::Evaluate,
         Kernel::Accept,
+        Kernel::Backtrack,
         Kernel::ConvergeCheck,
         Kernel::ApplyStep,
         Kernel::PerFrame,
@@ -99,6 +101,7 @@ impl Kernel {
             Kernel::FrameSystems => ("frame_systems", Lm),
             Kernel::Evaluate => ("evaluate", Lm),
             Kernel::Accept => ("accept", Lm),
+            Kernel::Backtrack => ("backtrack", Lm),
             Kernel::ConvergeCheck => ("converge_check", Lm),
             Kernel::ApplyStep => ("apply_step", Lm),
             Kernel::PerFrame => ("per_frame", Lm),

@@ -16,7 +16,7 @@ use super::settings::{GpuBackend, GpuSettings};
 use super::state::StateBuffers;
 use super::{Gpu, GpuError};
 use crate::problem::Problem;
-use crate::solve::LmReport;
+use crate::solve::{BACKTRACK_STEPS, LmReport};
 
 pub(super) fn preload(gpu: &Gpu, spec: Spec) -> Result<(), GpuError> {
     for kernel in Kernel::ALL {
@@ -144,6 +144,7 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
                 &it,
                 &pq,
                 &pdelta,
+                &1.0f64,
                 &pg,
                 &phd,
                 &ppart
@@ -162,6 +163,41 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
                 &ppart,
                 &eval_per
             );
+            // Shorter steps along a rejected one; trajectories that took theirs skip them.
+            for (k, scale) in BACKTRACK_STEPS.iter().enumerate() {
+                let last = (k + 1 == BACKTRACK_STEPS.len()) as i32;
+                launch!(
+                    gpu,
+                    spec,
+                    Kernel::Evaluate,
+                    egrid,
+                    VECTOR_THREADS,
+                    &params,
+                    &st,
+                    &it,
+                    &pq,
+                    &pdelta,
+                    scale,
+                    &pg,
+                    &phd,
+                    &ppart
+                );
+                launch!(
+                    gpu,
+                    spec,
+                    Kernel::Backtrack,
+                    (batch as u32, 1, 1),
+                    VECTOR_THREADS,
+                    &params,
+                    &st,
+                    &it,
+                    &rule,
+                    scale,
+                    &last,
+                    &ppart,
+                    &eval_per
+                );
+            }
             if rule.tolerance > 0.0 {
                 launch!(gpu, spec, Kernel::ConvergeCheck, (1, 1, 1), 256, &params, &st, &it, &rule);
             }
@@ -189,6 +225,7 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
                         &start,
                         &pq,
                         &null,
+                        &1.0f64,
                         &null,
                         &null,
                         &ppart

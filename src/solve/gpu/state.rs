@@ -25,6 +25,10 @@ pub(super) struct StateBuffers {
     accepted: CudaSlice<i32>,
     /// [set, trajectory, frame, joint] of a non-positive pivot.
     error: CudaSlice<i32>,
+    /// iterations * B: the fraction of the step taken.
+    step: CudaSlice<f64>,
+    /// B: shorter steps along a rejected one are being tried.
+    pending: CudaSlice<i32>,
 }
 
 impl StateBuffers {
@@ -40,6 +44,8 @@ impl StateBuffers {
             done: arena.zeros::<i32>(1)?,
             accepted: arena.zeros::<i32>(iterations * batch)?,
             error: arena.zeros::<i32>(4)?,
+            step: arena.zeros::<f64>(iterations * batch)?,
+            pending: arena.zeros::<i32>(batch)?,
         })
     }
 
@@ -56,6 +62,8 @@ impl StateBuffers {
             accepted: ptr(gpu, &self.accepted),
             error: ptr(gpu, &self.error),
             error_pivot: ptr(gpu, &self.error_pivot),
+            step: ptr(gpu, &self.step),
+            pending: ptr(gpu, &self.pending),
         }
     }
 
@@ -86,6 +94,7 @@ impl StateBuffers {
         let trace = stream.clone_dtoh(&self.cost_trace).map_err(dl)?;
         let damping = stream.clone_dtoh(&self.damping).map_err(dl)?;
         let accepted = stream.clone_dtoh(&self.accepted).map_err(dl)?;
+        let step = stream.clone_dtoh(&self.step).map_err(dl)?;
         let done = self.done(gpu)?;
         // The device ends only by convergence or the cap (no damping-limit stop).
         let stop = if done > 0 { Stop::Converged } else { Stop::IterationCap };
@@ -96,6 +105,7 @@ impl StateBuffers {
         report.damping = (0..iterations).map(|i| damping[i * b..(i + 1) * b].to_vec()).collect();
         report.accepted =
             (0..iterations).map(|i| accepted[i * b..(i + 1) * b].iter().map(|&a| a != 0).collect()).collect();
+        report.step = (0..iterations).map(|i| step[i * b..(i + 1) * b].to_vec()).collect();
         Ok(report)
     }
 }
