@@ -85,6 +85,7 @@ struct LmRule {
     double lambda_min, lambda_max;
     double initial_damping;
     double tolerance;  // converged at this relative decrease of an accepted step; 0: never
+    double shortest_step;  // shortest fraction of a rejected step tried before lambda grows; 1: none
 };
 
 // Per-iteration LM state on the device, one slot per trajectory.

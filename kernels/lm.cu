@@ -210,7 +210,7 @@ extern "C" __global__ void accept(Params p, LmState s, int iteration, int iterat
         double t = 2.0 * rho - 1.0;
         lambda *= fmax(1.0 - t * t * t, rule.shrink_floor);
         s.growth[b] = rule.growth_initial;
-    } else if (isfinite(trial) && predicted > 0.0) {
+    } else if (rule.shortest_step < 1.0 && isfinite(trial) && predicted > 0.0) {
         // Shorter steps follow (backtrack); the damping grows only if they fail too.
         s.pending[b] = 1;
     } else {

@@ -132,7 +132,8 @@ fn settings(backend: Backend, device: DeviceChoice, iterations: usize) -> SolveS
     SolveSettings {
         backend,
         device,
-        lm: LmSettings { iterations, ..LmSettings::default() },
+        // The solve users get: shorter steps along rejected ones.
+        lm: LmSettings { iterations, backtrack: true, ..LmSettings::default() },
         ..SolveSettings::default()
     }
 }

@@ -343,7 +343,7 @@ fn the_pipelined_direct_solve_matches_spike_across_chunks() {
 fn a_rejected_step_is_tried_shorter_before_the_damping_grows() {
     let settings = PlanSettings { raster: Some("288x228".parse().unwrap()), overscan: 16, ..PlanSettings::sample() };
     let plan = Plan::new(settings, &Silent).unwrap();
-    let lm = LmSettings { iterations: 12, ..LmSettings::default() };
+    let lm = LmSettings { iterations: 12, backtrack: true, ..LmSettings::default() };
     let s = solve_plan(&plan, &SolveSettings { lm, ..SolveSettings::default() }, &Silent).unwrap();
     let (steps, trace, damping): (Vec<f64>, Vec<f64>, Vec<f64>) = (
         s.lm.step.iter().map(|v| v[0]).collect(),
@@ -362,4 +362,12 @@ fn a_rejected_step_is_tried_shorter_before_the_damping_grows() {
         assert!(trace[i + 1] < trace[i], "iteration {i}: a shortened step that lowered nothing");
     }
     assert_eq!(solve::predicted_decrease(1.0, -3.0, 2.0, 0.5), 0.5 * (3.0 + 0.5 * 2.0));
+    // The protocol (the library's default) never shortens a step.
+    let protocol = solve_plan(
+        &plan,
+        &SolveSettings { lm: LmSettings { backtrack: false, ..lm }, ..SolveSettings::default() },
+        &Silent,
+    );
+    let protocol = protocol.unwrap();
+    assert!(protocol.lm.step.iter().all(|v| v[0] == 0.0 || v[0] == 1.0), "{:?}", protocol.lm.step);
 }

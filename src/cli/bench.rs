@@ -55,8 +55,10 @@ pub fn bench(args: BenchArgs, given: &ArgMatches) -> Result<ExitCode, Failure> {
     })?;
     let plan = PlanSettings::of(&job)?;
     let mut settings = SolveSettings::of(&job)?;
-    // The protocol runs every iteration; a tolerance only where asked for here.
+    // The protocol runs every iteration of the paper's LM; a tolerance, and
+    // with it the solve `run` does (backtracking as the job says), only where asked for here.
     settings.lm.tolerance = args.solver.tol.filter(|&t| t > 0.0);
+    settings.lm.backtrack &= settings.lm.tolerance.is_some();
     settings.replays = Some(Replays { warmups: args.warmups, repeats: args.repeats });
     let pool = thread_pool(&job)?;
     println!("{}", pipeline::describe_device(Backend::Spike, settings.device, pool.current_num_threads())?);

@@ -191,6 +191,9 @@ pub struct SolverKeys {
     /// Stop once an accepted step lowers the cost by less than this
     /// fraction; 0: every iteration (the benchmark protocol).
     pub tolerance: f64,
+    /// Try a rejected LM step at 1/2, 1/4 and 1/8 of its length before the
+    /// damping grows; false: the reference paper's LM (the benchmark protocol).
+    pub backtrack: bool,
     pub segment_length: usize,
     pub deep_segment_length: usize,
     pub cg_steps: usize,
@@ -279,6 +282,7 @@ impl Default for SolverKeys {
             device: DeviceChoice::Auto,
             iterations: LmSettings::default().iterations,
             tolerance: DEFAULT_TOLERANCE,
+            backtrack: true,
             segment_length: DEFAULT_SEGMENT_LENGTH,
             deep_segment_length: DEFAULT_DEEP_SEGMENT_LENGTH,
             cg_steps: pcg.max_iterations,

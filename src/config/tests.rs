@@ -71,6 +71,7 @@ fn everything_set(dir: &Path) -> JobFile {
             device: DeviceChoice::Cpu,
             iterations: 7,
             tolerance: 1e-5,
+            backtrack: false,
             segment_length: 8,
             deep_segment_length: 3,
             cg_steps: 30,

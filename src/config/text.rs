@@ -205,6 +205,10 @@ const TABLES: &[(&str, &str, &[Key])] = &[
                 "tolerance",
                 "Stop once every accepted step lowers the cost by less than this fraction, at most `iterations` (0: every iteration, the benchmark protocol)",
             ),
+            key(
+                "backtrack",
+                "Try a rejected step at 1/2, 1/4 and 1/8 of its length before the damping grows (false: the reference paper's LM, as `bench` without --tol)",
+            ),
             key("segment_length", "spike on the GPU: superblocks per first-level segment, at most (at least 2)"),
             key(
                 "deep_segment_length",

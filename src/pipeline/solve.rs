@@ -77,6 +77,7 @@ impl SolveSettings {
             lm: LmSettings {
                 iterations: s.iterations,
                 tolerance: (s.tolerance > 0.0).then_some(s.tolerance),
+                backtrack: s.backtrack,
                 ..LmSettings::default()
             },
             weights: job.weights.clone(),

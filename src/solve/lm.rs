@@ -17,12 +17,15 @@ pub struct LmSettings {
     /// Stop early once every trajectory's relative cost decrease in an
     /// accepted step falls below this.
     pub tolerance: Option<f64>,
+    /// Try a rejected step at the fractions [`BACKTRACK_STEPS`] before the
+    /// damping grows (false: the reference paper's LM, the benchmark protocol).
+    pub backtrack: bool,
     pub initial_damping: f64,
 }
 
 impl Default for LmSettings {
     fn default() -> Self {
-        Self { iterations: 32, tolerance: None, initial_damping: LmRule::SCHEDULE.initial_damping }
+        Self { iterations: 32, tolerance: None, backtrack: false, initial_damping: LmRule::SCHEDULE.initial_damping }
     }
 }
 
@@ -42,7 +45,13 @@ impl LmSettings {
     /// The accept and damping rule these settings give, as both the CPU
     /// driver and the device kernels apply it.
     pub fn rule(&self) -> LmRule {
-        LmRule { initial_damping: self.initial_damping, tolerance: self.tolerance.unwrap_or(0.0), ..LmRule::SCHEDULE }
+        let shortest_step = if self.backtrack { BACKTRACK_STEPS[BACKTRACK_STEPS.len() - 1] } else { 1.0 };
+        LmRule {
+            initial_damping: self.initial_damping,
+            tolerance: self.tolerance.unwrap_or(0.0),
+            shortest_step,
+            ..LmRule::SCHEDULE
+        }
     }
 }
 
@@ -72,6 +81,9 @@ pub struct LmRule {
     /// A trajectory has converged once an accepted step lowers its cost by
     /// at most this fraction; 0: no early stop.
     pub tolerance: f64,
+    /// The shortest fraction of a rejected step tried (those of
+    /// [`BACKTRACK_STEPS`] down to it) before the damping grows; 1: none.
+    pub shortest_step: f64,
 }
 
 impl LmRule {
@@ -85,6 +97,7 @@ impl LmRule {
         lambda_max: 1e12,
         initial_damping: 1e-4,
         tolerance: 0.0,
+        shortest_step: 1.0,
     };
 }
 
@@ -104,6 +117,13 @@ pub const BACKTRACK_STEPS: [f64; 3] = [0.5, 0.25, 0.125];
 pub fn predicted_decrease(a: f64, g_dot: f64, damped: f64, lambda: f64) -> f64 {
     // delta^T H delta = -g.delta - lambda damped.
     -a * g_dot * (1.0 - 0.5 * a) + 0.5 * a * a * lambda * damped
+}
+
+impl LmRule {
+    /// The fractions of a rejected step this rule tries, longest first.
+    pub fn backtrack_steps(&self) -> impl Iterator<Item = f64> + '_ {
+        BACKTRACK_STEPS.into_iter().filter(|&a| a >= self.shortest_step)
+    }
 }
 
 /// Why a solve stopped.
@@ -238,10 +258,10 @@ pub fn levenberg_marquardt<const N: usize>(
                 growth[b] = rule.growth_initial;
             } else {
                 // A NaN/inf trial is never backtracked along nor written out.
-                pending[b] = trial_cost[b].is_finite() && predicted > 0.0;
+                pending[b] = rule.shortest_step < 1.0 && trial_cost[b].is_finite() && predicted > 0.0;
             }
         }
-        for a in BACKTRACK_STEPS {
+        for a in rule.backtrack_steps() {
             if !pending.contains(&true) {
                 break;
             }

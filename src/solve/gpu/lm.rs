@@ -16,7 +16,7 @@ use super::settings::{GpuBackend, GpuSettings};
 use super::state::StateBuffers;
 use super::{Gpu, GpuError};
 use crate::problem::Problem;
-use crate::solve::{BACKTRACK_STEPS, LmReport};
+use crate::solve::LmReport;
 
 pub(super) fn preload(gpu: &Gpu, spec: Spec) -> Result<(), GpuError> {
     for kernel in Kernel::ALL {
@@ -164,8 +164,9 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
                 &eval_per
             );
             // Shorter steps along a rejected one; trajectories that took theirs skip them.
-            for (k, scale) in BACKTRACK_STEPS.iter().enumerate() {
-                let last = (k + 1 == BACKTRACK_STEPS.len()) as i32;
+            let steps: Vec<f64> = rule.backtrack_steps().collect();
+            for (k, scale) in steps.iter().enumerate() {
+                let last = (k + 1 == steps.len()) as i32;
                 launch!(
                     gpu,
                     spec,
