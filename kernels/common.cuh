@@ -102,6 +102,7 @@ struct LmState {
     double* error_pivot;
     double* step;        // iterations * B: the fraction of the step taken (0: rejected)
     int* pending;        // B: the full step was rejected, shorter ones are being tried
+    int* why;            // why the solve ended at `done`: 1 converged, 2 the damping limit
 };
 
 struct Tool {

@@ -7,6 +7,7 @@ extern "C" __global__ void lm_reset(LmState s, int batch, LmRule rule) {
     int b = blockIdx.x * blockDim.x + threadIdx.x;
     if (b == 0) {
         *s.done = 0;
+        *s.why = 0;
         for (int i = 0; i < 4; ++i) s.error[i] = 0;
         *s.error_pivot = 0.0;
     }
@@ -255,16 +256,24 @@ extern "C" __global__ void backtrack(Params p, LmState s, int iteration, LmRule 
     }
 }
 
-// Marks the solve done when every trajectory converged in this iteration.
+// Ends the solve after this iteration, as the CPU driver does, when every
+// trajectory converged (why 1), or when every one not converged rejected a
+// step taken at the largest damping (why 2).
 extern "C" __global__ void converge_check(Params p, LmState s, int iteration, LmRule rule) {
-    if (finished(s, iteration) || rule.tolerance <= 0.0) return;
-    __shared__ int all;
-    if (threadIdx.x == 0) all = 1;
+    if (finished(s, iteration)) return;
+    __shared__ int all, stalled, open;
+    if (threadIdx.x == 0) all = 1, stalled = 1, open = 0;
     __syncthreads();
-    for (int b = threadIdx.x; b < p.batch; b += blockDim.x)
-        if (!s.converged[b]) atomicAnd(&all, 0);
+    for (int b = threadIdx.x; b < p.batch; b += blockDim.x) {
+        long at = (long)iteration * p.batch + b;
+        int converged = rule.tolerance > 0.0 && s.converged[b];
+        if (!converged) atomicAnd(&all, 0), atomicOr(&open, 1);
+        if (!converged && (s.accepted[at] || s.damping[at] < rule.lambda_max)) atomicAnd(&stalled, 0);
+    }
     __syncthreads();
-    if (threadIdx.x == 0 && all) *s.done = iteration + 1;
+    if (threadIdx.x != 0) return;
+    if (rule.tolerance > 0.0 && all) *s.done = iteration + 1, *s.why = 1;
+    else if (stalled && open) *s.done = iteration + 1, *s.why = 2;
 }
 
 // q += delta for trajectories whose step was accepted.

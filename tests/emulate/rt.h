@@ -47,6 +47,7 @@ template <class T> T __shfl_xor_sync(unsigned, T v, int mask) {
 }
 inline int atomicCAS(int* a, int cmp, int val) { std::lock_guard<std::mutex> l(g_atomic); int o = *a; if (o == cmp) *a = val; return o; }
 inline int atomicAnd(int* a, int v) { std::lock_guard<std::mutex> l(g_atomic); int o = *a; *a &= v; return o; }
+inline int atomicOr(int* a, int v) { std::lock_guard<std::mutex> l(g_atomic); int o = *a; *a |= v; return o; }
 template <class F> void launch(unsigned grid, unsigned block, int team, F f) {
     gridDim = {grid, 1, 1}; blockDim = {block, 1, 1}; g_team_size = team;
     for (unsigned bx = 0; bx < grid; ++bx) {

@@ -215,6 +215,7 @@ pub struct LmState {
     pub error_pivot: u64,
     pub step: u64,
     pub pending: u64,
+    pub why: u64,
 }
 
 #[repr(C)]

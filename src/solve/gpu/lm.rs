@@ -199,9 +199,7 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
                     &eval_per
                 );
             }
-            if rule.tolerance > 0.0 {
-                launch!(gpu, spec, Kernel::ConvergeCheck, (1, 1, 1), 256, &params, &st, &it, &rule);
-            }
+            launch!(gpu, spec, Kernel::ConvergeCheck, (1, 1, 1), 256, &params, &st, &it, &rule);
             launch!(gpu, spec, Kernel::ApplyStep, grid(batch * frames * N, 256), 256, &params, &st, &it, &pq, &pdelta);
             Ok(())
         };

@@ -29,6 +29,8 @@ pub(super) struct StateBuffers {
     step: CudaSlice<f64>,
     /// B: shorter steps along a rejected one are being tried.
     pending: CudaSlice<i32>,
+    /// Why the solve ended at `done`: 1 converged, 2 the damping limit.
+    why: CudaSlice<i32>,
 }
 
 impl StateBuffers {
@@ -46,6 +48,7 @@ impl StateBuffers {
             error: arena.zeros::<i32>(4)?,
             step: arena.zeros::<f64>(iterations * batch)?,
             pending: arena.zeros::<i32>(batch)?,
+            why: arena.zeros::<i32>(1)?,
         })
     }
 
@@ -64,6 +67,7 @@ impl StateBuffers {
             error_pivot: ptr(gpu, &self.error_pivot),
             step: ptr(gpu, &self.step),
             pending: ptr(gpu, &self.pending),
+            why: ptr(gpu, &self.why),
         }
     }
 
@@ -82,7 +86,7 @@ impl StateBuffers {
         }))
     }
 
-    /// The iteration count at which every trajectory converged (0: not yet); waits for the stream.
+    /// The iteration count at which the solve ended early (0: not yet); waits for the stream.
     pub(super) fn done(&self, gpu: &Gpu) -> Result<i32, GpuError> {
         Ok(gpu.stream.clone_dtoh(&self.done).map_err(GpuError::driver("download"))?[0])
     }
@@ -96,8 +100,12 @@ impl StateBuffers {
         let accepted = stream.clone_dtoh(&self.accepted).map_err(dl)?;
         let step = stream.clone_dtoh(&self.step).map_err(dl)?;
         let done = self.done(gpu)?;
-        // The device ends only by convergence or the cap (no damping-limit stop).
-        let stop = if done > 0 { Stop::Converged } else { Stop::IterationCap };
+        let why = stream.clone_dtoh(&self.why).map_err(dl)?[0];
+        let stop = match (done > 0, why) {
+            (true, 1) => Stop::Converged,
+            (true, _) => Stop::DampingLimit,
+            (false, _) => Stop::IterationCap,
+        };
         let iterations = if done > 0 { done as usize } else { iterations };
         let b = batch;
         let mut report = LmReport { iterations, stop, ..Default::default() };
