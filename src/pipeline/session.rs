@@ -128,6 +128,9 @@ pub struct SolveRecord {
     pub iterations: usize,
     /// LM iterations of the session's last cold solve.
     pub cold_iterations: usize,
+    /// A warm start that ended outside tolerance, so the pose was solved
+    /// cold too (the better of the two is this record's): its iterations.
+    pub warm_miss: Option<usize>,
     pub final_cost: f64,
     pub metrics: TrajectoryMetrics,
     pub joints: Vec<String>,
@@ -142,10 +145,10 @@ impl std::fmt::Display for SolveRecord {
             "solve {} ({}): plan {:.2} s, solve {:.2} s, {} iterations ",
             self.index, self.cause, self.plan_s, self.solve_s, self.iterations
         )?;
-        if self.warm {
-            write!(f, "warm (cold took {})", self.cold_iterations)?;
-        } else {
-            write!(f, "cold")?;
+        match (self.warm, self.warm_miss) {
+            (true, _) => write!(f, "warm (cold took {})", self.cold_iterations)?,
+            (false, Some(warm)) => write!(f, "cold (the warm start ended outside tolerance after {warm})")?,
+            (false, None) => write!(f, "cold")?,
         }
         write!(
             f,
@@ -207,10 +210,25 @@ impl Session {
         let moved = if pose == self.plan.settings.pose { None } else { Some(self.plan.reposed(pose)?) };
         let plan_s = start.elapsed().as_secs_f64();
         let plan = moved.as_ref().unwrap_or(&self.plan);
-        let from = SolveFrom { rest: Some(&self.solution.rest), warm: (!cold).then_some(&self.solution) };
-        let solution = solve::solve_plan_from(plan, &self.settings, from, progress)?;
-        let cold_iterations = if cold { solution.lm.iterations } else { self.last.cold_iterations };
-        self.last = record(self.last.index + 1, cause, !cold, plan_s, &solution, cold_iterations, plan);
+        let rest = Some(self.solution.rest.as_slice());
+        let from = SolveFrom { rest, warm: (!cold).then_some(&self.solution) };
+        let mut solution = solve::solve_plan_from(plan, &self.settings, from, progress)?;
+        // A warm start can lead into a worse minimum (beside a clamp, after a turn): one that
+        // ends outside tolerance is solved again cold, and the better result is kept.
+        let mut warm_miss = None;
+        if !cold && !solution.verdict.tracking.ok {
+            let again = solve::solve_plan_from(plan, &self.settings, SolveFrom { rest, warm: None }, progress)?;
+            warm_miss = Some(solution.lm.iterations);
+            let spent = solution.time_solve_s + again.time_solve_s;
+            if keep_cold(&solution, &again) {
+                solution = again;
+            }
+            solution.time_solve_s = spent;
+        }
+        let warm = !cold && warm_miss.is_none();
+        let cold_iterations = if warm { self.last.cold_iterations } else { solution.lm.iterations };
+        self.last = record(self.last.index + 1, cause, warm, plan_s, &solution, cold_iterations, plan);
+        self.last.warm_miss = warm_miss;
         if let Some(plan) = moved {
             self.plan = plan;
         }
@@ -324,15 +342,39 @@ fn record(
         solve_s: solution.time_solve_s,
         iterations: solution.lm.iterations,
         cold_iterations,
+        warm_miss: None,
         final_cost: solution.final_cost,
         metrics: solution.metrics.clone(),
         joints: plan.chain.joint_names().into_iter().map(String::from).collect(),
     }
 }
 
+/// Whether the cold solve's result beats the warm one's: inside tolerance
+/// first, then the lower cost.
+fn keep_cold(warm: &Solution, cold: &Solution) -> bool {
+    prefer_second((warm.verdict.tracking.ok, warm.final_cost), (cold.verdict.tracking.ok, cold.final_cost))
+}
+
+/// (inside tolerance, cost) pairs: is the second the better result.
+fn prefer_second(first: (bool, f64), second: (bool, f64)) -> bool {
+    match (first.0, second.0) {
+        (false, true) => true,
+        (true, false) => false,
+        _ => second.1 < first.1,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_result_inside_tolerance_wins_then_the_lower_cost() {
+        assert!(prefer_second((false, 10.0), (true, 40.0)));
+        assert!(!prefer_second((true, 40.0), (false, 10.0)));
+        assert!(prefer_second((false, 40.0), (false, 30.0)));
+        assert!(!prefer_second((true, 29.0), (true, 30.0)));
+    }
 
     #[test]
     fn changes_move_and_turn_the_pose() {
