@@ -115,6 +115,44 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
         gpu.stream.synchronize().map_err(GpuError::driver("upload"))?;
         let b32 = batch as i32;
         let (start, null) = (-1i32, 0u64);
+        // The trial cost at q + scale delta (delta 0: at q) and the decision on it, for iteration `it`.
+        let evaluate = |it: i32, delta: u64, scale: &f64, g: u64, hd: u64| -> Result<(), GpuError> {
+            launch!(
+                gpu,
+                spec,
+                Kernel::Evaluate,
+                egrid,
+                VECTOR_THREADS,
+                &params,
+                &st,
+                &it,
+                &pq,
+                &delta,
+                scale,
+                &g,
+                &hd,
+                &ppart
+            );
+            Ok(())
+        };
+        let accept = |it: i32| -> Result<(), GpuError> {
+            let one_per_trajectory = (batch as u32, 1, 1);
+            launch!(
+                gpu,
+                spec,
+                Kernel::Accept,
+                one_per_trajectory,
+                VECTOR_THREADS,
+                &params,
+                &st,
+                &it,
+                &iterations,
+                &rule,
+                &ppart,
+                &eval_per
+            );
+            Ok(())
+        };
         // One LM iteration's launches, for iteration `it`.
         let iteration = |it: i32| -> Result<(), GpuError> {
             launch!(
@@ -133,56 +171,13 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
                 &phd
             );
             linear.record(gpu, &params, &st, it, band0, pg, -1.0, pdelta)?;
-            launch!(
-                gpu,
-                spec,
-                Kernel::Evaluate,
-                egrid,
-                VECTOR_THREADS,
-                &params,
-                &st,
-                &it,
-                &pq,
-                &pdelta,
-                &1.0f64,
-                &pg,
-                &phd,
-                &ppart
-            );
-            launch!(
-                gpu,
-                spec,
-                Kernel::Accept,
-                (batch as u32, 1, 1),
-                VECTOR_THREADS,
-                &params,
-                &st,
-                &it,
-                &iterations,
-                &rule,
-                &ppart,
-                &eval_per
-            );
+            evaluate(it, pdelta, &1.0, pg, phd)?;
+            accept(it)?;
             // Shorter steps along a rejected one; trajectories that took theirs skip them.
             let steps: Vec<f64> = rule.backtrack_steps().collect();
             for (k, scale) in steps.iter().enumerate() {
                 let last = (k + 1 == steps.len()) as i32;
-                launch!(
-                    gpu,
-                    spec,
-                    Kernel::Evaluate,
-                    egrid,
-                    VECTOR_THREADS,
-                    &params,
-                    &st,
-                    &it,
-                    &pq,
-                    &pdelta,
-                    scale,
-                    &pg,
-                    &phd,
-                    &ppart
-                );
+                evaluate(it, pdelta, scale, pg, phd)?;
                 launch!(
                     gpu,
                     spec,
@@ -213,36 +208,8 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
                     // Warm starts (pcg) begin from zero in every solve, as on the CPU.
                     gpu.stream.memset_zeros(&mut b.delta).map_err(GpuError::driver("memset"))?;
                     launch!(gpu, spec, Kernel::LmReset, grid(batch, 64), 64, &st, &b32, &rule);
-                    launch!(
-                        gpu,
-                        spec,
-                        Kernel::Evaluate,
-                        egrid,
-                        VECTOR_THREADS,
-                        &params,
-                        &st,
-                        &start,
-                        &pq,
-                        &null,
-                        &1.0f64,
-                        &null,
-                        &null,
-                        &ppart
-                    );
-                    launch!(
-                        gpu,
-                        spec,
-                        Kernel::Accept,
-                        (batch as u32, 1, 1),
-                        VECTOR_THREADS,
-                        &params,
-                        &st,
-                        &start,
-                        &iterations,
-                        &rule,
-                        &ppart,
-                        &eval_per
-                    );
+                    evaluate(start, null, &1.0, null, null)?;
+                    accept(start)?;
                 }
                 range.clone().try_for_each(|it| iteration(it as i32))
             })?);
