@@ -12,7 +12,7 @@ export ENGRAVE_KERNEL_CACHE=/tmp/engrave-kernels
 e=./.gpu/engrave
 save() { tar czf "$final/all.tgz" -C "$out" . ; }
 nvidia-smi --query-gpu=name,driver_version,memory.total,clocks.max.sm --format=csv,noheader | tee "$out/card.txt"
-timeout 150 ./.gpu/gpu-tests tolerance spike_and_direct the_sample six_joint 2>&1 | tail -30 | tee "$out/tests.log"
+timeout 200 ./.gpu/gpu-tests 2>&1 | tail -30 | tee "$out/tests.log"
 save
 builds=(a); [ -n "${ENGRAVE_B:-}" ] && builds=(a b)
 for i in 1 2; do
