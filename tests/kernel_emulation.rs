@@ -9,7 +9,10 @@
 //! included (the clearance term itself bit for bit, in a cell where every
 //! kind of pair is active), and pcg (kernels/pcg.cu, fused and per step)
 //! solves its damped system like the CPU's direct solve
-//! (tests/emulate/lm_driver.cpp). It catches indexing and synchronization
+//! (tests/emulate/lm_driver.cpp); and the LM's decisions (accept, the
+//! shorter steps of backtrack, converge_check's stops, apply_step) follow the
+//! CPU driver's rule on a scripted iteration (tests/emulate/decide_driver.cpp).
+//! It catches indexing and synchronization
 //! mistakes where there is no GPU; it needs a C++20 compiler ($CXX, else
 //! c++) and reports itself skipped without one.
 
@@ -387,7 +390,8 @@ fn main() {
         println!("test {name} ... skipped: no C++20 compiler with <barrier> ($CXX, else c++)");
         println!("test lm_and_pcg_kernels_match_the_cpu ... skipped: no C++20 compiler");
         println!("test clearance_kernels_match_the_cpu ... skipped: no C++20 compiler");
-        println!("\nkernel emulation: 0 passed, 0 failed, 3 skipped");
+        println!("test lm_decision_kernels_follow_the_rule ... skipped: no C++20 compiler");
+        println!("\nkernel emulation: 0 passed, 0 failed, 4 skipped");
         return;
     };
     // Teams of 8, 16 and 32; velocity + acceleration, and up to jerk; f64 and f32.
@@ -401,5 +405,14 @@ fn main() {
     println!("test lm_and_pcg_kernels_match_the_cpu ... ok");
     clearance_kernels_match_the_cpu(&exe, spec, dir.path());
     println!("test clearance_kernels_match_the_cpu ... ok");
-    println!("\nkernel emulation: 3 passed, 0 failed, 0 skipped");
+    let decide = build(&cxx, dir.path(), spec, &["kernels/lm.cu"], "tests/emulate/decide_driver.cpp", "decide");
+    let ran = Command::new(&decide).output().unwrap();
+    assert!(
+        ran.status.success(),
+        "decision kernels: {}{}",
+        String::from_utf8_lossy(&ran.stdout),
+        String::from_utf8_lossy(&ran.stderr)
+    );
+    println!("test lm_decision_kernels_follow_the_rule ... ok");
+    println!("\nkernel emulation: 4 passed, 0 failed, 0 skipped");
 }
