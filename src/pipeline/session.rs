@@ -182,7 +182,7 @@ impl Session {
         let plan = Plan::new(PlanSettings::of(&job)?, progress)?;
         let plan_s = start.elapsed().as_secs_f64();
         let solution = solve::solve_plan(&plan, &settings, progress)?;
-        let last = record(1, "start".into(), false, plan_s, &solution, solution.lm.iterations, &plan);
+        let last = record(1, "start".into(), (false, None), plan_s, &solution, solution.lm.iterations, &plan);
         Ok(Self { job, settings, plan, solution, last })
     }
 
@@ -227,8 +227,8 @@ impl Session {
         }
         let warm = !cold && warm_miss.is_none();
         let cold_iterations = if warm { self.last.cold_iterations } else { solution.lm.iterations };
-        self.last = record(self.last.index + 1, cause, warm, plan_s, &solution, cold_iterations, plan);
-        self.last.warm_miss = warm_miss;
+        let index = self.last.index + 1;
+        self.last = record(index, cause, (warm, warm_miss), plan_s, &solution, cold_iterations, plan);
         if let Some(plan) = moved {
             self.plan = plan;
         }
@@ -325,10 +325,11 @@ impl SessionRecording {
     }
 }
 
+/// One solve's record; `start` is (a warm start kept, the iterations of a warm start that missed).
 fn record(
     index: usize,
     cause: String,
-    warm: bool,
+    (warm, warm_miss): (bool, Option<usize>),
     plan_s: f64,
     solution: &Solution,
     cold_iterations: usize,
@@ -342,7 +343,7 @@ fn record(
         solve_s: solution.time_solve_s,
         iterations: solution.lm.iterations,
         cold_iterations,
-        warm_miss: None,
+        warm_miss,
         final_cost: solution.final_cost,
         metrics: solution.metrics.clone(),
         joints: plan.chain.joint_names().into_iter().map(String::from).collect(),

@@ -99,6 +99,11 @@ impl LmRule {
         tolerance: 0.0,
         shortest_step: 1.0,
     };
+
+    /// The fractions of a rejected step this rule tries, longest first.
+    pub fn backtrack_steps(&self) -> impl Iterator<Item = f64> + '_ {
+        BACKTRACK_STEPS.into_iter().filter(|&a| a >= self.shortest_step)
+    }
 }
 
 /// Fractions of a rejected step tried in turn before the damping grows (a
@@ -117,13 +122,6 @@ pub const BACKTRACK_STEPS: [f64; 3] = [0.5, 0.25, 0.125];
 pub fn predicted_decrease(a: f64, g_dot: f64, damped: f64, lambda: f64) -> f64 {
     // delta^T H delta = -g.delta - lambda damped.
     -a * g_dot * (1.0 - 0.5 * a) + 0.5 * a * a * lambda * damped
-}
-
-impl LmRule {
-    /// The fractions of a rejected step this rule tries, longest first.
-    pub fn backtrack_steps(&self) -> impl Iterator<Item = f64> + '_ {
-        BACKTRACK_STEPS.into_iter().filter(|&a| a >= self.shortest_step)
-    }
 }
 
 /// Why a solve stopped.
@@ -320,11 +318,8 @@ fn set_trial(q: &[f64], delta: &[f64], trial: &mut [f64], shape: (usize, usize),
             &mut trial[b * frame_len..(b + 1) * frame_len],
             &delta[b * dim..b * dim + frame_len],
         );
-        if a == 1.0 {
-            tb.par_iter_mut().zip(qb).zip(db).for_each(|((t, &x), &d)| *t = x + d);
-        } else {
-            tb.par_iter_mut().zip(qb).zip(db).for_each(|((t, &x), &d)| *t = x + a * d);
-        }
+        // a * d is exact for a = 1 and the powers of two of BACKTRACK_STEPS.
+        tb.par_iter_mut().zip(qb).zip(db).for_each(|((t, &x), &d)| *t = x + a * d);
     }
 }
 
