@@ -156,3 +156,43 @@ fn direct_from_both_ends_names_a_failing_pivot_on_either_side_and_in_the_middle(
         assert_eq!((trajectory, frame, joint), (0, 2 * block + 1, 5), "block {block}: {err}");
     }
 }
+
+/// An m x m SPD block's lower Cholesky factor and a coupling block, upper
+/// triangular or dense.
+fn factor_and_coupling<const M: usize>(rng: &mut StdRng, upper: bool) -> (Vec<f64>, Vec<f64>) {
+    let mut c = vec![0.0; M * M];
+    for col in 0..M {
+        for row in col..M {
+            c[col * M + row] = if row == col { rng.random_range(0.5..2.0) } else { rng.random_range(-1.0..1.0) };
+        }
+    }
+    let l = (0..M * M).map(|i| if !upper || i % M <= i / M { rng.random_range(-1.0..1.0) } else { 0.0 }).collect();
+    (c, l)
+}
+
+#[test]
+fn the_triangular_coupling_kernels_match_the_full_ones_bit_for_bit_and_only_take_triangular_blocks() {
+    use engrave::band::kernels::{coupling_to_w, is_upper, solve_right_lower_t_fixed, sub_coupling, sub_outer_fixed};
+    fn case<const M: usize>(rng: &mut StdRng, upper: bool) {
+        let (c, l) = factor_and_coupling::<M>(rng, upper);
+        assert_eq!(is_upper::<M>(&l), upper);
+        let (mut w, mut w_full) = (l.clone(), l.clone());
+        coupling_to_w::<M>(&c, &mut w);
+        solve_right_lower_t_fixed::<M>(&c, &mut w_full);
+        assert_eq!(w, w_full, "m {M} upper {upper}: W");
+        assert_eq!(is_upper::<M>(&w), upper, "m {M}: W keeps L's shape");
+        let s0: Vec<f64> = (0..M * M).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let (mut s, mut s_full) = (s0.clone(), s0);
+        sub_coupling::<M>(&w, &mut s);
+        sub_outer_fixed::<M>(&w_full, &mut s_full);
+        assert_eq!(s, s_full, "m {M} upper {upper}: S - W W^T");
+    }
+    let mut rng = StdRng::seed_from_u64(31);
+    for upper in [true, false] {
+        for _ in 0..20 {
+            case::<7>(&mut rng, upper);
+            case::<14>(&mut rng, upper);
+            case::<21>(&mut rng, upper);
+        }
+    }
+}

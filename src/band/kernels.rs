@@ -179,12 +179,13 @@ pub fn gemv_t_sub(m: usize, a: &[f64], x: &[f64], y: &mut [f64]) {
 }
 
 /// Solves W C^T = L for W in place of `l`, with full-length column
-/// operations of a compile-time size `M` (vectorizes; ignores zeros).
+/// operations of a compile-time size `M` (vectorizes; ignores zeros), each
+/// column of W accumulated in registers.
 #[inline(always)]
 pub fn solve_right_lower_t_fixed<const M: usize>(c: &[f64], l: &mut [f64]) {
     for j in 0..M {
         let (done, rest) = l.split_at_mut(j * M);
-        let col: &mut [f64; M] = (&mut rest[..M]).try_into().expect("block column of length M");
+        let mut col: [f64; M] = rest[..M].try_into().expect("block column of length M");
         for p in 0..j {
             let f = c[p * M + j];
             let wp: &[f64; M] = (&done[p * M..(p + 1) * M]).try_into().expect("block column of length M");
@@ -193,23 +194,129 @@ pub fn solve_right_lower_t_fixed<const M: usize>(c: &[f64], l: &mut [f64]) {
             }
         }
         let inv = 1.0 / c[j * M + j];
-        for v in col.iter_mut() {
-            *v *= inv;
+        for (out, v) in rest[..M].iter_mut().zip(col) {
+            *out = v * inv;
         }
     }
 }
 
-/// S -= W W^T (whole block) with full-length column operations of size `M`.
+/// S -= W W^T (whole block) with full-length column operations of size `M`:
+/// each column of S accumulated in registers over the columns of W (the
+/// same subtractions, in the same order, per entry, as one rank-1 update
+/// after another).
 #[inline(always)]
 pub fn sub_outer_fixed<const M: usize>(w: &[f64], s: &mut [f64]) {
-    for p in 0..M {
-        let wp: &[f64; M] = (&w[p * M..(p + 1) * M]).try_into().expect("block column of length M");
-        for c in 0..M {
-            let f = wp[c];
-            let sc: &mut [f64; M] = (&mut s[c * M..(c + 1) * M]).try_into().expect("block column of length M");
+    for c in 0..M {
+        let mut acc: [f64; M] = s[c * M..(c + 1) * M].try_into().expect("block column of length M");
+        for p in 0..M {
+            let f = w[p * M + c];
+            let wp: &[f64; M] = (&w[p * M..(p + 1) * M]).try_into().expect("block column of length M");
             for r in 0..M {
-                sc[r] -= f * wp[r];
+                acc[r] -= f * wp[r];
             }
         }
+        s[c * M..(c + 1) * M].copy_from_slice(&acc);
     }
+}
+
+/// [`cholesky`] of a compile-time size: left-looking, each column
+/// accumulated in registers over full-length columns of the factor so far
+/// (the same subtractions per entry, in the same order; the rows above the
+/// diagonal of the accumulator are not stored).
+#[inline(always)]
+pub fn cholesky_fixed<const M: usize>(a: &mut [f64]) -> Result<(), NonPositivePivot> {
+    for j in 0..M {
+        let (done, rest) = a.split_at_mut(j * M);
+        let mut col: [f64; M] = rest[..M].try_into().expect("block column of length M");
+        for p in 0..j {
+            let f = done[p * M + j];
+            let cp: &[f64; M] = (&done[p * M..(p + 1) * M]).try_into().expect("block column of length M");
+            for r in 0..M {
+                col[r] -= f * cp[r];
+            }
+        }
+        let pivot = col[j];
+        if !(pivot > 0.0 && pivot.is_finite()) {
+            return Err(NonPositivePivot { row: j, value: pivot });
+        }
+        let d = pivot.sqrt();
+        let inv = 1.0 / d;
+        rest[j] = d;
+        for r in j + 1..M {
+            rest[r] = col[r] * inv;
+        }
+    }
+    Ok(())
+}
+
+/// Whether a block is upper triangular (exact zeros below the diagonal): a
+/// coupling block is, when superblocks are as long as the longest stencil
+/// (a frame couples only to frames of the next block at or past its own
+/// place in it, and only joint to same joint).
+#[inline(always)]
+pub fn is_upper<const M: usize>(a: &[f64]) -> bool {
+    (0..M).all(|c| a[c * M + c + 1..(c + 1) * M].iter().all(|&v| v == 0.0))
+}
+
+/// Rows 0..=p of a column, rounded up to whole 4-wide vectors (the rows
+/// past p of an upper-triangular block are exact zeros, so the extra rows
+/// change nothing).
+#[inline(always)]
+fn upper_rows<const M: usize>(p: usize) -> usize {
+    (p + 1).next_multiple_of(4).min(M)
+}
+
+/// [`solve_right_lower_t_fixed`] for an upper-triangular L, whose W is upper
+/// triangular too: column j of W needs columns p < j over rows 0..=p only
+/// (a third of the work). Bit-identical to the full kernel.
+#[inline(always)]
+pub fn solve_right_lower_t_upper<const M: usize>(c: &[f64], l: &mut [f64]) {
+    for j in 0..M {
+        let (done, rest) = l.split_at_mut(j * M);
+        let mut col: [f64; M] = rest[..M].try_into().expect("block column of length M");
+        for p in 0..j {
+            let f = c[p * M + j];
+            let n = upper_rows::<M>(p);
+            for (x, &w) in col[..n].iter_mut().zip(&done[p * M..p * M + n]) {
+                *x -= f * w;
+            }
+        }
+        let inv = 1.0 / c[j * M + j];
+        let n = upper_rows::<M>(j);
+        for (out, v) in rest[..n].iter_mut().zip(col) {
+            *out = v * inv;
+        }
+    }
+}
+
+/// [`sub_outer_fixed`] for an upper-triangular W: column c of S takes the
+/// columns p >= c of W (W(c, p) is zero for p < c), over rows 0..=p only.
+/// Bit-identical to the full kernel.
+#[inline(always)]
+pub fn sub_outer_upper<const M: usize>(w: &[f64], s: &mut [f64]) {
+    for c in 0..M {
+        let mut acc: [f64; M] = s[c * M..(c + 1) * M].try_into().expect("block column of length M");
+        for p in c..M {
+            let f = w[p * M + c];
+            let n = upper_rows::<M>(p);
+            for (x, &y) in acc[..n].iter_mut().zip(&w[p * M..p * M + n]) {
+                *x -= f * y;
+            }
+        }
+        s[c * M..(c + 1) * M].copy_from_slice(&acc);
+    }
+}
+
+/// W C^T = L in place of `l` with a compile-time size: the upper-triangular
+/// kernel when L is upper triangular, else the full one.
+#[inline(always)]
+pub fn coupling_to_w<const M: usize>(c: &[f64], l: &mut [f64]) {
+    if is_upper::<M>(l) { solve_right_lower_t_upper::<M>(c, l) } else { solve_right_lower_t_fixed::<M>(c, l) }
+}
+
+/// S -= W W^T with a compile-time size, skipping W's zero lower triangle
+/// when it has one.
+#[inline(always)]
+pub fn sub_coupling<const M: usize>(w: &[f64], s: &mut [f64]) {
+    if is_upper::<M>(w) { sub_outer_upper::<M>(w, s) } else { sub_outer_fixed::<M>(w, s) }
 }

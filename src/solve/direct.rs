@@ -81,7 +81,7 @@ fn factor_m<const M: usize>(
         if M == 0 {
             kernels::solve_right_lower_t(m, c, l, &mut extents[(start - 1) * m..start * m]);
         } else {
-            kernels::solve_right_lower_t_fixed::<M>(c, l);
+            kernels::coupling_to_w::<M>(c, l);
         }
     }
     for i in start..end {
@@ -92,10 +92,11 @@ fn factor_m<const M: usize>(
             if M == 0 {
                 kernels::sub_outer(m, w, &extents[(i - 1) * m..i * m], d);
             } else {
-                kernels::sub_outer_fixed::<M>(w, d);
+                kernels::sub_coupling::<M>(w, d);
             }
         }
-        kernels::cholesky(m, d).map_err(|p| origin.error(m, i, p))?;
+        let factored = if M == 0 { kernels::cholesky(m, d) } else { kernels::cholesky_fixed::<M>(d) };
+        factored.map_err(|p| origin.error(m, i, p))?;
         if let Some(x) = x.as_deref_mut() {
             if i > 0 {
                 let (done, rest) = x.split_at_mut(i * m);
@@ -108,7 +109,7 @@ fn factor_m<const M: usize>(
             if M == 0 {
                 kernels::solve_right_lower_t(m, d, l, &mut extents[i * m..(i + 1) * m]);
             } else {
-                kernels::solve_right_lower_t_fixed::<M>(d, l);
+                kernels::coupling_to_w::<M>(d, l);
             }
         }
     }
@@ -129,6 +130,18 @@ pub(crate) fn forward(m: usize, blocks: usize, c: &[f64], w: &[f64], x: &mut [f6
 
 /// Backward substitution with factors from [`factor`].
 pub(crate) fn backward(m: usize, blocks: usize, c: &[f64], w: &[f64], x: &mut [f64]) {
+    match m {
+        7 => backward_m::<7>(7, blocks, c, w, x),
+        14 => backward_m::<14>(14, blocks, c, w, x),
+        21 => backward_m::<21>(21, blocks, c, w, x),
+        _ => backward_m::<0>(m, blocks, c, w, x),
+    }
+}
+
+/// [`backward`] specialized for block size `M` (constant loop bounds; 0: any).
+#[inline(always)]
+fn backward_m<const M: usize>(m: usize, blocks: usize, c: &[f64], w: &[f64], x: &mut [f64]) {
+    let m = if M == 0 { m } else { M };
     let len = m * m;
     for i in (0..blocks).rev() {
         if i + 1 < blocks {
