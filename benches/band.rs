@@ -2,8 +2,7 @@
 //! block-tridiagonal system shaped like the sample's (m = 14: 7 joints, 2
 //! frames per superblock, triangular couplings), median of 5 solves, in one
 //! run so that backends compare as ratios; then the LM's pipelined direct
-//! solve from both ends, with triangular couplings (the triangular kernels)
-//! and with dense ones (the full kernels: the same work as before them).
+//! solve from both ends (assembly here: a copy of the system's blocks).
 
 use std::time::Instant;
 
@@ -18,7 +17,7 @@ fn uniform(state: &mut u64) -> f64 {
     (*state >> 11) as f64 / (1u64 << 52) as f64 - 1.0
 }
 
-fn system(blocks: usize, triangular: bool) -> BlockTridiagonal {
+fn system(blocks: usize) -> BlockTridiagonal {
     let mut a = BlockTridiagonal::zeros(1, blocks, 7, 2);
     let m = a.m;
     let mut state = 0x9e3779b97f4a7c15;
@@ -34,7 +33,7 @@ fn system(blocks: usize, triangular: bool) -> BlockTridiagonal {
         }
         if i + 1 < blocks {
             for c in 0..m {
-                for r in 0..if triangular { c + 1 } else { m } {
+                for r in 0..=c {
                     a.lower[range.start + c * m + r] = uniform(&mut state);
                 }
             }
@@ -46,7 +45,7 @@ fn system(blocks: usize, triangular: bool) -> BlockTridiagonal {
 fn main() {
     println!("{:>9} {:>8} {:>12} {:>14}", "blocks", "backend", "solve_ms", "ns_per_block");
     for blocks in [4096, 65536, 540_000] {
-        let a = system(blocks, true);
+        let a = system(blocks);
         let rhs: Vec<f64> = (0..a.dim()).map(|i| ((i * 7919) % 1000) as f64 / 1000.0).collect();
         let mut x = vec![0.0; rhs.len()];
         let mut backends: Vec<Box<dyn LinearSolver>> = vec![
@@ -67,10 +66,10 @@ fn main() {
             println!("{blocks:>9} {:>8} {:>12.2} {:>14.0}", solver.name(), t * 1e3, t * 1e9 / blocks as f64);
         }
     }
-    println!("\n{:>9} {:>12} {:>12} {:>14}", "blocks", "couplings", "solve_ms", "ns_per_block");
+    println!("\n{:>9} {:>12} {:>12} {:>14}", "blocks", "pipelined", "solve_ms", "ns_per_block");
     let blocks = 540_000;
-    for triangular in [true, false, true, false] {
-        let a = system(blocks, triangular);
+    {
+        let a = system(blocks);
         let (m, len) = (a.m, a.block_len());
         let g: Vec<f64> = (0..a.dim()).map(|i| ((i * 7919) % 1000) as f64 / 1000.0).collect();
         let assemble = |range: std::ops::Range<usize>, d: &mut [f64], l: &mut [f64], gc: &mut [f64], hc: &mut [f64]| {
@@ -90,7 +89,6 @@ fn main() {
         }
         times.sort_by(f64::total_cmp);
         let t = times[2];
-        let kind = if triangular { "triangular" } else { "dense" };
-        println!("{blocks:>9} {kind:>12} {:>12.2} {:>14.0}", t * 1e3, t * 1e9 / blocks as f64);
+        println!("{blocks:>9} {:>12} {:>12.2} {:>14.0}", "direct", t * 1e3, t * 1e9 / blocks as f64);
     }
 }

@@ -157,42 +157,85 @@ fn direct_from_both_ends_names_a_failing_pivot_on_either_side_and_in_the_middle(
     }
 }
 
-/// An m x m SPD block's lower Cholesky factor and a coupling block, upper
-/// triangular or dense.
-fn factor_and_coupling<const M: usize>(rng: &mut StdRng, upper: bool) -> (Vec<f64>, Vec<f64>) {
-    let mut c = vec![0.0; M * M];
-    for col in 0..M {
-        for row in col..M {
-            c[col * M + row] = if row == col { rng.random_range(0.5..2.0) } else { rng.random_range(-1.0..1.0) };
+/// References for the register-blocked kernels: one rank-1 update after
+/// another (S, W) and the right-looking Cholesky, as written before them.
+fn reference_sub_outer(m: usize, w: &[f64], s: &mut [f64]) {
+    for p in 0..m {
+        for c in 0..m {
+            for r in 0..m {
+                s[c * m + r] -= w[p * m + c] * w[p * m + r];
+            }
         }
     }
-    let l = (0..M * M).map(|i| if !upper || i % M <= i / M { rng.random_range(-1.0..1.0) } else { 0.0 }).collect();
-    (c, l)
+}
+
+fn reference_to_w(m: usize, c: &[f64], l: &mut [f64]) {
+    for j in 0..m {
+        for p in 0..j {
+            for r in 0..m {
+                l[j * m + r] -= c[p * m + j] * l[p * m + r];
+            }
+        }
+        let inv = 1.0 / c[j * m + j];
+        for r in 0..m {
+            l[j * m + r] *= inv;
+        }
+    }
+}
+
+fn reference_cholesky(m: usize, a: &mut [f64]) {
+    for j in 0..m {
+        let d = a[j * m + j].sqrt();
+        a[j * m + j] = d;
+        let inv = 1.0 / d;
+        for r in j + 1..m {
+            a[j * m + r] *= inv;
+        }
+        for c in j + 1..m {
+            for r in c..m {
+                a[c * m + r] -= a[j * m + c] * a[j * m + r];
+            }
+        }
+    }
 }
 
 #[test]
-fn the_triangular_coupling_kernels_match_the_full_ones_bit_for_bit_and_only_take_triangular_blocks() {
-    use engrave::band::kernels::{coupling_to_w, is_upper, solve_right_lower_t_fixed, sub_coupling, sub_outer_fixed};
-    fn case<const M: usize>(rng: &mut StdRng, upper: bool) {
-        let (c, l) = factor_and_coupling::<M>(rng, upper);
-        assert_eq!(is_upper::<M>(&l), upper);
-        let (mut w, mut w_full) = (l.clone(), l.clone());
-        coupling_to_w::<M>(&c, &mut w);
-        solve_right_lower_t_fixed::<M>(&c, &mut w_full);
-        assert_eq!(w, w_full, "m {M} upper {upper}: W");
-        assert_eq!(is_upper::<M>(&w), upper, "m {M}: W keeps L's shape");
-        let s0: Vec<f64> = (0..M * M).map(|_| rng.random_range(-1.0..1.0)).collect();
-        let (mut s, mut s_full) = (s0.clone(), s0);
-        sub_coupling::<M>(&w, &mut s);
-        sub_outer_fixed::<M>(&w_full, &mut s_full);
-        assert_eq!(s, s_full, "m {M} upper {upper}: S - W W^T");
+fn the_register_blocked_kernels_match_one_update_after_another_bit_for_bit() {
+    use engrave::band::kernels::{NonPositivePivot, cholesky_fixed, solve_right_lower_t_fixed, sub_outer_fixed};
+    fn case<const M: usize>(rng: &mut StdRng) {
+        let g: Vec<f64> = (0..M * M).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let mut a = vec![0.0; M * M];
+        for c in 0..M {
+            for r in 0..M {
+                a[c * M + r] =
+                    (0..M).map(|p| g[p * M + r] * g[p * M + c]).sum::<f64>() + if r == c { 1.0 } else { 0.0 };
+            }
+        }
+        let (mut c, mut c_ref) = (a.clone(), a.clone());
+        cholesky_fixed::<M>(&mut c).unwrap();
+        reference_cholesky(M, &mut c_ref);
+        for col in 0..M {
+            assert_eq!(c[col * M + col..(col + 1) * M], c_ref[col * M + col..(col + 1) * M], "m {M}: C column {col}");
+            assert_eq!(c[col * M..col * M + col], a[col * M..col * M + col], "m {M}: the upper triangle is kept");
+        }
+        let l: Vec<f64> = (0..M * M).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let (mut w, mut w_ref) = (l.clone(), l);
+        solve_right_lower_t_fixed::<M>(&c, &mut w);
+        reference_to_w(M, &c, &mut w_ref);
+        assert_eq!(w, w_ref, "m {M}: W");
+        let (mut s, mut s_ref) = (a.clone(), a);
+        sub_outer_fixed::<M>(&w, &mut s);
+        reference_sub_outer(M, &w, &mut s_ref);
+        assert_eq!(s, s_ref, "m {M}: S - W W^T");
+        // A non-positive pivot is named by its row.
+        let mut bad = vec![0.0; M * M];
+        (0..M).for_each(|j| bad[j * M + j] = if j == M - 2 { -3.0 } else { 1.0 });
+        assert_eq!(cholesky_fixed::<M>(&mut bad), Err(NonPositivePivot { row: M - 2, value: -3.0 }));
     }
     let mut rng = StdRng::seed_from_u64(31);
-    for upper in [true, false] {
-        for _ in 0..20 {
-            case::<7>(&mut rng, upper);
-            case::<14>(&mut rng, upper);
-            case::<21>(&mut rng, upper);
-        }
+    for _ in 0..20 {
+        case::<7>(&mut rng);
+        case::<14>(&mut rng);
+        case::<21>(&mut rng);
     }
 }

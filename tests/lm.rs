@@ -54,14 +54,6 @@ fn check_blocks_against_finite_differences(weights: &Weights) {
     let (mut g, mut cost) = (vec![0.0; band.dim()], vec![0.0; 1]);
     let mut h_diag = vec![0.0; band.dim()];
     problem.assemble(&q, &mut band, &mut g, &mut h_diag);
-    // Coupling blocks are upper triangular (what the direct solve's
-    // triangular kernels take; anything else falls back to the full ones).
-    let (m, len) = (band.m, band.block_len());
-    for (i, l) in band.lower.chunks(len).enumerate() {
-        for c in 0..m {
-            assert!(l[c * m + c + 1..(c + 1) * m].iter().all(|&v| v == 0.0), "block {i}: L below the diagonal");
-        }
-    }
     problem.cost(&q, &mut cost);
     assert!((cost[0] - 0.5 * r0.iter().map(|r| r * r).sum::<f64>()).abs() <= 1e-9 * cost[0]);
     let dense = band.to_dense(0);

@@ -81,7 +81,7 @@ fn factor_m<const M: usize>(
         if M == 0 {
             kernels::solve_right_lower_t(m, c, l, &mut extents[(start - 1) * m..start * m]);
         } else {
-            kernels::coupling_to_w::<M>(c, l);
+            kernels::solve_right_lower_t_fixed::<M>(c, l);
         }
     }
     for i in start..end {
@@ -92,7 +92,7 @@ fn factor_m<const M: usize>(
             if M == 0 {
                 kernels::sub_outer(m, w, &extents[(i - 1) * m..i * m], d);
             } else {
-                kernels::sub_coupling::<M>(w, d);
+                kernels::sub_outer_fixed::<M>(w, d);
             }
         }
         let factored = if M == 0 { kernels::cholesky(m, d) } else { kernels::cholesky_fixed::<M>(d) };
@@ -109,7 +109,7 @@ fn factor_m<const M: usize>(
             if M == 0 {
                 kernels::solve_right_lower_t(m, d, l, &mut extents[i * m..(i + 1) * m]);
             } else {
-                kernels::coupling_to_w::<M>(d, l);
+                kernels::solve_right_lower_t_fixed::<M>(d, l);
             }
         }
     }

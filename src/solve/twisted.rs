@@ -7,11 +7,6 @@
 //!
 //! Backward, the coupling of block i to its predecessor i + 1 is
 //! A(i, i+1) = L_i^T: its W'_i = L_i^T C_{i+1}^-T replaces L_i in `lower`.
-//! The backward worker runs in reversed coordinates (each block's rows and
-//! columns in reverse order, P A P): there L_i^T turns upper triangular
-//! like the forward couplings, so both workers take the triangular
-//! kernels. Its blocks are reversed as they are assembled and its x back
-//! at the end.
 
 use super::SolveError;
 use super::direct::{AssembleBlocks, Origin, backward, factor};
@@ -27,9 +22,9 @@ pub(crate) const MIN_BLOCKS: usize = 3;
 /// Solves W C^T = L for W in place of `l` (see [`kernels::solve_right_lower_t`]).
 fn to_w(m: usize, c: &[f64], l: &mut [f64], extents: &mut [usize]) {
     match m {
-        7 => kernels::coupling_to_w::<7>(c, l),
-        14 => kernels::coupling_to_w::<14>(c, l),
-        21 => kernels::coupling_to_w::<21>(c, l),
+        7 => kernels::solve_right_lower_t_fixed::<7>(c, l),
+        14 => kernels::solve_right_lower_t_fixed::<14>(c, l),
+        21 => kernels::solve_right_lower_t_fixed::<21>(c, l),
         _ => kernels::solve_right_lower_t(m, c, l, extents),
     }
 }
@@ -37,9 +32,9 @@ fn to_w(m: usize, c: &[f64], l: &mut [f64], extents: &mut [usize]) {
 /// S -= W W^T (see [`kernels::sub_outer`]).
 fn sub_w(m: usize, w: &[f64], extents: &[usize], s: &mut [f64]) {
     match m {
-        7 => kernels::sub_coupling::<7>(w, s),
-        14 => kernels::sub_coupling::<14>(w, s),
-        21 => kernels::sub_coupling::<21>(w, s),
+        7 => kernels::sub_outer_fixed::<7>(w, s),
+        14 => kernels::sub_outer_fixed::<14>(w, s),
+        21 => kernels::sub_outer_fixed::<21>(w, s),
         _ => kernels::sub_outer(m, w, extents, s),
     }
 }
@@ -54,24 +49,16 @@ fn cholesky(m: usize, d: &mut [f64]) -> Result<(), kernels::NonPositivePivot> {
     }
 }
 
-/// P L^T P in place of a coupling block L (P reverses the order of rows and
-/// of columns): L^T reversed, read in reversed coordinates.
-fn reversed_transpose(m: usize, a: &mut [f64]) {
+/// A square m x m column-major block transposed in place.
+fn transpose_in_place(m: usize, a: &mut [f64]) {
     for c in 0..m {
         for r in c + 1..m {
             a.swap(c * m + r, r * m + c);
         }
     }
-    a.reverse();
 }
 
-/// A pivot found in reversed coordinates, named by its row in the block.
-fn unreversed(m: usize, p: kernels::NonPositivePivot) -> kernels::NonPositivePivot {
-    kernels::NonPositivePivot { row: m - 1 - p.row, ..p }
-}
-
-/// The part of the band from block `base` on, as the backward worker sees
-/// it (in reversed coordinates once assembled).
+/// The part of the band from block `base` on, as the backward worker sees it.
 struct Upper<'a> {
     base: usize,
     diag: &'a mut [f64],
@@ -120,11 +107,11 @@ impl Upper<'_> {
             let (x_here, x_up) = self.x.split_at_mut((at + 1) * m);
             if i + 1 < top {
                 let (l, e) = (&mut self.lower[at * len..(at + 1) * len], &mut self.extents[at * m..(at + 1) * m]);
-                reversed_transpose(m, l);
+                transpose_in_place(m, l);
                 to_w(m, &diag_up[..len], l, e);
                 sub_w(m, l, e, d);
             }
-            cholesky(m, d).map_err(|p| origin.error(m, i, unreversed(m, p)))?;
+            cholesky(m, d).map_err(|p| origin.error(m, i, p))?;
             let xi = &mut x_here[at * m..];
             if i + 1 < top {
                 kernels::gemv_sub(m, &self.lower[at * len..(at + 1) * len], &x_up[..m], xi);
@@ -215,13 +202,11 @@ pub(crate) fn assemble_and_solve(
                 assemble(
                     start..end,
                     &mut u.diag[s.clone()],
-                    &mut u.lower[s.clone()],
+                    &mut u.lower[s],
                     &mut g_hi[e.clone()],
                     &mut hd_hi[e.clone()],
                 );
-                u.x[e.clone()].iter_mut().zip(&g_hi[e.clone()]).for_each(|(xi, gi)| *xi = -gi);
-                u.diag[s].chunks_exact_mut(len).for_each(|d| d.reverse());
-                u.x[e].chunks_exact_mut(m).for_each(|x| x.reverse());
+                u.x[e.clone()].iter_mut().zip(&g_hi[e]).for_each(|(xi, gi)| *xi = -gi);
                 u.factor(m, start.max(h + 1)..end, blocks, lambda, origin)?;
                 end = start;
             }
@@ -230,41 +215,27 @@ pub(crate) fn assemble_and_solve(
     );
     forward?;
     backward_half?;
-    // Block h, assembled in reversed coordinates: damped, less both halves'
-    // Schur complements (the lower half's turned round), factored and solved.
+    // Block h: damped, less both halves' Schur complements, factored and solved.
     let (w_lo, e_lo) = (&lower_lo[(h - 1) * len..], &ext_lo[(h - 1) * m..h * m]);
-    let mut xh = vec![0.0; m];
     {
         let u = &mut upper;
         let (d, up) = u.diag.split_at_mut(len);
         kernels::damp_diagonal(m, d, lambda);
-        d.reverse();
         sub_w(m, w_lo, e_lo, d);
-        d.reverse();
         let (l, e) = (&mut u.lower[..len], &mut u.extents[..m]);
-        reversed_transpose(m, l);
+        transpose_in_place(m, l);
         to_w(m, &up[..len], l, e);
         sub_w(m, l, e, d);
-        cholesky(m, d).map_err(|p| origin.error(m, h, unreversed(m, p)))?;
-        let (xr, x_up) = u.x.split_at_mut(m);
-        xr.reverse();
-        kernels::gemv_sub(m, w_lo, &x_lo[(h - 1) * m..], xr);
-        xr.reverse();
-        kernels::gemv_sub(m, &u.lower[..len], &x_up[..m], xr);
-        kernels::solve_lower(m, d, xr);
-        kernels::solve_lower_t(m, d, xr);
-        xh.copy_from_slice(xr);
-        xh.reverse();
+        cholesky(m, d).map_err(|p| origin.error(m, h, p))?;
+        let (xh, x_up) = u.x.split_at_mut(m);
+        kernels::gemv_sub(m, w_lo, &x_lo[(h - 1) * m..], xh);
+        kernels::gemv_sub(m, &u.lower[..len], &x_up[..m], xh);
+        kernels::solve_lower(m, d, xh);
+        kernels::solve_lower_t(m, d, xh);
     }
-    // Outward from block h: the lower half (its top block couples to h), the
-    // upper half, whose x then turns back to the band's coordinates.
-    kernels::gemv_t_sub(m, w_lo, &xh, &mut x_lo[(h - 1) * m..h * m]);
-    rayon::join(
-        || backward(m, h, diag_lo, lower_lo, x_lo),
-        || {
-            upper.substitute(m, blocks);
-            upper.x.chunks_exact_mut(m).for_each(|x| x.reverse());
-        },
-    );
+    // Outward from block h: the lower half (its top block couples to h), the upper half.
+    let xh = &upper.x[..m];
+    kernels::gemv_t_sub(m, w_lo, xh, &mut x_lo[(h - 1) * m..h * m]);
+    rayon::join(|| backward(m, h, diag_lo, lower_lo, x_lo), || upper.substitute(m, blocks));
     Ok(())
 }
