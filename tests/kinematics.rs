@@ -137,6 +137,9 @@ fn jacobians_match_central_finite_differences() {
     for _ in 0..50 {
         let q = random_q(&mut rng, &chain);
         let state = kin.tool_state(&q);
+        // The cost's light pass gives the same pose, to the last bit.
+        let (point, axis) = kin.tool_point_axis(&q);
+        assert_eq!((point.coords, axis), (state.position.coords, state.axis));
         let geometric = kin.geometric_jacobian(&q);
         for j in 0..7 {
             let mut qp = q;

@@ -142,8 +142,8 @@ impl<const N: usize> Kinematics<N> {
 
     /// Working point and tool axis only: the cheapest evaluation.
     pub fn tool_point_axis(&self, q: &SVector<f64, N>) -> (Point3<f64>, Vector3<f64>) {
-        let f = self.frames(q);
-        (Point3::from(f.position), f.rotation.column(2).into_owned())
+        let (rotation, position) = self.walk(q, |_, _, _, _| {}, |_, _, _| {});
+        (Point3::from(position), rotation.column(2).into_owned())
     }
 
     /// Tip rotation, tool position/axis and their Jacobians in one pass.
@@ -213,16 +213,36 @@ impl<const N: usize> Kinematics<N> {
     }
 
     fn frames(&self, q: &SVector<f64, N>) -> Frames<N> {
-        let mut r = Matrix3::identity();
-        let mut p = Vector3::zeros();
         let mut axes = [Vector3::zeros(); N];
         let mut origins = [Vector3::zeros(); N];
         let mut links = [(Matrix3::identity(), Vector3::zeros()); N];
+        let (rotation, position) = self.walk(
+            q,
+            |i, joint, r, p| {
+                origins[i] = *p;
+                axes[i] = if joint.along_z { r.column(2).into_owned() } else { r * joint.axis.into_inner() };
+            },
+            |i, r, p| links[i] = (*r, *p),
+        );
+        Frames { rotation, position, axes, origins, links }
+    }
+
+    /// The chain from the base to the working frame: `at_joint(i, joint, r,
+    /// p)` sees joint i's frame before its motion (its axis and origin),
+    /// `after(i, r, p)` the link frame after it. Returns the working frame.
+    #[inline(always)]
+    fn walk(
+        &self,
+        q: &SVector<f64, N>,
+        mut at_joint: impl FnMut(usize, &JointStep, &Matrix3<f64>, &Vector3<f64>),
+        mut after: impl FnMut(usize, &Matrix3<f64>, &Vector3<f64>),
+    ) -> (Matrix3<f64>, Vector3<f64>) {
+        let mut r = Matrix3::identity();
+        let mut p = Vector3::zeros();
         for (i, (joint, &qj)) in self.joints.iter().zip(q.iter()).enumerate() {
             p += r * joint.translation;
             r *= joint.rotation;
-            origins[i] = p;
-            axes[i] = if joint.along_z { r.column(2).into_owned() } else { r * joint.axis.into_inner() };
+            at_joint(i, joint, &r, &p);
             match joint.kind {
                 JointKind::Revolute if joint.along_z => {
                     let (s, c) = qj.sin_cos();
@@ -233,10 +253,10 @@ impl<const N: usize> Kinematics<N> {
                 JointKind::Revolute => r *= Rotation3::from_axis_angle(&joint.axis, qj).matrix(),
                 JointKind::Prismatic => p += r * (joint.axis.into_inner() * qj),
             }
-            links[i] = (r, p);
+            after(i, &r, &p);
         }
         p += r * self.tip_translation;
         r *= self.tip_rotation;
-        Frames { rotation: r, position: p, axes, origins, links }
+        (r, p)
     }
 }
