@@ -5,7 +5,8 @@
 # clearance terms, `run --device gpu` end to end, warm re-solves in repose,
 # each kernel's time (ncu) in the first LM iterations, then the GPU tests and
 # the 288x228 clamp against the CPU f64 path. ENGRAVE_B picks a second build
-# to A/B (alternating) against ./.gpu/engrave.
+# to A/B (alternating) against ./.gpu/engrave. QUICK=1 (for a call with
+# little device time left): the tests, one pass of the bench, `run`, repose.
 set -uo pipefail
 out=/tmp/gpu-out; mkdir -p "$out"; final=${OUT:-gpu-out}
 export ENGRAVE_KERNEL_CACHE=/tmp/engrave-kernels
@@ -15,7 +16,8 @@ nvidia-smi --query-gpu=name,driver_version,memory.total,clocks.max.sm --format=c
 timeout 200 ./.gpu/gpu-tests 2>&1 | tail -30 | tee "$out/tests.log"
 save
 builds=(a); [ -n "${ENGRAVE_B:-}" ] && builds=(a b)
-for i in 1 2; do
+passes="1 2"; [ -n "${QUICK:-}" ] && passes=1
+for i in $passes; do
   for b in "${builds[@]}"; do
     bin=$e; [ $b = b ] && bin=$ENGRAVE_B
     for mode in on off; do
@@ -28,13 +30,14 @@ for i in 1 2; do
   done
 done
 save
-for i in 1 2; do
+for i in $passes; do
   ( time timeout 90 $e run --device gpu --out /tmp/run-gpu -q ) 2>&1 | tail -5 | tee -a "$out/run.log"
   python3 -c "import json; r=json.load(open('/tmp/run-gpu/report.json')); print(r['time_s'], r['iterations'], r.get('stop'), r['verdict']['tracking'] if 'verdict' in r else '')" 2>&1 | tee -a "$out/run.log"
 done
 printf 'move 5 0 0\nsolve\nmove 5 0 0\nsolve\nmove -10 0 0\nsolve cold\nquit\n' |
   timeout 90 $e repose --device gpu --out /tmp/repose 2>&1 | tail -30 | tee "$out/repose.log"
 save
+[ -n "${QUICK:-}" ] && exit 0
 timeout 100 ncu --clock-control none --metrics gpu__time_duration.sum,launch__registers_per_thread \
   --csv -c 60 $e bench --device gpu --sizes 1152x912 --backends spike --iters 2 --repeats 1 --warmups 0 \
   --json /tmp/profile.json > "$out/profile.csv" 2>&1
