@@ -76,7 +76,9 @@ fn main() {
             d.copy_from_slice(&a.diag[range.start * len..range.end * len]);
             l.copy_from_slice(&a.lower[range.start * len..range.end * len]);
             gc.copy_from_slice(&g[range.start * m..range.end * m]);
-            hc.iter_mut().zip(d.chunks(m + 1)).for_each(|(h, col)| *h = col[0]);
+            for (hb, db) in hc.chunks_mut(m).zip(d.chunks(len)) {
+                hb.iter_mut().enumerate().for_each(|(j, h)| *h = db[j * m + j]);
+            }
         };
         let (mut work, mut gw, mut hd, mut x) = (a.clone(), vec![0.0; a.dim()], vec![0.0; a.dim()], vec![0.0; a.dim()]);
         let mut times = Vec::new();

@@ -19,34 +19,25 @@ pub(crate) const PIPELINE_CHUNK: usize = 1024;
 /// The fewest superblocks the two-ended sweep takes (one on each side of h).
 pub(crate) const MIN_BLOCKS: usize = 3;
 
+// The helpers below take the block size as a const `M` (0: any, then `m`),
+// so that the kernels of the common sizes get constant loop bounds.
+
 /// Solves W C^T = L for W in place of `l` (see [`kernels::solve_right_lower_t`]).
-fn to_w(m: usize, c: &[f64], l: &mut [f64], extents: &mut [usize]) {
-    match m {
-        7 => kernels::solve_right_lower_t_fixed::<7>(c, l),
-        14 => kernels::solve_right_lower_t_fixed::<14>(c, l),
-        21 => kernels::solve_right_lower_t_fixed::<21>(c, l),
-        _ => kernels::solve_right_lower_t(m, c, l, extents),
-    }
+#[inline(always)]
+fn to_w<const M: usize>(m: usize, c: &[f64], l: &mut [f64], extents: &mut [usize]) {
+    if M == 0 { kernels::solve_right_lower_t(m, c, l, extents) } else { kernels::solve_right_lower_t_fixed::<M>(c, l) }
 }
 
 /// S -= W W^T (see [`kernels::sub_outer`]).
-fn sub_w(m: usize, w: &[f64], extents: &[usize], s: &mut [f64]) {
-    match m {
-        7 => kernels::sub_outer_fixed::<7>(w, s),
-        14 => kernels::sub_outer_fixed::<14>(w, s),
-        21 => kernels::sub_outer_fixed::<21>(w, s),
-        _ => kernels::sub_outer(m, w, extents, s),
-    }
+#[inline(always)]
+fn sub_w<const M: usize>(m: usize, w: &[f64], extents: &[usize], s: &mut [f64]) {
+    if M == 0 { kernels::sub_outer(m, w, extents, s) } else { kernels::sub_outer_fixed::<M>(w, s) }
 }
 
 /// Cholesky of a diagonal block (see [`kernels::cholesky_fixed`]).
-fn cholesky(m: usize, d: &mut [f64]) -> Result<(), kernels::NonPositivePivot> {
-    match m {
-        7 => kernels::cholesky_fixed::<7>(d),
-        14 => kernels::cholesky_fixed::<14>(d),
-        21 => kernels::cholesky_fixed::<21>(d),
-        _ => kernels::cholesky(m, d),
-    }
+#[inline(always)]
+fn cholesky<const M: usize>(m: usize, d: &mut [f64]) -> Result<(), kernels::NonPositivePivot> {
+    if M == 0 { kernels::cholesky(m, d) } else { kernels::cholesky_fixed::<M>(d) }
 }
 
 /// A square m x m column-major block transposed in place.
@@ -71,25 +62,8 @@ impl Upper<'_> {
     /// Factors blocks `range` backward (from its end), each against its
     /// predecessor (the next block up, already factored unless it is `top`),
     /// with the forward substitution of x in the same sweep.
-    fn factor(
-        &mut self,
-        m: usize,
-        range: std::ops::Range<usize>,
-        top: usize,
-        lambda: f64,
-        origin: Origin,
-    ) -> Result<(), SolveError> {
-        match m {
-            7 => self.factor_m::<7>(7, range, top, lambda, origin),
-            14 => self.factor_m::<14>(14, range, top, lambda, origin),
-            21 => self.factor_m::<21>(21, range, top, lambda, origin),
-            _ => self.factor_m::<0>(m, range, top, lambda, origin),
-        }
-    }
-
-    /// [`Self::factor`] for block size `M` (constant loop bounds; 0: any).
     #[inline(always)]
-    fn factor_m<const M: usize>(
+    fn factor<const M: usize>(
         &mut self,
         m: usize,
         range: std::ops::Range<usize>,
@@ -108,10 +82,10 @@ impl Upper<'_> {
             if i + 1 < top {
                 let (l, e) = (&mut self.lower[at * len..(at + 1) * len], &mut self.extents[at * m..(at + 1) * m]);
                 transpose_in_place(m, l);
-                to_w(m, &diag_up[..len], l, e);
-                sub_w(m, l, e, d);
+                to_w::<M>(m, &diag_up[..len], l, e);
+                sub_w::<M>(m, l, e, d);
             }
-            cholesky(m, d).map_err(|p| origin.error(m, i, p))?;
+            cholesky::<M>(m, d).map_err(|p| origin.error(m, i, p))?;
             let xi = &mut x_here[at * m..];
             if i + 1 < top {
                 kernels::gemv_sub(m, &self.lower[at * len..(at + 1) * len], &x_up[..m], xi);
@@ -123,18 +97,8 @@ impl Upper<'_> {
 
     /// Back substitution of blocks base+1..top, outward from block `base`,
     /// whose x is final.
-    fn substitute(&mut self, m: usize, top: usize) {
-        match m {
-            7 => self.substitute_m::<7>(7, top),
-            14 => self.substitute_m::<14>(14, top),
-            21 => self.substitute_m::<21>(21, top),
-            _ => self.substitute_m::<0>(m, top),
-        }
-    }
-
-    /// [`Self::substitute`] for block size `M` (constant loop bounds; 0: any).
     #[inline(always)]
-    fn substitute_m<const M: usize>(&mut self, m: usize, top: usize) {
+    fn substitute<const M: usize>(&mut self, m: usize, top: usize) {
         let m = if M == 0 { m } else { M };
         let len = m * m;
         for at in 1..top - self.base {
@@ -159,7 +123,28 @@ pub(crate) fn assemble_and_solve(
     h_diag: &mut [f64],
     x: &mut [f64],
 ) -> Result<(), SolveError> {
-    let (m, blocks, dofs, len) = (a.m, a.blocks, a.dofs, a.block_len());
+    match a.m {
+        7 => sweep::<7>(a, lambda, assemble, extents, g, h_diag, x),
+        14 => sweep::<14>(a, lambda, assemble, extents, g, h_diag, x),
+        21 => sweep::<21>(a, lambda, assemble, extents, g, h_diag, x),
+        _ => sweep::<0>(a, lambda, assemble, extents, g, h_diag, x),
+    }
+}
+
+/// [`assemble_and_solve`] for block size `M` (constant loop bounds; 0: any).
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn sweep<const M: usize>(
+    a: &mut BlockTridiagonal,
+    lambda: f64,
+    assemble: &AssembleBlocks,
+    extents: &mut Vec<usize>,
+    g: &mut [f64],
+    h_diag: &mut [f64],
+    x: &mut [f64],
+) -> Result<(), SolveError> {
+    let (blocks, dofs, len) = (a.blocks, a.dofs, a.block_len());
+    let m = if M == 0 { a.m } else { M };
     assert!(blocks >= MIN_BLOCKS, "the two-ended sweep needs {MIN_BLOCKS} superblocks, got {blocks}");
     extents.resize(a.dim(), 0);
     let origin = Origin { trajectory: 0, first_block: 0, dofs };
@@ -190,7 +175,7 @@ pub(crate) fn assemble_and_solve(
             }
             // The sweep leaves its last coupling as L_{h-1}: make it W_{h-1}.
             let c = &diag_lo[(h - 1) * len..];
-            to_w(m, c, &mut lower_lo[(h - 1) * len..], &mut ext_lo[(h - 1) * m..]);
+            to_w::<M>(m, c, &mut lower_lo[(h - 1) * len..], &mut ext_lo[(h - 1) * m..]);
             Ok(())
         },
         || -> Result<(), SolveError> {
@@ -207,7 +192,7 @@ pub(crate) fn assemble_and_solve(
                     &mut hd_hi[e.clone()],
                 );
                 u.x[e.clone()].iter_mut().zip(&g_hi[e]).for_each(|(xi, gi)| *xi = -gi);
-                u.factor(m, start.max(h + 1)..end, blocks, lambda, origin)?;
+                u.factor::<M>(m, start.max(h + 1)..end, blocks, lambda, origin)?;
                 end = start;
             }
             Ok(())
@@ -221,12 +206,12 @@ pub(crate) fn assemble_and_solve(
         let u = &mut upper;
         let (d, up) = u.diag.split_at_mut(len);
         kernels::damp_diagonal(m, d, lambda);
-        sub_w(m, w_lo, e_lo, d);
+        sub_w::<M>(m, w_lo, e_lo, d);
         let (l, e) = (&mut u.lower[..len], &mut u.extents[..m]);
         transpose_in_place(m, l);
-        to_w(m, &up[..len], l, e);
-        sub_w(m, l, e, d);
-        cholesky(m, d).map_err(|p| origin.error(m, h, p))?;
+        to_w::<M>(m, &up[..len], l, e);
+        sub_w::<M>(m, l, e, d);
+        cholesky::<M>(m, d).map_err(|p| origin.error(m, h, p))?;
         let (xh, x_up) = u.x.split_at_mut(m);
         kernels::gemv_sub(m, w_lo, &x_lo[(h - 1) * m..], xh);
         kernels::gemv_sub(m, &u.lower[..len], &x_up[..m], xh);
@@ -236,6 +221,6 @@ pub(crate) fn assemble_and_solve(
     // Outward from block h: the lower half (its top block couples to h), the upper half.
     let xh = &upper.x[..m];
     kernels::gemv_t_sub(m, w_lo, xh, &mut x_lo[(h - 1) * m..h * m]);
-    rayon::join(|| backward(m, h, diag_lo, lower_lo, x_lo), || upper.substitute(m, blocks));
+    rayon::join(|| backward(m, h, diag_lo, lower_lo, x_lo), || upper.substitute::<M>(m, blocks));
     Ok(())
 }
