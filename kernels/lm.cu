@@ -225,9 +225,9 @@ extern "C" __global__ void accept(Params p, LmState s, int iteration, int iterat
 }
 
 // One block per trajectory trying the fraction `scale` of its rejected step
-// (evaluate ran at it): accepts it as the CPU driver does (damping and
-// growth kept, never counted as converged), or after the `last` fraction
-// grows the damping as a rejection does.
+// (evaluate ran at it): accepts it as the CPU driver does (the damping grown
+// by 1 / scale, the growth kept, never counted as converged), or after the
+// `last` fraction grows the damping as a rejection does.
 extern "C" __global__ void backtrack(Params p, LmState s, int iteration, LmRule rule, double scale, int last,
                                      const double* partial, int blocks_per_trajectory) {
     if (finished(s, iteration)) return;
@@ -244,6 +244,7 @@ extern "C" __global__ void backtrack(Params p, LmState s, int iteration, LmRule 
     long at = (long)iteration * p.batch + b;
     if (isfinite(trial) && rho > rule.accept_ratio) {
         s.cost[b] = trial;
+        s.lambda[b] = fmin(fmax(lambda / scale, rule.lambda_min), rule.lambda_max);
         s.converged[b] = 0;
         s.accepted[at] = 1;
         s.step[at] = scale;

@@ -352,13 +352,14 @@ fn run_writes_a_job_file_and_runs_it() {
         assert!(dir.path().join("jobs/results").join(name).exists(), "{name}");
     }
 
-    // Flags given on the command line win over the file; the file's other keys stay. A quarter of
-    // the acceleration limits (the tiny job is acceleration-bound) slows the program down.
-    let args = ["run", "jobs/tiny.toml", "--iters", "3", "--device", "cpu", "--out", "flagged", "-q"];
+    // Flags given on the command line win over the file (its 32 iterations); the file's other keys
+    // stay. A quarter of the acceleration limits (the tiny job is acceleration-bound) slows the same
+    // solve's program down.
+    let args = ["run", "jobs/tiny.toml", "--iters", "4", "--device", "cpu", "--out", "flagged", "-q"];
     let out = engrave(&[&args[..], &["--set", "limits.acceleration_scale=0.25"]].concat(), dir.path());
     assert!(out.status.success(), "{}", stderr(&out));
     let flagged = report("flagged/report.json");
-    assert_eq!((flagged["iterations"].as_u64(), &flagged["frames"]), (Some(3), &tiny["frames"]));
+    assert_eq!((flagged["iterations"].as_u64(), &flagged["frames"]), (Some(4), &tiny["frames"]));
     assert_eq!(flagged["limits"]["acceleration_scale"], 0.25);
     let duration = |r: &serde_json::Value| r["retime"]["duration_s"].as_f64().unwrap();
     assert!(duration(&flagged) > 1.5 * duration(&tiny), "{} s vs {} s", duration(&flagged), duration(&tiny));
@@ -374,7 +375,7 @@ fn run_writes_a_job_file_and_runs_it() {
 
     // Every run leaves its effective job beside its outputs, and that job makes them again.
     let kept = JobDocument::load(&dir.path().join("flagged/job.toml")).unwrap().job().unwrap();
-    assert_eq!((kept.solver.iterations, kept.limits.acceleration_scale), (3, 0.25));
+    assert_eq!((kept.solver.iterations, kept.limits.acceleration_scale), (4, 0.25));
     assert_eq!(kept.output.dir, dir.path().join("flagged"));
     let out = engrave(&["run", "flagged/job.toml", "--out", "again", "-q"], dir.path());
     assert!(out.status.success(), "{}", stderr(&out));

@@ -336,9 +336,9 @@ fn the_pipelined_direct_solve_matches_spike_across_chunks() {
 
 /// The sample with its clamp, where steps switch joint-speed and clearance
 /// hinges on: a rejected step is tried shorter before the damping grows, a
-/// shortened step lowers the cost by what the model predicts for that
-/// fraction (at least the accept ratio of it) and leaves the damping as it
-/// was, and `step` is 0 exactly where a step was rejected.
+/// shortened step of fraction a lowers the cost by what the model predicts
+/// for that fraction (at least the accept ratio of it) and multiplies the
+/// damping by 1/a, and `step` is 0 exactly where a step was rejected.
 #[test]
 fn a_rejected_step_is_tried_shorter_before_the_damping_grows() {
     let settings = PlanSettings { raster: Some("288x228".parse().unwrap()), overscan: 16, ..PlanSettings::sample() };
@@ -358,7 +358,13 @@ fn a_rejected_step_is_tried_shorter_before_the_damping_grows() {
         assert!(trace[i + 1] <= trace[i], "iteration {i} raised the cost");
     }
     for &i in shortened.iter().filter(|&&i| i + 1 < damping.len()) {
-        assert_eq!(damping[i + 1], damping[i], "iteration {i}: the damping changed after a shortened step");
+        let grown = (damping[i] / steps[i]).clamp(LmRule::SCHEDULE.lambda_min, LmRule::SCHEDULE.lambda_max);
+        assert_eq!(
+            damping[i + 1],
+            grown,
+            "iteration {i}: a shortened step of {} did not grow the damping by its inverse",
+            steps[i]
+        );
         assert!(trace[i + 1] < trace[i], "iteration {i}: a shortened step that lowered nothing");
     }
     assert_eq!(solve::predicted_decrease(1.0, -3.0, 2.0, 0.5), 0.5 * (3.0 + 0.5 * 2.0));

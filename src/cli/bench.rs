@@ -10,7 +10,7 @@ use serde_json::Value;
 use engrave::pipeline::bench::{self, RasterRow, SweepCases, SweepRow};
 use engrave::pipeline::{self, PlanSettings, Solution, SolveSettings};
 use engrave::report::OutputSet;
-use engrave::solve::{Backend, Replays};
+use engrave::solve::{Backend, LmSettings, Replays};
 use engrave::toolpath::Raster;
 
 use super::Failure;
@@ -56,9 +56,12 @@ pub fn bench(args: BenchArgs, given: &ArgMatches) -> Result<ExitCode, Failure> {
     let plan = PlanSettings::of(&job)?;
     let mut settings = SolveSettings::of(&job)?;
     // The protocol runs every iteration of the paper's LM; a tolerance, and
-    // with it the solve `run` does (backtracking as the job says), only where asked for here.
+    // with it the solve `run` does (backtracking and damping as the job
+    // says), only where asked for here.
     settings.lm.tolerance = args.solver.tol.filter(|&t| t > 0.0);
-    settings.lm.backtrack &= settings.lm.tolerance.is_some();
+    if settings.lm.tolerance.is_none() {
+        settings.lm = LmSettings { iterations: settings.lm.iterations, ..LmSettings::default() };
+    }
     settings.replays = Some(Replays { warmups: args.warmups, repeats: args.repeats });
     let pool = thread_pool(&job)?;
     println!("{}", pipeline::describe_device(Backend::Spike, settings.device, pool.current_num_threads())?);

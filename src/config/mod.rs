@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 use crate::part::{PartOrigin, Pose, SurfaceModel, Units, UpAxis};
 use crate::problem::{WeightError, Weights};
 use crate::retime::LimitSettings;
-use crate::solve::{Backend, DeviceChoice, LmSettings, PcgSettings, Precision};
+use crate::solve::{Backend, DeviceChoice, LmRule, LmSettings, PcgSettings, Precision};
 use crate::toolpath::{ImageSize, OffPartPolicy, PlacementSpec, PowerRange, Raster};
 
 pub use collision::{CapsuleKeys, CollisionKeys, CollisionMode, FixtureKeys, FixtureKind, sample_fixtures};
@@ -37,6 +37,12 @@ pub const MAX_ITERATIONS: usize = 10_000;
 /// A solve stops once an accepted step lowers the cost by less than this
 /// fraction (iterations past it change the tracking by nothing measurable).
 pub const DEFAULT_TOLERANCE: f64 = 1e-4;
+/// The damping of a converged solve's first step. The initialization is
+/// close (per-frame IK at keyframes), so nearly Gauss-Newton steps fit from
+/// the start; the reference paper's 1e-4 (the benchmark protocol) spends
+/// the first iterations bringing the damping down (the sample without the
+/// clamp: 2 iterations instead of 4).
+pub const DEFAULT_DAMPING: f64 = 1e-6;
 /// spike on the GPU: superblocks per segment at the deeper levels.
 pub const DEFAULT_DEEP_SEGMENT_LENGTH: usize = 4;
 
@@ -194,6 +200,9 @@ pub struct SolverKeys {
     /// Try a rejected LM step at 1/2, 1/4 and 1/8 of its length before the
     /// damping grows; false: the reference paper's LM (the benchmark protocol).
     pub backtrack: bool,
+    /// LM damping (relative to diag(H)) before the first iteration; `bench`
+    /// without a tolerance uses the reference paper's 1e-4.
+    pub damping: f64,
     pub segment_length: usize,
     pub deep_segment_length: usize,
     pub cg_steps: usize,
@@ -283,6 +292,7 @@ impl Default for SolverKeys {
             iterations: LmSettings::default().iterations,
             tolerance: DEFAULT_TOLERANCE,
             backtrack: true,
+            damping: DEFAULT_DAMPING,
             segment_length: DEFAULT_SEGMENT_LENGTH,
             deep_segment_length: DEFAULT_DEEP_SEGMENT_LENGTH,
             cg_steps: pcg.max_iterations,
@@ -396,6 +406,10 @@ impl JobFile {
             tol,
             "must be a fraction of the cost, 0 <= value < 1 (0: every iteration)",
         )?;
+        let (min, max) = (LmRule::SCHEDULE.lambda_min, LmRule::SCHEDULE.lambda_max);
+        let damping = solver.damping;
+        let range = format!("must be within the damping's range, {min:e} <= value <= {max:e}");
+        check(damping >= min && damping <= max, "solver.damping", damping, &range)?;
         let why = "must be at least 2 (a segment holds an interior and a separator)";
         for (key, length) in [
             ("solver.segment_length", solver.segment_length),

@@ -72,6 +72,7 @@ fn everything_set(dir: &Path) -> JobFile {
             iterations: 7,
             tolerance: 1e-5,
             backtrack: false,
+            damping: 1e-3,
             segment_length: 8,
             deep_segment_length: 3,
             cg_steps: 30,

@@ -209,6 +209,10 @@ const TABLES: &[(&str, &str, &[Key])] = &[
                 "backtrack",
                 "Try a rejected step at 1/2, 1/4 and 1/8 of its length before the damping grows (false: the reference paper's LM, as `bench` without --tol)",
             ),
+            key(
+                "damping",
+                "Levenberg-Marquardt damping before the first step, relative to diag(H), 1e-12 to 1e12 (`bench` without --tol: the reference paper's 1e-4)",
+            ),
             key("segment_length", "spike on the GPU: superblocks per first-level segment, at most (at least 2)"),
             key(
                 "deep_segment_length",

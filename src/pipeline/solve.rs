@@ -78,7 +78,7 @@ impl SolveSettings {
                 iterations: s.iterations,
                 tolerance: (s.tolerance > 0.0).then_some(s.tolerance),
                 backtrack: s.backtrack,
-                ..LmSettings::default()
+                initial_damping: s.damping,
             },
             weights: job.weights.clone(),
             segment_length: s.segment_length,

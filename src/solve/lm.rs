@@ -272,8 +272,11 @@ pub fn levenberg_marquardt<const N: usize>(
                 let (g_dot, damped) = model[b];
                 let rho = (cost[b] - trial_cost[b]) / predicted_decrease(a, g_dot, damped, lambda[b]);
                 if trial_cost[b].is_finite() && rho > rule.accept_ratio {
-                    // Damping and growth stay; a shortened step never counts as converged.
+                    // The model held for the fraction a of its step only: the damping
+                    // grows by 1/a (exact: a power of two), the growth stays, and a
+                    // shortened step never counts as converged.
                     (accepted[b], step[b], pending[b], cost[b]) = (true, a, false, trial_cost[b]);
+                    lambda[b] /= a;
                     converged[b] = false;
                     copy_trial(q, &trial, b, frame_len);
                 }

@@ -47,7 +47,7 @@ int main() {
         auto part = partials(99.0, k == 0 ? 10.0 - 0.5 * predicted(a, 1e-3) : 99.0, 10.5);
         int last = k == 2;
         launch(B, 32, 32, [&] { backtrack(p, s, 0, rule, a, last, part.data(), 1); });
-        if (k == 0) expect(accepted[1] && step[1] == 0.5 && !pending[1] && lambda[1] == 1e-3, "1: half its step, damping kept");
+        if (k == 0) expect(accepted[1] && step[1] == 0.5 && !pending[1] && lambda[1] == 2e-3 && growth[1] == 2.0, "1: half its step, damping doubled, growth kept");
     }
     expect(cost[0] == 10.0 - 0.8 * 1.0005, "0: untouched by backtrack");
     expect(trace[B + 1] == cost[1] && cost[1] < 10.0 && !converged[1], "1: cost recorded, not converged");
