@@ -24,7 +24,7 @@ pub use clearance::{CLEARANCE_CAP_M, ClearanceVerdict};
 pub use device::{DeviceError, default_backend, describe as describe_device, gpu, on_gpu};
 #[cfg(feature = "rerun")]
 pub use outputs::write_recording;
-pub use outputs::{compare_picture, link_points, reversal_picture, stage_program, write_run, write_solve};
+pub use outputs::{compare_picture, link_points, reversal_picture, write_run, write_solve};
 pub use plan::{Plan, PlanError, PlanSettings, PlanSummary, Stretch, SurfaceFit, Timings};
 pub use report::{Baseline, Report, Times};
 pub use run::{RunError, RunOutput, RunSettings, check_rate_limits, finish, limits, rate_limits, run};

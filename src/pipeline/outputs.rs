@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use image::RgbImage;
 
-use super::plan::{Plan, PlanError};
+use super::plan::{Plan, PlanError, PlanFiles};
 use super::report::Report;
 use super::run::{RunError, RunOutput, RunSettings};
 use super::solve::Solution;
@@ -19,6 +19,7 @@ use crate::report::metrics::Derivatives;
 use crate::report::plot::{self, Axes, Series};
 use crate::report::program::{frame_excitation, write_program_csv, write_program_npy};
 use crate::report::{OutputSet, StageWriter, write_joints_csv, write_npy, write_png};
+use crate::retime::Program;
 
 /// Writes what `run` leaves: the job as job.toml (whose output folder is
 /// `out`'s, so that `engrave run DIR/job.toml` makes the same files; when
@@ -41,11 +42,25 @@ pub fn write_run(
     if !out.is_input("job.toml") {
         out.stage("job.toml", |w| w.write_all(job.to_toml(&dir).as_bytes()))?;
     }
-    stage_program(&mut out, plan, run, settings.csv_1khz)?;
+    // Every file that depends on nothing else at once: programs, pictures, joints, the plan's tables.
+    let program = ProgramFiles::new(plan, run)?;
+    let plan_files = PlanFiles::new(plan);
+    let mut writers = program.writers(plan, run, settings.csv_1khz);
+    writers.extend(solution_writers(plan, &run.solution));
+    writers.extend(plan_files.writers(plan));
+    out.stage_parallel(writers)?;
+    drop(program);
+    if let Some(baseline) = &run.baseline {
+        let picture = compare_picture(plan, &run.solution, baseline);
+        out.stage("compare_excitation.png", |w| write_png(&picture, w))?;
+        let picture = reversal_picture(plan, &run.solution, baseline);
+        out.stage("reversal.png", |w| write_png(&picture, w))?;
+    }
+    plan.stage_summary(&mut out, plan_files)?;
     report.add_run(run, settings, files.elapsed().as_secs_f64());
-    let written = write_solve(out, plan, &run.solution, &report)?;
+    stage_report(&mut out, &report)?;
     progress.finish();
-    Ok(written)
+    Ok(out.commit().map_err(PlanError::from)?)
 }
 
 /// Writes what `solve` leaves: the joints, report.json and the plan's files,
@@ -56,61 +71,85 @@ pub fn write_solve(
     solution: &Solution,
     report: &Report,
 ) -> Result<Vec<PathBuf>, RunError> {
-    let n = solution.dofs;
-    let names = plan.chain.joint_names();
-    let dt = plan.settings.dt;
+    let plan_files = PlanFiles::new(plan);
+    let mut writers = solution_writers(plan, solution);
+    writers.extend(plan_files.writers(plan));
+    out.stage_parallel(writers)?;
+    plan.stage_summary(&mut out, plan_files)?;
+    stage_report(&mut out, report)?;
+    Ok(out.commit().map_err(PlanError::from)?)
+}
+
+/// joints.npy, joints.csv and, where clearance is checked, clearance.png.
+fn solution_writers<'a>(plan: &'a Plan, solution: &'a Solution) -> Vec<(&'static str, StageWriter<'a>)> {
+    let (n, names, dt) = (solution.dofs, plan.chain.joint_names(), plan.settings.dt);
     let mut files: Vec<(&str, StageWriter)> = vec![
-        ("joints.npy", Box::new(|w| write_npy(w, &solution.q, n))),
-        ("joints.csv", Box::new(|w| write_joints_csv(w, &names, &solution.q, dt))),
-        (
-            "report.json",
-            Box::new(|w| {
-                serde_json::to_writer_pretty(&mut *w, report)?;
-                writeln!(w)
-            }),
-        ),
+        ("joints.npy", Box::new(move |w| write_npy(w, &solution.q, n))),
+        ("joints.csv", Box::new(move |w| write_joints_csv(w, &names, &solution.q, dt))),
     ];
     if let Some(c) = &solution.verdict.clearance {
         let map = &plan.toolpath.map;
         files.push(("clearance.png", Box::new(move |w| write_png(&c.picture(map), w))));
     }
-    out.stage_parallel(files)?;
-    plan.stage_outputs(&mut out)?;
-    Ok(out.commit().map_err(PlanError::from)?)
+    files
 }
 
-/// Stages the programs and pictures of a run (the 1 kHz stream also as CSV with `csv_1khz`).
-pub fn stage_program(out: &mut OutputSet, plan: &Plan, run: &RunOutput, csv_1khz: bool) -> Result<(), RunError> {
-    let names = plan.chain.joint_names();
-    let program = &run.program;
-    let mut fast = run.scaling.sample(1000.0)?;
-    fast.s.iter_mut().for_each(|s| *s = run.arc.frame_at(*s));
-    let (acc, jerk) = frame_excitation(program, plan.toolpath.len());
-    let feed = format!("{:.1} mm/s", run.nominal_feed_mm_s * run.retime.feed);
-    let excitation = |values: &[f64], what: &str, units: &str| {
-        let panel = [Panel { name: "joint solve, retimed program", values }];
-        let title = format!("{what} at each pixel's frame ({units}), feed {feed}");
-        maps::excitation_map(&plan.toolpath.map, &panel, LogScale::spanning(&panel), &title, units)
-    };
-    let mut files: Vec<(&str, StageWriter)> = vec![
-        ("program.csv", Box::new(|w| write_program_csv(w, &names, program))),
-        ("program.npy", Box::new(|w| write_program_npy(w, program))),
-        ("program_1khz.npy", Box::new(|w| write_program_npy(w, &fast))),
-        ("excitation.png", Box::new(|w| write_png(&excitation(&jerk, "peak joint jerk", "rad/s^3"), w))),
-        ("acceleration.png", Box::new(|w| write_png(&excitation(&acc, "peak joint acceleration", "rad/s^2"), w))),
-    ];
-    if csv_1khz {
-        files.push(("program_1khz.csv", Box::new(|w| write_program_csv(w, &names, &fast))));
-    }
-    out.stage_parallel(files)?;
-    drop(fast);
-    if let Some(baseline) = &run.baseline {
-        let picture = compare_picture(plan, &run.solution, baseline);
-        out.stage("compare_excitation.png", |w| write_png(&picture, w))?;
-        let picture = reversal_picture(plan, &run.solution, baseline);
-        out.stage("reversal.png", |w| write_png(&picture, w))?;
-    }
+fn stage_report(out: &mut OutputSet, report: &Report) -> Result<(), RunError> {
+    out.stage("report.json", |w| {
+        serde_json::to_writer_pretty(&mut *w, report)?;
+        writeln!(w)
+    })?;
     Ok(())
+}
+
+/// What a run's programs and pictures are made from: the 1 kHz sampling of
+/// the time scaling and each frame's peak acceleration and jerk.
+struct ProgramFiles {
+    fast: Program,
+    acc: Vec<f64>,
+    jerk: Vec<f64>,
+    feed: String,
+}
+
+impl ProgramFiles {
+    fn new(plan: &Plan, run: &RunOutput) -> Result<Self, RunError> {
+        let mut fast = run.scaling.sample(1000.0)?;
+        fast.s.iter_mut().for_each(|s| *s = run.arc.frame_at(*s));
+        let (acc, jerk) = frame_excitation(&run.program, plan.toolpath.len());
+        let feed = format!("{:.1} mm/s", run.nominal_feed_mm_s * run.retime.feed);
+        Ok(Self { fast, acc, jerk, feed })
+    }
+
+    /// The programs (the 1 kHz stream also as CSV with `csv_1khz`) and the excitation maps.
+    fn writers<'a>(
+        &'a self,
+        plan: &'a Plan,
+        run: &'a RunOutput,
+        csv_1khz: bool,
+    ) -> Vec<(&'static str, StageWriter<'a>)> {
+        let names = plan.chain.joint_names();
+        let excitation = move |values: &[f64], what: &str, units: &str| {
+            let panel = [Panel { name: "joint solve, retimed program", values }];
+            let title = format!("{what} at each pixel's frame ({units}), feed {}", self.feed);
+            maps::excitation_map(&plan.toolpath.map, &panel, LogScale::spanning(&panel), &title, units)
+        };
+        let (program, fast) = (&run.program, &self.fast);
+        let mut files: Vec<(&str, StageWriter)> = vec![
+            ("program.npy", Box::new(move |w| write_program_npy(w, program))),
+            ("program_1khz.npy", Box::new(move |w| write_program_npy(w, fast))),
+            ("excitation.png", Box::new(move |w| write_png(&excitation(&self.jerk, "peak joint jerk", "rad/s^3"), w))),
+            (
+                "acceleration.png",
+                Box::new(move |w| write_png(&excitation(&self.acc, "peak joint acceleration", "rad/s^2"), w)),
+            ),
+        ];
+        if csv_1khz {
+            let names = names.clone();
+            files.push(("program_1khz.csv", Box::new(move |w| write_program_csv(w, &names, fast))));
+        }
+        files.push(("program.csv", Box::new(move |w| write_program_csv(w, &names, program))));
+        files
+    }
 }
 
 /// Joint solve and baseline, both at the nominal pace (finite differences

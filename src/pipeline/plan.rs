@@ -226,6 +226,33 @@ pub struct Plan {
 }
 
 /// `write`, recording how long it took in `took[slot]`.
+/// The plan's tables (targets.npy, targets.csv) and toolpath.png, to be
+/// written alongside whatever else a command writes, each recording the time
+/// it took for plan.json.
+pub struct PlanFiles {
+    rows: Vec<f64>,
+    took: std::sync::Mutex<[f64; 3]>,
+}
+
+impl PlanFiles {
+    pub fn new(plan: &Plan) -> Self {
+        Self { rows: report::target_rows(&plan.toolpath), took: std::sync::Mutex::new([0.0; 3]) }
+    }
+
+    pub fn writers<'a>(&'a self, plan: &'a Plan) -> Vec<(&'static str, StageWriter<'a>)> {
+        let (rows, columns, took) = (&self.rows, report::TARGET_COLUMNS.len(), &self.took);
+        let toolpath = &plan.toolpath;
+        vec![
+            ("targets.npy", timed_writer(took, 0, Box::new(move |w| report::write_npy(w, rows, columns)))),
+            ("targets.csv", timed_writer(took, 1, Box::new(move |w| report::write_csv(w, rows)))),
+            (
+                "toolpath.png",
+                timed_writer(took, 2, Box::new(|w| report::write_png(&report::toolpath_picture(toolpath), w))),
+            ),
+        ]
+    }
+}
+
 fn timed_writer<'a, const N: usize>(
     took: &'a std::sync::Mutex<[f64; N]>,
     slot: usize,
@@ -340,19 +367,14 @@ impl Plan {
 
     /// Stages targets.npy, targets.csv, toolpath.png and plan.json.
     pub fn stage_outputs(&mut self, out: &mut OutputSet) -> Result<(), PlanError> {
-        let rows = report::target_rows(&self.toolpath);
-        let columns = report::TARGET_COLUMNS.len();
-        // Written in parallel; each records the time it took.
-        let took = std::sync::Mutex::new([0.0; 3]);
-        let timed = |slot, write| timed_writer(&took, slot, write);
-        let toolpath = &self.toolpath;
-        out.stage_parallel(vec![
-            ("targets.npy", timed(0, Box::new(|w| report::write_npy(w, &rows, columns)))),
-            ("targets.csv", timed(1, Box::new(|w| report::write_csv(w, &rows)))),
-            ("toolpath.png", timed(2, Box::new(|w| report::write_png(&report::toolpath_picture(toolpath), w)))),
-        ])?;
-        drop(rows);
-        let took = took.into_inner().unwrap_or_else(|e| e.into_inner());
+        let files = PlanFiles::new(self);
+        out.stage_parallel(files.writers(self))?;
+        self.stage_summary(out, files)
+    }
+
+    /// After `files`' writers ran: records the time each took and stages plan.json.
+    pub fn stage_summary(&mut self, out: &mut OutputSet, files: PlanFiles) -> Result<(), PlanError> {
+        let took = files.took.into_inner().unwrap_or_else(|e| e.into_inner());
         for (step, seconds) in ["write_npy", "write_csv", "write_png"].into_iter().zip(took) {
             self.timings.0.push((step.to_string(), seconds));
         }

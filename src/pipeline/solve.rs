@@ -3,6 +3,7 @@
 //! its metrics.
 
 use nalgebra::SVector;
+use rayon::prelude::*;
 
 use super::clearance::ClearanceVerdict;
 use super::device::{self, DeviceError};
@@ -385,11 +386,11 @@ pub fn evaluate_trajectory<const N: usize>(
     let t = problem.frames();
     let q = &q[b * t * N..(b + 1) * t * N];
     let (mut pos, mut axis) = (vec![0.0; t], vec![0.0; t]);
-    for f in 0..t {
+    pos.par_iter_mut().zip(axis.par_iter_mut()).enumerate().for_each(|(f, (pos, axis))| {
         let (p, z) = problem.kin.tool_point_axis(&SVector::from_column_slice(&q[f * N..(f + 1) * N]));
-        pos[f] = (p - problem.targets.position[b * t + f]).norm();
-        axis[f] = z.angle(&problem.targets.axis[b * t + f]);
-    }
+        *pos = (p - problem.targets.position[b * t + f]).norm();
+        *axis = z.angle(&problem.targets.axis[b * t + f]);
+    });
     Evaluation {
         metrics: trajectory_metrics(q, chain, problem.dt, &pos, &axis, &map.image_mask()),
         tracking: Tracking::of(&pos, &axis, map, tolerance),
