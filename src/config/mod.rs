@@ -30,7 +30,7 @@ pub use sample::{
 
 /// spike on the GPU: superblocks per first-level segment, at most.
 pub const DEFAULT_SEGMENT_LENGTH: usize = 16;
-/// Levenberg-Marquardt iterations, at most (the sample converges in 4-5;
+/// Levenberg-Marquardt iterations, at most (the sample converges in 2-10;
 /// every iteration is recorded, per trajectory, on the device too).
 pub const MAX_ITERATIONS: usize = 10_000;
 
