@@ -225,7 +225,6 @@ pub struct Plan {
     pub timings: Timings,
 }
 
-/// `write`, recording how long it took in `took[slot]`.
 /// The plan's tables (targets.npy, targets.csv) and toolpath.png, to be
 /// written alongside whatever else a command writes, each recording the time
 /// it took for plan.json.
@@ -253,6 +252,7 @@ impl PlanFiles {
     }
 }
 
+/// `write`, recording how long it took in `took[slot]`.
 fn timed_writer<'a, const N: usize>(
     took: &'a std::sync::Mutex<[f64; N]>,
     slot: usize,
