@@ -386,8 +386,10 @@ __device__ inline double field_segment_min_below(const Obstacle& o, const double
         outside[k] = fmax(fmax(o.solid_lo[k] - mid, mid - o.solid_hi[k]), 0.0);
     }
     const double length = norm3(d);
-    // The field is never below the distance to the solid's box by more than sqrt 3 / 2 cells.
-    if (norm3(outside) - 0.5 * length - 0.8660254037844386 * o.cell >= threshold) return -1.0;
+    // Outside the solid's box the field is never below the distance to the box by more than
+    // sqrt 3 / 2 cells (inside the box it can be: a negative threshold).
+    const double apart = norm3(outside) - 0.5 * length;
+    if (apart > 0.0 && apart - 0.8660254037844386 * o.cell >= threshold) return -1.0;
     double steps = ceil(length / (2.0 * o.cell));  // SAMPLE_CELLS = 2 cells apart
     long n = steps > 0.0 ? (long)fmin(steps, 1e15) + 1 : 1;  // Rust's saturating `as usize` (NaN: 0)
     if (n < 2) n = 2;

@@ -239,28 +239,41 @@ impl DistanceField {
     pub fn segment_min_below(&self, a: &Point3<f64>, b: &Point3<f64>, threshold: f64) -> Option<SegmentContact> {
         let d = b - a;
         let length = d.norm();
-        // The field is never below the distance to the solid's box by more
-        // than its proven interpolation error, sqrt 3 / 2 cells.
+        // Outside the solid's box the field is never below the distance to
+        // the box by more than its proven interpolation error, sqrt 3 / 2
+        // cells (inside the box it can be: a negative threshold).
         let [lo, hi] = &self.solid_box;
         let mid = nalgebra::center(a, b);
         let outside = Vector3::from_fn(|i, _| (lo[i] - mid[i]).max(mid[i] - hi[i]).max(0.0));
-        if outside.norm() - 0.5 * length - 0.866_025_403_784_438_6 * self.cell >= threshold {
+        let apart = outside.norm() - 0.5 * length;
+        if apart > 0.0 && apart - 0.866_025_403_784_438_6 * self.cell >= threshold {
+            return None;
+        }
+        // Every sample lies within half the length of the middle.
+        if self.value(&mid) - STEEPEST * 0.5 * length >= threshold {
             return None;
         }
         let n = ((length / (SAMPLE_CELLS * self.cell)).ceil() as usize).saturating_add(1).max(2);
         let last = (n - 1) as f64;
         let step = length / last;
-        let mut best: Option<(usize, f64)> = None;
+        let sample = |i: usize| self.value(&(a + d * (i as f64 / last)));
+        // The far end first, so that the scan has a bound to skip against
+        // from its first sample (a tool standing on the part: the tip).
+        let end = sample(n - 1);
+        let mut best = (end < threshold).then_some((n - 1, end));
         let mut i = 0;
-        while i < n {
-            let v = self.value(&(a + d * (i as f64 / last)));
-            if v < threshold {
-                if best.is_none_or(|(_, b)| v < b) {
-                    best = Some((i, v));
-                }
+        while i < n - 1 {
+            let v = sample(i);
+            // Only the end can be ahead of the scan: a sample equal to it comes first.
+            let ahead = best.is_some_and(|(k, _)| k > i);
+            let limit = best.map_or(threshold, |(_, b)| b);
+            if v < limit || (ahead && v == limit) {
+                best = Some((i, v));
                 i += 1;
             } else {
-                let skip = if step > 0.0 { (v - threshold) / (STEEPEST * step) } else { f64::INFINITY };
+                // Samples skipped are surely at or above the limit (above it while the end is ahead).
+                let room = if step > 0.0 { (v - limit) / (STEEPEST * step) } else { f64::INFINITY };
+                let skip = if ahead { room.ceil() - 1.0 } else { room };
                 // Non-negative: truncation is floor.
                 i += 1 + skip.clamp(0.0, n as f64) as usize;
             }

@@ -251,6 +251,16 @@ fn segment_min_is_the_smallest_sample() {
         assert_eq!(contact.s, first as f64 / (n - 1) as f64);
         assert_eq!(contact.point, at(first));
         assert_eq!((contact.value, contact.gradient), field.value_gradient(&contact.point));
+        // Below a threshold: the same contact where the smallest sample is below it, else none
+        // (whatever the samples the bounds skip).
+        for threshold in [smallest - 0.01, smallest, smallest + 1e-9, smallest + 2e-3, smallest + 0.05, 1.0] {
+            let below = field.segment_min_below(a, b, threshold);
+            assert_eq!(
+                below.map(|c| (c.s, c.point)),
+                (smallest < threshold).then(|| (contact.s, contact.point)),
+                "{a:?}-{b:?} below {threshold}"
+            );
+        }
         // The minimum between the samples is at most half a spacing (SAMPLE_CELLS / 2 cells) from
         // a sample, and the interpolant's slope is at most sqrt 3.
         let miss = contact.value - brute_min(&field, a, b);
