@@ -395,3 +395,71 @@ fn a_clamp_the_arm_would_hit_is_kept_at_its_margin_while_the_tool_tracks() {
     assert!(tracking.ok, "{tracking:?}");
     assert!(kept.ok && kept.inside_m <= 0.001, "{}", kept.line());
 }
+
+/// The verdict skips pairs that cannot change a frame's figures: it must
+/// give what visiting every pair to the cap gives, on a solution and on
+/// configurations anywhere in the joint ranges (folded, colliding).
+#[test]
+fn the_verdict_is_what_every_pair_to_the_cap_gives() {
+    use engrave::pipeline::{CLEARANCE_CAP_M, ClearanceVerdict};
+    let plan = plan((24, 18), engrave::config::sample_fixtures());
+    let mut settings = SolveSettings::default();
+    settings.lm.iterations = 8;
+    let solution = solve_plan(&plan, &settings, &Silent).unwrap();
+    let mut rng = StdRng::seed_from_u64(11);
+    let anywhere: Vec<f64> = (0..plan.frames())
+        .flat_map(|_| {
+            let l: Vec<_> = plan.chain.joints.iter().map(|j| j.limits).collect();
+            (0..7).map(|j| rng.random_range(l[j].lower..l[j].upper)).collect::<Vec<_>>()
+        })
+        .collect();
+    let sample = problem(&plan, &Weights::default());
+    // Wide margins: a pair deep in its margin need not be the closest one.
+    let mut settings = plan.settings.clone();
+    (settings.collision.margin_world, settings.collision.margin_self) = (0.02, 0.09);
+    let wide = problem(&Plan::new(settings, &Silent).unwrap(), &Weights::default());
+    let cases =
+        [("solution", &sample, &solution.q), ("anywhere", &sample, &anywhere), ("wide margins", &wide, &solution.q)];
+    for (name, problem, q) in cases {
+        let clearance = problem.clearance.clone().unwrap();
+        let verdict = ClearanceVerdict::of(&problem.kin, &clearance, q, &plan.toolpath.map);
+        let (mut min, mut pair, mut deepest, mut deepest_pair) = (CLEARANCE_CAP_M, None, 0.0, None);
+        let (mut below_margin, mut colliding, mut map) = (0, 0, Vec::new());
+        for qf in q.chunks_exact(7) {
+            let body = problem.kin.body_state(&SVector::from_column_slice(qf)).1;
+            let (mut fmin, mut fpair, mut finside, mut fmap) = (CLEARANCE_CAP_M, None, (0.0, None), CLEARANCE_CAP_M);
+            clearance.visit::<7, false>(
+                &body,
+                |_| CLEARANCE_CAP_M,
+                |s| {
+                    let p = &clearance.pairs[s.pair];
+                    if s.clearance < fmin {
+                        (fmin, fpair) = (s.clearance, Some(s.pair));
+                    }
+                    if p.margin - s.clearance > finside.0 {
+                        finside = (p.margin - s.clearance, Some(s.pair));
+                    }
+                    if !clearance.works_at_part(p) || s.clearance < p.margin {
+                        fmap = fmap.min(s.clearance);
+                    }
+                },
+            );
+            if fmin < min {
+                (min, pair) = (fmin, fpair);
+            }
+            if finside.0 > deepest {
+                (deepest, deepest_pair) = finside;
+            }
+            below_margin += finside.1.is_some() as usize;
+            colliding += (fmin < 0.0) as usize;
+            map.push(fmap);
+        }
+        assert_eq!(verdict.min_m, min, "{name}");
+        assert_eq!(verdict.pair, pair.map(|p| clearance.pair_name(p)), "{name}");
+        assert_eq!(verdict.inside_m, deepest, "{name}");
+        assert_eq!(verdict.inside_pair, deepest_pair.map(|p| clearance.pair_name(p)), "{name}");
+        assert_eq!((verdict.frames_below_margin, verdict.frames_colliding), (below_margin, colliding), "{name}");
+        assert_eq!(verdict.per_frame, map, "{name}");
+        println!("{name}: min {:.1} mm, {colliding} frames colliding, {below_margin} inside a margin", 1e3 * min);
+    }
+}

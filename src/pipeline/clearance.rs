@@ -2,12 +2,14 @@
 //! whole program: the verdict's clearance part and the per-frame values
 //! that clearance.png draws.
 
+use std::cell::Cell;
+
 use nalgebra::SVector;
 use rayon::prelude::*;
 use serde::Serialize;
 
 use super::verdict::Pixel;
-use crate::problem::Clearance;
+use crate::problem::{Clearance, Pair};
 use crate::robot::Kinematics;
 use crate::toolpath::FrameMap;
 
@@ -45,6 +47,7 @@ pub struct ClearanceVerdict {
 }
 
 /// One frame's closest approach.
+#[derive(Clone, Copy)]
 struct FrameClearance {
     min: f64,
     pair: Option<usize>,
@@ -60,26 +63,36 @@ impl ClearanceVerdict {
             .par_chunks_exact(N)
             .map(|qf| {
                 let body = kin.point_axis_body(&SVector::from_column_slice(qf)).2;
-                let mut frame =
-                    FrameClearance { min: CLEARANCE_CAP_M, pair: None, inside: (0.0, None), map: CLEARANCE_CAP_M };
-                clearance.visit::<N, false>(
-                    &body,
-                    |_| CLEARANCE_CAP_M,
-                    |s| {
-                        let pair = &clearance.pairs[s.pair];
-                        if s.clearance < frame.min {
-                            (frame.min, frame.pair) = (s.clearance, Some(s.pair));
-                        }
-                        if pair.margin - s.clearance > frame.inside.0 {
-                            frame.inside = (pair.margin - s.clearance, Some(s.pair));
-                        }
-                        // The tool head works at the part: it shows only inside its margin.
-                        if !clearance.works_at_part(pair) || s.clearance < pair.margin {
-                            frame.map = frame.map.min(s.clearance);
-                        }
-                    },
-                );
-                frame
+                let frame = Cell::new(FrameClearance {
+                    min: CLEARANCE_CAP_M,
+                    pair: None,
+                    inside: (0.0, None),
+                    map: CLEARANCE_CAP_M,
+                });
+                // Only a pair below this can lower the frame's minimum or its
+                // map value or go deeper into its margin: the rest are skipped
+                // at the cost of a bound (the same values, found sooner).
+                let telling = |pair: &Pair| {
+                    let f = frame.get();
+                    let map = if clearance.works_at_part(pair) { f.map.min(pair.margin) } else { f.map };
+                    f.min.max(map).max(pair.margin - f.inside.0).min(CLEARANCE_CAP_M)
+                };
+                clearance.visit::<N, false>(&body, telling, |s| {
+                    let pair = &clearance.pairs[s.pair];
+                    let mut f = frame.get();
+                    if s.clearance < f.min {
+                        (f.min, f.pair) = (s.clearance, Some(s.pair));
+                    }
+                    if pair.margin - s.clearance > f.inside.0 {
+                        f.inside = (pair.margin - s.clearance, Some(s.pair));
+                    }
+                    // The tool head works at the part: it shows only inside its margin.
+                    if !clearance.works_at_part(pair) || s.clearance < pair.margin {
+                        f.map = f.map.min(s.clearance);
+                    }
+                    frame.set(f);
+                });
+                frame.into_inner()
             })
             .collect();
         let (mut best, mut at) = (CLEARANCE_CAP_M, None);
