@@ -297,7 +297,7 @@ fn transparent_pixels_get_no_power() {
     let dir = tempfile::tempdir().unwrap();
     let clear = image::RgbaImage::from_pixel(8, 6, image::Rgba([0, 0, 0, 0]));
     clear.save(dir.path().join("clear.png")).unwrap();
-    let out = engrave_in(dir.path(), &plan(&["--image", "clear.png", "--out", "p"]), b"");
+    let out = engrave_in(dir.path(), &plan(&["--image", "clear.png", "--csv-tables", "--out", "p"]), b"");
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let csv = std::fs::read_to_string(dir.path().join("p/targets.csv")).unwrap();
     let power: Vec<f64> = csv.lines().skip(1).map(|l| l.split(',').nth(6).unwrap().parse().unwrap()).collect();

@@ -35,7 +35,8 @@ fn read_npy(path: &Path) -> (Vec<u64>, Vec<f64>) {
 #[test]
 fn plan_writes_consistent_targets() {
     let dir = tempfile::tempdir().unwrap();
-    let out = engrave(&["plan", "--raster", "16x12", "--overscan", "3", "--out", "job", "--quiet"], dir.path());
+    let args = ["plan", "--raster", "16x12", "--overscan", "3", "--csv-tables", "--out", "job", "--quiet"];
+    let out = engrave(&args, dir.path());
     assert!(out.status.success(), "{}", stderr(&out));
     let job = dir.path().join("job");
     let (frames, per_row) = (12 * (16 + 6), 16 + 6);
@@ -187,9 +188,24 @@ fn make_dome_and_make_images_reproduce_the_committed_samples() {
 }
 
 #[test]
+fn the_tables_are_text_only_on_request() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = engrave(&["plan", "--raster", "8x6", "--overscan", "2", "--out", "plain", "-q"], dir.path());
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(dir.path().join("plain/targets.npy").exists());
+    assert!(!dir.path().join("plain/targets.csv").exists(), "targets.csv without output.csv_tables");
+    let out = engrave(
+        &["plan", "--raster", "8x6", "--overscan", "2", "--set", "output.csv_tables=true", "--out", "text", "-q"],
+        dir.path(),
+    );
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(dir.path().join("text/targets.csv").exists(), "no targets.csv with output.csv_tables = true");
+}
+
+#[test]
 fn solve_writes_joints_and_a_report() {
     let dir = tempfile::tempdir().unwrap();
-    let args = ["solve", "--raster", "12x8", "--overscan", "2", "--iters", "6", "--out", "job", "-q"];
+    let args = ["solve", "--raster", "12x8", "--overscan", "2", "--iters", "6", "--csv-tables", "--out", "job", "-q"];
     let out = engrave(&args, dir.path());
     assert!(out.status.success(), "{}", stderr(&out));
     let job = dir.path().join("job");

@@ -278,6 +278,8 @@ pub struct ProgramArgs {
     /// Also write the 1 kHz stream as program_1khz.csv (output.csv_1khz; program_1khz.npy is always written)
     #[arg(long = "csv-1khz")]
     pub csv_1khz: bool,
+    #[command(flatten)]
+    pub tables: TableArgs,
     /// Output directory (created if missing; files are replaced atomically)
     #[arg(long, value_name = "DIR", default_value = SAMPLE_OUTPUT_DIR)]
     pub out: PathBuf,
@@ -292,8 +294,24 @@ impl ProgramArgs {
         f.set("dynamic_power", value(self.dynamic_power))?;
         f.set("compare", value(self.compare))?;
         f.set("csv_1khz", value(self.csv_1khz))?;
+        self.tables.apply(f)?;
         f.set("out", value(&self.out))?;
         Ok(())
+    }
+}
+
+/// The per-frame tables as text, for the commands that write them.
+#[derive(Args)]
+pub struct TableArgs {
+    /// Also write joints.csv and targets.csv, the per-frame solution and targets as text
+    /// (output.csv_tables; joints.npy and targets.npy are always written)
+    #[arg(long = "csv-tables")]
+    pub csv_tables: bool,
+}
+
+impl TableArgs {
+    pub fn apply(&self, f: &mut Flags) -> Result<(), Failure> {
+        Ok(f.set("csv_tables", value(self.csv_tables))?)
     }
 }
 
@@ -334,6 +352,7 @@ pub const FLAG_KEYS: &[(&str, &str)] = &[
     ("out", "output.dir"),
     ("compare", "output.compare"),
     ("csv_1khz", "output.csv_1khz"),
+    ("csv_tables", "output.csv_tables"),
     ("rerun", "output.rerun"),
 ];
 

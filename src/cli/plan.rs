@@ -11,7 +11,7 @@ use engrave::pipeline::{Plan, PlanError, PlanSettings};
 use engrave::progress::Progress;
 
 use super::Failure;
-use super::args::{Flags, JobArgs, JobSource, job_folder, value};
+use super::args::{Flags, JobArgs, JobSource, TableArgs, job_folder, value};
 use super::bars::Bars;
 
 #[derive(Args)]
@@ -20,6 +20,8 @@ pub struct PlanArgs {
     pub source: JobSource,
     #[command(flatten)]
     pub job: JobArgs,
+    #[command(flatten)]
+    pub tables: TableArgs,
     /// Output directory (created if missing; files are replaced atomically)
     #[arg(long, value_name = "DIR", default_value = SAMPLE_OUTPUT_DIR)]
     pub out: PathBuf,
@@ -32,13 +34,14 @@ pub fn plan(args: PlanArgs, given: &ArgMatches) -> Result<ExitCode, Failure> {
     let start = Instant::now();
     let job = args.source.job(given, |f: &mut Flags| {
         args.job.apply(f)?;
+        args.tables.apply(f)?;
         Ok(f.set("out", value(&args.out))?)
     })?;
     let mut out = job_folder(&job, "plan", &job.output.dir, &args.source.inputs())?;
     let progress = Bars::new(args.quiet);
     let mut plan = Plan::new_in(PlanSettings::of(&job)?, &job.output.dir, &progress)?;
-    progress.spinner("writing targets.npy, targets.csv, toolpath.png, plan.json");
-    plan.stage_outputs(&mut out)?;
+    progress.spinner("writing the targets, toolpath.png and plan.json");
+    plan.stage_outputs(&mut out, job.output.csv_tables)?;
     let written = out.commit().map_err(PlanError::from)?;
     progress.finish();
     if !args.quiet {

@@ -11,7 +11,7 @@ use engrave::pipeline::{self, Plan, PlanSettings, Report, SolveSettings};
 use engrave::progress::Progress;
 
 use super::Failure;
-use super::args::{Flags, JobArgs, JobSource, SolverArgs, job_folder, thread_pool, value};
+use super::args::{Flags, JobArgs, JobSource, SolverArgs, TableArgs, job_folder, thread_pool, value};
 use super::bars::Bars;
 
 #[derive(Args)]
@@ -22,6 +22,8 @@ pub struct SolveArgs {
     pub job: JobArgs,
     #[command(flatten)]
     pub solver: SolverArgs,
+    #[command(flatten)]
+    pub tables: TableArgs,
     /// Output directory (created if missing; files are replaced atomically)
     #[arg(long, value_name = "DIR", default_value = SAMPLE_OUTPUT_DIR)]
     pub out: PathBuf,
@@ -35,6 +37,7 @@ pub fn solve(args: SolveArgs, given: &ArgMatches) -> Result<ExitCode, Failure> {
     let job = args.source.job(given, |f: &mut Flags| {
         args.job.apply(f)?;
         args.solver.apply(f)?;
+        args.tables.apply(f)?;
         Ok(f.set("out", value(&args.out))?)
     })?;
     let settings = SolveSettings::of(&job)?;
@@ -50,7 +53,7 @@ pub fn solve(args: SolveArgs, given: &ArgMatches) -> Result<ExitCode, Failure> {
     let solution = pool.install(|| pipeline::solve_plan(&plan, &settings, &progress))?;
     progress.spinner("writing outputs");
     let report = Report::new(&plan, &settings, &solution, pool.current_num_threads(), plan_s, start);
-    let written = pipeline::write_solve(out, &mut plan, &solution, &report)?;
+    let written = pipeline::write_solve(out, &mut plan, &solution, &report, job.output.csv_tables)?;
     progress.finish();
     if !args.quiet {
         for line in solution.verdict.lines() {

@@ -224,6 +224,8 @@ pub struct OutputKeys {
     pub compare: bool,
     /// Also write the 1 kHz stream as CSV (program_1khz.npy is always written).
     pub csv_1khz: bool,
+    /// Also write joints.csv and targets.csv (joints.npy and targets.npy are always written).
+    pub csv_tables: bool,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub rerun: Option<PathBuf>,
 }
@@ -306,7 +308,7 @@ impl Default for SolverKeys {
 
 impl Default for OutputKeys {
     fn default() -> Self {
-        Self { dir: SAMPLE_OUTPUT_DIR.into(), compare: false, csv_1khz: false, rerun: None }
+        Self { dir: SAMPLE_OUTPUT_DIR.into(), compare: false, csv_1khz: false, csv_tables: false, rerun: None }
     }
 }
 

@@ -85,6 +85,7 @@ fn everything_set(dir: &Path) -> JobFile {
             dir: dir.join("results"),
             compare: true,
             csv_1khz: true,
+            csv_tables: true,
             rerun: Some(dir.join("job.rrd")),
         },
         collision: super::CollisionKeys {

@@ -239,6 +239,10 @@ const TABLES: &[(&str, &str, &[Key])] = &[
                 "csv_1khz",
                 "Also write the 1 kHz stream as program_1khz.csv (program_1khz.npy is always written; the CSV is about twice its size)",
             ),
+            key(
+                "csv_tables",
+                "Also write joints.csv and targets.csv, the per-frame solution and targets as text (joints.npy and targets.npy are always written)",
+            ),
             optional("rerun", "Write a rerun recording here (needs a build with --features rerun)", "\"job.rrd\""),
         ],
     ),

@@ -44,9 +44,9 @@ pub fn write_run(
     }
     // Every file that depends on nothing else at once: programs, pictures, joints, the plan's tables.
     let program = ProgramFiles::new(plan, run)?;
-    let plan_files = PlanFiles::new(plan);
+    let plan_files = PlanFiles::new(plan, settings.csv_tables);
     let mut writers = program.writers(plan, run, settings.csv_1khz);
-    writers.extend(solution_writers(plan, &run.solution));
+    writers.extend(solution_writers(plan, &run.solution, settings.csv_tables));
     writers.extend(plan_files.writers(plan));
     out.stage_parallel(writers)?;
     drop(program);
@@ -63,16 +63,17 @@ pub fn write_run(
     Ok(out.commit().map_err(PlanError::from)?)
 }
 
-/// Writes what `solve` leaves: the joints, report.json and the plan's files,
-/// beside what `out` already holds.
+/// Writes what `solve` leaves: the joints, report.json and the plan's files
+/// (the tables also as CSV with `csv_tables`), beside what `out` already holds.
 pub fn write_solve(
     mut out: OutputSet,
     plan: &mut Plan,
     solution: &Solution,
     report: &Report,
+    csv_tables: bool,
 ) -> Result<Vec<PathBuf>, RunError> {
-    let plan_files = PlanFiles::new(plan);
-    let mut writers = solution_writers(plan, solution);
+    let plan_files = PlanFiles::new(plan, csv_tables);
+    let mut writers = solution_writers(plan, solution, csv_tables);
     writers.extend(plan_files.writers(plan));
     out.stage_parallel(writers)?;
     plan.stage_summary(&mut out, plan_files)?;
@@ -80,13 +81,13 @@ pub fn write_solve(
     Ok(out.commit().map_err(PlanError::from)?)
 }
 
-/// joints.npy, joints.csv and, where clearance is checked, clearance.png.
-fn solution_writers<'a>(plan: &'a Plan, solution: &'a Solution) -> Vec<(&'static str, StageWriter<'a>)> {
+/// joints.npy, joints.csv with `csv` and, where clearance is checked, clearance.png.
+fn solution_writers<'a>(plan: &'a Plan, solution: &'a Solution, csv: bool) -> Vec<(&'static str, StageWriter<'a>)> {
     let (n, names, dt) = (solution.dofs, plan.chain.joint_names(), plan.settings.dt);
-    let mut files: Vec<(&str, StageWriter)> = vec![
-        ("joints.npy", Box::new(move |w| write_npy(w, &solution.q, n))),
-        ("joints.csv", Box::new(move |w| write_joints_csv(w, &names, &solution.q, dt))),
-    ];
+    let mut files: Vec<(&str, StageWriter)> = vec![("joints.npy", Box::new(move |w| write_npy(w, &solution.q, n)))];
+    if csv {
+        files.push(("joints.csv", Box::new(move |w| write_joints_csv(w, &names, &solution.q, dt))));
+    }
     if let Some(c) = &solution.verdict.clearance {
         let map = &plan.toolpath.map;
         files.push(("clearance.png", Box::new(move |w| write_png(&c.picture(map), w))));

@@ -225,30 +225,34 @@ pub struct Plan {
     pub timings: Timings,
 }
 
-/// The plan's tables (targets.npy, targets.csv) and toolpath.png, to be
-/// written alongside whatever else a command writes, each recording the time
-/// it took for plan.json.
+/// The plan's tables (targets.npy, and targets.csv with `csv`) and
+/// toolpath.png, to be written alongside whatever else a command writes,
+/// each recording the time it took for plan.json.
 pub struct PlanFiles {
     rows: Vec<f64>,
+    csv: bool,
     took: std::sync::Mutex<[f64; 3]>,
 }
 
 impl PlanFiles {
-    pub fn new(plan: &Plan) -> Self {
-        Self { rows: report::target_rows(&plan.toolpath), took: std::sync::Mutex::new([0.0; 3]) }
+    pub fn new(plan: &Plan, csv: bool) -> Self {
+        Self { rows: report::target_rows(&plan.toolpath), csv, took: std::sync::Mutex::new([0.0; 3]) }
     }
 
     pub fn writers<'a>(&'a self, plan: &'a Plan) -> Vec<(&'static str, StageWriter<'a>)> {
         let (rows, columns, took) = (&self.rows, report::TARGET_COLUMNS.len(), &self.took);
         let toolpath = &plan.toolpath;
-        vec![
+        let mut files = vec![
             ("targets.npy", timed_writer(took, 0, Box::new(move |w| report::write_npy(w, rows, columns)))),
-            ("targets.csv", timed_writer(took, 1, Box::new(move |w| report::write_csv(w, rows)))),
             (
                 "toolpath.png",
                 timed_writer(took, 2, Box::new(|w| report::write_png(&report::toolpath_picture(toolpath), w))),
             ),
-        ]
+        ];
+        if self.csv {
+            files.push(("targets.csv", timed_writer(took, 1, Box::new(move |w| report::write_csv(w, rows)))));
+        }
+        files
     }
 }
 
@@ -365,9 +369,9 @@ impl Plan {
         self.toolpath.len()
     }
 
-    /// Stages targets.npy, targets.csv, toolpath.png and plan.json.
-    pub fn stage_outputs(&mut self, out: &mut OutputSet) -> Result<(), PlanError> {
-        let files = PlanFiles::new(self);
+    /// Stages targets.npy, toolpath.png, plan.json and, with `csv`, targets.csv.
+    pub fn stage_outputs(&mut self, out: &mut OutputSet, csv: bool) -> Result<(), PlanError> {
+        let files = PlanFiles::new(self, csv);
         out.stage_parallel(files.writers(self))?;
         self.stage_summary(out, files)
     }
@@ -376,7 +380,9 @@ impl Plan {
     pub fn stage_summary(&mut self, out: &mut OutputSet, files: PlanFiles) -> Result<(), PlanError> {
         let took = files.took.into_inner().unwrap_or_else(|e| e.into_inner());
         for (step, seconds) in ["write_npy", "write_csv", "write_png"].into_iter().zip(took) {
-            self.timings.0.push((step.to_string(), seconds));
+            if step != "write_csv" || files.csv {
+                self.timings.0.push((step.to_string(), seconds));
+            }
         }
         let summary = self.summary();
         out.stage("plan.json", |w| {

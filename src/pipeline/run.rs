@@ -27,6 +27,8 @@ pub struct RunSettings {
     pub compare: bool,
     /// Also write program_1khz.csv.
     pub csv_1khz: bool,
+    /// Also write joints.csv and targets.csv.
+    pub csv_tables: bool,
     /// Program sample rate, Hz.
     pub rate: f64,
     /// Write a rerun recording here (builds with the `rerun` feature).
@@ -44,6 +46,7 @@ impl RunSettings {
             dynamic_power: job.process.dynamic_power,
             compare: job.output.compare,
             csv_1khz: job.output.csv_1khz,
+            csv_tables: job.output.csv_tables,
             rate: job.path.rate,
             rerun: job.output.rerun.clone(),
             limits: job.limits.clone(),
