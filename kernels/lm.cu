@@ -32,13 +32,15 @@ extern "C" __global__ void frame_systems(Params p, LmState s, int iteration, con
     long index = (long)b * p.frames + f;
     const double* qb = q + (long)b * p.frames * NDOF;
     double w2 = p.w_vlim * p.w_vlim;
+    // One division: each f64 divide is a subroutine of dependent steps.
+    double inv_dt = 1.0 / p.dt, vh = w2 * inv_dt * inv_dt;
     if (f < p.frames) {
         // Active velocity-limit steps f -> f+1, also from a pinned frame (its free neighbour keeps the term).
 #pragma unroll
         for (int j = 0; j < NDOF; ++j) {
             double sign, e = 0.0;
-            if (f + 1 < p.frames) e = velocity_excess(p, (qb[(f + 1) * NDOF + j] - qb[f * NDOF + j]) / p.dt, j, &sign);
-            vstep[index * NDOF + j] = e > 0.0 ? w2 / (p.dt * p.dt) : 0.0;
+            if (f + 1 < p.frames) e = velocity_excess(p, (qb[(f + 1) * NDOF + j] - qb[f * NDOF + j]) * inv_dt, j, &sign);
+            vstep[index * NDOF + j] = e > 0.0 ? vh : 0.0;
         }
     }
     if (f >= p.frames || p.pinned[f]) {
@@ -87,16 +89,26 @@ extern "C" __global__ void frame_systems(Params p, LmState s, int iteration, con
         for (int k = 1; k >= 0; --k) {
             int s0 = f - k;
             if (s0 < 0 || s0 + 1 >= p.frames) continue;
-            double v = (qw[4 - k] - qw[3 - k]) / p.dt, sign;
+            double v = (qw[4 - k] - qw[3 - k]) * inv_dt, sign;
             double e = velocity_excess(p, v, j, &sign);
             if (e > 0.0) {
-                double c = (k == 0 ? -sign : sign) / p.dt;
+                double c = (k == 0 ? -sign : sign) * inv_dt;
                 gj += w2 * c * e;
-                hv += w2 / (p.dt * p.dt);
+                hv += vh;
             }
         }
+        // stencil_h(p, f, f, j) with the window offset k unrolled, so the
+        // coefficients are read at fixed indices (in the same order).
+        double hs = 0.0;
+#pragma unroll
+        for (int st = 0; st < NSTENCIL; ++st) {
+            int o = p.order[st];
+#pragma unroll
+            for (int k = 3; k >= 0; --k)
+                if (k <= o && f - k >= 0 && f - k + o < p.frames) hs += p.sw2[st][j] * p.coeff[st][k] * p.coeff[st][k];
+        }
         gf[j] = gj;
-        hd[j] = h[j * (j + 1) / 2 + j] + stencil_h(p, f, f, j) + hv;
+        hd[j] = h[j * (j + 1) / 2 + j] + hs + hv;
     }
 }
 
