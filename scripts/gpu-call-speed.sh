@@ -40,7 +40,7 @@ nvidia-smi --query-gpu=name,driver_version,memory.total,clocks.max.sm --format=c
 stages=("$@"); [ ${#stages[@]} -eq 0 ] && stages=(tests bench run ab profile bench2 clearance)
 for stage in "${stages[@]}"; do
   case $stage in
-    tests) timeout 200 ./.gpu/gpu-tests 2>&1 | tail -30 | tee "$out/tests.log" ;;
+    tests) timeout 200 ./.gpu/gpu-tests 2>&1 | tee "$out/tests.log" | tail -30 ;;
     bench) bench_pass 1 ;;
     bench2) bench_pass 2 ;;
     run)
@@ -60,7 +60,7 @@ for stage in "${stages[@]}"; do
           [ $b = cpu ] && break
         done
       done
-      [ -n "${GPU_TESTS_B:-}" ] && timeout 200 "$GPU_TESTS_B" 2>&1 | tail -30 | tee "$out/tests-b.log" ;;
+      [ -n "${GPU_TESTS_B:-}" ] && timeout 200 "$GPU_TESTS_B" 2>&1 | tee "$out/tests-b.log" | tail -30 ;;
     profile) profile on; profile off ;;
     clearance)
       for d in gpu cpu; do
