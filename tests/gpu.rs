@@ -211,9 +211,15 @@ fn a_six_joint_arm_with_a_tool_and_a_mount_matches_the_cpu() {
 }
 
 /// spike and direct on the device give the same LM trace as each other and
-/// as the CPU, iteration by iteration (f64: to rounding).
+/// as the CPU, iteration by iteration (f64: to rounding). Without the
+/// clearance terms: which field sample is a pair's closest changes with the
+/// last bit of q, so with the clamp two exact solvers' traces part by
+/// themselves (on the CPU, spike against direct: 4.4e-6 at iteration 1 with
+/// it, 1.4e-13 without); the sample tests cover the clearance on the device.
 fn spike_and_direct_traces_agree_with_each_other_and_the_cpu() {
-    let plan = plan("24x16", 4);
+    let mut smooth = PlanSettings { raster: Some("24x16".parse().unwrap()), overscan: 4, ..PlanSettings::sample() };
+    smooth.collision.mode = engrave::config::CollisionMode::Off;
+    let plan = Plan::new(smooth, &Silent).unwrap();
     let trace = |backend, device| -> Vec<f64> {
         let s = solve_plan(&plan, &settings(backend, device, 12), &Silent).unwrap();
         s.lm.cost_trace.iter().map(|c| c[0]).collect()
