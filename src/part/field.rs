@@ -42,9 +42,9 @@ fn lerp(a: f64, b: f64, t: f64) -> f64 {
     a + t * (b - a)
 }
 
-/// Cells between the spheres that sweep a segment in [`DistanceField::segment_min`].
 /// The steepest the field and its extension can be, m per m.
-const STEEPEST: f64 = 1.0 + 1.732_050_807_568_877_2;
+pub const STEEPEST: f64 = 1.0 + 1.732_050_807_568_877_2;
+/// Cells between the spheres that sweep a segment in [`DistanceField::segment_min`].
 pub const SAMPLE_CELLS: f64 = 2.0;
 
 #[derive(Debug, Clone)]
@@ -237,6 +237,19 @@ impl DistanceField {
     /// changes by at most sqrt 3 per metre in the grid, and its extension
     /// outside by one more.
     pub fn segment_min_below(&self, a: &Point3<f64>, b: &Point3<f64>, threshold: f64) -> Option<SegmentContact> {
+        self.segment_min_from(a, b, threshold, 1.0)
+    }
+
+    /// [`Self::segment_min_below`], reading the sample nearest the fraction
+    /// `first` of the segment first (where the minimum was a moment ago):
+    /// the scan then skips against it. The same contact whatever `first`.
+    pub fn segment_min_from(
+        &self,
+        a: &Point3<f64>,
+        b: &Point3<f64>,
+        threshold: f64,
+        first: f64,
+    ) -> Option<SegmentContact> {
         let d = b - a;
         let length = d.norm();
         // Outside the solid's box the field is never below the distance to
@@ -253,25 +266,30 @@ impl DistanceField {
         if self.value(&mid) - STEEPEST * 0.5 * length >= threshold {
             return None;
         }
-        let n = ((length / (SAMPLE_CELLS * self.cell)).ceil() as usize).saturating_add(1).max(2);
+        let n = self.samples(length);
         let last = (n - 1) as f64;
         let step = length / last;
         let sample = |i: usize| self.value(&(a + d * (i as f64 / last)));
-        // The far end first, so that the scan has a bound to skip against
-        // from its first sample (a tool standing on the part: the tip).
-        let end = sample(n - 1);
-        let mut best = (end < threshold).then_some((n - 1, end));
+        // A bound to skip against from the scan's first sample (by default
+        // the far end: a tool standing on the part, its tip).
+        let h = (first.clamp(0.0, 1.0) * last).round() as usize;
+        let lead = sample(h);
+        let mut best = (lead < threshold).then_some((h, lead));
         let mut i = 0;
-        while i < n - 1 {
+        while i < n {
+            if i == h {
+                i += 1;
+                continue;
+            }
             let v = sample(i);
-            // Only the end can be ahead of the scan: a sample equal to it comes first.
+            // The first-read sample can be ahead of the scan: one equal to it comes first.
             let ahead = best.is_some_and(|(k, _)| k > i);
             let limit = best.map_or(threshold, |(_, b)| b);
             if v < limit || (ahead && v == limit) {
                 best = Some((i, v));
                 i += 1;
             } else {
-                // Samples skipped are surely at or above the limit (above it while the end is ahead).
+                // Samples skipped are surely at or above the limit (above it while the best is ahead).
                 let room = if step > 0.0 { (v - limit) / (STEEPEST * step) } else { f64::INFINITY };
                 let skip = if ahead { room.ceil() - 1.0 } else { room };
                 // Non-negative: truncation is floor.
@@ -283,6 +301,11 @@ impl DistanceField {
         let point = a + d * s;
         let (value, gradient) = self.value_gradient(&point);
         Some(SegmentContact { s, point, value, gradient })
+    }
+
+    /// How many samples [`Self::segment_min`] reads along a segment of `length` metres.
+    pub fn samples(&self, length: f64) -> usize {
+        ((length / (SAMPLE_CELLS * self.cell)).ceil() as usize).saturating_add(1).max(2)
     }
 
     /// Memory held by the field, bytes.

@@ -12,7 +12,7 @@ mod pose_text;
 mod surface;
 
 pub use dome::{Dome, DomeError};
-pub use field::{DistanceField, FieldError, FieldKind, SegmentContact};
+pub use field::{DistanceField, FieldError, FieldKind, STEEPEST, SegmentContact};
 pub use fit::{FitError, FitReport, HeightField};
 pub use frame::{PartFrame, PartFrameReport, PartOrigin, Units, UpAxis};
 pub use mesh::{Mesh, MeshError, MeshProblem};

@@ -56,9 +56,34 @@ pub struct Approach {
 }
 
 impl Obstacle {
+    /// At most how much [`Self::approach_below`]'s value changes per metre
+    /// the segment's ends move (a field: its steepest slope between samples
+    /// read at the same places, see [`Self::same_samples`]).
+    pub fn steepest(&self) -> f64 {
+        match self.shape {
+            Shape::Field { .. } => super::STEEPEST,
+            Shape::Plane { .. } | Shape::Box { .. } => 1.0,
+        }
+    }
+
+    /// Whether segments of these lengths are read at the same fractions of
+    /// their length (a field samples a segment by its length).
+    pub fn same_samples(&self, length: f64, other: f64) -> bool {
+        match &self.shape {
+            Shape::Field { field, .. } => field.samples(length) == field.samples(other),
+            Shape::Plane { .. } | Shape::Box { .. } => true,
+        }
+    }
+
     /// The closest approach where it comes below `threshold` (metres from
     /// the segment), else `None`; far objects cost next to nothing.
     pub fn approach_below(&self, a: &Point3<f64>, b: &Point3<f64>, threshold: f64) -> Option<Approach> {
+        self.approach_from(a, b, threshold, 1.0)
+    }
+
+    /// [`Self::approach_below`], a field reading the fraction `first` of the
+    /// segment first (see [`DistanceField::segment_min_from`]).
+    pub fn approach_from(&self, a: &Point3<f64>, b: &Point3<f64>, threshold: f64, first: f64) -> Option<Approach> {
         let approach = match &self.shape {
             Shape::Plane { normal, offset } => {
                 let (va, vb) = (normal.dot(&a.coords) - offset, normal.dot(&b.coords) - offset);
@@ -79,7 +104,7 @@ impl Obstacle {
             }
             Shape::Field { pose, field } => {
                 let (la, lb) = (pose.inverse_transform_point(a), pose.inverse_transform_point(b));
-                let c = field.segment_min_below(&la, &lb, threshold)?;
+                let c = field.segment_min_from(&la, &lb, threshold, first)?;
                 Approach { value: c.value, s: c.s, point: a + (b - a) * c.s, gradient: pose.rotation * c.gradient }
             }
         };

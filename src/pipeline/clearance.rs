@@ -9,7 +9,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use super::verdict::Pixel;
-use crate::problem::{Clearance, Pair};
+use crate::problem::{Clearance, Pair, PairTrack};
 use crate::robot::Kinematics;
 use crate::toolpath::FrameMap;
 
@@ -56,43 +56,53 @@ struct FrameClearance {
     map: f64,
 }
 
+/// Frames a pass of the check carries bounds along.
+const PASS_FRAMES: usize = 2048;
+
+/// One frame of a pass: the pairs that could still change the frame's
+/// minimum, its map value or its deepest margin (the same values as every
+/// pair visited to the cap, found sooner).
+fn frame_clearance<const N: usize>(
+    kin: &Kinematics<N>,
+    clearance: &Clearance,
+    qf: &[f64],
+    track: &mut PairTrack,
+) -> FrameClearance {
+    let body = kin.point_axis_body(&SVector::from_column_slice(qf)).2;
+    let frame =
+        Cell::new(FrameClearance { min: CLEARANCE_CAP_M, pair: None, inside: (0.0, None), map: CLEARANCE_CAP_M });
+    let telling = |pair: &Pair| {
+        let f = frame.get();
+        let map = if clearance.works_at_part(pair) { f.map.min(pair.margin) } else { f.map };
+        f.min.max(map).max(pair.margin - f.inside.0).min(CLEARANCE_CAP_M)
+    };
+    clearance.visit_tracked::<N, false>(&body, telling, Some(track), |s| {
+        let pair = &clearance.pairs[s.pair];
+        let mut f = frame.get();
+        if s.clearance < f.min {
+            (f.min, f.pair) = (s.clearance, Some(s.pair));
+        }
+        if pair.margin - s.clearance > f.inside.0 {
+            f.inside = (pair.margin - s.clearance, Some(s.pair));
+        }
+        // The tool head works at the part: it shows only inside its margin.
+        if !clearance.works_at_part(pair) || s.clearance < pair.margin {
+            f.map = f.map.min(s.clearance);
+        }
+        frame.set(f);
+    });
+    frame.into_inner()
+}
+
 impl ClearanceVerdict {
     /// Checks every frame of `q` (frames x N).
     pub fn of<const N: usize>(kin: &Kinematics<N>, clearance: &Clearance, q: &[f64], map: &FrameMap) -> Self {
+        // Runs of consecutive frames, each pass carrying its pairs' bounds.
         let per: Vec<FrameClearance> = q
-            .par_chunks_exact(N)
-            .map(|qf| {
-                let body = kin.point_axis_body(&SVector::from_column_slice(qf)).2;
-                let frame = Cell::new(FrameClearance {
-                    min: CLEARANCE_CAP_M,
-                    pair: None,
-                    inside: (0.0, None),
-                    map: CLEARANCE_CAP_M,
-                });
-                // Only a pair below this can lower the frame's minimum or its
-                // map value or go deeper into its margin: the rest are skipped
-                // at the cost of a bound (the same values, found sooner).
-                let telling = |pair: &Pair| {
-                    let f = frame.get();
-                    let map = if clearance.works_at_part(pair) { f.map.min(pair.margin) } else { f.map };
-                    f.min.max(map).max(pair.margin - f.inside.0).min(CLEARANCE_CAP_M)
-                };
-                clearance.visit::<N, false>(&body, telling, |s| {
-                    let pair = &clearance.pairs[s.pair];
-                    let mut f = frame.get();
-                    if s.clearance < f.min {
-                        (f.min, f.pair) = (s.clearance, Some(s.pair));
-                    }
-                    if pair.margin - s.clearance > f.inside.0 {
-                        f.inside = (pair.margin - s.clearance, Some(s.pair));
-                    }
-                    // The tool head works at the part: it shows only inside its margin.
-                    if !clearance.works_at_part(pair) || s.clearance < pair.margin {
-                        f.map = f.map.min(s.clearance);
-                    }
-                    frame.set(f);
-                });
-                frame.into_inner()
+            .par_chunks(N * PASS_FRAMES)
+            .flat_map_iter(|run| {
+                let mut track = PairTrack::new(clearance.pairs.len());
+                run.chunks_exact(N).map(move |qf| frame_clearance(kin, clearance, qf, &mut track)).collect::<Vec<_>>()
             })
             .collect();
         let (mut best, mut at) = (CLEARANCE_CAP_M, None);

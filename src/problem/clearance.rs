@@ -6,6 +6,7 @@
 use nalgebra::{Point3, SMatrix};
 
 use super::clearance_memo::{MEMO_RESERVE, Memo};
+use super::clearance_track::{PairTrack, TRACK_RESERVE, TRACK_TOLERANCE};
 use crate::part::{Obstacle, Role, segment_segment};
 use crate::robot::{Body, BodyFrames, Capsule};
 
@@ -159,6 +160,18 @@ impl Clearance {
         &self,
         body: &BodyFrames<N>,
         cutoff: impl Fn(&Pair) -> f64,
+        f: impl FnMut(PairState<N>),
+    ) {
+        self.visit_tracked::<N, GRADIENT>(body, cutoff, None, f);
+    }
+
+    /// [`Self::visit`] of the next configuration of a pass, skipping the
+    /// pairs that `track` (what the last one left) bounds above their cutoff.
+    pub fn visit_tracked<const N: usize, const GRADIENT: bool>(
+        &self,
+        body: &BodyFrames<N>,
+        cutoff: impl Fn(&Pair) -> f64,
+        mut track: Option<&mut PairTrack>,
         mut f: impl FnMut(PairState<N>),
     ) {
         let mut ends = [(Point3::origin(), Point3::origin()); MAX_CAPSULES];
@@ -172,30 +185,53 @@ impl Clearance {
             let capsule = &self.capsules[pair.capsule];
             let (a, b) = ends[pair.capsule];
             let limit = cutoff(pair);
-            let (clearance, witness) = match pair.other {
-                Other::Obstacle(o) => {
-                    let Some(approach) = self.obstacles[o].approach_below(&a, &b, limit + capsule.radius) else {
-                        continue;
-                    };
-                    (approach.value - capsule.radius, Witness::Object(approach.point, approach.gradient))
+            if let Some(t) = track.as_deref_mut().filter(|t| t.started) {
+                let moved = t.moved(pair.capsule, &ends[pair.capsule]);
+                let change = match pair.other {
+                    Other::Capsule(j) => Some(moved + t.moved(j, &ends[j])),
+                    Other::Obstacle(o) => {
+                        let obstacle = &self.obstacles[o];
+                        let (now, before) = ((b - a).norm(), (t.ends[pair.capsule].1 - t.ends[pair.capsule].0).norm());
+                        obstacle.same_samples(now, before).then(|| obstacle.steepest() * moved)
+                    }
+                };
+                if let Some(bound) = change.map(|c| t.bound[index] - c - TRACK_TOLERANCE).filter(|&b| b >= limit) {
+                    t.bound[index] = bound;
+                    continue;
                 }
+            }
+            // A pass resolves pairs a little beyond the limit, so that their bounds last.
+            let query = if track.is_some() { limit + TRACK_RESERVE } else { limit };
+            let found = match pair.other {
+                Other::Obstacle(o) => self.obstacles[o]
+                    .approach_from(&a, &b, query + capsule.radius, track.as_ref().map_or(1.0, |t| t.first[index]))
+                    .map(|approach| {
+                        (approach.value - capsule.radius, Witness::Object(approach.point, approach.gradient))
+                    }),
                 Other::Capsule(j) => {
                     let other = &self.capsules[j];
                     let (c, d) = ends[j];
                     let ((ca, ra), (cb, rb)) = (spheres[pair.capsule], spheres[j]);
-                    let reach = ra + rb + limit;
-                    if reach > 0.0 && (ca - cb).norm_squared() >= reach * reach {
-                        continue;
-                    }
-                    let (s, t) = segment_segment(&a, &b, &c, &d);
-                    let (p, q) = (a + (b - a) * s, c + (d - c) * t);
-                    let distance = (p - q).norm();
-                    (distance - capsule.radius - other.radius, Witness::Capsules(p, q, j))
+                    let reach = ra + rb + query;
+                    (reach <= 0.0 || (ca - cb).norm_squared() < reach * reach).then(|| {
+                        let (s, t) = segment_segment(&a, &b, &c, &d);
+                        let (p, q) = (a + (b - a) * s, c + (d - c) * t);
+                        let distance = (p - q).norm();
+                        (distance - capsule.radius - other.radius, Witness::Capsules(p, q, j))
+                    })
                 }
             };
-            if clearance >= limit {
-                continue;
+            // Skipped or computed at or above the query: the query bounds it.
+            let found = found.filter(|(clearance, _)| *clearance < query);
+            if let Some(t) = track.as_deref_mut() {
+                t.bound[index] = found.as_ref().map_or(query, |(clearance, _)| *clearance);
+                if let Some((_, Witness::Object(point, _))) = &found {
+                    t.first[index] = if b == a { 1.0 } else { (point - a).dot(&(b - a)) / (b - a).norm_squared() };
+                }
             }
+            let Some((clearance, witness)) = found.filter(|(clearance, _)| *clearance < limit) else {
+                continue;
+            };
             let gradient = if !GRADIENT {
                 SMatrix::zeros()
             } else {
@@ -215,6 +251,10 @@ impl Clearance {
                 }
             };
             f(PairState { pair: index, clearance, gradient });
+        }
+        if let Some(t) = track {
+            t.ends[..self.capsules.len()].copy_from_slice(&ends[..self.capsules.len()]);
+            t.started = true;
         }
     }
 

@@ -4,9 +4,11 @@
 
 mod clearance;
 mod clearance_memo;
+mod clearance_track;
 mod weights;
 
 pub use clearance::{Clearance, MAX_CAPSULES, Margins, Other, Pair, PairState, TooManyCapsules, hinge};
+pub use clearance_track::PairTrack;
 pub use weights::{WeightError, Weights};
 
 use std::sync::Arc;

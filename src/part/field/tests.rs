@@ -254,12 +254,14 @@ fn segment_min_is_the_smallest_sample() {
         // Below a threshold: the same contact where the smallest sample is below it, else none
         // (whatever the samples the bounds skip).
         for threshold in [smallest - 0.01, smallest, smallest + 1e-9, smallest + 2e-3, smallest + 0.05, 1.0] {
+            let expected = (smallest < threshold).then(|| (contact.s, contact.point));
             let below = field.segment_min_below(a, b, threshold);
-            assert_eq!(
-                below.map(|c| (c.s, c.point)),
-                (smallest < threshold).then(|| (contact.s, contact.point)),
-                "{a:?}-{b:?} below {threshold}"
-            );
+            assert_eq!(below.map(|c| (c.s, c.point)), expected, "{a:?}-{b:?} below {threshold}");
+            // Whichever sample is read first.
+            for start in [0.0, 0.37, contact.s] {
+                let from = field.segment_min_from(a, b, threshold, start);
+                assert_eq!(from.map(|c| (c.s, c.point)), expected, "{a:?}-{b:?} below {threshold} from {start}");
+            }
         }
         // The minimum between the samples is at most half a spacing (SAMPLE_CELLS / 2 cells) from
         // a sample, and the interpolant's slope is at most sqrt 3.
