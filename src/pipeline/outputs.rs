@@ -115,7 +115,7 @@ struct ProgramFiles {
 impl ProgramFiles {
     fn new(plan: &Plan, run: &RunOutput) -> Result<Self, RunError> {
         let mut fast = run.scaling.sample(1000.0)?;
-        fast.s.iter_mut().for_each(|s| *s = run.arc.frame_at(*s));
+        run.arc.frames_at(&mut fast.s);
         let (acc, jerk) = frame_excitation(&run.program, plan.toolpath.len());
         let feed = format!("{:.1} mm/s", run.nominal_feed_mm_s * run.retime.feed);
         Ok(Self { fast, acc, jerk, feed })

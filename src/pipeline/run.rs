@@ -195,7 +195,7 @@ fn retime_solution(
         dynamic_power: settings.dynamic_power,
     };
     let (scaling, mut program, retime) = retime::retime(&input, settings.rate)?;
-    program.s.iter_mut().for_each(|s| *s = arc.frame_at(*s));
+    arc.frames_at(&mut program.s);
     let speed = super::surface_speed::surface_speed(plan, &program)?;
     solution.verdict.program = Some(super::verdict::Program::of(&retime, nominal, &plan.chain, speed));
     progress.finish();

@@ -5,6 +5,8 @@
 //! one reference spacing apart) for the time scaling, and its samples are
 //! mapped back to frames.
 
+use rayon::prelude::*;
+
 /// Frame positions along the path, in reference spacings.
 #[derive(Debug, Clone)]
 pub struct ArcLength {
@@ -68,8 +70,35 @@ impl ArcLength {
 
     /// The frame parameter (fractional frame index) at `u`.
     pub fn frame_at(&self, u: f64) -> f64 {
+        self.frame_in(self.knots.partition_point(|&x| x < u), u)
+    }
+
+    /// [`Self::frame_at`] of every value in place: a program's samples, in
+    /// order along the path, are found by walking the knots from the last
+    /// one (a search only where a value goes back), in parallel runs.
+    pub fn frames_at(&self, us: &mut [f64]) {
+        us.par_chunks_mut(1 << 16).for_each(|run| {
+            // The run's first value is searched for.
+            let (mut at, mut last) = (0, f64::INFINITY);
+            for u in run.iter_mut() {
+                // NaN compares false and is searched for, as frame_at does.
+                if *u >= last {
+                    while at < self.knots.len() && self.knots[at] < *u {
+                        at += 1;
+                    }
+                } else {
+                    at = self.knots.partition_point(|&x| x < *u);
+                }
+                last = *u;
+                *u = self.frame_in(at, *u);
+            }
+        });
+    }
+
+    /// The frame parameter at `u`, `after` the index of the first knot at or past it.
+    fn frame_in(&self, after: usize, u: f64) -> f64 {
         let n = self.knots.len();
-        let after = self.knots.partition_point(|&x| x < u).clamp(1, n - 1);
+        let after = after.clamp(1, n - 1);
         let (u0, u1) = (self.knots[after - 1], self.knots[after]);
         (after - 1) as f64 + ((u - u0) / (u1 - u0)).clamp(0.0, 1.0)
     }
@@ -116,6 +145,31 @@ mod tests {
         assert!(r.iter().zip(&q).all(|(a, b)| (a - b).abs() < 1e-12));
         assert_eq!(arc.nearest_frame(3), 3);
         assert!((arc.frame_at(4.5) - 4.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn frames_at_is_frame_at_of_each_value() {
+        let mut seed = 5u64;
+        let mut next = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let spacing: Vec<f64> = (0..5000).map(|_| 0.2 + 3.0 * next()).collect();
+        let arc = ArcLength::new(&spacing);
+        let end = arc.knots[arc.knots.len() - 1];
+        // In order along the path (with repeats and both ends passed), then backwards
+        // steps and NaN among them, over more than one parallel run.
+        let mut us: Vec<f64> = (0..200_000).map(|k| -1.0 + (end + 2.0) * k as f64 / 199_999.0).collect();
+        us[1000] = us[999];
+        for k in (5000..200_000).step_by(7919) {
+            us[k] = end * next();
+        }
+        us[70_000] = f64::NAN;
+        let expected: Vec<f64> = us.iter().map(|&u| arc.frame_at(u)).collect();
+        arc.frames_at(&mut us);
+        for (k, (a, b)) in us.iter().zip(&expected).enumerate() {
+            assert!(a == b || (a.is_nan() && b.is_nan()), "value {k}: {a} against {b}");
+        }
     }
 
     #[test]
