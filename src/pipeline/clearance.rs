@@ -102,7 +102,7 @@ impl ClearanceVerdict {
             .par_chunks(N * PASS_FRAMES)
             .flat_map_iter(|run| {
                 let mut track = PairTrack::new(clearance.pairs.len());
-                run.chunks_exact(N).map(move |qf| frame_clearance(kin, clearance, qf, &mut track)).collect::<Vec<_>>()
+                run.chunks_exact(N).map(move |qf| frame_clearance(kin, clearance, qf, &mut track))
             })
             .collect();
         let (mut best, mut at) = (CLEARANCE_CAP_M, None);

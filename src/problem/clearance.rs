@@ -48,7 +48,8 @@ pub struct PairState<const N: usize> {
 /// Where a pair comes closest: on an object (point on the capsule's axis,
 /// the object's distance gradient there) or between two capsules' axes.
 enum Witness {
-    Object(Point3<f64>, nalgebra::Vector3<f64>),
+    /// The point, the gradient there, and where along the axis it is (a + s (b - a)).
+    Object(Point3<f64>, nalgebra::Vector3<f64>, f64),
     Capsules(Point3<f64>, Point3<f64>, usize),
 }
 
@@ -206,7 +207,10 @@ impl Clearance {
                 Other::Obstacle(o) => self.obstacles[o]
                     .approach_from(&a, &b, query + capsule.radius, track.as_ref().map_or(1.0, |t| t.first[index]))
                     .map(|approach| {
-                        (approach.value - capsule.radius, Witness::Object(approach.point, approach.gradient))
+                        (
+                            approach.value - capsule.radius,
+                            Witness::Object(approach.point, approach.gradient, approach.s),
+                        )
                     }),
                 Other::Capsule(j) => {
                     let other = &self.capsules[j];
@@ -225,8 +229,8 @@ impl Clearance {
             let found = found.filter(|(clearance, _)| *clearance < query);
             if let Some(t) = track.as_deref_mut() {
                 t.bound[index] = found.as_ref().map_or(query, |(clearance, _)| *clearance);
-                if let Some((_, Witness::Object(point, _))) = &found {
-                    t.first[index] = if b == a { 1.0 } else { (point - a).dot(&(b - a)) / (b - a).norm_squared() };
+                if let Some((_, Witness::Object(_, _, s))) = found {
+                    t.first[index] = s;
                 }
             }
             let Some((clearance, witness)) = found.filter(|(clearance, _)| *clearance < limit) else {
@@ -236,7 +240,7 @@ impl Clearance {
                 SMatrix::zeros()
             } else {
                 match witness {
-                    Witness::Object(point, gradient) => {
+                    Witness::Object(point, gradient, _) => {
                         gradient.transpose() * body.point_jacobian(capsule.frame, &point)
                     }
                     Witness::Capsules(p, q, j) => {
