@@ -760,15 +760,50 @@ __device__ inline double velocity_excess(const Params& p, double v, int j, doubl
 __device__ inline double inv_sqrt(double x) { return rsqrt(x); }
 __device__ inline float inv_sqrt(float x) { return rsqrtf(x); }
 
+// y[c] and y[c + 1] (c even) of a row of the segment kernels' shared
+// tiles, whose rows of M + 1 entries start 16-byte aligned when M + 1 is
+// even: then one load, not two (the factorization is bound by its
+// shared-memory loads). Where c + 1 == M, y is ignored past y[c].
+struct __align__(2 * sizeof(real)) real_pair {
+    real x, y;
+};
+
+__device__ inline real_pair pair_at(const real* y, int c) {
+#if (M + 1) % 2 == 0
+    return *reinterpret_cast<const real_pair*>(y + c);
+#else
+    return {y[c], c + 1 < M ? y[c + 1] : (real)0};
+#endif
+}
+
 // x . y over M entries, x in registers; two partial sums halve the chain.
 __device__ inline real dot(const real (&x)[M], const real* y) {
     real even = 0, odd = 0;
 #pragma unroll
     for (int c = 0; c < M; c += 2) {
-        even += x[c] * y[c];
-        if (c + 1 < M) odd += x[c + 1] * y[c + 1];
+        real_pair v = pair_at(y, c);
+        even += x[c] * v.x;
+        if (c + 1 < M) odd += x[c + 1] * v.y;
     }
     return even + odd;
+}
+
+// x . y and z . y in one pass over y (each load feeds two products), each
+// summed as dot sums.
+__device__ inline void dot_both(const real (&x)[M], const real (&z)[M], const real* y, real& xy, real& zy) {
+    real xe = 0, xo = 0, ze = 0, zo = 0;
+#pragma unroll
+    for (int c = 0; c < M; c += 2) {
+        real_pair v = pair_at(y, c);
+        xe += x[c] * v.x;
+        ze += z[c] * v.x;
+        if (c + 1 < M) {
+            xo += x[c + 1] * v.y;
+            zo += z[c + 1] * v.y;
+        }
+    }
+    xy = xe + xo;
+    zy = ze + zo;
 }
 
 __device__ inline unsigned team_mask() {

@@ -1,7 +1,8 @@
 // direct and spike on the device: one team per segment of a trajectory's
 // superblock chain, rows of each block across the team. The host defines
 // TPB, the threads per thread block (a multiple of TEAM sized so the
-// teams' shared memory fits the 48 KB static limit).
+// teams' shared memory fits the 48 KB static limit), and the segment walks'
+// launch bounds (FACTOR_BOUNDS, SOLVE_BOUNDS).
 
 #define TEAMS (TPB / TEAM)
 
@@ -191,8 +192,9 @@ __device__ inline void l_line(const Params& p, const Band& a, const Frames& d, i
 }
 
 // x C^T = x for the team's rows x = w (and z with SPIKE) in registers, C
-// the block's factor (rows in D, inverted diagonal in inv), column by
-// column (short dependency chains).
+// the block's factor (its strict lower part transposed into D's strict
+// upper triangle, so that column c is row c's tail, read in pairs; the
+// inverted diagonal in inv), column by column (short dependency chains).
 template <bool SPIKE>
 __device__ inline void column_solve(const real (*D)[M + 1], const real (&inv)[M], real (&w)[M], real (&z)[M]) {
 #pragma unroll
@@ -200,10 +202,16 @@ __device__ inline void column_solve(const real (*D)[M + 1], const real (&inv)[M]
         w[c] *= inv[c];
         if (SPIKE) z[c] *= inv[c];
 #pragma unroll
-        for (int r = c + 1; r < M; ++r) {
-            real drc = D[r][c];
-            w[r] -= drc * w[c];
-            if (SPIKE) z[r] -= drc * z[c];
+        for (int r0 = (c + 1) & ~1; r0 < M; r0 += 2) {
+            real_pair d = pair_at(D[c], r0);
+            if (r0 > c) {
+                w[r0] -= d.x * w[c];
+                if (SPIKE) z[r0] -= d.x * z[c];
+            }
+            if (r0 + 1 < M) {
+                w[r0 + 1] -= d.y * w[c];
+                if (SPIKE) z[r0 + 1] -= d.y * z[c];
+            }
         }
     }
 }
@@ -274,14 +282,25 @@ __device__ inline void factor_walk(const Params& p, const LmState& st, const Ban
         if (row) {
 #pragma unroll
             for (int c = 0; c < M; ++c) {
-                if (c < t) D[t][c] = d[c];
-                real factor = c == t ? own_inv : d[c];
-                if (c <= t) sg.c[blk * MP + t * (t + 1) / 2 + c] = factor;
+                if (c < t) D[c][t] = d[c];
                 // A copy of the factor for G and u, which come after D holds the Schur term.
-                if (CHAIN && c <= t) Z[t][c] = factor;
+                if (CHAIN && c <= t) Z[t][c] = c == t ? own_inv : d[c];
             }
+            D[t][t] = own_inv;
         }
         __syncwarp(tm.mask);
+        // The factor, lower-packed, from D: consecutive entries by consecutive
+        // threads (coalesced; row by row it would scatter each store).
+#pragma unroll
+        for (int k = 0; k < FETCH_C; ++k) {
+            int e = k * TEAM + t;
+            if (e < MP) {
+                int r = (int)((sqrtf(8.0f * e + 1.0f) - 1.0f) * 0.5f);
+                r += (r + 1) * (r + 2) / 2 <= e;
+                int c = e - r * (r + 1) / 2;
+                sg.c[blk * MP + e] = c == r ? D[r][r] : D[c][r];
+            }
+        }
         // w C^T = (row t of L_i, or the carried rhs for thread M), and the
         // spike's row likewise where there is a left separator.
         real w[M];
@@ -302,34 +321,38 @@ __device__ inline void factor_walk(const Params& p, const LmState& st, const Ban
         __syncwarp(tm.mask);
         // Block i's stage has been read for the last time.
         if (next) stage_store<false>(S, f, i + step, t);
-        // The next block's Schur term (rows) and eliminated rhs (thread M) in
-        // one loop: as two branches they would run one after the other. All
-        // dots are formed (the team runs the longest row's anyway) and the
-        // stores predicated, so the loops do not branch.
-        if (t <= M) {
-            real v[M];
+        // -Z Z^T onto the left separator. All dots are formed (the team runs
+        // the longest row's anyway) and the stores predicated, so the loops
+        // do not branch.
+        if (row && has_left) {
 #pragma unroll
-            for (int r = 0; r < M; ++r) v[r] = -dot(w, W[r]);
-            if (row) {
-#pragma unroll
-                for (int r = 0; r < M; ++r)
-                    if (r <= t) D[t][r] = v[r];
-            } else {
-#pragma unroll
-                for (int r = 0; r < M; ++r) carry[r] = v[r];
+            for (int r = 0; r < M; ++r) {
+                real zz = dot(z, Z[r]);
+                if (r <= t) SL[t][r] -= zz;
             }
         }
-        if (row && has_left) {
-            // -Z Z^T onto the left separator, then the spike moves on: Z <- -Z W^T.
-#pragma unroll
-            for (int r = 0; r < M; ++r)
-                if (r <= t) SL[t][r] -= dot(z, Z[r]);
-            rl -= dot(z, W[M]);
+        // One pass over W's rows: the next block's Schur term (rows) and
+        // eliminated rhs (thread M), -w W^T, and the spike's move, Z <- -Z W^T
+        // with -z . W[M] onto the left separator's rhs (z is 0 without a
+        // left separator and on thread M).
+        if (t <= M) {
             real zn[M];
 #pragma unroll
-            for (int r = 0; r < M; ++r) zn[r] = -dot(z, W[r]);
+            for (int r = 0; r <= M; ++r) {
+                real wy, zy;
+                dot_both(w, z, W[r], wy, zy);
+                if (r == M) {
+                    rl -= zy;
+                } else {
+                    zn[r] = -zy;
+                    if (row && r <= t) D[t][r] = -wy;
+                    if (!row) carry[r] = -wy;
+                }
+            }
+            if (has_left) {
 #pragma unroll
-            for (int r = 0; r < M; ++r) z[r] = zn[r];
+                for (int r = 0; r < M; ++r) z[r] = zn[r];
+            }
         }
         if (CHAIN) {
             // g C = w (row vectors, w's last use), last column first: g^T = C^-T C^-1 (row t of
@@ -382,10 +405,11 @@ __device__ inline void factor_level(const Params& p, const LmState& st, int iter
                                     const Segments& sg, const double* rhs, double rhs_scale) {
     if (finished(st, iteration)) return;
     __shared__ Stage<false> sm_stage[TEAMS];
-    __shared__ real sm_d[TEAMS][M][M + 1];      // the block, its factor, then the next block's Schur term
-    __shared__ real sm_w[TEAMS][M + 1][M + 1];  // rows of L C^-T, and C^-1 b as row M
-    __shared__ real sm_z[TEAMS][M][M + 1];      // the spike's rows (chain: the factor's copy)
-    __shared__ real sm_sl[TEAMS][M][M + 1];     // -sum Z Z^T onto the left separator
+    // Rows of M + 1 entries, 16-byte aligned for pair_at.
+    __shared__ __align__(16) real sm_d[TEAMS][M][M + 1];      // the block, its factor, then the next block's Schur term
+    __shared__ __align__(16) real sm_w[TEAMS][M + 1][M + 1];  // rows of L C^-T, and C^-1 b as row M
+    __shared__ __align__(16) real sm_z[TEAMS][M][M + 1];      // the spike's rows (chain: the factor's copy)
+    __shared__ __align__(16) real sm_sl[TEAMS][M][M + 1];     // -sum Z Z^T onto the left separator
     __shared__ double sm_carry[TEAMS][M];       // the eliminated right-hand side of the next block
     load_stencils(p, block_stencils);
     __syncthreads();
@@ -395,7 +419,7 @@ __device__ inline void factor_level(const Params& p, const LmState& st, int iter
                        sm_z[tm.lt], sm_carry[tm.lt], CHAIN && tm.seg == 1);
 }
 
-extern "C" __global__ void __launch_bounds__(TPB)
+extern "C" __global__ void FACTOR_BOUNDS
     factor_segments(Params p, LmState st, int iteration, Band a, Segments sg, const double* rhs, double rhs_scale) {
     factor_level<false>(p, st, iteration, a, sg, rhs, rhs_scale);
 }
@@ -506,7 +530,7 @@ extern "C" __global__ void __launch_bounds__(TPB)
 // One team per segment: solves its interior with the separators' values
 // (from the reduced solve, `xs`) moved to the right-hand side, and copies
 // the separator values into x. Level-0 rhs is -g (rhs_scale = -1).
-extern "C" __global__ void __launch_bounds__(TPB)
+extern "C" __global__ void SOLVE_BOUNDS
     solve_segments(Params p, LmState st, int iteration, Band a, Segments sg, const double* rhs, double rhs_scale,
                    const double* xs, double* x) {
     if (finished(st, iteration)) return;

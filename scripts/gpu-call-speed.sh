@@ -5,21 +5,26 @@
 # Stages (default: tests bench run ab profile bench2 clearance):
 #   tests      the GPU tests of ./.gpu/gpu-tests
 #   bench      protocol and converged steady times, clearance terms on and off
-#              (ENGRAVE_B, a second build, alternates with ./.gpu/engrave)
+#              (ENGRAVE_B, a second build, alternates with ./.gpu/engrave;
+#              LABEL_B names it)
 #   run        `run --device gpu` end to end twice, warm re-solves in repose
 #   ab         the 288x228 sample through both builds and the CPU (position
 #              max, 8 LM iterations), then ENGRAVE_B's GPU tests (GPU_TESTS_B)
 #   profile    each kernel's time (ncu) in the first two LM iterations
 #   bench2     a second pass of `bench`
 #   clearance  the 288x228 clamp on the GPU against the CPU f64 path
+#   sass       the segment kernels' SASS from the kernel cache, with an opcode
+#              histogram per kernel (KERNELS: a regex of kernel names)
+#   detail     ncu's full set for the first launch of each KERNELS kernel
 # Results go to $OUT/all.tgz, rewritten after every stage.
 set -uo pipefail
 out=/tmp/gpu-out; mkdir -p "$out"; final=${OUT:-gpu-out}; mkdir -p "$final"
 export ENGRAVE_KERNEL_CACHE=/tmp/engrave-kernels
 e=./.gpu/engrave
 save() { tar czf "$final/all.tgz" -C "$out" . ; }
-builds=(a); [ -n "${ENGRAVE_B:-}" ] && builds=(a b)
-binary() { [ "$1" = b ] && echo "$ENGRAVE_B" || echo "$e"; }
+# LABEL_B names the second build in the logs and files (default b).
+builds=(a); [ -n "${ENGRAVE_B:-}" ] && builds=(a "${LABEL_B:-b}")
+binary() { [ "$1" = a ] && echo "$e" || echo "$ENGRAVE_B"; }
 bench_pass() {
   for b in "${builds[@]}"; do
     for mode in on off; do
@@ -62,17 +67,27 @@ for stage in "${stages[@]}"; do
       done
       [ -n "${GPU_TESTS_B:-}" ] && timeout 200 "$GPU_TESTS_B" 2>&1 | tee "$out/tests-b.log" | tail -30 ;;
     profile) profile on; profile off ;;
-    clearance)
-      for d in gpu cpu; do
-        ( time timeout 100 $e solve --device $d --raster 288x228 --out /tmp/clr-$d ) 2>&1 | tail -6 | tee "$out/clearance-$d.log"
-      done
-      python3 - <<'PY' 2>&1 | tee "$out/compare.log"
-import json
-g = json.load(open('/tmp/clr-gpu/report.json')); c = json.load(open('/tmp/clr-cpu/report.json'))
-print('final cost gpu', g['final_cost'], 'cpu', c['final_cost'], 'rel', abs(g['final_cost'] - c['final_cost']) / c['final_cost'])
-print('clearance gpu', g.get('clearance'), '\ncpu', c.get('clearance'))
-PY
-      ;;
+    sass)
+      for b in "${builds[@]}"; do
+        cache=/tmp/kernels-$b
+        ENGRAVE_KERNEL_CACHE=$cache timeout 60 "$(binary $b)" bench --device gpu --sizes 288x228 --backends spike \
+          --iters 2 --repeats 1 --warmups 0 --json /tmp/s.json >/dev/null 2>&1
+        for f in "$cache"/*.cubin; do
+          for k in $(cuobjdump -symbols "$f" 2>/dev/null | grep -oE "${KERNELS:-factor_segments|solve_segments}" | sort -u); do
+            cuobjdump -sass -fun "$k" "$f" > "$out/sass-$b-$k.txt" 2>&1
+            grep -oE '^ +/\*[0-9a-f]+\*/ +[@!P0-9 ]*[A-Z][A-Z0-9_.]+' "$out/sass-$b-$k.txt" | awk '{print $NF}' |
+              sort | uniq -c | sort -rn > "$out/sass-$b-$k-ops.txt"
+            echo "== build $b $k ($(wc -l < "$out/sass-$b-$k.txt") lines)"; head -30 "$out/sass-$b-$k-ops.txt"
+          done
+        done
+      done 2>&1 | tee "$out/sass.log" ;;
+    detail)
+      for b in "${builds[@]}"; do
+        timeout 300 ncu --clock-control none --set full -k "regex:${KERNELS:-factor_segments}" -c 1 \
+          "$(binary $b)" bench --device gpu --sizes 1152x912 --backends spike --iters 1 --repeats 1 --warmups 0 \
+          --set 'collision.mode="off"' --json /tmp/detail.json > "$out/detail-$b.txt" 2>&1
+        echo "== build $b"; grep -E "Duration|Registers|Achieved Occupancy|Issue Slots Busy|Executed Ipc A" "$out/detail-$b.txt"
+      done 2>&1 | tee "$out/detail.log" ;;
   esac
   save
 done

@@ -50,6 +50,22 @@ impl Spec {
         if self.team() <= 16 { 64 } else { 32 }
     }
 
+    /// The launch bounds of the segment walks (`factor_segments`,
+    /// `solve_segments`): latency-bound, they run faster with more teams
+    /// resident than the compiler's register choice leaves (measured on the
+    /// sample, 7 joints, 2 frames per block, H200: 6 factor blocks per SM,
+    /// 168 registers, first level 2.59 -> 2.22 ms; 8 solve blocks, 128
+    /// registers, 1.35 -> 1.05 ms; 7 factor blocks spill). Teams of 32 keep
+    /// the compiler's choice.
+    fn walk_bounds(&self) -> [String; 2] {
+        let tpb = self.threads_per_block();
+        if self.team() <= 16 {
+            [format!("__launch_bounds__({tpb}, 6)"), format!("__launch_bounds__({tpb}, 8)")]
+        } else {
+            [format!("__launch_bounds__({tpb})"), format!("__launch_bounds__({tpb})")]
+        }
+    }
+
     pub fn real_bytes(&self) -> usize {
         if self.single { 4 } else { 8 }
     }
@@ -58,13 +74,15 @@ impl Spec {
     /// emulation test of the kernels).
     pub fn prelude(&self) -> String {
         format!(
-            "#define NDOF {}\n#define KFR {}\n#define TEAM {}\n#define TPB {}\n#define CG_THREADS {CG_THREADS}\n#define CG_ROWS {CG_ROWS}\n#define REAL {}\n#define NSTENCIL {}\n",
+            "#define NDOF {}\n#define KFR {}\n#define TEAM {}\n#define TPB {}\n#define CG_THREADS {CG_THREADS}\n#define CG_ROWS {CG_ROWS}\n#define REAL {}\n#define NSTENCIL {}\n#define FACTOR_BOUNDS {}\n#define SOLVE_BOUNDS {}\n",
             self.dofs,
             self.frames_per_block,
             self.team(),
             self.threads_per_block(),
             if self.single { "float" } else { "double" },
-            self.stencils
+            self.stencils,
+            self.walk_bounds()[0],
+            self.walk_bounds()[1]
         )
     }
 
