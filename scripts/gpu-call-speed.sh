@@ -49,12 +49,18 @@ for stage in "${stages[@]}"; do
     bench) bench_pass 1 ;;
     bench2) bench_pass 2 ;;
     run)
-      for i in 1 2; do
-        ( time timeout 90 $e run --device gpu --out /tmp/run-gpu -q ) 2>&1 | tail -5 | tee -a "$out/run.log"
-        python3 -c "import json; r=json.load(open('/tmp/run-gpu/report.json')); print(r['time_s'], r['iterations'], r.get('stop'))" 2>&1 | tee -a "$out/run.log"
+      for b in "${builds[@]}"; do
+        for i in 1 2; do
+          echo "== build $b run $i" | tee -a "$out/run.log"
+          ( time timeout 90 "$(binary $b)" run --device gpu --out /tmp/run-gpu -q ) 2>&1 | tail -5 | tee -a "$out/run.log"
+          python3 -c "import json; r=json.load(open('/tmp/run-gpu/report.json')); print(r['time_s'], r['iterations'], r.get('stop'))" 2>&1 | tee -a "$out/run.log"
+        done
       done
-      printf 'move 5 0 0\nsolve\nmove 5 0 0\nsolve\nmove -10 0 0\nsolve cold\nquit\n' |
-        timeout 90 $e repose --device gpu --out /tmp/repose 2>&1 | tail -30 | tee "$out/repose.log" ;;
+      for b in "${builds[@]}"; do
+        echo "== build $b" | tee -a "$out/repose.log"
+        printf 'move 5 0 0\nsolve\nmove 5 0 0\nsolve\nmove -10 0 0\nsolve cold\nquit\n' |
+          timeout 90 "$(binary $b)" repose --device gpu --out /tmp/repose 2>&1 | tail -30 | tee -a "$out/repose.log"
+      done ;;
     ab)
       for b in "${builds[@]}" cpu; do
         bin=$(binary $b); dev=gpu; [ $b = cpu ] && { bin=$e; dev=cpu; }

@@ -6,10 +6,13 @@
 use std::f64::consts::FRAC_PI_2;
 use std::panic::{AssertUnwindSafe, catch_unwind};
 
-use engrave::pipeline::{self, Plan, PlanSettings, SolveSettings, build_problem, gpu_settings, solve_plan, windows};
+use engrave::pipeline::{
+    self, Plan, PlanSettings, SolveFrom, SolveSettings, build_problem, gpu_settings, solve_plan, solve_plan_from,
+    windows,
+};
 use engrave::problem::{Problem, Weights};
 use engrave::progress::Silent;
-use engrave::solve::gpu::{GpuBackend, GpuError, GpuSettings, band_solve};
+use engrave::solve::gpu::{GpuBackend, GpuError, GpuSettings, KeptSolve, band_solve};
 use engrave::solve::{
     self, Backend, DenseOracle, DeviceChoice, Direct, LinearSolver, LmReport, LmSettings, SolveError, Solver, Start,
 };
@@ -124,7 +127,8 @@ fn position_errors_mm<const N: usize>(problem: &Problem<N>, q: &[f64]) -> Vec<f6
 
 /// Solves `problem` from `q0` on the GPU with the settings of `s`.
 fn on_gpu(problem: &Problem<7>, q0: Vec<f64>, s: &SolveSettings) -> LmReport {
-    let mut solver = Solver::Gpu { gpu: pipeline::gpu().unwrap(), settings: gpu_settings(s), replays: None };
+    let mut solver =
+        Solver::Gpu { gpu: pipeline::gpu().unwrap(), settings: gpu_settings(s), replays: None, kept: None };
     solve::solve(problem, Start::Joints(q0), &mut solver, &s.lm, &Silent).unwrap().lm
 }
 
@@ -361,7 +365,7 @@ fn a_tolerance_ends_the_replay_where_the_cpu_stops() {
     let mut cpu_solver = Solver::Cpu(Box::new(solve::Spike::new(None)));
     let cpu = solve::solve(&problem, Start::Joints(q0.clone()), &mut cpu_solver, &lm, &Silent).unwrap();
     let replays = Some(solve::Replays { warmups: 1, repeats: 3 });
-    let mut gpu_solver = Solver::Gpu { gpu: pipeline::gpu().unwrap(), settings: gpu_settings(&s), replays };
+    let mut gpu_solver = Solver::Gpu { gpu: pipeline::gpu().unwrap(), settings: gpu_settings(&s), replays, kept: None };
     let gpu = solve::solve(&problem, Start::Joints(q0), &mut gpu_solver, &lm, &Silent).unwrap();
     assert_eq!(cpu.lm.stop, solve::Stop::Converged);
     assert!(cpu.lm.iterations < 12, "the CPU did not converge: {} iterations", cpu.lm.iterations);
@@ -377,8 +381,35 @@ fn a_tolerance_ends_the_replay_where_the_cpu_stops() {
     );
 }
 
+/// A device solve kept between solves (repose) and pointed at a moved part
+/// solves it as a fresh one does: the same iterations, cost and joints.
+fn a_kept_solve_reloaded_for_a_moved_part_matches_a_fresh_one() {
+    let first = plan("96x76", 1);
+    let mut s = settings(Backend::Spike, DeviceChoice::Gpu, 32);
+    s.lm.tolerance = Some(1e-4);
+    let kept = KeptSolve::default();
+    let from = SolveFrom { kept: Some(&kept), ..SolveFrom::default() };
+    let at_first = solve_plan_from(&first, &s, from, &Silent).unwrap();
+    assert!(!at_first.gpu.as_ref().unwrap().reused);
+    let pose = engrave::part::Pose { x: first.settings.pose.x + 0.005, ..first.settings.pose };
+    let moved = first.reposed(pose).unwrap();
+    let reloaded = solve_plan_from(&moved, &s, from, &Silent).unwrap();
+    let fresh = solve_plan(&moved, &s, &Silent).unwrap();
+    assert!(reloaded.gpu.as_ref().unwrap().reused, "the kept solve was set up again");
+    assert!(!fresh.gpu.as_ref().unwrap().reused);
+    let gap = (reloaded.final_cost - fresh.final_cost).abs() / fresh.final_cost;
+    let q_gap = max_abs_diff(&reloaded.q, &fresh.q);
+    println!(
+        "    iterations {} / {}, final cost {:.9e} / {:.9e} (rel {gap:.1e}), joints {q_gap:.1e} rad apart",
+        reloaded.lm.iterations, fresh.lm.iterations, reloaded.final_cost, fresh.final_cost
+    );
+    assert_eq!(reloaded.lm.iterations, fresh.lm.iterations);
+    assert!(gap <= 1e-12 && q_gap <= 1e-9, "reloaded {gap:.1e} / {q_gap:.1e} from the fresh solve");
+    assert!((reloaded.final_cost - at_first.final_cost).abs() > 1e-9 * fresh.final_cost, "the move changed nothing");
+}
+
 fn main() {
-    let tests: [(&str, fn()); 11] = [
+    let tests: [(&str, fn()); 12] = [
         ("a_tolerance_ends_the_replay_where_the_cpu_stops", a_tolerance_ends_the_replay_where_the_cpu_stops),
         ("random_bands_match_the_cpu_oracle", random_bands_match_the_cpu_oracle),
         ("a_non_positive_pivot_names_the_same_frame_as_the_cpu", a_non_positive_pivot_names_the_same_frame_as_the_cpu),
@@ -396,6 +427,10 @@ fn main() {
             a_six_joint_arm_with_a_tool_and_a_mount_matches_the_cpu,
         ),
         ("the_sample_matches_the_cpu_at_288x228", the_sample_matches_the_cpu_at_288x228),
+        (
+            "a_kept_solve_reloaded_for_a_moved_part_matches_a_fresh_one",
+            a_kept_solve_reloaded_for_a_moved_part_matches_a_fresh_one,
+        ),
     ];
     let filter: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with('-')).collect();
     let selected: Vec<_> = tests

@@ -24,6 +24,7 @@ use crate::error::{ErrorKind, Kinded};
 use crate::part::{Pose, PoseText};
 use crate::progress::Progress;
 use crate::report::metrics::TrajectoryMetrics;
+use crate::solve::gpu::KeptSolve;
 
 /// A world-frame axis.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -125,6 +126,11 @@ pub struct SolveRecord {
     /// Re-planning (or, for the first solve, planning) seconds.
     pub plan_s: f64,
     pub solve_s: f64,
+    /// Of `solve_s`: the initial guess (the per-frame initialization).
+    pub init_s: f64,
+    /// Of `solve_s`, on a GPU: the device's part (set-up or reload, run,
+    /// read-back), and whether the session's device solve was reused.
+    pub device: Option<(f64, bool)>,
     pub iterations: usize,
     /// LM iterations of the session's last cold solve.
     pub cold_iterations: usize,
@@ -142,9 +148,14 @@ impl std::fmt::Display for SolveRecord {
         let joint = |j: usize| self.joints.get(j).map_or("?", String::as_str);
         write!(
             f,
-            "solve {} ({}): plan {:.2} s, solve {:.2} s, {} iterations ",
-            self.index, self.cause, self.plan_s, self.solve_s, self.iterations
+            "solve {} ({}): plan {:.2} s, solve {:.2} s (initial guess {:.2} s",
+            self.index, self.cause, self.plan_s, self.solve_s, self.init_s
         )?;
+        if let Some((device_s, reused)) = self.device {
+            let set_up = if reused { "reused" } else { "set up" };
+            write!(f, ", on the card {device_s:.3} s, its solve {set_up}")?;
+        }
+        write!(f, "), {} iterations ", self.iterations)?;
         match (self.warm, self.warm_miss) {
             (true, _) => write!(f, "warm (cold took {})", self.cold_iterations)?,
             (false, Some(warm)) => write!(f, "cold (the warm start ended outside tolerance after {warm})")?,
@@ -171,6 +182,8 @@ pub struct Session {
     plan: Plan,
     solution: Solution,
     last: SolveRecord,
+    /// The device solve, kept between re-solves (on the GPU).
+    kept: KeptSolve,
 }
 
 impl Session {
@@ -181,9 +194,11 @@ impl Session {
         let start = Instant::now();
         let plan = Plan::new(PlanSettings::of(&job)?, progress)?;
         let plan_s = start.elapsed().as_secs_f64();
-        let solution = solve::solve_plan(&plan, &settings, progress)?;
+        let kept = KeptSolve::default();
+        let from = SolveFrom { kept: Some(&kept), ..SolveFrom::default() };
+        let solution = solve::solve_plan_from(&plan, &settings, from, progress)?;
         let last = record(1, "start".into(), (false, None), plan_s, &solution, solution.lm.iterations, &plan);
-        Ok(Self { job, settings, plan, solution, last })
+        Ok(Self { job, settings, plan, solution, last, kept })
     }
 
     /// Changes the pose and re-solves warm. On an error (e.g. targets out of
@@ -211,13 +226,14 @@ impl Session {
         let plan_s = start.elapsed().as_secs_f64();
         let plan = moved.as_ref().unwrap_or(&self.plan);
         let rest = Some(self.solution.rest.as_slice());
-        let from = SolveFrom { rest, warm: (!cold).then_some(&self.solution) };
+        let kept = Some(&self.kept);
+        let from = SolveFrom { rest, warm: (!cold).then_some(&self.solution), kept };
         let mut solution = solve::solve_plan_from(plan, &self.settings, from, progress)?;
         // A warm start can lead into a worse minimum (beside a clamp, after a turn): one that
         // ends outside tolerance is solved again cold, and the better result is kept.
         let mut warm_miss = None;
         if !cold && !solution.verdict.tracking.ok {
-            let again = solve::solve_plan_from(plan, &self.settings, SolveFrom { rest, warm: None }, progress)?;
+            let again = solve::solve_plan_from(plan, &self.settings, SolveFrom { rest, warm: None, kept }, progress)?;
             warm_miss = Some(solution.lm.iterations);
             let spent = solution.time_solve_s + again.time_solve_s;
             if keep_cold(&solution, &again) {
@@ -341,6 +357,8 @@ fn record(
         warm,
         plan_s,
         solve_s: solution.time_solve_s,
+        init_s: solution.time_init_s,
+        device: solution.gpu.as_ref().map(|g| (g.cold_s, g.reused)),
         iterations: solution.lm.iterations,
         cold_iterations,
         warm_miss,

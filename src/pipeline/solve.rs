@@ -16,7 +16,7 @@ use crate::problem::{PathTargets, Problem, Targets, Weights};
 use crate::progress::Progress;
 use crate::report::metrics::{TrajectoryMetrics, trajectory_metrics};
 use crate::robot::{Chain, RobotError};
-use crate::solve::gpu::{GpuBackend, GpuSettings};
+use crate::solve::gpu::{GpuBackend, GpuSettings, KeptSolve};
 use crate::solve::{
     self, Backend, DenseOracle, DeviceChoice, Direct, GpuRun, LinearSolver, LmReport, LmSettings, Pcg, PcgSettings,
     Precision, Replays, SolveError, Solver, SolverError, Spike, Start,
@@ -182,6 +182,9 @@ pub struct SolveFrom<'a> {
     /// Start from this earlier solution of the same raster and rest pose
     /// (see [`Start::Warm`]).
     pub warm: Option<&'a Solution>,
+    /// On the GPU: reuse the device solve kept here where it fits, and keep
+    /// this one (re-solves of one job).
+    pub kept: Option<&'a KeptSolve>,
 }
 
 /// Solves a plan's program.
@@ -224,6 +227,9 @@ fn solve_fixed<const N: usize>(
         return Err(JobError::Rest { got: rest.len(), dofs: N });
     }
     let mut solver = solver::<N>(settings, plan.frames())?;
+    if let Solver::Gpu { kept, .. } = &mut solver {
+        *kept = from.kept;
+    }
     let (problem, rest) = problem_with_rest::<N>(plan, None, &paced(&settings.weights, plan, settings), from.rest)?;
     let map = plan.toolpath.map;
     let start = match from.warm {
@@ -264,7 +270,7 @@ pub fn solver<'g, const N: usize>(settings: &SolveSettings, frames: usize) -> Re
         let gpu = device::gpu().map_err(DeviceError::from)?;
         return Ok(match settings.backend {
             Backend::Perframe => Solver::PerFrame(Some(gpu)),
-            _ => Solver::Gpu { gpu, settings: gpu_settings(settings), replays: settings.replays },
+            _ => Solver::Gpu { gpu, settings: gpu_settings(settings), replays: settings.replays, kept: None },
         });
     }
     check_memory::<N>(frames, settings.weights.frames_per_block())?;

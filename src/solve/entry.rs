@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use rayon::prelude::*;
 
-use super::gpu::{DeviceSolve, Gpu, GpuError, GpuSettings};
+use super::gpu::{DeviceSolve, Gpu, GpuError, GpuSettings, KeptSolve};
 use super::{ITERATIONS_PER_FRAME, LinearSolver, LmReport, LmSettings, SolveError};
 use crate::problem::Problem;
 use crate::progress::Progress;
@@ -24,8 +24,9 @@ pub struct Replays {
 pub enum Solver<'g> {
     /// Whole-trajectory LM on the CPU with this linear backend.
     Cpu(Box<dyn LinearSolver>),
-    /// Whole-trajectory LM on a GPU, captured once as a graph.
-    Gpu { gpu: &'g Gpu, settings: GpuSettings, replays: Option<Replays> },
+    /// Whole-trajectory LM on a GPU, captured once as a graph; with `kept`,
+    /// set up again only where the kept solve does not fit (and kept).
+    Gpu { gpu: &'static Gpu, settings: GpuSettings, replays: Option<Replays>, kept: Option<&'g KeptSolve> },
     /// The sequential per-frame baseline, on the CPU or on a GPU.
     PerFrame(Option<&'g Gpu>),
 }
@@ -68,6 +69,9 @@ pub struct GpuRun {
     /// spike: superblocks per segment at the first level (shortened for
     /// chains too short to fill the card) and at the deeper levels.
     pub spike_segments: Option<[usize; 2]>,
+    /// The device solve was a kept one, reloaded with this problem (`cold_s`
+    /// is then the reload, run and read-back).
+    pub reused: bool,
 }
 
 impl GpuRun {
@@ -84,6 +88,7 @@ impl GpuRun {
             device_bytes_peak,
             cg_iterations: None,
             spike_segments: None,
+            reused: false,
         }
     }
 }
@@ -169,8 +174,9 @@ pub fn solve<const N: usize>(
             let report = super::levenberg_marquardt(problem, &mut q, backend.as_mut(), lm, progress)?;
             (q, report, None)
         }
-        Solver::Gpu { gpu, settings, replays } => {
-            let (q, report, run) = on_gpu(gpu, problem, &q0, GpuSettings { lm: *lm, ..*settings }, *replays)?;
+        Solver::Gpu { gpu, settings, replays, kept } => {
+            let settings = GpuSettings { lm: *lm, ..*settings };
+            let (q, report, run) = on_gpu(gpu, problem, &q0, settings, *replays, *kept)?;
             (q, report, Some(run))
         }
         Solver::PerFrame(_) => unreachable!("the per-frame baseline returned above"),
@@ -215,14 +221,23 @@ fn per_frame<const N: usize>(
 /// Runs `problem` from `q0` on the GPU: compile (or cache load), cold
 /// solve, then the warm replays asked for.
 fn on_gpu<const N: usize>(
-    device: &Gpu,
+    device: &'static Gpu,
     problem: &Problem<N>,
     q0: &[f64],
     settings: GpuSettings,
     replays: Option<Replays>,
+    kept: Option<&KeptSolve>,
 ) -> Result<(Vec<f64>, LmReport, GpuRun), GpuError> {
     let cold = Instant::now();
-    let solve = DeviceSolve::new(device, problem, q0, settings)?;
+    let reloaded = match kept.and_then(|k| k.take::<N>(&settings)) {
+        Some(mut solve) => solve.reload(problem, q0)?.then_some(solve),
+        None => None,
+    };
+    let reused = reloaded.is_some();
+    let mut solve = match reloaded {
+        Some(solve) => solve,
+        None => DeviceSolve::new(device, problem, q0, settings)?,
+    };
     let compile = device.compile_stats(solve.spec()).unwrap_or_default();
     solve.run()?;
     let mut q = vec![0.0; q0.len()];
@@ -239,8 +254,12 @@ fn on_gpu<const N: usize>(
         steady_samples_s: samples,
         cg_iterations: solve.pcg_iterations()?,
         spike_segments: solve.spike_segments(),
+        reused,
         ..GpuRun::on(device, cold_s, solve.device_bytes())
     };
+    if let Some(kept) = kept {
+        kept.put(solve);
+    }
     Ok((q, report, run))
 }
 

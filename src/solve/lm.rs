@@ -11,7 +11,7 @@ use super::{LinearSolver, SolveError, check_setting};
 use crate::problem::Problem;
 use crate::progress::Progress;
 
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LmSettings {
     pub iterations: usize,
     /// Stop early once every trajectory's relative cost decrease in an

@@ -11,7 +11,7 @@ use rayon::prelude::*;
 use super::{LinearSolver, SolveError, Solved, check_setting};
 use crate::band::{BlockTridiagonal, kernels};
 
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PcgSettings {
     /// Stop when |r| <= tolerance |rhs|.
     pub tolerance: f64,

@@ -178,6 +178,12 @@ mod tests {
                 if let Some(bounds) = rest.strip_prefix("__launch_bounds__(") {
                     rest = &bounds[bounds.find(')').unwrap() + 1..];
                 }
+                // Launch bounds the host defines (FACTOR_BOUNDS, SOLVE_BOUNDS).
+                if let Some(macro_end) =
+                    rest.find("_BOUNDS").filter(|&e| rest[..e].bytes().all(|c| c.is_ascii_uppercase() || c == b'_'))
+                {
+                    rest = &rest[macro_end + "_BOUNDS".len()..];
+                }
                 let name = rest.trim_start().split('(').next().unwrap();
                 let kernel = Kernel::ALL.iter().find(|k| k.name() == name);
                 assert_eq!(kernel.map(|k| k.module()), Some(module), "{name} of {}", module.file());

@@ -4,9 +4,9 @@
 //! graph and replayed; the host only reads the result.
 
 use cudarc::driver::sys::{CUevent_flags, CUgraphInstantiate_flags, CUstreamCaptureMode};
-use cudarc::driver::{CudaGraph, CudaSlice, PushKernelArg};
+use cudarc::driver::{CudaGraph, CudaSlice, PinnedHostSlice, PushKernelArg};
 
-use super::abi::Band;
+use super::abi::{Band, Params};
 use super::arena::{Arena, ptr};
 use super::kernels::{Kernel, VECTOR_THREADS, grid, launch};
 use super::linear::{Linear, first_segment_length, segment_levels};
@@ -48,7 +48,9 @@ pub struct DeviceSolve<'g, const N: usize> {
     gpu: &'g Gpu,
     spec: Spec,
     settings: GpuSettings,
+    asked: GpuSettings,
     batch: usize,
+    frames: usize,
     buffers: LmBuffers,
     state: StateBuffers,
     linear: Linear,
@@ -56,8 +58,13 @@ pub struct DeviceSolve<'g, const N: usize> {
     /// tolerance the host stops after the chunk in which the device converged.
     graphs: Vec<CudaGraph>,
     device_bytes: usize,
-    /// Read by the graph's kernels only.
-    _targets: ProblemBuffers,
+    /// Read by the graph's kernels; refilled by `reload`.
+    targets: ProblemBuffers,
+    /// The solution's way back once the solve is reloaded: page-locked, it
+    /// comes back at the bus's speed, where a one-off solve would spend
+    /// more on allocating it than it saves.
+    pinned: Option<PinnedHostSlice<f64>>,
+    reloaded: bool,
 }
 
 impl<'g, const N: usize> DeviceSolve<'g, N> {
@@ -71,6 +78,7 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
         let blocks = frames.div_ceil(k);
         let m = spec.m();
         let dim = blocks * m;
+        let asked = settings;
         let settings = match settings.backend {
             GpuBackend::Spike => {
                 let length = first_segment_length(&settings, batch, blocks, gpu.resident_teams(spec)?);
@@ -87,7 +95,7 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
         let (targets, params) = ProblemBuffers::upload(&mut arena, problem, blocks, m)?;
         let np = N * (N + 1) / 2;
         let eval_blocks = frames.div_ceil(VECTOR_THREADS as usize);
-        let mut buffers = LmBuffers {
+        let buffers = LmBuffers {
             q0: arena.upload(q0)?,
             q: arena.zeros::<f64>(q0.len())?,
             delta: arena.zeros::<f64>(batch * dim)?,
@@ -99,7 +107,58 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
         };
         let state = StateBuffers::new(&mut arena, batch, settings.lm.iterations)?;
         let linear = Linear::new(&mut arena, spec, batch, blocks, &settings)?;
-        let b = &buffers;
+        let mut solve = Self {
+            gpu,
+            spec,
+            settings,
+            asked,
+            batch,
+            frames,
+            buffers,
+            state,
+            linear,
+            graphs: Vec::new(),
+            device_bytes: arena.bytes,
+            targets,
+            pinned: None,
+            reloaded: false,
+        };
+        gpu.stream.synchronize().map_err(GpuError::driver("upload"))?;
+        solve.graphs = solve.capture(&params)?;
+        Ok(solve)
+    }
+
+    /// Points this solve at `problem` from `q0` where the problem has the
+    /// shape it was set up for (a re-posed part: the same frames, pairs and
+    /// fields), uploading its targets into the buffers and capturing the
+    /// graphs again; false, with the solve unchanged, where it does not fit.
+    pub fn reload(&mut self, problem: &Problem<N>, q0: &[f64]) -> Result<bool, GpuError> {
+        let fits = spec_of(problem, self.settings.single)? == self.spec
+            && problem.batch() == self.batch
+            && problem.frames() == self.frames
+            && q0.len() == self.buffers.q0.len();
+        if !fits {
+            return Ok(false);
+        }
+        let blocks = self.frames.div_ceil(self.spec.frames_per_block);
+        let Some(params) = self.targets.refill(self.gpu, problem, blocks, self.spec.m())? else {
+            return Ok(false);
+        };
+        self.gpu.stream.memcpy_htod(q0, &mut self.buffers.q0).map_err(GpuError::driver("upload"))?;
+        // The kernels' parameters are part of the captured launches.
+        self.graphs = self.capture(&params)?;
+        self.reloaded = true;
+        Ok(true)
+    }
+
+    /// The solve as graphs, chunk by chunk (see [`chunks`]).
+    fn capture(&mut self, params: &Params<N>) -> Result<Vec<CudaGraph>, GpuError> {
+        let Self { gpu, spec, settings, batch, frames, buffers, state, linear, .. } = self;
+        let (gpu, spec, batch, frames) = (*gpu, *spec, *batch, *frames);
+        let k = spec.frames_per_block;
+        let blocks = frames.div_ceil(k);
+        let eval_blocks = frames.div_ceil(VECTOR_THREADS as usize);
+        let b = &*buffers;
         let p = |s: &CudaSlice<f64>| ptr(gpu, s);
         let (pq, pdelta, pg, phd, phf, pvs, ppart) =
             (p(&b.q), p(&b.delta), p(&b.gradient), p(&b.h_diag), p(&b.hf), p(&b.vstep), p(&b.partial));
@@ -111,8 +170,6 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
         let padded = batch * blocks * k;
         let egrid = (eval_blocks as u32, batch as u32, 1);
         let eval_per = eval_blocks as i32;
-
-        gpu.stream.synchronize().map_err(GpuError::driver("upload"))?;
         let b32 = batch as i32;
         let (start, null) = (-1i32, 0u64);
         // The trial cost at q + scale delta (delta 0: at q) and the decision on it, for iteration `it`.
@@ -123,7 +180,7 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
                 Kernel::Evaluate,
                 egrid,
                 VECTOR_THREADS,
-                &params,
+                params,
                 &st,
                 &it,
                 &pq,
@@ -143,7 +200,7 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
                 Kernel::Accept,
                 one_per_trajectory,
                 VECTOR_THREADS,
-                &params,
+                params,
                 &st,
                 &it,
                 &iterations,
@@ -161,7 +218,7 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
                 Kernel::FrameSystems,
                 grid(padded, 128),
                 128,
-                &params,
+                params,
                 &st,
                 &it,
                 &pq,
@@ -170,7 +227,7 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
                 &pg,
                 &phd
             );
-            linear.record(gpu, &params, &st, it, band0, pg, -1.0, pdelta)?;
+            linear.record(gpu, params, &st, it, band0, pg, -1.0, pdelta)?;
             evaluate(it, pdelta, &1.0, pg, phd)?;
             accept(it)?;
             // Shorter steps along a rejected one; trajectories that took theirs skip them.
@@ -184,7 +241,7 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
                     Kernel::Backtrack,
                     (batch as u32, 1, 1),
                     VECTOR_THREADS,
-                    &params,
+                    params,
                     &st,
                     &it,
                     &rule,
@@ -194,19 +251,18 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
                     &eval_per
                 );
             }
-            launch!(gpu, spec, Kernel::ConvergeCheck, (1, 1, 1), 256, &params, &st, &it, &rule);
-            launch!(gpu, spec, Kernel::ApplyStep, grid(batch * frames * N, 256), 256, &params, &st, &it, &pq, &pdelta);
+            launch!(gpu, spec, Kernel::ConvergeCheck, (1, 1, 1), 256, params, &st, &it, &rule);
+            launch!(gpu, spec, Kernel::ApplyStep, grid(batch * frames * N, 256), 256, params, &st, &it, &pq, &pdelta);
             Ok(())
         };
         let chunks = chunks(settings.lm.iterations, rule.tolerance > 0.0);
         let mut graphs = Vec::with_capacity(chunks.len());
         for (c, range) in chunks.iter().enumerate() {
-            let b = &mut buffers;
             graphs.push(capture(gpu, || {
                 if c == 0 {
-                    gpu.stream.memcpy_dtod(&b.q0, &mut b.q).map_err(GpuError::driver("copy"))?;
+                    gpu.stream.memcpy_dtod(&buffers.q0, &mut buffers.q).map_err(GpuError::driver("copy"))?;
                     // Warm starts (pcg) begin from zero in every solve, as on the CPU.
-                    gpu.stream.memset_zeros(&mut b.delta).map_err(GpuError::driver("memset"))?;
+                    gpu.stream.memset_zeros(&mut buffers.delta).map_err(GpuError::driver("memset"))?;
                     launch!(gpu, spec, Kernel::LmReset, grid(batch, 64), 64, &st, &b32, &rule);
                     evaluate(start, null, &1.0, null, null)?;
                     accept(start)?;
@@ -214,18 +270,7 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
                 range.clone().try_for_each(|it| iteration(it as i32))
             })?);
         }
-        Ok(Self {
-            gpu,
-            spec,
-            settings,
-            batch,
-            buffers,
-            state,
-            linear,
-            graphs,
-            device_bytes: arena.bytes,
-            _targets: targets,
-        })
+        Ok(graphs)
     }
 
     /// Runs the solve (the chunks' graphs until converged or the last) and waits for it.
@@ -275,17 +320,45 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
 
     /// Copies the solution into `q` and returns the LM record, or the
     /// pivot error the factorization reported.
-    pub fn read(&self, q: &mut [f64]) -> Result<LmReport, GpuError> {
+    pub fn read(&mut self, q: &mut [f64]) -> Result<LmReport, GpuError> {
         if let Some(e) = self.state.error(self.gpu)? {
             return Err(e.into());
         }
-        self.gpu.stream.memcpy_dtoh(&self.buffers.q, q).map_err(GpuError::driver("download"))?;
+        let download = GpuError::driver("download");
+        if !self.reloaded {
+            self.gpu.stream.memcpy_dtoh(&self.buffers.q, q).map_err(download)?;
+        } else {
+            let pinned = match &mut self.pinned {
+                Some(p) => p,
+                // SAFETY: every value is written by the copy below before it is read.
+                None => self.pinned.insert(
+                    unsafe { self.gpu.ctx.alloc_pinned_with_flags::<f64>(q.len(), 0) }
+                        .map_err(GpuError::driver("page-locked allocation"))?,
+                ),
+            };
+            self.gpu.stream.memcpy_dtoh(&self.buffers.q, pinned).map_err(&download)?;
+            q.copy_from_slice(pinned.as_slice().map_err(download)?);
+        }
         self.state.report(self.gpu, self.batch, self.settings.lm.iterations)
+    }
+
+    /// Whether this solve was set up with `settings` (as asked, before the
+    /// segment length was fitted to the card).
+    pub fn has_settings(&self, settings: &GpuSettings) -> bool {
+        *settings == self.asked
     }
 
     /// CG iterations per trajectory over the whole solve (pcg only).
     pub fn pcg_iterations(&self) -> Result<Option<Vec<i32>>, GpuError> {
         self.linear.pcg_iterations(self.gpu)
+    }
+}
+
+impl<const N: usize> Drop for DeviceSolve<'_, N> {
+    fn drop(&mut self) {
+        // A kept solve may end on another thread than it was made on: its
+        // graphs are destroyed in the context (the allocations bind it themselves).
+        let _ = self.gpu.ctx.bind_to_thread();
     }
 }
 

@@ -27,21 +27,34 @@ pub(super) struct ProblemBuffers {
     w_axis: CudaSlice<f64>,
     pinned: CudaSlice<u8>,
     /// Without a clearance objective, none.
-    _clearance: Option<ClearanceBuffers>,
+    clearance: Option<ClearanceBuffers>,
 }
 
 /// The clearance records and every distinct field's node values (once).
 struct ClearanceBuffers {
-    _capsules: CudaSlice<Capsule>,
-    _obstacles: CudaSlice<Obstacle>,
-    _pairs: CudaSlice<ClearancePair>,
-    _fields: Vec<CudaSlice<f64>>,
+    capsules: CudaSlice<Capsule>,
+    obstacles: CudaSlice<Obstacle>,
+    pairs: CudaSlice<ClearancePair>,
+    fields: Vec<CudaSlice<f64>>,
 }
 
 /// `data` on the device (one zeroed record where it is empty: no
 /// zero-length allocations).
 fn upload_records<T: DeviceRepr + ValidAsZeroBits>(arena: &mut Arena, data: &[T]) -> Result<CudaSlice<T>, GpuError> {
     if data.is_empty() { arena.zeros(1) } else { arena.upload(data) }
+}
+
+/// `data` into `slice` when it holds exactly as many (an empty `data` fits
+/// the one record `upload_records` allocates for it); false when not.
+fn refill_slice<T: DeviceRepr>(gpu: &super::Gpu, data: &[T], slice: &mut CudaSlice<T>) -> Result<bool, GpuError> {
+    if data.is_empty() {
+        return Ok(slice.len() == 1);
+    }
+    if data.len() != slice.len() {
+        return Ok(false);
+    }
+    gpu.stream.memcpy_htod(data, slice).map_err(GpuError::driver("upload"))?;
+    Ok(true)
 }
 
 impl ProblemBuffers {
@@ -63,12 +76,12 @@ impl ProblemBuffers {
             let fields = records.fields.iter().map(|f| arena.upload(&f.values)).collect::<Result<Vec<_>, _>>()?;
             records.point_at(&fields.iter().map(|f| ptr(gpu, f)).collect::<Vec<_>>());
             let buffers = ClearanceBuffers {
-                _capsules: upload_records(arena, &records.capsules)?,
-                _obstacles: upload_records(arena, &records.obstacles)?,
-                _pairs: upload_records(arena, &records.pairs)?,
-                _fields: fields,
+                capsules: upload_records(arena, &records.capsules)?,
+                obstacles: upload_records(arena, &records.obstacles)?,
+                pairs: upload_records(arena, &records.pairs)?,
+                fields,
             };
-            at = (ptr(gpu, &buffers._capsules), ptr(gpu, &buffers._obstacles), ptr(gpu, &buffers._pairs));
+            at = (ptr(gpu, &buffers.capsules), ptr(gpu, &buffers.obstacles), ptr(gpu, &buffers.pairs));
             clearance = Some(buffers);
         }
         let buffers = Self {
@@ -77,18 +90,78 @@ impl ProblemBuffers {
             w_pos: arena.upload(&t.w_position)?,
             w_axis: arena.upload(&t.w_axis)?,
             pinned: arena.upload(&problem.pinned.iter().map(|&p| p as u8).collect::<Vec<_>>())?,
-            _clearance: clearance,
+            clearance,
         };
+        let params = buffers.params(gpu, problem, blocks, m, at);
+        Ok((buffers, params))
+    }
+
+    /// Uploads `problem`'s targets, pins and clearance records into these
+    /// buffers where it has the same shape as the problem they were made
+    /// for (a re-posed part: the same frames, pairs and fields), and returns
+    /// the parameters; None where it does not fit them.
+    pub(super) fn refill<const N: usize>(
+        &mut self,
+        gpu: &super::Gpu,
+        problem: &Problem<N>,
+        blocks: usize,
+        m: usize,
+    ) -> Result<Option<Params<N>>, GpuError> {
+        let t = &problem.targets;
+        let mut at = (0, 0, 0);
+        let clearance = problem.clearance.as_deref().filter(|c| !c.pairs.is_empty());
+        match (clearance, self.clearance.as_mut()) {
+            (None, None) => {}
+            (Some(c), Some(buffers)) => {
+                let mut records = Records::of(c);
+                if records.fields.len() != buffers.fields.len() {
+                    return Ok(None);
+                }
+                for (field, slice) in records.fields.iter().zip(&mut buffers.fields) {
+                    if !refill_slice(gpu, &field.values, slice)? {
+                        return Ok(None);
+                    }
+                }
+                records.point_at(&buffers.fields.iter().map(|f| ptr(gpu, f)).collect::<Vec<_>>());
+                let fits = refill_slice(gpu, &records.capsules, &mut buffers.capsules)?
+                    && refill_slice(gpu, &records.obstacles, &mut buffers.obstacles)?
+                    && refill_slice(gpu, &records.pairs, &mut buffers.pairs)?;
+                if !fits {
+                    return Ok(None);
+                }
+                at = (ptr(gpu, &buffers.capsules), ptr(gpu, &buffers.obstacles), ptr(gpu, &buffers.pairs));
+            }
+            _ => return Ok(None),
+        }
+        let position: Vec<f64> = t.position.iter().flat_map(|p| p.coords.iter().copied()).collect();
+        let axis: Vec<f64> = t.axis.iter().flat_map(|a| a.iter().copied()).collect();
+        let pinned: Vec<u8> = problem.pinned.iter().map(|&p| p as u8).collect();
+        let fits = refill_slice(gpu, &position, &mut self.target_pos)?
+            && refill_slice(gpu, &axis, &mut self.target_axis)?
+            && refill_slice(gpu, &t.w_position, &mut self.w_pos)?
+            && refill_slice(gpu, &t.w_axis, &mut self.w_axis)?
+            && refill_slice(gpu, &pinned, &mut self.pinned)?;
+        Ok(fits.then(|| self.params(gpu, problem, blocks, m, at)))
+    }
+
+    fn params<const N: usize>(
+        &self,
+        gpu: &super::Gpu,
+        problem: &Problem<N>,
+        blocks: usize,
+        m: usize,
+        clearance: (u64, u64, u64),
+    ) -> Params<N> {
         let pointers = ProblemPointers {
-            target_pos: ptr(gpu, &buffers.target_pos),
-            target_axis: ptr(gpu, &buffers.target_axis),
-            w_pos: ptr(gpu, &buffers.w_pos),
-            w_axis: ptr(gpu, &buffers.w_axis),
-            pinned: ptr(gpu, &buffers.pinned),
+            target_pos: ptr(gpu, &self.target_pos),
+            target_axis: ptr(gpu, &self.target_axis),
+            w_pos: ptr(gpu, &self.w_pos),
+            w_axis: ptr(gpu, &self.w_axis),
+            pinned: ptr(gpu, &self.pinned),
         };
         let mut params = Params::<N>::new(problem, blocks, m, pointers);
         // Without pairs (n_pairs = 0) the kernels read none of the records.
-        (params.capsules, params.obstacles, params.pairs) = at;
-        Ok((buffers, params))
+        (params.capsules, params.obstacles, params.pairs) = clearance;
+        params
     }
 }

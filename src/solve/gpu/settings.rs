@@ -14,7 +14,7 @@ pub enum GpuBackend {
     Pcg,
 }
 
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GpuSettings {
     pub backend: GpuBackend,
     pub lm: LmSettings,
