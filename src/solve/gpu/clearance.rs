@@ -17,7 +17,7 @@ pub(super) struct Records<'a> {
     pub(super) obstacles: Vec<Obstacle>,
     pub(super) pairs: Vec<ClearancePair>,
     /// Every distinct field (by its `Arc`) once, in first-use order.
-    pub(super) fields: Vec<&'a DistanceField>,
+    pub(super) fields: Vec<&'a Arc<DistanceField>>,
     /// Per obstacle: its field's index in `fields`.
     pub(super) field_of: Vec<Option<usize>>,
 }
@@ -101,7 +101,7 @@ impl<'a> Records<'a> {
                 ClearancePair { capsule: p.capsule as i32, other_kind, other: other as i32, pad: 0, margin: p.margin }
             })
             .collect();
-        Self { capsules, obstacles, pairs, fields: shared.into_iter().map(|f| &**f).collect(), field_of }
+        Self { capsules, obstacles, pairs, fields: shared, field_of }
     }
 
     /// Points every field obstacle at its field's values (`values[i]`: the

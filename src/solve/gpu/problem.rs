@@ -2,6 +2,8 @@
 //! for, and its targets, pin flags and clearance geometry with the
 //! parameters that point at them.
 
+use std::sync::Arc;
+
 use cudarc::driver::{CudaSlice, DeviceRepr, ValidAsZeroBits};
 
 use super::GpuError;
@@ -9,6 +11,7 @@ use super::abi::{Capsule, ClearancePair, Obstacle, Params, ProblemPointers};
 use super::arena::{Arena, ptr};
 use super::clearance::Records;
 use super::registry::Spec;
+use crate::part::DistanceField;
 use crate::problem::Problem;
 
 pub(super) fn spec_of<const N: usize>(problem: &Problem<N>, single: bool) -> Result<Spec, GpuError> {
@@ -36,6 +39,9 @@ struct ClearanceBuffers {
     obstacles: CudaSlice<Obstacle>,
     pairs: CudaSlice<ClearancePair>,
     fields: Vec<CudaSlice<f64>>,
+    /// The fields uploaded, held so that a reload skips those it already has
+    /// (a re-posed part moves its obstacles' poses, not their fields).
+    sources: Vec<Arc<DistanceField>>,
 }
 
 /// `data` on the device (one zeroed record where it is empty: no
@@ -80,6 +86,7 @@ impl ProblemBuffers {
                 obstacles: upload_records(arena, &records.obstacles)?,
                 pairs: upload_records(arena, &records.pairs)?,
                 fields,
+                sources: records.fields.iter().map(|&f| f.clone()).collect(),
             };
             at = (ptr(gpu, &buffers.capsules), ptr(gpu, &buffers.obstacles), ptr(gpu, &buffers.pairs));
             clearance = Some(buffers);
@@ -117,9 +124,13 @@ impl ProblemBuffers {
                 if records.fields.len() != buffers.fields.len() {
                     return Ok(None);
                 }
-                for (field, slice) in records.fields.iter().zip(&mut buffers.fields) {
-                    if !refill_slice(gpu, &field.values, slice)? {
-                        return Ok(None);
+                let held = records.fields.iter().zip(&mut buffers.fields).zip(&mut buffers.sources);
+                for ((&field, slice), source) in held {
+                    if !Arc::ptr_eq(field, source) {
+                        if !refill_slice(gpu, &field.values, slice)? {
+                            return Ok(None);
+                        }
+                        *source = field.clone();
                     }
                 }
                 records.point_at(&buffers.fields.iter().map(|f| ptr(gpu, f)).collect::<Vec<_>>());
