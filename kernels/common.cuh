@@ -762,8 +762,8 @@ __device__ inline float inv_sqrt(float x) { return rsqrtf(x); }
 
 // y[c] and y[c + 1] (c even) of a row of the segment kernels' shared
 // tiles, whose rows of M + 1 entries start 16-byte aligned when M + 1 is
-// even: then one load, not two (the factorization is bound by its
-// shared-memory loads). Where c + 1 == M, y is ignored past y[c].
+// even: then one load, not two (fewer instructions in the walks' serial
+// steps). Where c + 1 == M, y is ignored past y[c].
 struct __align__(2 * sizeof(real)) real_pair {
     real x, y;
 };
