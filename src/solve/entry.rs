@@ -5,8 +5,6 @@
 
 use std::time::Instant;
 
-use rayon::prelude::*;
-
 use super::gpu::{DeviceSolve, Gpu, GpuError, GpuSettings, KeptSolve};
 use super::{ITERATIONS_PER_FRAME, LinearSolver, LmReport, LmSettings, SolveError};
 use crate::problem::Problem;
@@ -42,9 +40,17 @@ pub enum Start<'a> {
     /// per-frame IK carries the new targets, including the change of the
     /// weakly held null-space motion (elbow, spin about the tool axis) that
     /// LM, damped there, is slowest to make; the previous solve's correction
-    /// carries the smoothing. (Sample at 1152x912, 5 mm move: cost 47 here
-    /// against 336 at the initialization, 29.613 after one LM iteration
-    /// against 29.816; the previous solution itself starts at 1.3e7.)
+    /// carries the smoothing. Where that IK switches between its branches
+    /// (keyframes that took another branch than before, or a switch of the
+    /// previous solution where the initialization moved), the correction
+    /// does not carry over and the start there is the new initialization
+    /// alone, as cold ([`super::carried_share`]): a warm re-solve ends where
+    /// a cold one does, and one of an unchanged pose starts at the previous
+    /// solution. (Sample at 1152x912, 5 mm move: cost 1.0436e5 here against
+    /// 1.0463e5 at the initialization, both mostly the spin's switch near
+    /// the left edge, which LM resolves as in a cold solve; 30.0968 after 9
+    /// iterations against 30.0975 after 9. 96x76 at 40 Hz, to convergence:
+    /// the cold solve's minimum in 67 iterations against 144.)
     Warm { map: FrameMap, q: &'a [f64], init: &'a [f64] },
     /// Exactly these joint values (B*T*N).
     Joints(Vec<f64>),
@@ -161,8 +167,7 @@ pub fn solve<const N: usize>(
         }
         Start::Warm { map, q, init: before } => {
             let init = super::initialize(problem, map, &problem.rest);
-            let mut q0 = init.clone();
-            q0.par_iter_mut().zip(q).zip(before).for_each(|((v, old), before)| *v += old - before);
+            let q0 = super::warm_start::<N>(map, &init, q, before);
             (q0, init)
         }
         Start::Joints(q) => (q, Vec::new()),

@@ -1,7 +1,9 @@
 //! Initialization for whole-raster programs: per-frame IK on a coarse grid
 //! of keyframes (continuation outward from the centre, each keyframe
 //! warm-started from its neighbour), bilinear interpolation in joint space
-//! for every pixel, linear extrapolation along the row for overscan.
+//! for every pixel, linear extrapolation along the row for overscan; and
+//! the warm start on it, which carries a previous solve's correction over
+//! where both initializations are one branch of the per-frame IK.
 
 use nalgebra::SVector;
 use rayon::prelude::*;
@@ -27,6 +29,14 @@ pub fn initialize<const N: usize>(problem: &Problem<N>, layout: FrameMap, seed: 
     let mut q = vec![0.0; problem.batch() * t * N];
     q.par_chunks_mut(t * N).enumerate().for_each(|(b, qb)| initialize_one(problem, b, layout, seed, qb));
     q
+}
+
+/// The keyframes below and above `v` on `grid` and where `v` lies between them (0 to 1).
+fn span(grid: &[usize], v: usize) -> (usize, usize, f64) {
+    let hi = grid.partition_point(|&g| g < v).clamp(1, grid.len().max(2) - 1).min(grid.len() - 1);
+    let lo = hi.saturating_sub(1);
+    let f = if grid[hi] == grid[lo] { 0.0 } else { (v - grid[lo]) as f64 / (grid[hi] - grid[lo]) as f64 };
+    (lo, hi, f)
 }
 
 fn initialize_one<const N: usize>(
@@ -64,12 +74,6 @@ fn initialize_one<const N: usize>(
         }
     });
     // Bilinear interpolation between keyframes.
-    let span = |grid: &[usize], v: usize| {
-        let hi = grid.partition_point(|&g| g < v).clamp(1, grid.len().max(2) - 1).min(grid.len() - 1);
-        let lo = hi.saturating_sub(1);
-        let f = if grid[hi] == grid[lo] { 0.0 } else { (v - grid[lo]) as f64 / (grid[hi] - grid[lo]) as f64 };
-        (lo, hi, f)
-    };
     for row in 0..layout.height {
         let (r0, r1, fr) = span(&rows, row);
         for col in 0..layout.width {
@@ -95,6 +99,213 @@ fn initialize_one<const N: usize>(
             set_frame_q(q, first - kf, &v);
             let v = at(q, last) + trail * kf as f64;
             set_frame_q(q, last + kf, &v);
+        }
+    }
+}
+
+/// A warm start on the initialization `init`: `init` plus the correction a
+/// previous solve of the same raster made to its initialization `before`
+/// (its joints `q` minus `before`), in the share of each frame that
+/// [`carried_share`] gives (B*T*N each).
+pub fn warm_start<const N: usize>(layout: FrameMap, init: &[f64], q: &[f64], before: &[f64]) -> Vec<f64> {
+    let share = carried_share::<N>(layout, init, q, before);
+    let mut q0 = init.to_vec();
+    q0.par_chunks_mut(N).zip(q.par_chunks(N)).zip(before.par_chunks(N)).zip(&share).for_each(
+        |(((v, old), before), &share)| {
+            for ((v, old), before) in v.iter_mut().zip(old).zip(before) {
+                *v += share * (old - before);
+            }
+        },
+    );
+    q0
+}
+
+/// A keyframe cell where no joint's initialization moved by more than this
+/// at a corner between the two solves, and no joint's correction varies by
+/// more than this over its pixels (radians, or metres for a prismatic
+/// joint), is on one smooth branch of the per-frame IK in both: it carries
+/// the whole correction (see [`carried_share`]).
+pub const CARRY_FULL: f64 = 0.25;
+/// A cell where either reaches this switches between branches (the spin
+/// about the tool axis, the elbow; 1.5 rad of spin on the sample): it
+/// carries none. In between, the share fades linearly.
+pub const CARRY_NONE: f64 = 0.5;
+
+/// How much of a previous solve's correction (its joints `q` minus its
+/// initialization `before`) a warm start carries onto the initialization
+/// `init` of the same raster, per frame of every trajectory (B*T, 0 to 1).
+///
+/// A correction belongs to the initialization it corrected, and carries
+/// over only where both initializations are one smooth branch of the
+/// per-frame IK. Where the keyframe continuation switches between branches
+/// (bilinear, a ramp over the cell between two keyframes on different
+/// branches) the solution switches sharply, at a row LM chose, so the
+/// correction there is a sawtooth of up to half the branches' distance.
+/// Carried onto an initialization whose keyframes took the other branch, it
+/// leaves an island of the other branch beside the new switch (sample,
+/// 5 mm, 5 mm and back: peak jerk 12,362 rad/s^3 against the cold solve's
+/// 282); carried onto the same ramp, it keeps the previous pose's switch
+/// row (96x76 at 40 Hz, 5 mm: converged 3.4% above the cold solve's cost,
+/// peak jerk 729 against 475). LM leaves neither minimum. So a cell where a
+/// corner's initialization moved by about a branch's distance
+/// ([`CARRY_NONE`]), or moved at all while the correction varies by that
+/// much over the cell, starts from the new initialization alone, as a cold
+/// solve does: share 0 on the cell, fading to 1 over the cells beside it, 1
+/// beyond. Overscan frames take the share of their row's end. A warm start
+/// then ends where a cold solve of the same pose does; one of the same pose
+/// (the same initialization) starts from the previous solution itself.
+pub fn carried_share<const N: usize>(layout: FrameMap, init: &[f64], q: &[f64], before: &[f64]) -> Vec<f64> {
+    let t = layout.frames();
+    let (rows, cols) = (grid(layout.height), grid(layout.width));
+    let cells = |grid: &[usize]| grid.len().saturating_sub(1).max(1);
+    let (cell_rows, cell_cols) = (cells(&rows), cells(&cols));
+    let bounds = |grid: &[usize], i: usize| (grid[i], grid[(i + 1).min(grid.len() - 1)]);
+    let carried = |change: f64| ((CARRY_NONE - change) / (CARRY_NONE - CARRY_FULL)).clamp(0.0, 1.0);
+    let mut share = vec![1.0; init.len() / N];
+    share.par_chunks_mut(t).enumerate().for_each(|(b, share)| {
+        let at = |row: usize, col: usize| (b * t + layout.frame(row, col)) * N;
+        // Per cell: the most a corner's initialization moved, and the most
+        // the correction varies over the cell's pixels, in any joint.
+        let change: Vec<f64> = (0..cell_rows * cell_cols)
+            .into_par_iter()
+            .map(|cell| {
+                let ((r0, r1), (c0, c1)) = (bounds(&rows, cell / cell_cols), bounds(&cols, cell % cell_cols));
+                let moved = [(r0, c0), (r0, c1), (r1, c0), (r1, c1)]
+                    .iter()
+                    .flat_map(|&(r, c)| (0..N).map(move |j| at(r, c) + j))
+                    .map(|i| (init[i] - before[i]).abs())
+                    .fold(0.0, f64::max);
+                let (mut low, mut high) = ([f64::INFINITY; N], [f64::NEG_INFINITY; N]);
+                for row in r0..=r1 {
+                    for col in c0..=c1 {
+                        let i = at(row, col);
+                        for j in 0..N {
+                            let c = q[i + j] - before[i + j];
+                            (low[j], high[j]) = (low[j].min(c), high[j].max(c));
+                        }
+                    }
+                }
+                // Where the initialization did not move (a re-solve of the same pose),
+                // the previous solution's switch is this pose's own and carries.
+                let varies = if moved > 0.0 { (0..N).map(|j| high[j] - low[j]).fold(0.0, f64::max) } else { 0.0 };
+                moved.max(varies)
+            })
+            .collect();
+        // Each keyframe: the least share of the cells it is a corner of, so
+        // that a switching cell carries nothing once interpolated.
+        let near = |i: usize, cells: usize| i.saturating_sub(1)..(i + 1).min(cells);
+        let width = cols.len();
+        let key: Vec<f64> = (0..rows.len() * width)
+            .map(|k| {
+                let (r, c) = (k / width, k % width);
+                near(r, cell_rows)
+                    .flat_map(|r| near(c, cell_cols).map(move |c| r * cell_cols + c))
+                    .map(|cell| carried(change[cell]))
+                    .fold(1.0, f64::min)
+            })
+            .collect();
+        let per_row = layout.frames_per_row();
+        for row in 0..layout.height {
+            let (r0, r1, fr) = span(&rows, row);
+            // Interpolated as the share left behind, so that cells of whole shares stay exactly 1.
+            let lost = |r: usize, c: usize| 1.0 - key[r * width + c];
+            for col in 0..layout.width {
+                let (c0, c1, fc) = span(&cols, col);
+                let left = lost(r0, c0) * ((1.0 - fr) * (1.0 - fc))
+                    + lost(r0, c1) * ((1.0 - fr) * fc)
+                    + lost(r1, c0) * (fr * (1.0 - fc))
+                    + lost(r1, c1) * (fr * fc);
+                share[layout.frame(row, col)] = (1.0 - left).clamp(0.0, 1.0);
+            }
+            let (first, last) = (row * per_row + layout.overscan, row * per_row + layout.overscan + layout.width - 1);
+            for kf in 1..=layout.overscan {
+                (share[first - kf], share[last + kf]) = (share[first], share[last]);
+            }
+        }
+    });
+    share
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const LAYOUT: FrameMap = FrameMap { width: 64, height: 96, overscan: 3 };
+
+    /// Two joints per frame of LAYOUT: joint 0 from `spin(row, col)`, joint 1 smooth and small.
+    fn joints(spin: impl Fn(usize, usize) -> f64) -> Vec<f64> {
+        let mut q = vec![f64::NAN; LAYOUT.frames() * 2];
+        for row in 0..LAYOUT.height {
+            for col in 0..LAYOUT.width {
+                let f = LAYOUT.frame(row, col);
+                q[2 * f] = spin(row, col);
+                q[2 * f + 1] = 0.3 + 1e-3 * row as f64 - 2e-3 * col as f64;
+            }
+            // Overscan frames are not looked at.
+            let per_row = LAYOUT.frames_per_row();
+            for f in (row * per_row..(row + 1) * per_row).filter(|&f| !LAYOUT.in_image(f)) {
+                q[2 * f] = 9.0;
+                q[2 * f + 1] = -9.0;
+            }
+        }
+        q
+    }
+
+    /// 0 up to `from`, 1 from `to`, linear between.
+    fn ramp(v: usize, from: usize, to: usize) -> f64 {
+        ((v as f64 - from as f64) / (to - from) as f64).clamp(0.0, 1.0)
+    }
+
+    #[test]
+    fn a_smooth_change_carries_the_whole_correction_exactly() {
+        let before = joints(|row, col| 0.4 + 2e-3 * row as f64 + 1e-3 * col as f64);
+        let init = joints(|row, col| 0.45 + 2.1e-3 * row as f64 + 1e-3 * col as f64);
+        // LM's correction: up to 0.1 rad, smooth.
+        let q: Vec<f64> = before.iter().enumerate().map(|(i, b)| b + 0.1 * ((i / 2) as f64 * 1e-3).sin()).collect();
+        let share = carried_share::<2>(LAYOUT, &init, &q, &before);
+        assert_eq!(share.len(), LAYOUT.frames());
+        assert!(share.iter().all(|&s| s == 1.0));
+    }
+
+    #[test]
+    fn cells_of_a_branch_switch_carry_nothing() {
+        // The spin switches by 1.5 rad near the left edge (columns up to 16,
+        // fading out by column 32): the previous initialization by a ramp
+        // between keyframe rows 32 and 48, the previous solution sharply at
+        // row 40; the new initialization's keyframes at row 48 took the
+        // other branch, so its ramp lies between rows 48 and 64.
+        let edge = |col: usize| 1.0 - ramp(col, 16, 32);
+        let before = joints(|row, col| 0.5 - 1.5 * ramp(row, 32, 48) * edge(col));
+        let q = joints(|row, col| 0.5 - 1.5 * f64::from(u8::from(row >= 40)) * edge(col) + 0.01);
+        let init = joints(|row, col| 0.52 - 1.5 * ramp(row, 48, 64) * edge(col));
+        let share = carried_share::<2>(LAYOUT, &init, &q, &before);
+        let at = |row: usize, col: usize| share[LAYOUT.frame(row, col)];
+        // The cells with the switch or a corner that took the other branch
+        // (rows 32 to 64, columns up to 32) carry nothing ...
+        for (row, col) in [(32, 0), (40, 0), (40, 31), (47, 8), (48, 20), (56, 0), (64, 32)] {
+            assert_eq!(at(row, col), 0.0, "row {row}, column {col}");
+        }
+        // ... the cells beside them fade ...
+        assert!((at(24, 0) - 0.5).abs() < 1e-12 && (at(72, 8) - 0.5).abs() < 1e-12);
+        assert!((at(40, 40) - 0.5).abs() < 1e-12 && (at(24, 40) - 0.75).abs() < 1e-12);
+        // ... and the rest keeps the whole correction, overscan as its row's end.
+        for (row, col) in [(0, 0), (16, 8), (80, 0), (95, 30), (40, 48), (40, 63)] {
+            assert_eq!(at(row, col), 1.0, "row {row}, column {col}");
+        }
+        let per_row = LAYOUT.frames_per_row();
+        for row in [24, 40, 90] {
+            assert_eq!(share[row * per_row], at(row, if row % 2 == 0 { 0 } else { 63 }));
+            assert_eq!(share[(row + 1) * per_row - 1], at(row, if row % 2 == 0 { 63 } else { 0 }));
+        }
+        // A re-solve of the same pose starts from the previous solution itself, switch and all.
+        assert!(carried_share::<2>(LAYOUT, &before, &q, &before).iter().all(|&s| s == 1.0));
+        // So the start holds no sawtooth: no step of the spin between neighbouring rows beyond the ramp's.
+        let start: Vec<f64> = (0..init.len()).map(|i| init[i] + share[i / 2] * (q[i] - before[i])).collect();
+        for row in 0..LAYOUT.height - 1 {
+            for col in 0..LAYOUT.width {
+                let step = start[2 * LAYOUT.frame(row + 1, col)] - start[2 * LAYOUT.frame(row, col)];
+                assert!(step.abs() < 0.1, "row {row}, column {col}: {step}");
+            }
         }
     }
 }

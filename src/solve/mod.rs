@@ -19,7 +19,7 @@ pub use choice::{Backend, DeviceChoice, Precision};
 pub use direct::Direct;
 pub use entry::{GpuRun, Replays, SolveOutput, Solver, SolverError, Start, solve};
 pub use frame_ik::solve_frame;
-pub use init::initialize;
+pub use init::{carried_share, initialize, warm_start};
 pub use lm::{BACKTRACK_STEPS, LmReport, LmRule, LmSettings, Stop, levenberg_marquardt, predicted_decrease};
 pub use oracle::DenseOracle;
 pub use pcg::{Pcg, PcgSettings};
