@@ -243,7 +243,8 @@ fn on_gpu<const N: usize>(
         Some(solve) => solve,
         None => DeviceSolve::new(device, problem, q0, settings)?,
     };
-    let compile = device.compile_stats(solve.spec()).unwrap_or_default();
+    // A reused solve compiled nothing (the registry's stats are of the first load).
+    let compile = if reused { Default::default() } else { device.compile_stats(solve.spec()).unwrap_or_default() };
     solve.run()?;
     let mut q = vec![0.0; q0.len()];
     let report = solve.read(&mut q)?;

@@ -337,6 +337,9 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
                 ),
             };
             self.gpu.stream.memcpy_dtoh(&self.buffers.q, pinned).map_err(&download)?;
+            // The copy is asynchronous, and with event tracking off (one stream) the
+            // slice's own event is never recorded: wait for the stream itself.
+            self.gpu.stream.synchronize().map_err(&download)?;
             q.copy_from_slice(pinned.as_slice().map_err(download)?);
         }
         self.state.report(self.gpu, self.batch, self.settings.lm.iterations)
