@@ -64,7 +64,6 @@ pub struct DeviceSolve<'g, const N: usize> {
     /// comes back at the bus's speed, where a one-off solve would spend
     /// more on allocating it than it saves.
     pinned: Option<PinnedHostSlice<f64>>,
-    reloaded: bool,
 }
 
 impl<'g, const N: usize> DeviceSolve<'g, N> {
@@ -121,7 +120,6 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
             device_bytes: arena.bytes,
             targets,
             pinned: None,
-            reloaded: false,
         };
         gpu.stream.synchronize().map_err(GpuError::driver("upload"))?;
         solve.graphs = solve.capture(&params)?;
@@ -147,7 +145,11 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
         self.gpu.stream.memcpy_htod(q0, &mut self.buffers.q0).map_err(GpuError::driver("upload"))?;
         // The kernels' parameters are part of the captured launches.
         self.graphs = self.capture(&params)?;
-        self.reloaded = true;
+        if self.pinned.is_none() {
+            // SAFETY: every value is written by read's copy before it is read.
+            let pinned = unsafe { self.gpu.ctx.alloc_pinned_with_flags::<f64>(q0.len(), 0) };
+            self.pinned = Some(pinned.map_err(GpuError::driver("page-locked allocation"))?);
+        }
         Ok(true)
     }
 
@@ -325,22 +327,15 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
             return Err(e.into());
         }
         let download = GpuError::driver("download");
-        if !self.reloaded {
-            self.gpu.stream.memcpy_dtoh(&self.buffers.q, q).map_err(download)?;
-        } else {
-            let pinned = match &mut self.pinned {
-                Some(p) => p,
-                // SAFETY: every value is written by the copy below before it is read.
-                None => self.pinned.insert(
-                    unsafe { self.gpu.ctx.alloc_pinned_with_flags::<f64>(q.len(), 0) }
-                        .map_err(GpuError::driver("page-locked allocation"))?,
-                ),
-            };
-            self.gpu.stream.memcpy_dtoh(&self.buffers.q, pinned).map_err(&download)?;
-            // The copy is asynchronous, and with event tracking off (one stream) the
-            // slice's own event is never recorded: wait for the stream itself.
-            self.gpu.stream.synchronize().map_err(&download)?;
-            q.copy_from_slice(pinned.as_slice().map_err(download)?);
+        match &mut self.pinned {
+            None => self.gpu.stream.memcpy_dtoh(&self.buffers.q, q).map_err(download)?,
+            Some(pinned) => {
+                self.gpu.stream.memcpy_dtoh(&self.buffers.q, pinned).map_err(&download)?;
+                // The copy is asynchronous, and with event tracking off (one stream) the
+                // slice's own event is never recorded: wait for the stream itself.
+                self.gpu.stream.synchronize().map_err(&download)?;
+                q.copy_from_slice(pinned.as_slice().map_err(download)?);
+            }
         }
         self.state.report(self.gpu, self.batch, self.settings.lm.iterations)
     }
