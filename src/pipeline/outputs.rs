@@ -17,9 +17,9 @@ use crate::progress::Progress;
 use crate::report::maps::{self, LogScale, Panel};
 use crate::report::metrics::Derivatives;
 use crate::report::plot::{self, Axes, Series};
-use crate::report::program::{frame_excitation, write_program_csv, write_program_npy};
+use crate::report::program::{frame_excitation, write_program_csv, write_program_npy, write_sampled_npy};
 use crate::report::{OutputSet, StageWriter, write_joints_csv, write_npy, write_png};
-use crate::retime::Program;
+use crate::retime::{Program, Sampling};
 
 /// Writes what `run` leaves: the job as job.toml (whose output folder is
 /// `out`'s, so that `engrave run DIR/job.toml` makes the same files; when
@@ -43,9 +43,9 @@ pub fn write_run(
         out.stage("job.toml", |w| w.write_all(job.to_toml(&dir).as_bytes()))?;
     }
     // Every file that depends on nothing else at once: programs, pictures, joints, the plan's tables.
-    let program = ProgramFiles::new(plan, run)?;
+    let program = ProgramFiles::new(plan, run, settings.csv_1khz)?;
     let plan_files = PlanFiles::new(plan, settings.csv_tables);
-    let mut writers = program.writers(plan, run, settings.csv_1khz);
+    let mut writers = program.writers(plan, run);
     writers.extend(solution_writers(plan, &run.solution, settings.csv_tables));
     writers.extend(plan_files.writers(plan));
     out.stage_parallel(writers)?;
@@ -104,30 +104,30 @@ fn stage_report(out: &mut OutputSet, report: &Report) -> Result<(), RunError> {
 }
 
 /// What a run's programs and pictures are made from: the 1 kHz sampling of
-/// the time scaling and each frame's peak acceleration and jerk.
-struct ProgramFiles {
-    fast: Program,
+/// the time scaling (held only for its CSV) and each frame's peak
+/// acceleration and jerk.
+struct ProgramFiles<'a> {
+    fast: Sampling<'a>,
+    fast_csv: Option<Program>,
     acc: Vec<f64>,
     jerk: Vec<f64>,
     feed: String,
 }
 
-impl ProgramFiles {
-    fn new(plan: &Plan, run: &RunOutput) -> Result<Self, RunError> {
-        let mut fast = run.scaling.sample(1000.0)?;
-        run.arc.frames_at(&mut fast.s);
+/// The rate of program_1khz, Hz.
+const FAST_RATE: f64 = 1000.0;
+
+impl<'a> ProgramFiles<'a> {
+    fn new(plan: &Plan, run: &'a RunOutput, csv_1khz: bool) -> Result<Self, RunError> {
+        let fast = run.scaling.sampling(FAST_RATE)?;
+        let fast_csv = if csv_1khz { Some(run.scaling.sample(FAST_RATE)?) } else { None };
         let (acc, jerk) = frame_excitation(&run.program, plan.toolpath.len());
         let feed = format!("{:.1} mm/s", run.nominal_feed_mm_s * run.retime.feed);
-        Ok(Self { fast, acc, jerk, feed })
+        Ok(Self { fast, fast_csv, acc, jerk, feed })
     }
 
     /// The programs (the 1 kHz stream also as CSV with `csv_1khz`) and the excitation maps.
-    fn writers<'a>(
-        &'a self,
-        plan: &'a Plan,
-        run: &'a RunOutput,
-        csv_1khz: bool,
-    ) -> Vec<(&'static str, StageWriter<'a>)> {
+    fn writers<'b>(&'b self, plan: &'b Plan, run: &'b RunOutput) -> Vec<(&'static str, StageWriter<'b>)> {
         let names = plan.chain.joint_names();
         let excitation = move |values: &[f64], what: &str, units: &str| {
             let panel = [Panel { name: "joint solve, retimed program", values }];
@@ -137,14 +137,14 @@ impl ProgramFiles {
         let (program, fast) = (&run.program, &self.fast);
         let mut files: Vec<(&str, StageWriter)> = vec![
             ("program.npy", Box::new(move |w| write_program_npy(w, program))),
-            ("program_1khz.npy", Box::new(move |w| write_program_npy(w, fast))),
+            ("program_1khz.npy", Box::new(move |w| write_sampled_npy(w, fast))),
             ("excitation.png", Box::new(move |w| write_png(&excitation(&self.jerk, "peak joint jerk", "rad/s^3"), w))),
             (
                 "acceleration.png",
                 Box::new(move |w| write_png(&excitation(&self.acc, "peak joint acceleration", "rad/s^2"), w)),
             ),
         ];
-        if csv_1khz {
+        if let Some(fast) = &self.fast_csv {
             let names = names.clone();
             files.push(("program_1khz.csv", Box::new(move |w| write_program_csv(w, &names, fast))));
         }

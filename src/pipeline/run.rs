@@ -4,6 +4,8 @@
 
 use std::time::Instant;
 
+use rayon::prelude::*;
+
 use super::plan::{Plan, PlanError};
 use super::solve::{self, JobError, Solution, SolveSettings};
 use crate::config::{JobFile, JobFileError};
@@ -180,9 +182,9 @@ fn retime_solution(
     let spacing: Vec<f64> = position.windows(2).map(|w| (w[1] - w[0]).norm() / pitch).collect();
     let arc = ArcLength::new(&spacing);
     let image = plan.toolpath.map.image_mask();
-    let nearest: Vec<usize> = (0..arc.samples()).map(|k| arc.nearest_frame(k)).collect();
-    let in_image: Vec<bool> = nearest.iter().map(|&f| image[f]).collect();
-    let power: Vec<f64> = nearest.iter().map(|&f| plan.toolpath.power[f]).collect();
+    let nearest = arc.nearest_frames();
+    let in_image: Vec<bool> = nearest.par_iter().map(|&f| image[f]).collect();
+    let power: Vec<f64> = nearest.par_iter().map(|&f| plan.toolpath.power[f]).collect();
     let q = arc.resample(&solution.q, solution.dofs);
     let input = RetimeInput {
         q: &q,

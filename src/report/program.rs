@@ -4,26 +4,82 @@
 use std::io::Write;
 
 use npyz::WriterBuilder;
+use rayon::prelude::*;
 
 use super::targets::write_lines;
 use crate::diff::Samples;
-use crate::retime::Program;
+use crate::retime::{Program, Sampling};
 
-/// The program as a (samples, n + 2) float64 .npy: t, q, power; streamed
-/// row by row, without a copy of the table.
+/// The program as a (samples, n + 2) float64 .npy: t, q, power.
 pub fn write_program_npy(out: &mut dyn Write, p: &Program) -> std::io::Result<()> {
     let n = p.dofs;
-    let mut writer = npyz::WriteOptions::<f64>::new()
+    write_rows_npy(out, p.t.len(), n + 2, |first, block| {
+        for (k, row) in (first..).zip(block.chunks_exact_mut(n + 2)) {
+            row[0] = p.t[k];
+            row[1..=n].copy_from_slice(&p.q[k * n..(k + 1) * n]);
+            row[n + 1] = p.power[k];
+        }
+    })
+}
+
+/// The samples of a program at its rate as [`write_program_npy`] writes
+/// them, sampled while they are written (a 1 kHz program is never held).
+pub fn write_sampled_npy(out: &mut dyn Write, sampling: &Sampling) -> std::io::Result<()> {
+    let n = sampling.dofs();
+    write_rows_npy(out, sampling.len(), n + 2, |first, block| {
+        sampling.run(first, block.len() / (n + 2), |i, sample| {
+            let row = &mut block[i * (n + 2)..(i + 1) * (n + 2)];
+            row[0] = sample.t;
+            row[1..=n].copy_from_slice(sample.q);
+            row[n + 1] = sample.power;
+        });
+    })
+}
+
+/// Rows of a streamed table made at once, per parallel block.
+const BLOCK_ROWS: usize = 1 << 13;
+/// Blocks made while the previous ones are written.
+const BATCH_BLOCKS: usize = 32;
+
+/// A (rows, columns) float64 .npy whose values `fill(first, block)` makes
+/// (the rows from `first` on, row-major) in parallel blocks, one batch
+/// made while the one before it is written, in order.
+pub fn write_rows_npy(
+    out: &mut dyn Write,
+    rows: usize,
+    columns: usize,
+    fill: impl Fn(usize, &mut [f64]) + Sync,
+) -> std::io::Result<()> {
+    npyz::WriteOptions::<f64>::new()
         .default_dtype()
-        .shape(&[p.t.len() as u64, (n + 2) as u64])
-        .writer(out)
-        .begin_nd()?;
-    for k in 0..p.t.len() {
-        writer.push(&p.t[k])?;
-        writer.extend(p.q[k * n..(k + 1) * n].iter().copied())?;
-        writer.push(&p.power[k])?;
+        .shape(&[rows as u64, columns as u64])
+        .writer(&mut *out)
+        .write_header_only()?;
+    let blocks = rows.div_ceil(BLOCK_ROWS);
+    let batches = blocks.div_ceil(BATCH_BLOCKS);
+    let make = |batch: usize| -> Vec<Vec<u8>> {
+        (batch * BATCH_BLOCKS..((batch + 1) * BATCH_BLOCKS).min(blocks))
+            .into_par_iter()
+            .map(|b| {
+                let first = b * BLOCK_ROWS;
+                let mut values = vec![0.0; BLOCK_ROWS.min(rows - first) * columns];
+                fill(first, &mut values);
+                values.iter().flat_map(|v| v.to_le_bytes()).collect()
+            })
+            .collect()
+    };
+    let mut ready = if batches > 0 { make(0) } else { Vec::new() };
+    for next in 1..=batches {
+        let mut made = Vec::new();
+        rayon::in_place_scope(|scope| {
+            if next < batches {
+                scope.spawn(|_| made = make(next));
+            }
+            ready.iter().try_for_each(|bytes| out.write_all(bytes))
+        })?;
+        ready = made;
     }
-    writer.finish()
+    Ok(())
 }
 
 /// CSV with a header naming each column and its unit: `t_s,<joint>_rad...,power`.

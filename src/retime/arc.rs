@@ -7,6 +7,9 @@
 
 use rayon::prelude::*;
 
+/// Resampled points per parallel run.
+const RUN: usize = 1 << 14;
+
 /// Frame positions along the path, in reference spacings.
 #[derive(Debug, Clone)]
 pub struct ArcLength {
@@ -39,26 +42,35 @@ impl ArcLength {
     }
 
     /// Frames x dofs `q` resampled at u = 0, 1, ...: a natural cubic spline
-    /// per joint through the frames at their u.
+    /// per joint through the frames at their u, evaluated in parallel runs.
     pub fn resample(&self, q: &[f64], dofs: usize) -> Vec<f64> {
         let m = self.second_derivatives(q, dofs);
-        let mut out = Vec::with_capacity(self.samples() * dofs);
-        let mut i = 0;
-        for k in 0..self.samples() {
-            let u = k as f64;
-            while i + 2 < self.knots.len() && self.knots[i + 1] < u {
-                i += 1;
+        let mut out = vec![0.0; self.samples() * dofs];
+        out.par_chunks_mut(RUN * dofs).enumerate().for_each(|(c, run)| {
+            let first = c * RUN;
+            // The segment of the run's first point (the knot before it), walked on from there.
+            let mut i = self.knots.partition_point(|&x| x < first as f64).saturating_sub(1);
+            for (k, row) in (first..).zip(run.chunks_exact_mut(dofs)) {
+                let u = k as f64;
+                while i + 2 < self.knots.len() && self.knots[i + 1] < u {
+                    i += 1;
+                }
+                let (u0, u1) = (self.knots[i], self.knots[i + 1]);
+                let h = u1 - u0;
+                let (a, b) = ((u1 - u) / h, (u - u0) / h);
+                for (j, o) in row.iter_mut().enumerate() {
+                    let (y0, y1) = (q[i * dofs + j], q[(i + 1) * dofs + j]);
+                    let (m0, m1) = (m[i * dofs + j], m[(i + 1) * dofs + j]);
+                    *o = a * y0 + b * y1 + ((a * a * a - a) * m0 + (b * b * b - b) * m1) * h * h / 6.0;
+                }
             }
-            let (u0, u1) = (self.knots[i], self.knots[i + 1]);
-            let h = u1 - u0;
-            let (a, b) = ((u1 - u) / h, (u - u0) / h);
-            for j in 0..dofs {
-                let (y0, y1) = (q[i * dofs + j], q[(i + 1) * dofs + j]);
-                let (m0, m1) = (m[i * dofs + j], m[(i + 1) * dofs + j]);
-                out.push(a * y0 + b * y1 + ((a * a * a - a) * m0 + (b * b * b - b) * m1) * h * h / 6.0);
-            }
-        }
+        });
         out
+    }
+
+    /// [`Self::nearest_frame`] of every resampled point, in parallel.
+    pub fn nearest_frames(&self) -> Vec<usize> {
+        (0..self.samples()).into_par_iter().map(|k| self.nearest_frame(k)).collect()
     }
 
     /// The frame nearest resampled point `k`.
@@ -184,5 +196,36 @@ mod tests {
         let u = [0.0, 1.0, 2.0, 3.0, 4.0, 6.0, 8.0, 10.0, 12.0];
         let r = arc.resample(&u, 1);
         assert!(r.iter().enumerate().all(|(k, v)| (v - k as f64).abs() < 1e-12), "{r:?}");
+    }
+
+    /// Over many parallel runs, each resampled point is the spline through its two knots.
+    #[test]
+    fn resampling_in_parallel_runs_matches_each_point_located_on_its_own() {
+        let mut seed = 11u64;
+        let mut next = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let spacing: Vec<f64> = (0..60_000).map(|_| 0.3 + 1.7 * next()).collect();
+        let arc = ArcLength::new(&spacing);
+        let q: Vec<f64> = (0..=spacing.len()).flat_map(|f| [(f as f64 * 1e-3).sin(), next()]).collect();
+        let m = arc.second_derivatives(&q, 2);
+        let (r, nearest) = (arc.resample(&q, 2), arc.nearest_frames());
+        assert!(arc.samples() > 4 * RUN);
+        let last = arc.knots.len() - 2;
+        for k in (0..arc.samples()).step_by(97).chain([RUN - 1, RUN, RUN + 1, arc.samples() - 1]) {
+            let u = k as f64;
+            let i = arc.knots.partition_point(|&x| x < u).saturating_sub(1).min(last);
+            let (u0, u1) = (arc.knots[i], arc.knots[i + 1]);
+            let (h, a, b) = (u1 - u0, (u1 - u) / (u1 - u0), (u - u0) / (u1 - u0));
+            for j in 0..2 {
+                let (m0, m1) = (m[i * 2 + j], m[(i + 1) * 2 + j]);
+                let v = a * q[i * 2 + j]
+                    + b * q[(i + 1) * 2 + j]
+                    + ((a * a * a - a) * m0 + (b * b * b - b) * m1) * h * h / 6.0;
+                assert_eq!(r[k * 2 + j], v, "point {k} joint {j}");
+            }
+            assert_eq!(nearest[k], arc.nearest_frame(k));
+        }
     }
 }

@@ -43,7 +43,7 @@ use spline::PathSpline;
 
 pub use arc::ArcLength;
 pub use limits::{LimitSettings, LimitsError};
-pub use program::{Program, TimeScaling};
+pub use program::{Program, Sample, Sampling, TimeScaling};
 
 /// Per-joint limits: rad/s, rad/s^2, rad/s^3.
 #[derive(Clone, Debug)]

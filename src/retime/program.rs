@@ -56,10 +56,11 @@ impl TimeScaling {
         self.segments.last().map_or(0.0, |g| g.t0 + g.motion.duration())
     }
 
-    /// Samples s(t), q(s(t)) and the power at t = k / rate, from the time scaling itself (so a
-    /// 1 kHz program is exact, not interpolated from a coarser one). The last sample is the
-    /// last one not after the end, or, when the program ends at rest, the first one not before.
-    pub fn sample(&self, rate: f64) -> Result<Program, RetimeError> {
+    /// The samples at t = k / rate: their count, checked, and any run of
+    /// them computed on its own (a long program is streamed, never held).
+    /// The last sample is the last one not after the end, or, when the
+    /// program ends at rest, the first one not before.
+    pub fn sampling(&self, rate: f64) -> Result<Sampling<'_>, RetimeError> {
         positive("rate", rate)?;
         let dofs = self.spline.dofs();
         let steps = self.duration() * rate;
@@ -67,34 +68,28 @@ impl TimeScaling {
         if (last + 1.0) * (dofs + 3) as f64 > MAX_VALUES {
             return Err(RetimeError::TooLarge { samples: last + 1.0, dofs, rate });
         }
-        let n = last as usize + 1;
+        Ok(Sampling { scaling: self, rate, samples: last as usize + 1 })
+    }
+
+    /// Samples s(t), q(s(t)) and the power at t = k / rate, from the time scaling itself (so a
+    /// 1 kHz program is exact, not interpolated from a coarser one).
+    pub fn sample(&self, rate: f64) -> Result<Program, RetimeError> {
+        let sampling = self.sampling(rate)?;
+        let (n, dofs) = (sampling.len(), sampling.dofs());
         let mut t = vec![0.0; n];
         let mut s = vec![0.0; n];
         let mut q = vec![0.0; n * dofs];
         let mut power = vec![0.0; n];
-        let end = self.spline.end();
-        let segs = &self.segments;
         t.par_chunks_mut(CHUNK)
             .zip(s.par_chunks_mut(CHUNK))
             .zip(q.par_chunks_mut(CHUNK * dofs))
             .zip(power.par_chunks_mut(CHUNK))
             .enumerate()
             .for_each(|(c, (((tc, sc), qc), pc))| {
-                let k0 = c * CHUNK;
-                let mut seg = segs.partition_point(|g| g.t0 <= k0 as f64 / rate).saturating_sub(1);
-                for (i, ((tk, sk), pk)) in tc.iter_mut().zip(sc.iter_mut()).zip(pc.iter_mut()).enumerate() {
-                    let time = (k0 + i) as f64 / rate;
-                    while seg + 1 < segs.len() && segs[seg + 1].t0 <= time {
-                        seg += 1;
-                    }
-                    let g = &segs[seg];
-                    let st = g.motion.at(time - g.t0);
-                    let at = (g.s0 + st.s).clamp(0.0, end);
-                    self.spline.position(at, &mut qc[i * dofs..(i + 1) * dofs]);
-                    *tk = time;
-                    *sk = at;
-                    *pk = self.power_at(at, st.sd);
-                }
+                sampling.run(c * CHUNK, tc.len(), |i, sample| {
+                    (tc[i], sc[i], pc[i]) = (sample.t, sample.s, sample.power);
+                    qc[i * dofs..(i + 1) * dofs].copy_from_slice(sample.q);
+                });
             });
         Ok(Program { rate, dofs, t, s, q, power })
     }
@@ -107,6 +102,60 @@ impl TimeScaling {
             return 0.0;
         }
         if self.dynamic_power { self.power[f] * (speed / self.sigma_requested).min(1.0) } else { self.power[f] }
+    }
+}
+
+/// One sample of a program: time (s), path parameter (frames), joints (rad), process value.
+pub struct Sample<'a> {
+    pub t: f64,
+    pub s: f64,
+    pub q: &'a [f64],
+    pub power: f64,
+}
+
+/// A time scaling's samples at one rate ([`TimeScaling::sampling`]).
+pub struct Sampling<'a> {
+    scaling: &'a TimeScaling,
+    rate: f64,
+    samples: usize,
+}
+
+impl Sampling<'_> {
+    pub fn len(&self) -> usize {
+        self.samples
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.samples == 0
+    }
+
+    pub fn dofs(&self) -> usize {
+        self.scaling.spline.dofs()
+    }
+
+    pub fn rate(&self) -> f64 {
+        self.rate
+    }
+
+    /// Samples `first`, `first + 1`, ... (`count` of them, within the
+    /// program), each handed to `each` with its index in the run.
+    pub fn run(&self, first: usize, count: usize, mut each: impl FnMut(usize, Sample)) {
+        let (scaling, rate) = (self.scaling, self.rate);
+        let segs = &scaling.segments;
+        let end = scaling.spline.end();
+        let mut q = vec![0.0; self.dofs()];
+        let mut seg = segs.partition_point(|g| g.t0 <= first as f64 / rate).saturating_sub(1);
+        for i in 0..count.min(self.samples.saturating_sub(first)) {
+            let time = (first + i) as f64 / rate;
+            while seg + 1 < segs.len() && segs[seg + 1].t0 <= time {
+                seg += 1;
+            }
+            let g = &segs[seg];
+            let st = g.motion.at(time - g.t0);
+            let at = (g.s0 + st.s).clamp(0.0, end);
+            scaling.spline.position(at, &mut q);
+            each(i, Sample { t: time, s: at, q: &q, power: scaling.power_at(at, st.sd) });
+        }
     }
 }
 
