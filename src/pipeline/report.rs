@@ -73,6 +73,8 @@ pub struct Times {
     pub assemble: f64,
     pub factor_solve: f64,
     pub evaluate: f64,
+    /// The verdict's checks of the solved program (tracking, limits, clearance).
+    pub verdict: f64,
     pub compile: Option<f64>,
     pub cold: Option<f64>,
     pub steady: Option<f64>,
@@ -127,6 +129,7 @@ impl Report {
                 assemble: s.lm.time_assemble_s,
                 factor_solve: s.lm.time_solve_s,
                 evaluate: s.lm.time_evaluate_s,
+                verdict: s.time_verdict_s,
                 compile: gpu.map(|g| g.compile_s),
                 cold: gpu.map(|g| g.cold_s),
                 steady: gpu.and_then(|g| g.steady_s),

@@ -158,6 +158,8 @@ pub struct Solution {
     pub time_init_s: f64,
     /// The solve, initialization included.
     pub time_solve_s: f64,
+    /// Seconds the verdict's checks took (tracking, joint limits, clearance).
+    pub time_verdict_s: f64,
     pub metrics: TrajectoryMetrics,
     pub verdict: Verdict,
     pub final_cost: f64,
@@ -237,6 +239,7 @@ fn solve_fixed<const N: usize>(
         None => Start::Initialize(map),
     };
     let out = solve::solve(&problem, start, &mut solver, &settings.lm, progress)?;
+    let checks = std::time::Instant::now();
     let Evaluation { metrics, tracking } =
         evaluate_trajectory(&problem, &plan.chain, &out.q, 0, &map, settings.tolerance);
     let clearance = problem.clearance.as_ref().map(|c| ClearanceVerdict::of(&problem.kin, c, &out.q, &map));
@@ -252,6 +255,7 @@ fn solve_fixed<const N: usize>(
         lm: out.lm,
         time_init_s: out.time_init_s,
         time_solve_s: out.time_s,
+        time_verdict_s: checks.elapsed().as_secs_f64(),
         metrics,
         verdict,
         gpu: out.gpu,
