@@ -33,7 +33,7 @@ pub use session::SessionRecording;
 pub use session::{Axis, Change, ReposeError, Session, SolveRecord};
 pub use solve::{
     Evaluation, JobError, Solution, SolveFrom, SolveSettings, build_problem, evaluate_trajectory, gpu_settings,
-    problem_with_rest, solve_plan, solve_plan_from, solver, targets, windows,
+    problem_with_rest, solve_plan, solve_plan_beside, solve_plan_from, solver, targets, windows,
 };
 pub use surface_speed::{SurfaceSpeed, surface_speed};
 pub use verdict::{Closest, JointLimits, Pixel, Program, Tolerance, TrackedPixel, Tracking, Verdict};

@@ -120,11 +120,18 @@ fn pitch_mm(plan: &Plan) -> f64 {
     1e3 * plan.placement.pitch()[0]
 }
 
-/// Solves and retimes a plan.
+/// Solves and retimes a plan (the retiming while the solution's verdict is checked).
 pub fn run(plan: &Plan, settings: &RunSettings, progress: &dyn Progress) -> Result<RunOutput, RunError> {
     let checked = check(plan, settings)?;
-    let solution = solve::solve_plan(plan, &settings.solve, progress)?;
-    retime_solution(plan, settings, solution, checked, progress)
+    let mut retimed = None;
+    let solution = solve::solve_plan_beside(
+        plan,
+        &settings.solve,
+        &mut |q| retimed = Some(retime_path(plan, settings, q, &checked, progress)),
+        progress,
+    )?;
+    let retimed = retimed.expect("a solve hands its joints to the retiming")?;
+    complete(plan, settings, solution, retimed, progress)
 }
 
 /// What the retiming takes from the settings, checked before any solve.
@@ -156,14 +163,26 @@ pub fn finish(
     progress: &dyn Progress,
 ) -> Result<RunOutput, RunError> {
     let checked = check(plan, settings)?;
-    retime_solution(plan, settings, solution, checked, progress)
+    let retimed = retime_path(plan, settings, &solution.q, &checked, progress)?;
+    complete(plan, settings, solution, retimed, progress)
 }
 
-fn retime_solution(
+/// A solved path's retiming.
+struct Retimed {
+    scaling: TimeScaling,
+    arc: ArcLength,
+    program: Program,
+    retime: RetimeReport,
+    speed: Option<super::surface_speed::SurfaceSpeed>,
+    seconds: f64,
+}
+
+/// The solution with its retimed program's verdict, and the baseline when asked for.
+fn complete(
     plan: &Plan,
     settings: &RunSettings,
     mut solution: Solution,
-    Checked { feed_mm_s, limits }: Checked,
+    retimed: Retimed,
     progress: &dyn Progress,
 ) -> Result<RunOutput, RunError> {
     let nominal = pitch_mm(plan) / plan.settings.dt;
@@ -173,6 +192,30 @@ fn retime_solution(
     } else {
         None
     };
+    let Retimed { scaling, arc, program, retime, speed, seconds } = retimed;
+    solution.verdict.program = Some(super::verdict::Program::of(&retime, nominal, &plan.chain, speed));
+    Ok(RunOutput {
+        solution,
+        baseline,
+        scaling,
+        arc,
+        program,
+        retime,
+        nominal_feed_mm_s: nominal,
+        time_retime_s: seconds,
+    })
+}
+
+/// Times the joint path `q` of `plan` within the arm's limits and samples it.
+fn retime_path(
+    plan: &Plan,
+    settings: &RunSettings,
+    q: &[f64],
+    Checked { feed_mm_s, limits }: &Checked,
+    progress: &dyn Progress,
+) -> Result<Retimed, RunError> {
+    let nominal = pitch_mm(plan) / plan.settings.dt;
+    let dofs = plan.chain.dofs();
     progress.start("retiming", 0);
     let start = Instant::now();
     // The feed is a speed over the surface: the path is timed by distance along it, one
@@ -185,32 +228,22 @@ fn retime_solution(
     let nearest = arc.nearest_frames();
     let in_image: Vec<bool> = nearest.par_iter().map(|&f| image[f]).collect();
     let power: Vec<f64> = nearest.par_iter().map(|&f| plan.toolpath.power[f]).collect();
-    let q = arc.resample(&solution.q, solution.dofs);
+    let q = arc.resample(q, dofs);
     let input = RetimeInput {
         q: &q,
-        dofs: solution.dofs,
+        dofs,
         dt: plan.settings.dt,
         in_image: &in_image,
         power: &power,
-        limits: &limits,
+        limits,
         feed: feed_mm_s / nominal,
         dynamic_power: settings.dynamic_power,
     };
     let (scaling, mut program, retime) = retime::retime(&input, settings.rate)?;
     arc.frames_at(&mut program.s);
     let speed = super::surface_speed::surface_speed(plan, &program)?;
-    solution.verdict.program = Some(super::verdict::Program::of(&retime, nominal, &plan.chain, speed));
     progress.finish();
-    Ok(RunOutput {
-        solution,
-        baseline,
-        scaling,
-        arc,
-        program,
-        retime,
-        nominal_feed_mm_s: nominal,
-        time_retime_s: start.elapsed().as_secs_f64(),
-    })
+    Ok(Retimed { scaling, arc, program, retime, speed, seconds: start.elapsed().as_secs_f64() })
 }
 
 /// The limits a program of `chain` may use under `settings`, each joint's

@@ -216,13 +216,25 @@ pub fn solve_plan_from(
     from: SolveFrom,
     progress: &dyn Progress,
 ) -> Result<Solution, JobError> {
-    crate::with_dofs!(plan.chain.dofs(), solve_fixed(plan, settings, from, progress))
+    crate::with_dofs!(plan.chain.dofs(), solve_fixed(plan, settings, from, None, progress))
+}
+
+/// [`solve_plan`], handing the solved joints to `beside` (e.g. the
+/// retiming) while the verdict's checks run on them.
+pub fn solve_plan_beside(
+    plan: &Plan,
+    settings: &SolveSettings,
+    beside: &mut (dyn FnMut(&[f64]) + Send),
+    progress: &dyn Progress,
+) -> Result<Solution, JobError> {
+    crate::with_dofs!(plan.chain.dofs(), solve_fixed(plan, settings, SolveFrom::default(), Some(beside), progress))
 }
 
 fn solve_fixed<const N: usize>(
     plan: &Plan,
     settings: &SolveSettings,
     from: SolveFrom,
+    beside: Option<&mut (dyn FnMut(&[f64]) + Send)>,
     progress: &dyn Progress,
 ) -> Result<Solution, JobError> {
     if let Some(rest) = from.rest.filter(|r| r.len() != N) {
@@ -239,11 +251,18 @@ fn solve_fixed<const N: usize>(
         None => Start::Initialize(map),
     };
     let out = solve::solve(&problem, start, &mut solver, &settings.lm, progress)?;
-    let checks = std::time::Instant::now();
-    let Evaluation { metrics, tracking } =
-        evaluate_trajectory(&problem, &plan.chain, &out.q, 0, &map, settings.tolerance);
-    let clearance = problem.clearance.as_ref().map(|c| ClearanceVerdict::of(&problem.kin, c, &out.q, &map));
-    let verdict = Verdict::new(tracking, JointLimits::of(&out.q, &plan.chain, &map), clearance);
+    let checks = || {
+        let start = std::time::Instant::now();
+        let Evaluation { metrics, tracking } =
+            evaluate_trajectory(&problem, &plan.chain, &out.q, 0, &map, settings.tolerance);
+        let clearance = problem.clearance.as_ref().map(|c| ClearanceVerdict::of(&problem.kin, c, &out.q, &map));
+        let verdict = Verdict::new(tracking, JointLimits::of(&out.q, &plan.chain, &map), clearance);
+        (metrics, verdict, start.elapsed().as_secs_f64())
+    };
+    let (metrics, verdict, time_verdict_s) = match beside {
+        Some(beside) => rayon::join(checks, || beside(&out.q)).0,
+        None => checks(),
+    };
     Ok(Solution {
         final_cost: out.final_cost[0],
         q: out.q,
@@ -255,7 +274,7 @@ fn solve_fixed<const N: usize>(
         lm: out.lm,
         time_init_s: out.time_init_s,
         time_solve_s: out.time_s,
-        time_verdict_s: checks.elapsed().as_secs_f64(),
+        time_verdict_s,
         metrics,
         verdict,
         gpu: out.gpu,
