@@ -68,12 +68,13 @@ pub fn run(args: RunArgs, given: &ArgMatches) -> Result<ExitCode, Failure> {
     let out_dir = &job.output.dir;
     let pool = thread_pool(&job)?;
     let progress = Bars::new(args.quiet);
-    // Before planning: a device that cannot run the job is found at once.
-    print_device(&settings.solve, &pool, args.quiet)?;
+    // The device opens while the job is planned; one that cannot run the job is told before the solve.
+    pipeline::open_device_beside(settings.solve.backend, settings.solve.device);
     let (mut plan, plan_s) = {
         let t = Instant::now();
         (Plan::new_in(PlanSettings::of(&job)?, &job.output.dir, &progress)?, t.elapsed().as_secs_f64())
     };
+    print_device(&settings.solve, &pool, args.quiet)?;
     let result = pool.install(|| pipeline::run(&plan, &settings, &progress))?;
     let report = Report::new(&plan, &settings.solve, &result.solution, pool.current_num_threads(), plan_s, start);
     let written = pool.install(|| pipeline::write_run(out, &job, &mut plan, &settings, &result, report, &progress))?;

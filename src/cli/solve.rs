@@ -44,12 +44,13 @@ pub fn solve(args: SolveArgs, given: &ArgMatches) -> Result<ExitCode, Failure> {
     let out = job_folder(&job, "solve", &job.output.dir, &args.source.inputs())?;
     let pool = thread_pool(&job)?;
     let progress = Bars::new(args.quiet);
-    // Before planning: a device that cannot run the job is found at once.
-    print_device(&settings, &pool, args.quiet)?;
+    // The device opens while the job is planned; one that cannot run the job is told before the solve.
+    pipeline::open_device_beside(settings.backend, settings.device);
     let (mut plan, plan_s) = {
         let t = Instant::now();
         (Plan::new_in(PlanSettings::of(&job)?, &job.output.dir, &progress)?, t.elapsed().as_secs_f64())
     };
+    print_device(&settings, &pool, args.quiet)?;
     let solution = pool.install(|| pipeline::solve_plan(&plan, &settings, &progress))?;
     progress.spinner("writing outputs");
     let report = Report::new(&plan, &settings, &solution, pool.current_num_threads(), plan_s, start);

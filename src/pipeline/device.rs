@@ -18,6 +18,17 @@ pub fn gpu() -> Result<&'static Gpu, GpuError> {
     .map_err(|why| GpuError::NoDevice(why.clone()))
 }
 
+/// Starts opening the GPU on a thread of its own when the job may solve
+/// there (the driver's start-up takes tenths of a second), so that it opens
+/// while the job is planned; [`gpu`] waits for it.
+pub fn open_beside(backend: Backend, device: DeviceChoice) {
+    if device != DeviceChoice::Cpu && backend.runs_on_gpu() {
+        std::thread::spawn(|| {
+            let _ = gpu();
+        });
+    }
+}
+
 /// Resolves `auto`: the GPU when the backend runs there and a device opens.
 pub fn on_gpu(backend: Backend, device: DeviceChoice) -> Result<bool, DeviceError> {
     match device {

@@ -21,7 +21,9 @@ mod verdict;
 pub use cell::{Cell, CellError, CellSummary, FieldReport};
 pub use check::{CheckError, check_joints};
 pub use clearance::{CLEARANCE_CAP_M, ClearanceVerdict};
-pub use device::{DeviceError, default_backend, describe as describe_device, gpu, on_gpu};
+pub use device::{
+    DeviceError, default_backend, describe as describe_device, gpu, on_gpu, open_beside as open_device_beside,
+};
 #[cfg(feature = "rerun")]
 pub use outputs::write_recording;
 pub use outputs::{compare_picture, link_points, reversal_picture, write_run, write_solve};
