@@ -253,10 +253,17 @@ fn solve_fixed<const N: usize>(
     let out = solve::solve(&problem, start, &mut solver, &settings.lm, progress)?;
     let checks = || {
         let start = std::time::Instant::now();
-        let Evaluation { metrics, tracking } =
-            evaluate_trajectory(&problem, &plan.chain, &out.q, 0, &map, settings.tolerance);
-        let clearance = problem.clearance.as_ref().map(|c| ClearanceVerdict::of(&problem.kin, c, &out.q, &map));
-        let verdict = Verdict::new(tracking, JointLimits::of(&out.q, &plan.chain, &map), clearance);
+        // The clearance check is parallel; the others are partly serial and run beside it.
+        let (clearance, (Evaluation { metrics, tracking }, limits)) = rayon::join(
+            || problem.clearance.as_ref().map(|c| ClearanceVerdict::of(&problem.kin, c, &out.q, &map)),
+            || {
+                rayon::join(
+                    || evaluate_trajectory(&problem, &plan.chain, &out.q, 0, &map, settings.tolerance),
+                    || JointLimits::of(&out.q, &plan.chain, &map),
+                )
+            },
+        );
+        let verdict = Verdict::new(tracking, limits, clearance);
         (metrics, verdict, start.elapsed().as_secs_f64())
     };
     let (metrics, verdict, time_verdict_s) = match beside {

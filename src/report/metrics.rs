@@ -1,6 +1,8 @@
 //! Quality metrics of a joint trajectory: tracking, smoothness (finite
 //! differences at dt), joint-limit margin, velocity-limit use.
 
+use rayon::prelude::*;
+
 use crate::diff::Samples;
 use crate::robot::Chain;
 
@@ -63,16 +65,16 @@ impl Derivatives {
         let s = Samples::new(q, n);
         let t = s.len();
         let (mut qdd, mut qddd) = (vec![0.0; t], vec![0.0; t]);
-        for f in 0..t {
+        qdd.par_iter_mut().zip(qddd.par_iter_mut()).enumerate().for_each(|(f, (qdd, qddd))| {
             for j in 0..n {
                 if f >= 1 && f + 1 < t {
-                    qdd[f] = f64::max(qdd[f], (s.second(f - 1, j) / (dt * dt)).abs());
+                    *qdd = f64::max(*qdd, (s.second(f - 1, j) / (dt * dt)).abs());
                 }
                 if f >= 1 && f + 2 < t {
-                    qddd[f] = f64::max(qddd[f], (s.third(f - 1, j) / (dt * dt * dt)).abs());
+                    *qddd = f64::max(*qddd, (s.third(f - 1, j) / (dt * dt * dt)).abs());
                 }
             }
-        }
+        });
         Self { qdd, qddd }
     }
 }
@@ -127,5 +129,6 @@ pub fn trajectory_metrics(
             vel_limit_use: frames.iter().map(|&f| vel_use_at(f)).fold(0.0, f64::max),
         }
     };
-    TrajectoryMetrics { image: over(&|f| in_image[f]), all: over(&|_| true) }
+    let (image, all) = rayon::join(|| over(&|f| in_image[f]), || over(&|_| true));
+    TrajectoryMetrics { image, all }
 }
