@@ -50,17 +50,26 @@ fn initialize_one<const N: usize>(
     let index = |row: usize, col: usize| b * t + layout.frame(row, col);
     let (rows, cols) = (grid(layout.height), grid(layout.width));
     let (rc, cc) = (rows.len() / 2, cols.len() / 2);
-    // The centre keyframe to convergence, then up and down its column.
-    let mut key = vec![*seed; rows.len() * cols.len()];
+    // The centre keyframe to convergence, then up and down its column (the two halves at once).
     let mut centre = *seed;
     solve_frame(problem, index(rows[rc], cols[cc]), &mut centre, 200, true);
-    key[rc * cols.len() + cc] = centre;
-    for order in [(rc + 1..rows.len()).collect::<Vec<_>>(), (0..rc).rev().collect()] {
+    let walk = |keys: &mut [SVector<f64, N>], at: &dyn Fn(usize) -> usize| {
         let mut current = centre;
-        for r in order {
-            solve_frame(problem, index(rows[r], cols[cc]), &mut current, 40, true);
-            key[r * cols.len() + cc] = current;
+        for (i, k) in keys.iter_mut().enumerate() {
+            solve_frame(problem, at(i), &mut current, 40, true);
+            *k = current;
         }
+    };
+    let mut above = vec![centre; rows.len() - rc - 1];
+    let mut below = vec![centre; rc];
+    rayon::join(
+        || walk(&mut above, &|i| index(rows[rc + 1 + i], cols[cc])),
+        || walk(&mut below, &|i| index(rows[rc - 1 - i], cols[cc])),
+    );
+    let mut key = vec![*seed; rows.len() * cols.len()];
+    let column = below.iter().rev().chain([&centre]).chain(&above);
+    for (r, k) in column.enumerate() {
+        key[r * cols.len() + cc] = *k;
     }
     // Each keyframe row outward from its centre column, rows in parallel.
     key.par_chunks_mut(cols.len()).enumerate().for_each(|(r, row_keys)| {
@@ -73,8 +82,10 @@ fn initialize_one<const N: usize>(
             }
         }
     });
-    // Bilinear interpolation between keyframes.
-    for row in 0..layout.height {
+    // Bilinear interpolation between keyframes, rows in parallel (each row's frames are its own).
+    let per_row = layout.frames_per_row();
+    q[..layout.height * per_row * N].par_chunks_mut(per_row * N).enumerate().for_each(|(row, q)| {
+        let origin = row * per_row;
         let (r0, r1, fr) = span(&rows, row);
         for col in 0..layout.width {
             let (c0, c1, fc) = span(&cols, col);
@@ -83,11 +94,10 @@ fn initialize_one<const N: usize>(
                 + k(r0, c1) * ((1.0 - fr) * fc)
                 + k(r1, c0) * (fr * (1.0 - fc))
                 + k(r1, c1) * (fr * fc);
-            set_frame_q(q, layout.frame(row, col), &value);
+            set_frame_q(q, layout.frame(row, col) - origin, &value);
         }
         // Overscan: continue each row end linearly in joint space.
-        let per_row = layout.frames_per_row();
-        let (first, last) = (row * per_row + layout.overscan, row * per_row + layout.overscan + layout.width - 1);
+        let (first, last) = (layout.overscan, layout.overscan + layout.width - 1);
         let at = frame_q::<N>;
         let (lead, trail) = if layout.width > 1 {
             (at(q, first) - at(q, first + 1), at(q, last) - at(q, last - 1))
@@ -100,7 +110,7 @@ fn initialize_one<const N: usize>(
             let v = at(q, last) + trail * kf as f64;
             set_frame_q(q, last + kf, &v);
         }
-    }
+    });
 }
 
 /// A warm start on the initialization `init`: `init` plus the correction a
