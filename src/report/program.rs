@@ -158,4 +158,23 @@ mod tests {
         let rows: Vec<f64> = npy.into_vec().unwrap();
         assert_eq!(rows[3..6], [p.t[1], p.q[1], 0.0]);
     }
+
+    /// Rows over several batches (and a short last block) land in order, each where its index says.
+    #[test]
+    fn rows_made_in_parallel_batches_are_written_in_order() {
+        let rows = 2 * BLOCK_ROWS * BATCH_BLOCKS + BLOCK_ROWS + 123;
+        let mut bytes = Vec::new();
+        write_rows_npy(&mut bytes, rows, 3, |first, block| {
+            for (k, row) in (first..).zip(block.chunks_exact_mut(3)) {
+                row.copy_from_slice(&[k as f64, -(k as f64), 0.5 * k as f64]);
+            }
+        })
+        .unwrap();
+        let npy = npyz::NpyFile::new(&bytes[..]).unwrap();
+        assert_eq!(npy.shape(), [rows as u64, 3]);
+        let values: Vec<f64> = npy.into_vec().unwrap();
+        for (k, row) in values.chunks_exact(3).enumerate() {
+            assert_eq!(row, [k as f64, -(k as f64), 0.5 * k as f64], "row {k}");
+        }
+    }
 }
