@@ -9,10 +9,13 @@ use crate::solve::{Backend, DeviceChoice};
 pub fn gpu() -> Result<&'static Gpu, GpuError> {
     static GPU: std::sync::OnceLock<Result<Gpu, String>> = std::sync::OnceLock::new();
     GPU.get_or_init(|| {
-        Gpu::open().map_err(|e| match e {
+        let start = std::time::Instant::now();
+        let gpu = Gpu::open().map_err(|e| match e {
             GpuError::NoDevice(why) => why,
             other => other.to_string(),
-        })
+        });
+        let _ = OPEN_S.set(start.elapsed().as_secs_f64());
+        gpu
     })
     .as_ref()
     .map_err(|why| GpuError::NoDevice(why.clone()))
@@ -27,6 +30,13 @@ pub fn open_beside(backend: Backend, device: DeviceChoice) {
             let _ = gpu();
         });
     }
+}
+
+static OPEN_S: std::sync::OnceLock<f64> = std::sync::OnceLock::new();
+
+/// Seconds the GPU took to open (the driver's start-up), once it was tried.
+pub fn open_seconds() -> Option<f64> {
+    OPEN_S.get().copied()
 }
 
 /// Resolves `auto`: the GPU when the backend runs there and a device opens.

@@ -75,6 +75,8 @@ pub struct Times {
     pub evaluate: f64,
     /// The verdict's checks of the solved program (tracking, limits, clearance).
     pub verdict: f64,
+    /// Opening the GPU (the driver's start-up; beside the plan for `run` and `solve`).
+    pub device_open: Option<f64>,
     pub compile: Option<f64>,
     pub cold: Option<f64>,
     pub steady: Option<f64>,
@@ -130,6 +132,7 @@ impl Report {
                 factor_solve: s.lm.time_solve_s,
                 evaluate: s.lm.time_evaluate_s,
                 verdict: s.time_verdict_s,
+                device_open: gpu.and(super::device::open_seconds()),
                 compile: gpu.map(|g| g.compile_s),
                 cold: gpu.map(|g| g.cold_s),
                 steady: gpu.and_then(|g| g.steady_s),
