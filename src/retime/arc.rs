@@ -7,6 +7,8 @@
 
 use rayon::prelude::*;
 
+use super::tridiagonal::solve_in_runs;
+
 /// Resampled points per parallel run.
 const RUN: usize = 1 << 14;
 
@@ -117,30 +119,17 @@ impl ArcLength {
 
     /// Natural-spline second derivatives over the non-uniform knots, frames x dofs.
     fn second_derivatives(&self, q: &[f64], dofs: usize) -> Vec<f64> {
-        let n = self.knots.len();
-        let mut m = vec![0.0; n * dofs];
-        if n < 3 {
-            return m;
-        }
         let h = |i: usize| self.knots[i + 1] - self.knots[i];
-        // Thomas sweep for h[i-1] M[i-1] + 2 (h[i-1] + h[i]) M[i] + h[i] M[i+1] = 6 (slope[i] - slope[i-1]).
-        let mut c = vec![0.0; n];
-        let mut denominator = vec![0.0; n];
-        for i in 1..n - 1 {
-            denominator[i] = 2.0 * (h(i - 1) + h(i)) - h(i - 1) * c[i - 1];
-            c[i] = h(i) / denominator[i];
-            for j in 0..dofs {
-                let slope = |k: usize| (q[(k + 1) * dofs + j] - q[k * dofs + j]) / h(k);
-                let rhs = 6.0 * (slope(i) - slope(i - 1));
-                m[i * dofs + j] = (rhs - h(i - 1) * m[(i - 1) * dofs + j]) / denominator[i];
-            }
-        }
-        for i in (1..n - 2).rev() {
-            for j in 0..dofs {
-                m[i * dofs + j] -= c[i] * m[(i + 1) * dofs + j];
-            }
-        }
-        m
+        let slope = |k: usize, j: usize| (q[(k + 1) * dofs + j] - q[k * dofs + j]) / h(k);
+        // h[i-1] M[i-1] + 2 (h[i-1] + h[i]) M[i] + h[i] M[i+1] = 6 (slope[i] - slope[i-1]): the
+        // off-diagonals are half the diagonal, so a value's influence at most halves per frame.
+        solve_in_runs(
+            self.knots.len(),
+            dofs,
+            96,
+            |i| [h(i - 1), 2.0 * (h(i - 1) + h(i)), h(i)],
+            |i, j| 6.0 * (slope(i, j) - slope(i - 1, j)),
+        )
     }
 }
 

@@ -33,6 +33,7 @@ mod plan;
 mod profile;
 mod program;
 mod spline;
+mod tridiagonal;
 
 use rayon::prelude::*;
 

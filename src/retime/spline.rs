@@ -4,6 +4,8 @@
 //! bounded exactly on a segment (q''' is constant there, q'' linear, q' quadratic); C2 in s is
 //! what makes the joint acceleration continuous in time and the joint jerk bounded.
 
+use super::tridiagonal::solve_in_runs;
+
 /// Knots at s = 0, 1, ..., frames - 1; values and second derivatives stored frame-major.
 pub(crate) struct PathSpline {
     dofs: usize,
@@ -29,24 +31,16 @@ impl PathSpline {
     /// `q` is frames x dofs, frame-major, at least two frames.
     pub fn new(q: &[f64], dofs: usize) -> Self {
         let frames = q.len() / dofs;
-        let mut m = vec![0.0; q.len()];
-        if frames >= 3 {
-            // Thomas sweep for M[i-1] + 4 M[i] + M[i+1] = 6 (y[i-1] - 2 y[i] + y[i+1]), M = 0 at
-            // both ends. The matrix is the same for every joint, so one scalar sweep serves all.
-            let mut c = vec![0.0; frames];
-            for i in 1..frames - 1 {
-                c[i] = 1.0 / (4.0 - c[i - 1]);
-                for j in 0..dofs {
-                    let rhs = 6.0 * (q[(i - 1) * dofs + j] - 2.0 * q[i * dofs + j] + q[(i + 1) * dofs + j]);
-                    m[i * dofs + j] = (rhs - m[(i - 1) * dofs + j]) * c[i];
-                }
-            }
-            for i in (1..frames - 2).rev() {
-                for j in 0..dofs {
-                    m[i * dofs + j] -= c[i] * m[(i + 1) * dofs + j];
-                }
-            }
-        }
+        // M[i-1] + 4 M[i] + M[i+1] = 6 (y[i-1] - 2 y[i] + y[i+1]), M = 0 at both ends; a
+        // value's influence decays by 2 - sqrt(3) per frame (0.27^48 < 1e-27).
+        let y = |i: usize, j: usize| q[i * dofs + j];
+        let m = solve_in_runs(
+            frames,
+            dofs,
+            48,
+            |_| [1.0, 4.0, 1.0],
+            |i, j| 6.0 * (y(i - 1, j) - 2.0 * y(i, j) + y(i + 1, j)),
+        );
         Self { dofs, frames, y: q.to_vec(), m }
     }
 
