@@ -135,20 +135,16 @@ impl DistanceField {
             _ => Vec::new(),
         };
         let mut values = vec![0.0; dims.iter().product()];
-        values.par_chunks_mut(nx * ny).enumerate().for_each(|(k, slice)| {
+        // Rows of nodes along x in parallel (slices alone are too few to share out evenly).
+        values.par_chunks_mut(nx).enumerate().for_each(|(r, row)| {
+            let (j, k) = (r % ny, r / ny);
             // A neighbour's nearest triangle bounds the BVH search, which then prunes most of it.
-            let mut row_start = None;
-            for j in 0..ny {
-                let mut previous = row_start;
-                for i in 0..nx {
-                    let top = tops.get(i + nx * j).copied().flatten();
-                    let (d, triangle) = exact.signed(&node(i, j, k), previous, top);
-                    slice[i + nx * j] = d;
-                    previous = Some(triangle);
-                    if i == 0 {
-                        row_start = previous;
-                    }
-                }
+            let mut previous = None;
+            for (i, value) in row.iter_mut().enumerate() {
+                let top = tops.get(i + nx * j).copied().flatten();
+                let (d, triangle) = exact.signed(&node(i, j, k), previous, top);
+                *value = d;
+                previous = Some(triangle);
             }
         });
         let low = if kind == FieldKind::Panel { Point3::new(lo.x, lo.y, f64::NEG_INFINITY) } else { lo };
