@@ -6,6 +6,7 @@ mod clearance_map;
 mod folder;
 pub mod maps;
 pub mod metrics;
+mod npy;
 pub mod plot;
 pub mod program;
 #[cfg(feature = "rerun")]
@@ -16,7 +17,8 @@ mod toolpath_png;
 pub use atomic::{OutputError, OutputSet, StageWriter, Stamp};
 pub use clearance_map::clearance_picture;
 pub use folder::{MANIFEST, Manifest, abandon_staging};
-pub use targets::{NpyError, TARGET_COLUMNS, read_npy, target_rows, write_csv, write_joints_csv, write_npy};
+pub use npy::write_npy;
+pub use targets::{NpyError, TARGET_COLUMNS, read_npy, target_rows, write_csv, write_joints_csv};
 pub use toolpath_png::{off_part_picture, toolpath_picture};
 
 /// Encodes an image as PNG into `w`.

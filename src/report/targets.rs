@@ -2,7 +2,6 @@
 
 use std::io::Write;
 
-use npyz::WriterBuilder;
 use rayon::prelude::*;
 
 use crate::toolpath::Toolpath;
@@ -35,17 +34,6 @@ pub fn target_rows(path: &Toolpath) -> Vec<f64> {
     let mut rows = vec![0.0; path.len() * 11];
     rows.par_chunks_mut(11).enumerate().for_each(|(i, row)| row.copy_from_slice(&row_of(path, i)));
     rows
-}
-
-/// Writes a row-major float64 matrix with `columns` columns as NPY.
-pub fn write_npy(out: &mut dyn Write, rows: &[f64], columns: usize) -> std::io::Result<()> {
-    let mut writer = npyz::WriteOptions::<f64>::new()
-        .default_dtype()
-        .shape(&[(rows.len() / columns) as u64, columns as u64])
-        .writer(out)
-        .begin_nd()?;
-    writer.extend(rows.iter().copied())?;
-    writer.finish()
 }
 
 /// Writes the table as CSV with a header line; rows are formatted in
