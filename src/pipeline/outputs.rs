@@ -57,7 +57,7 @@ pub fn write_run(
         out.stage("reversal.png", |w| write_png(&picture, w))?;
     }
     plan.stage_summary(&mut out, plan_files)?;
-    report.add_run(run, settings, files.elapsed().as_secs_f64());
+    report.add_run(run, settings, files.elapsed().as_secs_f64(), out.write_seconds());
     stage_report(&mut out, &report)?;
     progress.finish();
     Ok(out.commit().map_err(PlanError::from)?)

@@ -85,6 +85,9 @@ pub struct Times {
     pub retime: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub files: Option<f64>,
+    /// `run`: each file's own writing time (they are written at once, so these overlap).
+    #[serde(skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub per_file: std::collections::BTreeMap<String, f64>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -139,6 +142,7 @@ impl Report {
                 total: started.elapsed().as_secs_f64(),
                 retime: None,
                 files: None,
+                per_file: Default::default(),
             },
             peak_rss_bytes: peak_rss_bytes(),
             metrics: s.metrics.clone(),
@@ -157,7 +161,8 @@ impl Report {
     }
 
     /// Adds a run's retiming, feed, limits and baseline, and the seconds its files took.
-    pub fn add_run(&mut self, run: &RunOutput, settings: &RunSettings, files_s: f64) {
+    pub fn add_run(&mut self, run: &RunOutput, settings: &RunSettings, files_s: f64, per_file: &[(String, f64)]) {
+        self.time_s.per_file = per_file.iter().cloned().collect();
         self.retime = Some(run.retime.clone());
         self.verdict = run.solution.verdict.clone();
         self.feed_mm_s = Some(run.nominal_feed_mm_s * run.retime.feed);

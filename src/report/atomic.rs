@@ -40,6 +40,8 @@ pub type StageWriter<'a> = Box<dyn FnOnce(&mut dyn Write) -> std::io::Result<()>
 pub struct OutputSet {
     dir: PathBuf,
     staged: Vec<(NamedTempFile, PathBuf)>,
+    /// Seconds each staged file took to write, by name.
+    seconds: Vec<(String, f64)>,
     /// A job's folder, and the stamp of its manifest (none: the files join
     /// the folder's job without changing its manifest).
     folder: Option<(Folder, Option<Stamp>)>,
@@ -49,14 +51,14 @@ impl OutputSet {
     /// Files in `dir` (created with its parents if needed), e.g. a picture or a bench table.
     pub fn new(dir: &Path) -> Result<Self, OutputError> {
         std::fs::create_dir_all(dir).map_err(|error| OutputError { path: dir.to_path_buf(), error })?;
-        Ok(Self { dir: dir.to_path_buf(), staged: Vec::new(), folder: None })
+        Ok(Self { dir: dir.to_path_buf(), staged: Vec::new(), seconds: Vec::new(), folder: None })
     }
 
     /// A job's output folder, held by this process until the set is
     /// committed or dropped; `inputs` are refused as outputs.
     pub fn job(dir: &Path, inputs: &[&Path], stamp: Option<Stamp>) -> Result<Self, OutputError> {
         let folder = Folder::open(dir, inputs)?;
-        Ok(Self { dir: dir.to_path_buf(), staged: Vec::new(), folder: Some((folder, stamp)) })
+        Ok(Self { dir: dir.to_path_buf(), staged: Vec::new(), seconds: Vec::new(), folder: Some((folder, stamp)) })
     }
 
     pub fn dir(&self) -> &Path {
@@ -78,8 +80,9 @@ impl OutputSet {
         name: &str,
         write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
     ) -> Result<(), OutputError> {
-        let staged = self.write_staged(name, write)?;
-        self.staged.push(staged);
+        let (temp, path, seconds) = self.write_staged(name, write)?;
+        self.staged.push((temp, path));
+        self.seconds.push((name.to_string(), seconds));
         Ok(())
     }
 
@@ -87,17 +90,27 @@ impl OutputSet {
     /// writer on its own thread of the current rayon pool); they commit in
     /// the order given.
     pub fn stage_parallel(&mut self, files: Vec<(&str, StageWriter<'_>)>) -> Result<(), OutputError> {
-        let staged: Vec<_> =
-            files.into_par_iter().map(|(name, write)| self.write_staged(name, write)).collect::<Result<_, _>>()?;
-        self.staged.extend(staged);
+        let staged: Vec<_> = files
+            .into_par_iter()
+            .map(|(name, write)| Ok((name, self.write_staged(name, write)?)))
+            .collect::<Result<_, OutputError>>()?;
+        for (name, (temp, path, seconds)) in staged {
+            self.staged.push((temp, path));
+            self.seconds.push((name.to_string(), seconds));
+        }
         Ok(())
+    }
+
+    /// Seconds each file staged so far took to write, in the order staged.
+    pub fn write_seconds(&self) -> &[(String, f64)] {
+        &self.seconds
     }
 
     fn write_staged(
         &self,
         name: &str,
         write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
-    ) -> Result<(NamedTempFile, PathBuf), OutputError> {
+    ) -> Result<(NamedTempFile, PathBuf, f64), OutputError> {
         let path = self.path_of(name);
         let fail = |error| OutputError { path: path.clone(), error };
         if let Some((folder, _)) = &self.folder {
@@ -110,10 +123,11 @@ impl OutputSet {
         builder.permissions(std::os::unix::fs::PermissionsExt::from_mode(0o644));
         let staging = self.folder.as_ref().map_or(self.dir.as_path(), |(f, _)| f.staging());
         let temp = builder.tempfile_in(staging).map_err(fail)?;
+        let start = std::time::Instant::now();
         let mut out = BufWriter::with_capacity(1 << 20, temp);
         write(&mut out).map_err(fail)?;
         let temp = out.into_inner().map_err(|e| fail(e.into_error()))?;
-        Ok((temp, path))
+        Ok((temp, path, start.elapsed().as_secs_f64()))
     }
 
     /// Renames every staged file into place; returns the final paths.
