@@ -70,13 +70,15 @@ pub fn run(args: RunArgs, given: &ArgMatches) -> Result<ExitCode, Failure> {
     let progress = Bars::new(args.quiet);
     // The device opens while the job is planned; one that cannot run the job is told before the solve.
     pipeline::open_device_beside(settings.solve.backend, settings.solve.device);
+    let setup_s = start.elapsed().as_secs_f64();
     let (mut plan, plan_s) = {
         let t = Instant::now();
         (Plan::new_in(PlanSettings::of(&job)?, &job.output.dir, &progress)?, t.elapsed().as_secs_f64())
     };
     print_device(&settings.solve, &pool, args.quiet)?;
     let result = pool.install(|| pipeline::run(&plan, &settings, &progress))?;
-    let report = Report::new(&plan, &settings.solve, &result.solution, pool.current_num_threads(), plan_s, start);
+    let mut report = Report::new(&plan, &settings.solve, &result.solution, pool.current_num_threads(), plan_s, start);
+    report.time_s.setup = Some(setup_s);
     let written = pool.install(|| pipeline::write_run(out, &job, &mut plan, &settings, &result, report, &progress))?;
     #[cfg(feature = "rerun")]
     if let Some(path) = &settings.rerun {

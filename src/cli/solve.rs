@@ -46,6 +46,7 @@ pub fn solve(args: SolveArgs, given: &ArgMatches) -> Result<ExitCode, Failure> {
     let progress = Bars::new(args.quiet);
     // The device opens while the job is planned; one that cannot run the job is told before the solve.
     pipeline::open_device_beside(settings.backend, settings.device);
+    let setup_s = start.elapsed().as_secs_f64();
     let (mut plan, plan_s) = {
         let t = Instant::now();
         (Plan::new_in(PlanSettings::of(&job)?, &job.output.dir, &progress)?, t.elapsed().as_secs_f64())
@@ -53,7 +54,8 @@ pub fn solve(args: SolveArgs, given: &ArgMatches) -> Result<ExitCode, Failure> {
     print_device(&settings, &pool, args.quiet)?;
     let solution = pool.install(|| pipeline::solve_plan(&plan, &settings, &progress))?;
     progress.spinner("writing outputs");
-    let report = Report::new(&plan, &settings, &solution, pool.current_num_threads(), plan_s, start);
+    let mut report = Report::new(&plan, &settings, &solution, pool.current_num_threads(), plan_s, start);
+    report.time_s.setup = Some(setup_s);
     let written = pipeline::write_solve(out, &mut plan, &solution, &report, job.output.csv_tables)?;
     progress.finish();
     if !args.quiet {

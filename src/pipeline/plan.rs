@@ -206,6 +206,12 @@ impl Timings {
     }
 }
 
+/// `f`'s value and the seconds it took.
+fn seconds<T>(f: impl FnOnce() -> T) -> (T, f64) {
+    let start = Instant::now();
+    (f(), start.elapsed().as_secs_f64())
+}
+
 /// A checked plan: targets for every frame.
 pub struct Plan {
     pub settings: PlanSettings,
@@ -303,11 +309,16 @@ impl Plan {
         })?;
         let spec = ToolpathSpec { overscan: settings.overscan, dt: settings.dt, off_part: settings.off_part };
         let placement = Placement::new(&settings.placement, &surface.footprint(), image.raster);
-        let toolpath = timings.time("ray_cast", || Toolpath::plan(&image, &surface, &placement, spec, progress))?;
+        // The toolpath and the collision world share nothing: built at once.
+        let ((toolpath, ray_cast_s), (cell, collision_s)) = rayon::join(
+            || seconds(|| Toolpath::plan(&image, &surface, &placement, spec, progress)),
+            || seconds(|| Cell::new(&settings.collision, &settings.fixtures, &chain, &settings.robot, &surface)),
+        );
+        timings.0.push(("ray_cast".into(), ray_cast_s));
+        let toolpath = toolpath?;
         timings.time("reach_check", || check_reach(&chain, &toolpath))?;
-        let cell = timings.time("collision_world", || {
-            Cell::new(&settings.collision, &settings.fixtures, &chain, &settings.robot, &surface)
-        })?;
+        timings.0.push(("collision_world".into(), collision_s));
+        let cell = cell?;
         Ok(Self {
             cell,
             raster: image.raster,

@@ -67,7 +67,11 @@ pub struct Report {
 /// Seconds per step.
 #[derive(Debug, Clone, Serialize)]
 pub struct Times {
+    /// Before planning: reading the job, checking the robot, the output folder.
+    pub setup: Option<f64>,
     pub plan: f64,
+    /// Setting up the solver and the problem (targets, weights, clearance records).
+    pub problem: f64,
     pub init: f64,
     pub solve: f64,
     pub assemble: f64,
@@ -128,7 +132,9 @@ impl Report {
             damping: s.lm.damping.iter().map(|d| d[0]).collect(),
             final_cost: s.final_cost,
             time_s: Times {
+                setup: None,
                 plan: plan_s,
+                problem: s.time_problem_s,
                 init: s.time_init_s,
                 solve: s.time_solve_s,
                 assemble: s.lm.time_assemble_s,

@@ -158,6 +158,8 @@ pub struct Solution {
     pub time_init_s: f64,
     /// The solve, initialization included.
     pub time_solve_s: f64,
+    /// Seconds the solver and the problem took to set up (before the solve).
+    pub time_problem_s: f64,
     /// Seconds the verdict's checks took (tracking, joint limits, clearance).
     pub time_verdict_s: f64,
     pub metrics: TrajectoryMetrics,
@@ -240,11 +242,13 @@ fn solve_fixed<const N: usize>(
     if let Some(rest) = from.rest.filter(|r| r.len() != N) {
         return Err(JobError::Rest { got: rest.len(), dofs: N });
     }
+    let setting_up = std::time::Instant::now();
     let mut solver = solver::<N>(settings, plan.frames())?;
     if let Solver::Gpu { kept, .. } = &mut solver {
         *kept = from.kept;
     }
     let (problem, rest) = problem_with_rest::<N>(plan, None, &paced(&settings.weights, plan, settings), from.rest)?;
+    let time_problem_s = setting_up.elapsed().as_secs_f64();
     let map = plan.toolpath.map;
     let start = match from.warm {
         Some(warm) => Start::Warm { map, q: &warm.q, init: &warm.init },
@@ -281,6 +285,7 @@ fn solve_fixed<const N: usize>(
         lm: out.lm,
         time_init_s: out.time_init_s,
         time_solve_s: out.time_s,
+        time_problem_s,
         time_verdict_s,
         metrics,
         verdict,
