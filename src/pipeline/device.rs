@@ -49,9 +49,16 @@ pub fn on_gpu(backend: Backend, device: DeviceChoice) -> Result<bool, DeviceErro
     }
 }
 
-/// The backend when none is named: spike where the solve runs on a GPU, direct on the CPU.
+/// The backend when none is named: spike where the solve runs on a GPU,
+/// direct on the CPU. Decided without opening the GPU, whose driver starts
+/// beside the plan: `auto` asks the driver whether it finds a device.
 pub fn default_backend(device: DeviceChoice) -> Backend {
-    if on_gpu(Backend::Spike, device).unwrap_or(false) { Backend::Spike } else { Backend::Direct }
+    let gpu = match device {
+        DeviceChoice::Cpu => false,
+        DeviceChoice::Gpu => true,
+        DeviceChoice::Auto => Gpu::present(),
+    };
+    if gpu { Backend::Spike } else { Backend::Direct }
 }
 
 /// One line for the terminal: where a solve of `backend` runs, and why not

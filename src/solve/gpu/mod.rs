@@ -78,6 +78,23 @@ impl Gpu {
     /// Opens device 0, or says why there is none (no driver library, no
     /// NVRTC, no device).
     pub fn open() -> Result<Self, GpuError> {
+        Self::probe()?;
+        let ctx = CudaContext::new(0).map_err(|e| GpuError::NoDevice(e.to_string()))?;
+        // One stream, no cross-stream events: they would also break graph capture.
+        unsafe { ctx.disable_event_tracking() };
+        let stream = ctx.new_stream().map_err(GpuError::driver("stream creation"))?;
+        let name = ctx.name().map_err(GpuError::driver("device name"))?;
+        let registry = registry::Registry::new(ctx.clone())?;
+        Ok(Self { ctx, stream, registry, name })
+    }
+
+    /// Whether the driver finds a device, without opening it (the context's
+    /// creation is the slow part of [`Self::open`]).
+    pub fn present() -> bool {
+        Self::probe().is_ok()
+    }
+
+    fn probe() -> Result<(), GpuError> {
         // Without these checks cudarc's dynamic loader panics on first use.
         if !unsafe { cudarc::driver::sys::is_culib_present() } {
             return Err(GpuError::NoDevice("the CUDA driver library (libcuda) is not installed".into()));
@@ -89,13 +106,7 @@ impl Gpu {
         if count < 1 {
             return Err(GpuError::NoDevice("the driver reports no devices".into()));
         }
-        let ctx = CudaContext::new(0).map_err(|e| GpuError::NoDevice(e.to_string()))?;
-        // One stream, no cross-stream events: they would also break graph capture.
-        unsafe { ctx.disable_event_tracking() };
-        let stream = ctx.new_stream().map_err(GpuError::driver("stream creation"))?;
-        let name = ctx.name().map_err(GpuError::driver("device name"))?;
-        let registry = registry::Registry::new(ctx.clone())?;
-        Ok(Self { ctx, stream, registry, name })
+        Ok(())
     }
 
     pub fn name(&self) -> &str {
