@@ -33,7 +33,9 @@ pub fn write_rows_npy(
                 let first = b * BLOCK_ROWS;
                 let mut values = vec![0.0; BLOCK_ROWS.min(rows - first) * columns];
                 fill(first, &mut values);
-                values.iter().flat_map(|v| v.to_le_bytes()).collect()
+                let mut bytes = Vec::with_capacity(values.len() * 8);
+                values.iter().for_each(|v| bytes.extend_from_slice(&v.to_le_bytes()));
+                bytes
             })
             .collect()
     };

@@ -125,16 +125,8 @@ impl Sampling<'_> {
         self.samples
     }
 
-    pub fn is_empty(&self) -> bool {
-        self.samples == 0
-    }
-
     pub fn dofs(&self) -> usize {
         self.scaling.spline.dofs()
-    }
-
-    pub fn rate(&self) -> f64 {
-        self.rate
     }
 
     /// Samples `first`, `first + 1`, ... (`count` of them, within the
