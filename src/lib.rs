@@ -20,6 +20,8 @@ pub mod retime;
 pub mod robot;
 pub mod sample;
 pub mod solve;
+#[cfg(test)]
+mod testing;
 pub mod toolpath;
 
 pub use error::ErrorKind;

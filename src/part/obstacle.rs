@@ -199,11 +199,8 @@ mod tests {
 
     #[test]
     fn segment_segment_matches_dense_sampling() {
-        let mut seed = 7u64;
-        let mut next = || {
-            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-        };
+        let mut uniform = crate::testing::uniform(7);
+        let mut next = || uniform() - 0.5;
         for _ in 0..200 {
             let p: Vec<Point3<f64>> = (0..4).map(|_| Point3::new(next(), next(), next())).collect();
             let (s, t) = segment_segment(&p[0], &p[1], &p[2], &p[3]);

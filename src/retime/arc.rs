@@ -150,11 +150,7 @@ mod tests {
 
     #[test]
     fn frames_at_is_frame_at_of_each_value() {
-        let mut seed = 5u64;
-        let mut next = || {
-            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            (seed >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut next = crate::testing::uniform(5);
         let spacing: Vec<f64> = (0..5000).map(|_| 0.2 + 3.0 * next()).collect();
         let arc = ArcLength::new(&spacing);
         let end = arc.knots[arc.knots.len() - 1];
@@ -190,11 +186,7 @@ mod tests {
     /// Over many parallel runs, each resampled point is the spline through its two knots.
     #[test]
     fn resampling_in_parallel_runs_matches_each_point_located_on_its_own() {
-        let mut seed = 11u64;
-        let mut next = || {
-            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            (seed >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut next = crate::testing::uniform(11);
         let spacing: Vec<f64> = (0..60_000).map(|_| 0.3 + 1.7 * next()).collect();
         let arc = ArcLength::new(&spacing);
         let q: Vec<f64> = (0..=spacing.len()).flat_map(|f| [(f as f64 * 1e-3).sin(), next()]).collect();

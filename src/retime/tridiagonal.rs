@@ -76,11 +76,7 @@ mod tests {
     /// solution satisfies every row to rounding and matches one sweep over all.
     #[test]
     fn runs_solve_the_whole_system_as_one_sweep_does() {
-        let mut seed = 3u64;
-        let mut next = || {
-            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            (seed >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut next = crate::testing::uniform(3);
         let n = 3 * RUN + 17;
         let h: Vec<f64> = (0..n).map(|_| 1e-3 + 3.0 * next()).collect();
         let b: Vec<f64> = (0..2 * n).map(|_| next() - 0.5).collect();
