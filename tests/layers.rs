@@ -76,6 +76,7 @@ const FORBIDDEN: &[(&str, &[&str])] = &[
     ("error", &["pipeline", "cli", "config", "problem", "solve", "report", "retime", "toolpath"]),
     ("memory", &["pipeline", "cli", "config", "problem", "solve", "report", "retime", "toolpath"]),
     ("progress", &["pipeline", "cli", "config", "problem", "solve", "report", "retime", "toolpath"]),
+    ("testing", &["pipeline", "cli", "config", "problem", "solve", "report", "retime", "toolpath"]),
     ("sample", &["pipeline", "cli", "config", "problem", "solve", "retime", "toolpath"]),
     ("pipeline", &["cli"]),
 ];
