@@ -42,6 +42,9 @@ pub struct CollisionKeys {
     pub srdf: Option<PathBuf>,
     /// Node spacing of the distance field of mesh objects, mm.
     pub grid_mm: f64,
+    /// Keep distance fields on disk between runs (`ENGRAVE_FIELD_CACHE`, else
+    /// the user's cache folder) and read them back for the same mesh and grid.
+    pub field_cache: bool,
 }
 
 /// `[[collision.capsule]]`: a segment a-b swept by `radius`, in the link's frame.
@@ -105,6 +108,7 @@ impl Default for CollisionKeys {
             capsule: Vec::new(),
             srdf: None,
             grid_mm: 4.0,
+            field_cache: true,
         }
     }
 }

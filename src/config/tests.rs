@@ -99,6 +99,7 @@ fn everything_set(dir: &Path) -> JobFile {
             capsule: vec![super::CapsuleKeys { link: "tool".into(), a: [0.0; 3], b: [0.0, 0.0, -0.05], radius: 0.03 }],
             srdf: Some(dir.join("arm.srdf")),
             grid_mm: 6.0,
+            field_cache: false,
         },
         fixture: vec![
             super::FixtureKeys {

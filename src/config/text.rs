@@ -274,6 +274,10 @@ const TABLES: &[(&str, &str, &[Key])] = &[
                 "\"arm.srdf\"",
             ),
             key("grid_mm", "Node spacing of the distance field of the part and mesh fixtures, mm"),
+            key(
+                "field_cache",
+                "Keep the distance fields on disk and read them back for the same mesh and grid (folder: $ENGRAVE_FIELD_CACHE, else ~/.cache/engrave/fields)",
+            ),
         ],
     ),
 ];

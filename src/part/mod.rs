@@ -3,6 +3,7 @@
 
 mod dome;
 mod field;
+mod field_cache;
 mod fit;
 mod frame;
 mod mesh;
@@ -13,6 +14,7 @@ mod surface;
 
 pub use dome::{Dome, DomeError};
 pub use field::{DistanceField, FieldError, FieldKind, STEEPEST, SegmentContact};
+pub use field_cache::FieldCache;
 pub use fit::{FitError, FitReport, HeightField};
 pub use frame::{PartFrame, PartFrameReport, PartOrigin, Units, UpAxis};
 pub use mesh::{Mesh, MeshError, MeshProblem};

@@ -9,7 +9,8 @@ use nalgebra::{Unit, Vector3};
 
 use crate::config::{CollisionKeys, CollisionMode, FixtureKeys, FixtureKind};
 use crate::part::{
-    DistanceField, FieldError, Mesh, MeshError, Obstacle, PartFrame, PartOrigin, Pose, Role, Shape, Surface, UpAxis,
+    DistanceField, FieldCache, FieldError, Mesh, MeshError, Obstacle, PartFrame, PartOrigin, Pose, Role, Shape,
+    Surface, UpAxis,
 };
 use crate::problem::{Clearance, Margins, Other, TooManyCapsules};
 use crate::robot::{Body, Chain, LinkCapsule, RobotError, disabled_pairs};
@@ -39,7 +40,10 @@ pub struct FieldReport {
     pub bytes: usize,
     /// Largest interpolation error found at check points, mm.
     pub error_mm: f64,
+    /// Building it, or reading it from the cache.
     pub build_s: f64,
+    /// Read from the field cache (`collision.field_cache`).
+    pub cached: bool,
 }
 
 /// The collision world of a plan.
@@ -83,10 +87,15 @@ impl Cell {
         // Far enough that every pair near its margin lies inside the grid.
         let band = widest + margins.world.max(margins.tool) + 2.0 * cell;
         let mut fields = Vec::new();
+        let cache = keys.field_cache.then(FieldCache::default_dir).flatten().map(FieldCache::new);
         let mut field = |what: &str, mesh: &Mesh| -> Result<Arc<DistanceField>, CellError> {
             let start = Instant::now();
-            let f = DistanceField::build(mesh, DistanceField::kind_of(mesh), band, cell)
-                .map_err(|source| CellError::Field { what: what.to_string(), source })?;
+            let kind = DistanceField::kind_of(mesh);
+            let (f, cached) = match &cache {
+                Some(cache) => cache.field(mesh, kind, band, cell),
+                None => DistanceField::build(mesh, kind, band, cell).map(|f| (f, false)),
+            }
+            .map_err(|source| CellError::Field { what: what.to_string(), source })?;
             fields.push((
                 what.to_string(),
                 FieldReport {
@@ -95,6 +104,7 @@ impl Cell {
                     bytes: f.bytes(),
                     error_mm: f.error_m * 1e3,
                     build_s: start.elapsed().as_secs_f64(),
+                    cached,
                 },
             ));
             Ok(Arc::new(f))
