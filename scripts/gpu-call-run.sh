@@ -24,6 +24,10 @@ print(r['clearance']); g=r['gpu']; print('approaches_s', g.get('approaches_s'), 
     cp /tmp/rg/report.json "$O/report-$(echo $e | tr / _)-$i.json"
   done
 done 2>&1 | tee "$O/run.log"
+# The first run of a part: no cached distance field.
+rm -rf /tmp/rg; echo "== $a, empty field cache" | tee -a "$O/run.log"
+( time ENGRAVE_FIELD_CACHE=/tmp/fields-empty timeout 60 $a run --device gpu --out /tmp/rg -q ) 2>&1 | grep real | tee -a "$O/run.log"
+python3 -c "import json; print(json.load(open('/tmp/rg/report.json'))['time_s'])" | tee -a "$O/run.log"
 ENGRAVE_B=$b LABEL_B=b timeout 200 bash scripts/gpu-call-speed.sh bench > "$O/bench-stage.log" 2>&1
 grep -E "==|steady|iterations|ms" /tmp/gpu-out/bench.log | head -60 | tee "$O/bench.log"
 printf 'move 5 0 0\nsolve\nmove 5 0 0\nsolve\nmove -10 0 0\nsolve cold\nquit\n' |
