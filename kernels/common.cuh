@@ -374,60 +374,43 @@ __device__ inline double field_value(const Obstacle& o, const double* x, double*
 // DistanceField::segment_min_below of la-lb (the field's frame) and
 // `threshold`: of n = max(2, ceil(|lb - la| / (2 cell)) + 1) evenly spaced
 // samples (ends included), the first with the smallest value, among those
-// below the threshold. A segment far from the solid's box, or whose middle
-// sample is far above the threshold, reads no other sample; the far end is
-// read first, and samples that cannot be below the best so far (the
-// threshold until one is) are skipped (the field changes by at most
-// 1 + sqrt 3 per metre). Returns the sample's parameter s, or -1 where none
-// is below.
+// below the threshold. A segment far from the solid's box reads no sample;
+// samples that cannot be below the threshold are skipped (the field
+// changes by at most 1 + sqrt 3 per metre). Returns the sample's parameter
+// s, or -1 where none is below.
 __device__ inline double field_segment_min_below(const Obstacle& o, const double* la, const double* lb,
                                                  double threshold) {
-    double d[3], mid[3], outside[3];
+    double d[3], outside[3];
     for (int k = 0; k < 3; ++k) {
         d[k] = lb[k] - la[k];
-        mid[k] = (la[k] + lb[k]) * 0.5;
-        outside[k] = fmax(fmax(o.solid_lo[k] - mid[k], mid[k] - o.solid_hi[k]), 0.0);
+        double mid = (la[k] + lb[k]) * 0.5;
+        outside[k] = fmax(fmax(o.solid_lo[k] - mid, mid - o.solid_hi[k]), 0.0);
     }
     const double length = norm3(d);
-    const double steepest = 1.0 + 1.7320508075688772;
     // Outside the solid's box the field is never below the distance to the box by more than
     // sqrt 3 / 2 cells (inside the box it can be: a negative threshold).
     const double apart = norm3(outside) - 0.5 * length;
     if (apart > 0.0 && apart - 0.8660254037844386 * o.cell >= threshold) return -1.0;
-    // Every sample lies within half the length of the middle.
-    if (field_value(o, mid, nullptr) - steepest * 0.5 * length >= threshold) return -1.0;
     double steps = ceil(length / (2.0 * o.cell));  // SAMPLE_CELLS = 2 cells apart
     long n = steps > 0.0 ? (long)fmin(steps, 1e15) + 1 : 1;  // Rust's saturating `as usize` (NaN: 0)
     if (n < 2) n = 2;
     const double last = (double)(n - 1), step = length / last;
-    auto sample = [&](long i) {
+    const double steepest = 1.0 + 1.7320508075688772;
+    long best = -1;
+    double best_value = 0.0;
+    for (long i = 0; i < n;) {
         double x[3], s = (double)i / last;
         for (int k = 0; k < 3; ++k) x[k] = la[k] + d[k] * s;
-        return field_value(o, x, nullptr);
-    };
-    // The far end first (a tool standing on the part: its tip).
-    const long h = n - 1;
-    const double lead = sample(h);
-    long best = lead < threshold ? h : -1;
-    double best_value = lead;
-    for (long i = 0; i < n;) {
-        if (i == h) {
-            i += 1;
-            continue;
-        }
-        const double v = sample(i);
-        // The first-read sample is ahead of the scan: one equal to it comes first.
-        const bool ahead = best > i;
-        const double limit = best >= 0 ? best_value : threshold;
-        if (v < limit || (ahead && v == limit)) {
-            best = i;
-            best_value = v;
+        double v = field_value(o, x, nullptr);
+        if (v < threshold) {
+            if (best < 0 || v < best_value) {
+                best = i;
+                best_value = v;
+            }
             i += 1;
         } else {
             if (!(step > 0.0)) break;  // the CPU's skip of infinity
-            // Samples skipped are surely at or above the limit (above it while the best is ahead).
-            double room = (v - limit) / (steepest * step);
-            double skip = clamp_to(ahead ? ceil(room) - 1.0 : room, 0.0, (double)n);
+            double skip = clamp_to((v - threshold) / (steepest * step), 0.0, (double)n);
             i += 1 + (skip >= 0.0 ? (long)skip : 0);  // truncation; NaN: 0
         }
     }
