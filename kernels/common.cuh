@@ -45,7 +45,8 @@ struct Obstacle {
 #define OTHER_OBSTACLE 1
 
 struct ClearancePair {
-    int capsule, other_kind, other, pad;
+    int capsule, other_kind, other;
+    int at_part;  // a tool capsule against the part (Clearance::works_at_part)
     double margin;
 };
 
@@ -530,20 +531,19 @@ __device__ inline double hinge(double d, double m, double* slope) {
     return 0.5 * m - d;
 }
 
-// Clearance::visit with cutoff = each pair's margin: f(pair, clearance,
-// gradient[NDOF]) for every pair below its margin, in pair order, with the
-// gradient where GRADIENT (else null); pairs surely beyond are skipped at
-// the cost of a bound. Each capsule's world ends are computed when a pair
-// needs them.
-template <bool GRADIENT, class F>
-__device__ inline void clearance_visit(const Params& p, const Links& l, F&& f) {
+// Clearance::visit: f(pair, clearance, gradient[NDOF]) for every pair below
+// its cutoff(pair), in pair order, with the gradient where GRADIENT (else
+// null); pairs surely beyond are skipped at the cost of a bound. Each
+// capsule's world ends are computed when a pair needs them.
+template <bool GRADIENT, class C, class F>
+__device__ inline void clearance_visit(const Params& p, const Links& l, C&& cutoff, F&& f) {
     for (int k = 0; k < p.n_pairs; ++k) {
         const ClearancePair pair = p.pairs[k];
         const Capsule& capsule = p.capsules[pair.capsule];
         double a[3], b[3];
         link_point(l, capsule.frame, capsule.a, a);
         link_point(l, capsule.frame, capsule.b, b);
-        const double limit = pair.margin;
+        const double limit = cutoff(k);
         double clearance, gradient[NDOF];
         if (pair.other_kind == OTHER_OBSTACLE) {
             double value, point[3], n[3];
@@ -600,7 +600,7 @@ __device__ inline void clearance_visit(const Params& p, const Links& l, F&& f) {
 // Clearance::cost: 1/2 sum (w h)^2 of one configuration.
 __device__ inline double clearance_cost(const Params& p, const Links& l) {
     double cost = 0.0;
-    clearance_visit<false>(p, l, [&](int k, double clearance, const double*) {
+    clearance_visit<false>(p, l, [&](int k) { return p.pairs[k].margin; }, [&](int k, double clearance, const double*) {
         double slope, h = hinge(clearance, p.pairs[k].margin, &slope);
         cost += 0.5 * p.w_collision * p.w_collision * h * h;
     });
@@ -611,7 +611,7 @@ __device__ inline double clearance_cost(const Params& p, const Links& l) {
 // g += w^2 h row^T.
 __device__ inline void clearance_system(const Params& p, const Links& l, double* h, double* g) {
     const double w2 = p.w_collision * p.w_collision;
-    clearance_visit<true>(p, l, [&](int k, double clearance, const double* gradient) {
+    clearance_visit<true>(p, l, [&](int k) { return p.pairs[k].margin; }, [&](int k, double clearance, const double* gradient) {
         double slope, value = hinge(clearance, p.pairs[k].margin, &slope);
         double row[NDOF];
 #pragma unroll

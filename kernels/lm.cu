@@ -383,3 +383,41 @@ extern "C" __global__ void per_frame(Params p, const double* seed, int iteration
     }
     cost[b] = total;
 }
+
+// Every frame's closest approaches up to `cap` (src/problem/approach.rs,
+// what the verdict and clearance.png report): the smallest clearance and its
+// pair, the pair deepest inside its margin and the map's value, each pair
+// visited in order below what could still change them (Clearance::telling,
+// take_in). One thread per frame of q (B*T*N).
+struct Approach {
+    double min, inside, map;
+    int pair, inside_pair;  // -1: none
+};
+
+extern "C" __global__ void approaches(Params p, const double* q, double cap, Approach* out) {
+    long index = (long)blockIdx.x * blockDim.x + threadIdx.x;
+    if (index >= (long)p.batch * p.frames) return;
+    Tool tool;
+    Links links;
+    forward(p, q + index * NDOF, tool, false, &links);
+    Approach a{cap, 0.0, cap, -1, -1};
+    auto telling = [&](int k) {
+        const ClearancePair& pair = p.pairs[k];
+        double map = pair.at_part ? fmin(a.map, pair.margin) : a.map;
+        return fmin(fmax(fmax(a.min, map), pair.margin - a.inside), cap);
+    };
+    clearance_visit<false>(p, links, telling, [&](int k, double clearance, const double*) {
+        const ClearancePair& pair = p.pairs[k];
+        if (clearance < a.min) {
+            a.min = clearance;
+            a.pair = k;
+        }
+        if (pair.margin - clearance > a.inside) {
+            a.inside = pair.margin - clearance;
+            a.inside_pair = k;
+        }
+        // The tool head works at the part: it shows only inside its margin.
+        if (!pair.at_part || clearance < pair.margin) a.map = fmin(a.map, clearance);
+    });
+    out[index] = a;
+}

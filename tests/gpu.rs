@@ -408,8 +408,42 @@ fn a_kept_solve_reloaded_for_a_moved_part_matches_a_fresh_one() {
     assert!((reloaded.final_cost - at_first.final_cost).abs() > 1e-9 * fresh.final_cost, "the move changed nothing");
 }
 
+/// The verdict's clearance measured on the card (the `approaches` kernel at
+/// the solution, no pass on the CPU) against the CPU's pass over the same
+/// joints: the sample at 288x228 with its clamp, converged.
+fn the_device_clearance_verdict_matches_the_cpus() {
+    let plan = plan("288x228", 16);
+    let s = SolveSettings { backend: Backend::Spike, device: DeviceChoice::Gpu, ..SolveSettings::default() };
+    let gpu = solve_plan(&plan, &s, &Silent).unwrap();
+    let run = gpu.gpu.as_ref().expect("ran on the GPU");
+    assert!(run.approaches_s.is_some(), "the device did not measure the approaches");
+    let (problem, _) = build_problem::<7>(&plan, &Weights::default()).unwrap();
+    let clearance = problem.clearance.as_deref().unwrap();
+    let cpu = pipeline::ClearanceVerdict::of(&problem.kin, clearance, &gpu.q, &plan.toolpath.map);
+    let device = gpu.verdict.clearance.as_ref().unwrap();
+    let gap = max_abs_diff(&device.per_frame, &cpu.per_frame);
+    println!(
+        "    device: {} (measured in {:.1} ms); cpu: {}; per-frame map gap {gap:.1e} m",
+        device.line(),
+        1e3 * run.approaches_s.unwrap(),
+        cpu.line()
+    );
+    assert!(gap <= 1e-9, "the maps differ by {gap:e} m");
+    assert!((device.min_m - cpu.min_m).abs() <= 1e-9 && (device.inside_m - cpu.inside_m).abs() <= 1e-9);
+    assert_eq!((&device.pair, &device.inside_pair), (&cpu.pair, &cpu.inside_pair));
+    assert_eq!((device.frames_colliding, device.frames), (cpu.frames_colliding, cpu.frames));
+    let below = device.frames_below_margin.abs_diff(cpu.frames_below_margin);
+    assert!(
+        below <= 2,
+        "frames inside a margin: {} on the card, {} on the CPU",
+        device.frames_below_margin,
+        cpu.frames_below_margin
+    );
+}
+
 fn main() {
-    let tests: [(&str, fn()); 12] = [
+    let tests: [(&str, fn()); 13] = [
+        ("the_device_clearance_verdict_matches_the_cpus", the_device_clearance_verdict_matches_the_cpus),
         ("a_tolerance_ends_the_replay_where_the_cpu_stops", a_tolerance_ends_the_replay_where_the_cpu_stops),
         ("random_bands_match_the_cpu_oracle", random_bands_match_the_cpu_oracle),
         ("a_non_positive_pivot_names_the_same_frame_as_the_cpu", a_non_positive_pivot_names_the_same_frame_as_the_cpu),

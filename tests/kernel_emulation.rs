@@ -23,7 +23,7 @@ use engrave::band::BlockTridiagonal;
 use engrave::config::{FixtureKeys, FixtureKind};
 use engrave::part::{Pose, Shape, Units};
 use engrave::pipeline::{Plan, PlanSettings, build_problem};
-use engrave::problem::{Other, Problem, Weights};
+use engrave::problem::{FrameApproach, Other, Problem, Weights};
 use engrave::progress::Silent;
 use engrave::solve::{self, Direct, LinearSolver, gpu::Spec};
 
@@ -76,6 +76,8 @@ struct Emulated {
     visited: f64,
     /// The clearance term alone per frame: cost, block (lower-packed), gradient.
     clearance: [Vec<f64>; 3],
+    /// The verdict's approaches per frame (the `approaches` kernel).
+    approaches: Vec<FrameApproach>,
     /// pcg's solutions (cg_fused, cg_* steps, cg_fused warm) and the warm start's steps.
     pcg: Option<[Vec<f64>; 4]>,
 }
@@ -130,8 +132,13 @@ fn run_driver(exe: &Path, dir: &Path, problem: &Problem<7>, q: &[f64], lambda: f
     };
     let (g, h_diag, diag, lower, cost, visited) = (take(), take(), take(), take(), take(), take()[0]);
     let clearance = [take(), take(), take()];
+    let index = |v: f64| (v >= 0.0).then_some(v as usize);
+    let approaches = take()
+        .chunks_exact(5)
+        .map(|a| FrameApproach { min: a[0], inside: a[1], map: a[2], pair: index(a[3]), inside_pair: index(a[4]) })
+        .collect();
     let pcg = pcg.then(|| [take(), take(), take(), take()]);
-    Emulated { g, h_diag, diag, lower, cost, visited, clearance, pcg }
+    Emulated { g, h_diag, diag, lower, cost, visited, clearance, approaches, pcg }
 }
 
 /// The CPU's band, gradient, diag(H) and cost of `problem` at `q`.
@@ -333,6 +340,21 @@ fn clearance_kernels_match_the_cpu(exe: &Path, spec: Spec, dir: &Path) {
         );
         assert!(entries <= 1e-9, "clearance term, {what}: differs from the CPU's by {entries:e} of an entry");
     }
+    // The verdict's approaches: the same pairs, the same values.
+    let cpu_approaches = c.approaches(&problem.kin, &q);
+    let inside = cpu_approaches.iter().filter(|a| a.inside_pair.is_some()).count();
+    let within = cpu_approaches.iter().filter(|a| a.pair.is_some()).count();
+    println!("approaches: {within} of {} frames with a pair within the cap, {inside} inside a margin", q.len() / 7);
+    assert!(inside >= 20 && within >= 20, "too few frames near anything: the comparison would prove little");
+    for (f, (device, cpu)) in emulated.approaches.iter().zip(&cpu_approaches).enumerate() {
+        assert_eq!((device.pair, device.inside_pair), (cpu.pair, cpu.inside_pair), "approaches of frame {f}");
+        for (what, a, b) in
+            [("min", device.min, cpu.min), ("inside", device.inside, cpu.inside), ("map", device.map, cpu.map)]
+        {
+            assert!((a - b).abs() <= 1e-12, "approaches of frame {f}: {what} {a} on the device, {b} on the CPU");
+        }
+    }
+    assert_eq!(emulated.approaches.len(), cpu_approaches.len());
     // Without it, the kernels visit nothing.
     let bare = without_clearance(&problem);
     let emulated_bare = run_driver(exe, dir, &bare, &q, 1e-3, false);

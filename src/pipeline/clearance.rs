@@ -2,20 +2,15 @@
 //! whole program: the verdict's clearance part and the per-frame values
 //! that clearance.png draws.
 
-use std::cell::Cell;
-
-use nalgebra::SVector;
-use rayon::prelude::*;
 use serde::Serialize;
 
 use super::verdict::Pixel;
-use crate::problem::{Clearance, Pair, PairTrack};
+use crate::problem::{APPROACH_CAP_M, Clearance, FrameApproach};
 use crate::robot::Kinematics;
 use crate::toolpath::FrameMap;
 
-/// Clearances above this are reported as "at least": the pairs beyond it
-/// are skipped, which keeps a million-frame check fast.
-pub const CLEARANCE_CAP_M: f64 = 0.1;
+/// Clearances above this are reported as "at least".
+pub const CLEARANCE_CAP_M: f64 = APPROACH_CAP_M;
 
 /// The closest approach over the program.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -46,65 +41,14 @@ pub struct ClearanceVerdict {
     pub per_frame: Vec<f64>,
 }
 
-/// One frame's closest approach.
-#[derive(Clone, Copy)]
-struct FrameClearance {
-    min: f64,
-    pair: Option<usize>,
-    /// The deepest a pair is inside its margin (0 if none), and which.
-    inside: (f64, Option<usize>),
-    map: f64,
-}
-
-/// Frames a pass of the check carries bounds along.
-const PASS_FRAMES: usize = 2048;
-
-/// One frame of a pass: the pairs that could still change the frame's
-/// minimum, its map value or its deepest margin (the same values as every
-/// pair visited to the cap, found sooner).
-fn frame_clearance<const N: usize>(
-    kin: &Kinematics<N>,
-    clearance: &Clearance,
-    qf: &[f64],
-    track: &mut PairTrack,
-) -> FrameClearance {
-    let body = kin.point_axis_body(&SVector::from_column_slice(qf)).2;
-    let frame =
-        Cell::new(FrameClearance { min: CLEARANCE_CAP_M, pair: None, inside: (0.0, None), map: CLEARANCE_CAP_M });
-    let telling = |pair: &Pair| {
-        let f = frame.get();
-        let map = if clearance.works_at_part(pair) { f.map.min(pair.margin) } else { f.map };
-        f.min.max(map).max(pair.margin - f.inside.0).min(CLEARANCE_CAP_M)
-    };
-    clearance.visit_tracked::<N, false>(&body, telling, Some(track), |s| {
-        let pair = &clearance.pairs[s.pair];
-        let mut f = frame.get();
-        if s.clearance < f.min {
-            (f.min, f.pair) = (s.clearance, Some(s.pair));
-        }
-        if pair.margin - s.clearance > f.inside.0 {
-            f.inside = (pair.margin - s.clearance, Some(s.pair));
-        }
-        // The tool head works at the part: it shows only inside its margin.
-        if !clearance.works_at_part(pair) || s.clearance < pair.margin {
-            f.map = f.map.min(s.clearance);
-        }
-        frame.set(f);
-    });
-    frame.into_inner()
-}
-
 impl ClearanceVerdict {
-    /// Checks every frame of `q` (frames x N).
+    /// Checks every frame of `q` (frames x N) on the CPU.
     pub fn of<const N: usize>(kin: &Kinematics<N>, clearance: &Clearance, q: &[f64], map: &FrameMap) -> Self {
-        // Runs of consecutive frames, each pass carrying its pairs' bounds.
-        let per: Vec<FrameClearance> = q
-            .par_chunks(N * PASS_FRAMES)
-            .flat_map_iter(|run| {
-                let mut track = PairTrack::new(clearance.pairs.len());
-                run.chunks_exact(N).map(move |qf| frame_clearance(kin, clearance, qf, &mut track))
-            })
-            .collect();
+        Self::from_approaches(clearance, &clearance.approaches(kin, q), map)
+    }
+
+    /// The verdict of every frame's approaches (measured here or on the device).
+    pub fn from_approaches(clearance: &Clearance, per: &[FrameApproach], map: &FrameMap) -> Self {
         let (mut best, mut at) = (CLEARANCE_CAP_M, None);
         let (mut deepest, mut deepest_at) = (0.0, None);
         for (f, c) in per.iter().enumerate() {
@@ -112,8 +56,8 @@ impl ClearanceVerdict {
                 best = c.min;
                 at = Some((f, c.pair));
             }
-            if c.inside.0 > deepest {
-                (deepest, deepest_at) = (c.inside.0, Some((f, c.inside.1)));
+            if c.inside > deepest {
+                (deepest, deepest_at) = (c.inside, Some((f, c.inside_pair)));
             }
         }
         let frames_colliding = per.iter().filter(|c| c.min.is_nan() || c.min < 0.0).count();
@@ -125,12 +69,12 @@ impl ClearanceVerdict {
             inside_m: deepest,
             inside_pair: deepest_at.and_then(|(_, p)| p).map(|p| clearance.pair_name(p)),
             inside_pixel: Pixel::of(map, deepest_at.map_or(0, |(f, _)| f)),
-            frames_below_margin: per.iter().filter(|c| c.inside.1.is_some()).count(),
+            frames_below_margin: per.iter().filter(|c| c.inside_pair.is_some()).count(),
             frames_colliding,
             frames: per.len(),
             cap_m: CLEARANCE_CAP_M,
             margin_m: clearance.pairs.iter().map(|p| p.margin).fold(f64::INFINITY, f64::min),
-            per_frame: per.into_iter().map(|c| c.map).collect(),
+            per_frame: per.iter().map(|c| c.map).collect(),
         }
     }
 

@@ -259,7 +259,12 @@ fn solve_fixed<const N: usize>(
         let start = std::time::Instant::now();
         // The clearance check is parallel; the others are partly serial and run beside it.
         let (clearance, (Evaluation { metrics, tracking }, limits)) = rayon::join(
-            || problem.clearance.as_ref().map(|c| ClearanceVerdict::of(&problem.kin, c, &out.q, &map)),
+            || {
+                problem.clearance.as_ref().map(|c| match &out.approaches {
+                    Some(measured) => ClearanceVerdict::from_approaches(c, measured, &map),
+                    None => ClearanceVerdict::of(&problem.kin, c, &out.q, &map),
+                })
+            },
             || {
                 rayon::join(
                     || evaluate_trajectory(&problem, &plan.chain, &out.q, 0, &map, settings.tolerance),

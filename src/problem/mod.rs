@@ -2,11 +2,13 @@
 //! residuals, their cost, and the Gauss-Newton system assembled straight
 //! into the reblocked block-tridiagonal band (no global Jacobian).
 
+mod approach;
 mod clearance;
 mod clearance_memo;
 mod clearance_track;
 mod weights;
 
+pub use approach::{APPROACH_CAP_M, FrameApproach};
 pub use clearance::{Clearance, MAX_CAPSULES, Margins, Other, Pair, PairState, TooManyCapsules, hinge};
 pub use clearance_track::PairTrack;
 pub use weights::{WeightError, Weights};

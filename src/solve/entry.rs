@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use super::gpu::{DeviceSolve, Gpu, GpuError, GpuSettings, KeptSolve};
 use super::{ITERATIONS_PER_FRAME, LinearSolver, LmReport, LmSettings, SolveError};
-use crate::problem::Problem;
+use crate::problem::{FrameApproach, Problem};
 use crate::progress::Progress;
 use crate::toolpath::FrameMap;
 
@@ -78,6 +78,8 @@ pub struct GpuRun {
     /// The device solve was a kept one, reloaded with this problem (`cold_s`
     /// is then the reload, run and read-back).
     pub reused: bool,
+    /// Measuring every frame's closest approaches at the solution (one trajectory with clearance).
+    pub approaches_s: Option<f64>,
 }
 
 impl GpuRun {
@@ -95,6 +97,7 @@ impl GpuRun {
             cg_iterations: None,
             spike_segments: None,
             reused: false,
+            approaches_s: None,
         }
     }
 }
@@ -117,6 +120,10 @@ pub struct SolveOutput {
     pub time_s: f64,
     /// Present when the solve ran on a GPU.
     pub gpu: Option<GpuRun>,
+    /// Every frame's closest approaches at `q`, where the device measured
+    /// them (a GPU solve of one trajectory with clearance): the verdict's
+    /// clearance without a pass on the CPU.
+    pub approaches: Option<Vec<FrameApproach>>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -173,6 +180,7 @@ pub fn solve<const N: usize>(
         Start::Joints(q) => (q, Vec::new()),
     };
     let time_init_s = clock.elapsed().as_secs_f64();
+    let mut approaches = None;
     let (q, lm, gpu) = match solver {
         Solver::Cpu(backend) => {
             let mut q = q0;
@@ -181,7 +189,8 @@ pub fn solve<const N: usize>(
         }
         Solver::Gpu { gpu, settings, replays, kept } => {
             let settings = GpuSettings { lm: *lm, ..*settings };
-            let (q, report, run) = on_gpu(gpu, problem, &q0, settings, *replays, *kept)?;
+            let (q, report, run, measured) = on_gpu(gpu, problem, &q0, settings, *replays, *kept)?;
+            approaches = measured;
             (q, report, Some(run))
         }
         Solver::PerFrame(_) => unreachable!("the per-frame baseline returned above"),
@@ -194,6 +203,7 @@ pub fn solve<const N: usize>(
         time_init_s,
         time_s: clock.elapsed().as_secs_f64(),
         gpu,
+        approaches,
     })
 }
 
@@ -220,7 +230,16 @@ fn per_frame<const N: usize>(
         }
     };
     let time_s = clock.elapsed().as_secs_f64();
-    Ok(SolveOutput { q, init: Vec::new(), lm: LmReport::default(), final_cost, time_init_s: 0.0, time_s, gpu })
+    Ok(SolveOutput {
+        q,
+        init: Vec::new(),
+        lm: LmReport::default(),
+        final_cost,
+        time_init_s: 0.0,
+        time_s,
+        gpu,
+        approaches: None,
+    })
 }
 
 /// Runs `problem` from `q0` on the GPU: compile (or cache load), cold
@@ -232,7 +251,7 @@ fn on_gpu<const N: usize>(
     settings: GpuSettings,
     replays: Option<Replays>,
     kept: Option<&KeptSolve>,
-) -> Result<(Vec<f64>, LmReport, GpuRun), GpuError> {
+) -> Result<(Vec<f64>, LmReport, GpuRun, Option<Vec<FrameApproach>>), GpuError> {
     let cold = Instant::now();
     let reloaded = match kept.and_then(|k| k.take::<N>(&settings)) {
         Some(mut solve) => solve.reload(problem, q0)?.then_some(solve),
@@ -249,6 +268,12 @@ fn on_gpu<const N: usize>(
     let mut q = vec![0.0; q0.len()];
     let report = solve.read(&mut q)?;
     let cold_s = cold.elapsed().as_secs_f64() - compile.seconds;
+    let measuring = Instant::now();
+    let approaches = match problem.batch() {
+        1 => solve.approaches()?,
+        _ => None,
+    };
+    let approaches_s = approaches.as_ref().map(|_| measuring.elapsed().as_secs_f64());
     let samples = match replays {
         Some(r) if r.repeats > 0 => solve.time_replays(r.warmups, r.repeats)?,
         _ => Vec::new(),
@@ -261,12 +286,13 @@ fn on_gpu<const N: usize>(
         cg_iterations: solve.pcg_iterations()?,
         spike_segments: solve.spike_segments(),
         reused,
+        approaches_s,
         ..GpuRun::on(device, cold_s, solve.device_bytes())
     };
     if let Some(kept) = kept {
         kept.put(solve);
     }
-    Ok((q, report, run))
+    Ok((q, report, run, approaches))
 }
 
 fn median(samples: &[f64]) -> Option<f64> {

@@ -4,7 +4,8 @@
 // LM reads: the gradient, diag(H), the band composed by diag_entry /
 // lower_entry (undamped), the cost, the clearance term alone (the pairs
 // visited below their margins over all frames, and per frame its cost,
-// block and gradient), and both pcg solutions of the damped system
+// block and gradient), every frame's approaches (the verdict's kernel),
+// and both pcg solutions of the damped system
 // (A + lambda diag A) x = -g, for the test to check against the CPU's.
 // argv: input file, output file, damping lambda, and "pcg" or "systems"
 // (frame_systems and evaluate only).
@@ -92,14 +93,23 @@ int main(int argc, char** argv) {
         Tool tool;
         Links links;
         forward(p, q.data() + (size_t)f * NDOF, tool, false, &links);
-        clearance_visit<false>(p, links, [&](int, double, const double*) { visited[0] += 1.0; });
+        clearance_visit<false>(p, links, [&](int k) { return p.pairs[k].margin; }, [&](int, double, const double*) { visited[0] += 1.0; });
         c_cost[f] = clearance_cost(p, links);
         clearance_system(p, links, c_h.data() + (size_t)f * NP, c_g.data() + (size_t)f * NDOF);
     }
+    // The verdict's approaches of every frame: min, inside, map, and the two pairs (-1: none).
+    std::vector<Approach> found(frames);
+    if (p.n_pairs > 0) {
+        const unsigned agrid = (unsigned)((frames + 127) / 128);
+        launch(agrid, 128, 32, [&] { approaches(p, q.data(), 0.1, found.data()); });
+    }
+    std::vector<double> approach_values;
+    for (const Approach& a : found)
+        for (double v : {a.min, a.inside, a.map, (double)a.pair, (double)a.inside_pair}) approach_values.push_back(v);
     if (!pcg) {
         FILE* out = fopen(argv[2], "wb");
         put(out, g); put(out, hdiag); put(out, d); put(out, l); put(out, cost); put(out, visited);
-        put(out, c_cost); put(out, c_h); put(out, c_g);
+        put(out, c_cost); put(out, c_h); put(out, c_g); put(out, approach_values);
         fclose(out);
         return 0;
     }
@@ -152,7 +162,7 @@ int main(int argc, char** argv) {
     printf("cg_* kernels: %d CG steps\n", steps[0]);
     FILE* out = fopen(argv[2], "wb");
     put(out, g); put(out, hdiag); put(out, d); put(out, l); put(out, cost); put(out, visited);
-    put(out, c_cost); put(out, c_h); put(out, c_g); put(out, x); put(out, x_steps); put(out, warm); put(out, warm_steps);
+    put(out, c_cost); put(out, c_h); put(out, c_g); put(out, approach_values); put(out, x); put(out, x_steps); put(out, warm); put(out, warm_steps);
     fclose(out);
     return 0;
 }

@@ -188,8 +188,34 @@ pub struct ClearancePair {
     pub capsule: i32,
     pub other_kind: i32,
     pub other: i32,
-    pub pad: i32,
+    /// 1: a tool capsule against the part (`Clearance::works_at_part`).
+    pub at_part: i32,
     pub margin: f64,
+}
+
+/// One frame's closest approaches, as the `approaches` kernel writes them
+/// (`problem::FrameApproach`; pair indices -1 for none).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Approach {
+    pub min: f64,
+    pub inside: f64,
+    pub map: f64,
+    pub pair: i32,
+    pub inside_pair: i32,
+}
+
+impl Approach {
+    pub fn frame(&self) -> crate::problem::FrameApproach {
+        let index = |i: i32| usize::try_from(i).ok();
+        crate::problem::FrameApproach {
+            min: self.min,
+            pair: index(self.pair),
+            inside: self.inside,
+            inside_pair: index(self.inside_pair),
+            map: self.map,
+        }
+    }
 }
 
 // The sizes common.cuh's records have (tests/emulate/lm_driver.cpp checks
@@ -197,6 +223,7 @@ pub struct ClearancePair {
 const _: () = assert!(size_of::<Capsule>() == 64 && align_of::<Capsule>() == 8);
 const _: () = assert!(size_of::<Obstacle>() == 224 && align_of::<Obstacle>() == 8);
 const _: () = assert!(size_of::<ClearancePair>() == 24 && align_of::<ClearancePair>() == 8);
+const _: () = assert!(size_of::<Approach>() == 32 && align_of::<Approach>() == 8);
 const _: () = assert!(size_of::<Params<7>>() == 1728 && std::mem::offset_of!(Params<7>, n_capsules) == 1584);
 const _: () = assert!(std::mem::offset_of!(Params<7>, pairs) == 1720);
 
@@ -277,6 +304,8 @@ unsafe impl DeviceRepr for ClearancePair {}
 unsafe impl ValidAsZeroBits for Capsule {}
 unsafe impl ValidAsZeroBits for Obstacle {}
 unsafe impl ValidAsZeroBits for ClearancePair {}
+unsafe impl DeviceRepr for Approach {}
+unsafe impl ValidAsZeroBits for Approach {}
 unsafe impl DeviceRepr for crate::solve::LmRule {}
 unsafe impl DeviceRepr for LmState {}
 unsafe impl DeviceRepr for Band {}

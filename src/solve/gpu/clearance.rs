@@ -98,7 +98,8 @@ impl<'a> Records<'a> {
                     Other::Capsule(c) => (OTHER_CAPSULE, c),
                     Other::Obstacle(o) => (OTHER_OBSTACLE, o),
                 };
-                ClearancePair { capsule: p.capsule as i32, other_kind, other: other as i32, pad: 0, margin: p.margin }
+                let at_part = clearance.works_at_part(p) as i32;
+                ClearancePair { capsule: p.capsule as i32, other_kind, other: other as i32, at_part, margin: p.margin }
             })
             .collect();
         Self { capsules, obstacles, pairs, fields: shared, field_of }

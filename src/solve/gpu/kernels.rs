@@ -46,6 +46,7 @@ pub enum Kernel {
     ConvergeCheck,
     ApplyStep,
     PerFrame,
+    Approaches,
     FactorSegments,
     FactorChain,
     Combine,
@@ -66,7 +67,7 @@ pub enum Kernel {
 
 impl Kernel {
     /// Every kernel (loaded before a solve is captured as a graph).
-    pub const ALL: [Kernel; 24] = [
+    pub const ALL: [Kernel; 25] = [
         Kernel::LmReset,
         Kernel::FrameSystems,
         Kernel::Evaluate,
@@ -75,6 +76,7 @@ impl Kernel {
         Kernel::ConvergeCheck,
         Kernel::ApplyStep,
         Kernel::PerFrame,
+        Kernel::Approaches,
         Kernel::FactorSegments,
         Kernel::FactorChain,
         Kernel::Combine,
@@ -105,6 +107,7 @@ impl Kernel {
             Kernel::ConvergeCheck => ("converge_check", Lm),
             Kernel::ApplyStep => ("apply_step", Lm),
             Kernel::PerFrame => ("per_frame", Lm),
+            Kernel::Approaches => ("approaches", Lm),
             Kernel::FactorSegments => ("factor_segments", Segments),
             Kernel::FactorChain => ("factor_chain", Segments),
             Kernel::Combine => ("combine", Segments),

@@ -6,7 +6,7 @@
 use cudarc::driver::sys::{CUevent_flags, CUgraphInstantiate_flags, CUstreamCaptureMode};
 use cudarc::driver::{CudaGraph, CudaSlice, PinnedHostSlice, PushKernelArg};
 
-use super::abi::{Band, Params};
+use super::abi::{Approach, Band, Params};
 use super::arena::{Arena, ptr};
 use super::kernels::{Kernel, VECTOR_THREADS, grid, launch};
 use super::linear::{Linear, first_segment_length, segment_levels};
@@ -15,7 +15,7 @@ use super::registry::Spec;
 use super::settings::{GpuBackend, GpuSettings};
 use super::state::StateBuffers;
 use super::{Gpu, GpuError};
-use crate::problem::Problem;
+use crate::problem::{APPROACH_CAP_M, FrameApproach, Problem};
 use crate::solve::LmReport;
 
 pub(super) fn preload(gpu: &Gpu, spec: Spec) -> Result<(), GpuError> {
@@ -60,6 +60,8 @@ pub struct DeviceSolve<'g, const N: usize> {
     device_bytes: usize,
     /// Read by the graph's kernels; refilled by `reload`.
     targets: ProblemBuffers,
+    /// The kernels' parameters, pointing at `targets`.
+    params: Params<N>,
     /// The solution's way back once the solve is reloaded: page-locked, it
     /// comes back at the bus's speed, where a one-off solve would spend
     /// more on allocating it than it saves.
@@ -119,6 +121,7 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
             graphs: Vec::new(),
             device_bytes: arena.bytes,
             targets,
+            params,
             pinned: None,
         };
         gpu.stream.synchronize().map_err(GpuError::driver("upload"))?;
@@ -145,6 +148,7 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
         self.gpu.stream.memcpy_htod(q0, &mut self.buffers.q0).map_err(GpuError::driver("upload"))?;
         // The kernels' parameters are part of the captured launches.
         self.graphs = self.capture(&params)?;
+        self.params = params;
         if self.pinned.is_none() {
             // SAFETY: every value is written by read's copy before it is read.
             let pinned = unsafe { self.gpu.ctx.alloc_pinned_with_flags::<f64>(q0.len(), 0) };
@@ -338,6 +342,23 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
             }
         }
         self.state.report(self.gpu, self.batch, self.settings.lm.iterations)
+    }
+
+    /// Every frame's closest approaches at the solution (up to
+    /// [`APPROACH_CAP_M`]), measured where q is; `None` without clearance pairs.
+    pub fn approaches(&self) -> Result<Option<Vec<FrameApproach>>, GpuError> {
+        if self.params.n_pairs == 0 {
+            return Ok(None);
+        }
+        let (gpu, n) = (self.gpu, self.batch * self.frames);
+        let mut arena = Arena { gpu, bytes: 0 };
+        let out = arena.zeros::<Approach>(n)?;
+        let (pq, pout) = (ptr(gpu, &self.buffers.q), ptr(gpu, &out));
+        launch!(gpu, self.spec, Kernel::Approaches, grid(n, 128), 128, &self.params, &pq, &APPROACH_CAP_M, &pout);
+        let download = GpuError::driver("download");
+        let records = gpu.stream.clone_dtoh(&out).map_err(&download)?;
+        gpu.stream.synchronize().map_err(download)?;
+        Ok(Some(records.iter().map(Approach::frame).collect()))
     }
 
     /// Whether this solve was set up with `settings` (as asked, before the
