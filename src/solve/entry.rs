@@ -167,31 +167,41 @@ pub fn solve<const N: usize>(
         }
         return per_frame(problem, *device, progress, clock);
     }
-    let (q0, init) = match start {
-        Start::Initialize(map) => {
-            let init = super::initialize(problem, map, &problem.rest);
-            (init.clone(), init)
-        }
-        Start::Warm { map, q, init: before } => {
-            let init = super::initialize(problem, map, &problem.rest);
-            let q0 = super::warm_start::<N>(map, &init, q, before);
-            (q0, init)
-        }
-        Start::Joints(q) => (q, Vec::new()),
+    // The start on the host (on a GPU while the device is set up), and its seconds.
+    let initial = move || {
+        let (q0, init) = match start {
+            Start::Initialize(map) => {
+                let init = super::initialize(problem, map, &problem.rest);
+                (init.clone(), init)
+            }
+            Start::Warm { map, q, init: before } => {
+                let init = super::initialize(problem, map, &problem.rest);
+                let q0 = super::warm_start::<N>(map, &init, q, before);
+                (q0, init)
+            }
+            Start::Joints(q) => (q, Vec::new()),
+        };
+        (q0, init, clock.elapsed().as_secs_f64())
     };
-    let time_init_s = clock.elapsed().as_secs_f64();
     let mut approaches = None;
-    let (q, lm, gpu) = match solver {
+    let (q, init, time_init_s, lm, gpu) = match solver {
         Solver::Cpu(backend) => {
-            let mut q = q0;
+            let (mut q, init, time_init_s) = initial();
             let report = super::levenberg_marquardt(problem, &mut q, backend.as_mut(), lm, progress)?;
-            (q, report, None)
+            (q, init, time_init_s, report, None)
         }
         Solver::Gpu { gpu, settings, replays, kept } => {
             let settings = GpuSettings { lm: *lm, ..*settings };
-            let (q, report, run, measured) = on_gpu(gpu, problem, &q0, settings, *replays, *kept)?;
+            let mut started = None;
+            // The device's part of the set-up (the solve's shape, not its start) runs beside the start.
+            let device = rayon::in_place_scope(|s| {
+                s.spawn(|_| started = Some(initial()));
+                set_up(gpu, problem, settings, *kept)
+            });
+            let (q0, init, time_init_s) = started.expect("the scope waits for the start");
+            let (q, report, run, measured) = on_gpu(gpu, device?, problem, &q0, *replays, *kept)?;
             approaches = measured;
-            (q, report, Some(run))
+            (q, init, time_init_s, report, Some(run))
         }
         Solver::PerFrame(_) => unreachable!("the per-frame baseline returned above"),
     };
@@ -242,32 +252,45 @@ fn per_frame<const N: usize>(
     })
 }
 
-/// Runs `problem` from `q0` on the GPU: compile (or cache load), cold
-/// solve, then the warm replays asked for.
-fn on_gpu<const N: usize>(
+/// A device solve of `problem`'s shape: the kept one reloaded where it
+/// fits, else a new one; whether it was reused, and the seconds it took.
+fn set_up<const N: usize>(
     device: &'static Gpu,
     problem: &Problem<N>,
-    q0: &[f64],
     settings: GpuSettings,
+    kept: Option<&KeptSolve>,
+) -> Result<(DeviceSolve<'static, N>, bool, f64), GpuError> {
+    let clock = Instant::now();
+    let reloaded = match kept.and_then(|k| k.take::<N>(&settings)) {
+        Some(mut solve) => solve.reload(problem)?.then_some(solve),
+        None => None,
+    };
+    let reused = reloaded.is_some();
+    let solve = match reloaded {
+        Some(solve) => solve,
+        None => DeviceSolve::prepare(device, problem, settings)?,
+    };
+    Ok((solve, reused, clock.elapsed().as_secs_f64()))
+}
+
+/// Runs the set-up device solve from `q0`, then the warm replays asked
+/// for; the approaches at the solution where there is one trajectory.
+fn on_gpu<const N: usize>(
+    device: &'static Gpu,
+    (mut solve, reused, set_up_s): (DeviceSolve<'static, N>, bool, f64),
+    problem: &Problem<N>,
+    q0: &[f64],
     replays: Option<Replays>,
     kept: Option<&KeptSolve>,
 ) -> Result<(Vec<f64>, LmReport, GpuRun, Option<Vec<FrameApproach>>), GpuError> {
     let cold = Instant::now();
-    let reloaded = match kept.and_then(|k| k.take::<N>(&settings)) {
-        Some(mut solve) => solve.reload(problem, q0)?.then_some(solve),
-        None => None,
-    };
-    let reused = reloaded.is_some();
-    let mut solve = match reloaded {
-        Some(solve) => solve,
-        None => DeviceSolve::new(device, problem, q0, settings)?,
-    };
     // A reused solve compiled nothing (the registry's stats are of the first load).
     let compile = if reused { Default::default() } else { device.compile_stats(solve.spec()).unwrap_or_default() };
+    solve.start_from(q0)?;
     solve.run()?;
     let mut q = vec![0.0; q0.len()];
     let report = solve.read(&mut q)?;
-    let cold_s = cold.elapsed().as_secs_f64() - compile.seconds;
+    let cold_s = set_up_s + cold.elapsed().as_secs_f64() - compile.seconds;
     let measuring = Instant::now();
     let approaches = match problem.batch() {
         1 => solve.approaches()?,

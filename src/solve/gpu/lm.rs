@@ -72,6 +72,14 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
     /// Prepares the solve of `problem` from `q0` (B*T*N, frame-major).
     /// Settings out of range are an error ([`GpuSettings::validate`]).
     pub fn new(gpu: &'g Gpu, problem: &Problem<N>, q0: &[f64], settings: GpuSettings) -> Result<Self, GpuError> {
+        let mut solve = Self::prepare(gpu, problem, settings)?;
+        solve.start_from(q0)?;
+        Ok(solve)
+    }
+
+    /// [`Self::new`] but for the start, which [`Self::start_from`] gives
+    /// (so that the device is set up while the host computes it).
+    pub fn prepare(gpu: &'g Gpu, problem: &Problem<N>, settings: GpuSettings) -> Result<Self, GpuError> {
         settings.validate()?;
         let spec = spec_of(problem, settings.single)?;
         preload(gpu, spec)?;
@@ -97,8 +105,8 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
         let np = N * (N + 1) / 2;
         let eval_blocks = frames.div_ceil(VECTOR_THREADS as usize);
         let buffers = LmBuffers {
-            q0: arena.upload(q0)?,
-            q: arena.zeros::<f64>(q0.len())?,
+            q0: arena.zeros::<f64>(batch * frames * N)?,
+            q: arena.zeros::<f64>(batch * frames * N)?,
             delta: arena.zeros::<f64>(batch * dim)?,
             gradient: arena.zeros::<f64>(batch * dim)?,
             h_diag: arena.zeros::<f64>(batch * dim)?,
@@ -129,15 +137,21 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
         Ok(solve)
     }
 
-    /// Points this solve at `problem` from `q0` where the problem has the
-    /// shape it was set up for (a re-posed part: the same frames, pairs and
-    /// fields), uploading its targets into the buffers and capturing the
-    /// graphs again; false, with the solve unchanged, where it does not fit.
-    pub fn reload(&mut self, problem: &Problem<N>, q0: &[f64]) -> Result<bool, GpuError> {
+    /// The start of the next solve: q0 (B*T*N, frame-major), uploaded.
+    pub fn start_from(&mut self, q0: &[f64]) -> Result<(), GpuError> {
+        assert_eq!(q0.len(), self.batch * self.frames * N, "a start of another shape than the solve's");
+        self.gpu.stream.memcpy_htod(q0, &mut self.buffers.q0).map_err(GpuError::driver("upload"))
+    }
+
+    /// Points this solve at `problem` where the problem has the shape it
+    /// was set up for (a re-posed part: the same frames, pairs and fields),
+    /// uploading its targets into the buffers and capturing the graphs
+    /// again; false, with the solve unchanged, where it does not fit. The
+    /// start follows with [`Self::start_from`].
+    pub fn reload(&mut self, problem: &Problem<N>) -> Result<bool, GpuError> {
         let fits = spec_of(problem, self.settings.single)? == self.spec
             && problem.batch() == self.batch
-            && problem.frames() == self.frames
-            && q0.len() == self.buffers.q0.len();
+            && problem.frames() == self.frames;
         if !fits {
             return Ok(false);
         }
@@ -145,13 +159,12 @@ impl<'g, const N: usize> DeviceSolve<'g, N> {
         let Some(params) = self.targets.refill(self.gpu, problem, blocks, self.spec.m())? else {
             return Ok(false);
         };
-        self.gpu.stream.memcpy_htod(q0, &mut self.buffers.q0).map_err(GpuError::driver("upload"))?;
         // The kernels' parameters are part of the captured launches.
         self.graphs = self.capture(&params)?;
         self.params = params;
         if self.pinned.is_none() {
             // SAFETY: every value is written by read's copy before it is read.
-            let pinned = unsafe { self.gpu.ctx.alloc_pinned_with_flags::<f64>(q0.len(), 0) };
+            let pinned = unsafe { self.gpu.ctx.alloc_pinned_with_flags::<f64>(self.buffers.q0.len(), 0) };
             self.pinned = Some(pinned.map_err(GpuError::driver("page-locked allocation"))?);
         }
         Ok(true)
