@@ -7,6 +7,7 @@
 //! the pipeline reads. `tests/layers.rs` checks the arrows.
 
 pub mod band;
+pub mod cache;
 pub mod config;
 pub mod diff;
 pub mod error;

@@ -77,6 +77,10 @@ const FORBIDDEN: &[(&str, &[&str])] = &[
     ("memory", &["pipeline", "cli", "config", "problem", "solve", "report", "retime", "toolpath"]),
     ("progress", &["pipeline", "cli", "config", "problem", "solve", "report", "retime", "toolpath"]),
     ("testing", &["pipeline", "cli", "config", "problem", "solve", "report", "retime", "toolpath"]),
+    (
+        "cache",
+        &["pipeline", "cli", "config", "problem", "solve", "report", "retime", "toolpath", "part", "robot", "band"],
+    ),
     ("sample", &["pipeline", "cli", "config", "problem", "solve", "retime", "toolpath"]),
     ("pipeline", &["cli"]),
 ];

@@ -9,6 +9,7 @@ use std::path::{Path, PathBuf};
 
 use super::field::{DistanceField, FieldError, FieldKind};
 use super::mesh::Mesh;
+use crate::cache::StableHash;
 use nalgebra::Point3;
 
 /// What every cache file starts with.
@@ -31,13 +32,7 @@ impl FieldCache {
 
     /// `$ENGRAVE_FIELD_CACHE`, else `$XDG_CACHE_HOME/engrave/fields`, else `~/.cache/engrave/fields`.
     pub fn default_dir() -> Option<PathBuf> {
-        if let Some(dir) = std::env::var_os("ENGRAVE_FIELD_CACHE") {
-            return Some(PathBuf::from(dir));
-        }
-        let base = std::env::var_os("XDG_CACHE_HOME")
-            .map(PathBuf::from)
-            .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))?;
-        Some(base.join("engrave").join("fields"))
+        crate::cache::cache_dir("ENGRAVE_FIELD_CACHE", "fields")
     }
 
     /// The field of `mesh` ([`DistanceField::build`]) and whether it came
@@ -60,12 +55,9 @@ impl FieldCache {
         Ok((field, false))
     }
 
-    /// Writes `bytes` to `path` whole (a temporary file renamed) and prunes the folder.
+    /// Writes `bytes` to `path` whole and prunes the folder.
     fn store(&self, path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-        std::fs::create_dir_all(&self.dir)?;
-        let temporary = path.with_extension(format!("tmp{}", std::process::id()));
-        std::fs::write(&temporary, bytes)?;
-        std::fs::rename(&temporary, path)?;
+        crate::cache::store(path, bytes)?;
         let mut files: Vec<(std::time::SystemTime, PathBuf)> = std::fs::read_dir(&self.dir)?
             .filter_map(Result::ok)
             .map(|e| e.path())
@@ -88,27 +80,22 @@ fn kind_tag(kind: FieldKind) -> u64 {
     }
 }
 
-/// FNV-1a over the builder's source, the mesh and the settings: the same across builds and Rust versions.
+/// The builder's source, the mesh and the settings, hashed.
 fn key(mesh: &Mesh, kind: FieldKind, band: f64, cell: f64) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    let mut eat = |bytes: &[u8]| {
-        for &byte in bytes {
-            h ^= byte as u64;
-            h = h.wrapping_mul(0x0100_0000_01b3);
-        }
-    };
-    eat(MAGIC);
-    eat(include_str!("field.rs").as_bytes());
+    let mut hash = StableHash::default();
+    hash.part(MAGIC).part(include_str!("field.rs").as_bytes());
     for v in &mesh.vertices {
-        v.coords.iter().for_each(|c| eat(&c.to_le_bytes()));
+        v.coords.iter().for_each(|c| _ = hash.bytes(&c.to_le_bytes()));
     }
+    hash.part(&[]);
     for t in &mesh.triangles {
-        t.iter().for_each(|i| eat(&i.to_le_bytes()));
+        t.iter().for_each(|i| _ = hash.bytes(&i.to_le_bytes()));
     }
+    hash.part(&[]);
     for x in [kind_tag(kind), band.to_bits(), cell.to_bits()] {
-        eat(&x.to_le_bytes());
+        hash.part(&x.to_le_bytes());
     }
-    h
+    hash.finish()
 }
 
 fn encode(field: &DistanceField, key: u64) -> Vec<u8> {

@@ -186,7 +186,8 @@ impl Registry {
             module.source()
         );
         let options = self.options();
-        let key = fnv1a(&[source.as_bytes(), options.join(" ").as_bytes(), nvrtc_version().as_bytes()]);
+        let key =
+            crate::cache::stable_hash(&[source.as_bytes(), options.join(" ").as_bytes(), nvrtc_version().as_bytes()]);
         let file = self.cache_dir.as_ref().map(|d| d.join(format!("{key:016x}-{}.cubin", self.arch)));
         if let Some(cached) = file.as_ref().and_then(|f| std::fs::read(f).ok()) {
             return Ok((cached, true));
@@ -194,7 +195,7 @@ impl Registry {
         let image = compile(&source, &options, spec, module.file())?;
         if let Some(file) = file {
             // A cache we cannot write only costs the next run a compile.
-            let _ = store(&file, &image);
+            let _ = crate::cache::store(&file, &image);
         }
         Ok((image, false))
     }
@@ -228,35 +229,7 @@ fn nvrtc_version() -> String {
     format!("nvrtc {major}.{minor}")
 }
 
-fn store(file: &std::path::Path, image: &[u8]) -> std::io::Result<()> {
-    let dir = file.parent().expect("cache files live in a directory");
-    std::fs::create_dir_all(dir)?;
-    let mut tmp = tempfile::NamedTempFile::new_in(dir)?;
-    std::io::Write::write_all(&mut tmp, image)?;
-    tmp.persist(file).map(|_| ()).map_err(|e| e.error)
-}
-
 /// `ENGRAVE_KERNEL_CACHE`, else the user's cache directory.
 pub fn cache_dir() -> Option<PathBuf> {
-    if let Some(dir) = std::env::var_os("ENGRAVE_KERNEL_CACHE") {
-        return Some(PathBuf::from(dir));
-    }
-    let base = std::env::var_os("XDG_CACHE_HOME")
-        .map(PathBuf::from)
-        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))?;
-    Some(base.join("engrave").join("kernels"))
-}
-
-/// FNV-1a: a hash that stays the same across builds and Rust versions.
-fn fnv1a(parts: &[&[u8]]) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for part in parts {
-        for &byte in *part {
-            h ^= byte as u64;
-            h = h.wrapping_mul(0x0100_0000_01b3);
-        }
-        h ^= 0xff;
-        h = h.wrapping_mul(0x0100_0000_01b3);
-    }
-    h
+    crate::cache::cache_dir("ENGRAVE_KERNEL_CACHE", "kernels")
 }
