@@ -5,12 +5,12 @@
 use serde::Serialize;
 
 use super::verdict::Pixel;
-use crate::problem::{APPROACH_CAP_M, Clearance, FrameApproach};
+use crate::problem::{Clearance, FrameApproach};
 use crate::robot::Kinematics;
 use crate::toolpath::FrameMap;
 
 /// Clearances above this are reported as "at least".
-pub const CLEARANCE_CAP_M: f64 = APPROACH_CAP_M;
+pub use crate::problem::APPROACH_CAP_M as CLEARANCE_CAP_M;
 
 /// The closest approach over the program.
 #[derive(Debug, Clone, PartialEq, Serialize)]

@@ -42,13 +42,13 @@ const PASS_FRAMES: usize = 2048;
 
 impl Clearance {
     /// Below what clearance `pair` could still change `frame`'s record.
-    pub fn telling(&self, pair: &Pair, frame: &FrameApproach) -> f64 {
+    fn telling(&self, pair: &Pair, frame: &FrameApproach) -> f64 {
         let map = if self.works_at_part(pair) { frame.map.min(pair.margin) } else { frame.map };
         frame.min.max(map).max(pair.margin - frame.inside).min(APPROACH_CAP_M)
     }
 
     /// `frame` with pair `index` at `clearance` taken in.
-    pub fn take_in(&self, frame: &mut FrameApproach, index: usize, clearance: f64) {
+    fn take_in(&self, frame: &mut FrameApproach, index: usize, clearance: f64) {
         let pair = &self.pairs[index];
         if clearance < frame.min {
             (frame.min, frame.pair) = (clearance, Some(index));
