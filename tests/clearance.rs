@@ -235,7 +235,10 @@ fn a_plane_over_the_targets_stops_the_tool_head_at_the_margin() {
     let kept = solve_plan(&plate, &settings, &Silent).unwrap();
     let held = smallest(&problem, &kept.q, head_vs_plate(&problem));
     assert!(held > 0.0, "at the default weight the head stays clear of the plate: {held}");
+    // The stiff hinge settles slowly (the links through the infinite plate cost 3e12 at any
+    // start): 60 iterations leave the head 4 mm short of the margin from one start, 120 do not.
     settings.weights.collision = 3e5;
+    settings.lm.iterations = 120;
     let stiff = solve_plan(&plate, &settings, &Silent).unwrap();
     let held = smallest(&problem, &stiff.q, head_vs_plate(&problem));
     assert!((held - margin).abs() < 2e-3, "with a stiff hinge the head stops at the margin {margin}: {held}");

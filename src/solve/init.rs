@@ -82,18 +82,27 @@ fn initialize_one<const N: usize>(
             }
         }
     });
-    // Bilinear interpolation between keyframes, rows in parallel (each row's frames are its own).
+    // Interpolation between keyframes, rows in parallel (each row's frames are its own).
+    let solve_at = |row: usize, col: usize, from: SVector<f64, N>| {
+        let mut current = from;
+        solve_frame(problem, index(row, col), &mut current, 40, true);
+        current
+    };
+    let cost_at = |row: usize, col: usize, q: &SVector<f64, N>| problem.frame_cost(index(row, col), q);
+    let switches = branch_switches(layout, &rows, &cols, &key, solve_at, cost_at);
     let per_row = layout.frames_per_row();
     q[..layout.height * per_row * N].par_chunks_mut(per_row * N).enumerate().for_each(|(row, q)| {
         let origin = row * per_row;
         let (r0, r1, fr) = span(&rows, row);
+        let k = |r: usize, c: usize| key[r * cols.len() + c];
+        // Down keyframe column c: linear, or a step past the cell's switch row.
+        let down = |c: usize| match &switches[r0 * cols.len() + c] {
+            Some(s) => s.at(row, (rows[r0], k(r0, c)), (rows[r1], k(r1, c))),
+            None => k(r0, c) * (1.0 - fr) + k(r1, c) * fr,
+        };
         for col in 0..layout.width {
             let (c0, c1, fc) = span(&cols, col);
-            let k = |r: usize, c: usize| key[r * cols.len() + c];
-            let value = k(r0, c0) * ((1.0 - fr) * (1.0 - fc))
-                + k(r0, c1) * ((1.0 - fr) * fc)
-                + k(r1, c0) * (fr * (1.0 - fc))
-                + k(r1, c1) * (fr * fc);
+            let value = down(c0) * (1.0 - fc) + down(c1) * fc;
             set_frame_q(q, layout.frame(row, col) - origin, &value);
         }
         // Overscan: continue each row end linearly in joint space.
@@ -111,6 +120,109 @@ fn initialize_one<const N: usize>(
             set_frame_q(q, last + kf, &v);
         }
     });
+}
+
+/// Where two keyframes one above the other differ by this in a joint
+/// (radians, or metres for a prismatic joint), they are on different
+/// branches of the per-frame IK (the spin about the tool axis, the elbow).
+pub const BRANCH_SWITCH: f64 = 0.5;
+
+/// A branch switch between two keyframes one above the other: the upper
+/// keyframe's branch down to image row `last` (solved there: `above`), the
+/// lower's from `last + 1` (`below`).
+struct Switch<const N: usize> {
+    last: usize,
+    above: SVector<f64, N>,
+    below: SVector<f64, N>,
+}
+
+impl<const N: usize> Switch<N> {
+    /// The joints at image `row` between keyframe rows `top` (keyframe
+    /// `upper`) and `bottom` (`lower`): each branch linear to the switch.
+    fn at(
+        &self,
+        row: usize,
+        (top, upper): (usize, SVector<f64, N>),
+        (bottom, lower): (usize, SVector<f64, N>),
+    ) -> SVector<f64, N> {
+        let lerp = |a: SVector<f64, N>, b: SVector<f64, N>, from: usize, to: usize| {
+            let f = if to > from { (row - from) as f64 / (to - from) as f64 } else { 0.0 };
+            a * (1.0 - f) + b * f
+        };
+        if row > self.last {
+            lerp(self.below, lower, self.last + 1, bottom)
+        } else {
+            lerp(upper, self.above, top, self.last)
+        }
+    }
+}
+
+/// Per keyframe cell row and keyframe column (`rows` x `cols`, the last
+/// row unused): the switch where the two keyframes of that column are on
+/// different branches, else `None` (interpolated linearly). `solve_at(row,
+/// col, from)` is the per-frame IK at a pixel from a start, `cost_at(row,
+/// col, q)` its per-frame cost.
+///
+/// Blending two branches passes through the configurations between them,
+/// which an obstacle may fill (on the sample the spin beside the clamp:
+/// +0.6 and -1.0 rad, and the frames between in the clamp), and steps the
+/// joint by a sixteenth of the switch at every turnaround. A solved program
+/// switches branches between two rows instead, where they join at the row
+/// end on which the branches agree; so does this, at the join nearest the
+/// cell's middle whose end column is linear, each side continued from its
+/// keyframe to the switch. A cell whose every join switches stays linear,
+/// and so does one whose switched columns cost more per frame than blended
+/// (a start that no branch continues well, e.g. through an obstacle).
+fn branch_switches<const N: usize>(
+    layout: FrameMap,
+    rows: &[usize],
+    cols: &[usize],
+    key: &[SVector<f64, N>],
+    solve_at: impl Fn(usize, usize, SVector<f64, N>) -> SVector<f64, N> + Sync,
+    cost_at: impl Fn(usize, usize, &SVector<f64, N>) -> f64 + Sync,
+) -> Vec<Option<Switch<N>>> {
+    let width = cols.len();
+    let k = |r: usize, c: usize| key[r * width + c];
+    let apart = |r: usize, c: usize| (k(r, c) - k(r + 1, c)).amax() >= BRANCH_SWITCH;
+    let last_row = |r: usize| {
+        // Row `last` joins row `last + 1` at its end: keyframe column 0 or the last.
+        let joins_linearly = |last: usize| {
+            let ends_right = layout.frame(last, layout.width - 1) > layout.frame(last, 0);
+            !apart(r, if ends_right { width - 1 } else { 0 })
+        };
+        let (top, bottom) = (rows[r], rows[r + 1]);
+        let middle = (top + bottom) / 2;
+        (top..bottom).filter(|&last| joins_linearly(last)).min_by_key(|&last| last.abs_diff(middle))
+    };
+    let cells: Vec<(usize, usize)> = (0..rows.len().saturating_sub(1))
+        .filter_map(|r| (0..width).any(|c| apart(r, c)).then(|| last_row(r).map(|last| (r, last))).flatten())
+        .collect();
+    let switched: Vec<Vec<(usize, Switch<N>)>> = cells
+        .into_par_iter()
+        .map(|(r, last)| {
+            let (top, bottom) = (rows[r], rows[r + 1]);
+            let (mut stepped, mut blended) = (0.0, 0.0);
+            let switches: Vec<(usize, Switch<N>)> = (0..width)
+                .filter(|&c| apart(r, c))
+                .map(|c| {
+                    let (above, below) = (solve_at(last, cols[c], k(r, c)), solve_at(last + 1, cols[c], k(r + 1, c)));
+                    let switch = Switch { last, above, below };
+                    for row in top..=bottom {
+                        let f = (row - top) as f64 / (bottom - top) as f64;
+                        stepped += cost_at(row, cols[c], &switch.at(row, (top, k(r, c)), (bottom, k(r + 1, c))));
+                        blended += cost_at(row, cols[c], &(k(r, c) * (1.0 - f) + k(r + 1, c) * f));
+                    }
+                    (r * width + c, switch)
+                })
+                .collect();
+            if stepped < blended { switches } else { Vec::new() }
+        })
+        .collect();
+    let mut switches: Vec<Option<Switch<N>>> = (0..rows.len() * width).map(|_| None).collect();
+    for (at, switch) in switched.into_iter().flatten() {
+        switches[at] = Some(switch);
+    }
+    switches
 }
 
 /// A warm start on the initialization `init`: `init` plus the correction a
@@ -264,6 +376,73 @@ mod tests {
     /// 0 up to `from`, 1 from `to`, linear between.
     fn ramp(v: usize, from: usize, to: usize) -> f64 {
         ((v as f64 - from as f64) / (to - from) as f64).clamp(0.0, 1.0)
+    }
+
+    /// Keyframes of LAYOUT's grid with joint 0 from `spin(keyframe row, keyframe column)`.
+    fn keys(spin: impl Fn(usize, usize) -> f64) -> (Vec<usize>, Vec<usize>, Vec<SVector<f64, 2>>) {
+        let (rows, cols) = (grid(LAYOUT.height), grid(LAYOUT.width));
+        let key = (0..rows.len() * cols.len())
+            .map(|k| SVector::<f64, 2>::new(spin(k / cols.len(), k % cols.len()), 0.3))
+            .collect();
+        (rows, cols, key)
+    }
+
+    #[test]
+    fn a_branch_switch_steps_between_rows_that_join_where_the_branches_agree() {
+        // The spin at keyframe columns 0 and 1 (pixels 0 and 16) is +0.6 down
+        // to keyframe row 2 (pixel row 32) and -1.0 from row 3 (pixel 48) on;
+        // further right both branches are near 0.
+        let (rows, cols, key) = keys(|r, c| {
+            if c >= 2 {
+                0.01 * r as f64
+            } else if r <= 2 {
+                0.6
+            } else {
+                -1.0
+            }
+        });
+        // The per-frame IK continues a branch: it returns its start, marked by the row.
+        let solve_at =
+            |row: usize, _col: usize, from: SVector<f64, 2>| from + nalgebra::Vector2::new(0.0, 1e-3 * row as f64);
+        // Per frame, the spin costs its distance from the nearest branch.
+        let cost_at = |_row: usize, _col: usize, q: &SVector<f64, 2>| (q[0] - 0.6).abs().min((q[0] + 1.0).abs());
+        let switches = branch_switches(LAYOUT, &rows, &cols, &key, solve_at, cost_at);
+        for (k, switch) in switches.iter().enumerate() {
+            let (r, c) = (k / cols.len(), k % cols.len());
+            match switch {
+                Some(s) => {
+                    assert!(r == 2 && c < 2, "keyframe row {r}, column {c}");
+                    // Row 40 is the middle, and even rows end on the right, where the branches agree.
+                    assert_eq!(s.last, 40);
+                    assert_eq!(s.above, nalgebra::Vector2::new(0.6, 0.3 + 0.040));
+                    assert_eq!(s.below, nalgebra::Vector2::new(-1.0, 0.3 + 0.041));
+                }
+                None => assert!(!(r == 2 && c < 2), "keyframe row {r}, column {c} should switch"),
+            }
+        }
+        // Where the frames between favour the blend (e.g. an obstacle on both branches), it stays linear.
+        let between = |_row: usize, _col: usize, q: &SVector<f64, 2>| (q[0] + 0.2).abs();
+        assert!(branch_switches(LAYOUT, &rows, &cols, &key, solve_at, between).iter().all(Option::is_none));
+        // Where the branches differ at both row ends, no join is smooth: linear.
+        let (rows, cols, key) = keys(|r, _| if r <= 2 { 0.6 } else { -1.0 });
+        assert!(branch_switches(LAYOUT, &rows, &cols, &key, solve_at, cost_at).iter().all(Option::is_none));
+        // An odd row joins the next on the left: with the branches apart on the right, the switch row is odd.
+        let (rows, cols, key) = keys(|r, c| {
+            if c + 2 < cols_len() {
+                0.01 * r as f64
+            } else if r <= 2 {
+                0.6
+            } else {
+                -1.0
+            }
+        });
+        let lasts: Vec<usize> =
+            branch_switches(LAYOUT, &rows, &cols, &key, solve_at, cost_at).iter().flatten().map(|s| s.last).collect();
+        assert!(!lasts.is_empty() && lasts.iter().all(|&last| last % 2 == 1 && last.abs_diff(40) == 1), "{lasts:?}");
+    }
+
+    fn cols_len() -> usize {
+        grid(LAYOUT.width).len()
     }
 
     #[test]
