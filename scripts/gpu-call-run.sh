@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # One device call for the main job's speed (run there after scripts/gpu-build.sh
 # here, carrying .gpu): the GPU tests, then `run --device gpu` on the sample
-# three times alternating with a second build (ENGRAVE_B, default
+# ROUNDS (default 3) times alternating with a second build (ENGRAVE_B, default
 # .gpu/base/engrave), each run's report.json time_s and clearance printed and
 # kept, the kernels' steady times (scripts/gpu-call-speed.sh bench) and the
 # repose sequence. Results to $OUT (run.log, tests.log, repose.log, report-*.json).
@@ -13,14 +13,14 @@ a=./.gpu/engrave; b=${ENGRAVE_B:-.gpu/base/engrave}
 nvidia-smi --query-gpu=name,driver_version --format=csv,noheader | tee "$O/card.txt"
 for e in $a $b; do timeout 60 $e run --device gpu --raster 96x76 --out /tmp/warm -q; done
 timeout 240 ./.gpu/gpu-tests 2>&1 | tee "$O/tests.log" | tail -22
-for i in 1 2 3; do
+for i in $(seq 1 "${ROUNDS:-3}"); do
   for e in $a $b; do
     rm -rf /tmp/rg; echo "== $e $i"
     ( time timeout 60 $e run --device gpu --out /tmp/rg -q ) 2>&1 | grep real
     python3 -c "
 import json; r=json.load(open('/tmp/rg/report.json')); t=r['time_s']
 print({k: (round(v, 3) if isinstance(v, float) else v) for k, v in t.items() if k != 'per_file'})
-print(r['clearance']); g=r['gpu']; print('approaches_s', g.get('approaches_s'), 'cold_s', g.get('cold_s'))"
+print(r['clearance']); print('iterations', r['iterations'], r['stop'], r['final_cost']); g=r['gpu']; print('approaches_s', g.get('approaches_s'), 'cold_s', g.get('cold_s'))"
     cp /tmp/rg/report.json "$O/report-$(echo $e | tr / _)-$i.json"
   done
 done 2>&1 | tee "$O/run.log"
@@ -30,5 +30,8 @@ rm -rf /tmp/rg; echo "== $a, empty field cache" | tee -a "$O/run.log"
 python3 -c "import json; print(json.load(open('/tmp/rg/report.json'))['time_s'])" | tee -a "$O/run.log"
 ENGRAVE_B=$b LABEL_B=b timeout 200 bash scripts/gpu-call-speed.sh bench > "$O/bench-stage.log" 2>&1
 grep -E "==|steady|iterations|ms" /tmp/gpu-out/bench.log | head -60 | tee "$O/bench.log"
-printf 'move 5 0 0\nsolve\nmove 5 0 0\nsolve\nmove -10 0 0\nsolve cold\nquit\n' |
-  timeout 90 $a repose --device gpu --out /tmp/repose 2>&1 | tail -14 | tee "$O/repose.log"
+for e in $a $b; do
+  echo "== $e" | tee -a "$O/repose.log"
+  printf 'move 5 0 0\nsolve\nmove 5 0 0\nsolve\nmove -10 0 0\nsolve cold\nquit\n' |
+    timeout 90 $e repose --device gpu --out /tmp/repose 2>&1 | tail -14 | tee -a "$O/repose.log"
+done
