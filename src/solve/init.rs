@@ -122,11 +122,6 @@ fn initialize_one<const N: usize>(
     });
 }
 
-/// Where two keyframes one above the other differ by this in a joint
-/// (radians, or metres for a prismatic joint), they are on different
-/// branches of the per-frame IK (the spin about the tool axis, the elbow).
-pub const BRANCH_SWITCH: f64 = 0.5;
-
 /// A branch switch between two keyframes one above the other: the upper
 /// keyframe's branch down to image row `last` (solved there: `above`), the
 /// lower's from `last + 1` (`below`).
@@ -195,7 +190,8 @@ fn branch_switches<const N: usize>(
         (top..bottom).filter(|&last| joins_linearly(last)).min_by_key(|&last| last.abs_diff(middle))
     };
     let cells: Vec<(usize, usize)> = (0..rows.len().saturating_sub(1))
-        .filter_map(|r| (0..width).any(|c| apart(r, c)).then(|| last_row(r).map(|last| (r, last))).flatten())
+        .filter(|&r| (0..width).any(|c| apart(r, c)))
+        .filter_map(|r| last_row(r).map(|last| (r, last)))
         .collect();
     let switched: Vec<Vec<(usize, Switch<N>)>> = cells
         .into_par_iter()
@@ -251,7 +247,12 @@ pub const CARRY_FULL: f64 = 0.25;
 /// A cell where either reaches this switches between branches (the spin
 /// about the tool axis, the elbow; 1.5 rad of spin on the sample): it
 /// carries none. In between, the share fades linearly.
-pub const CARRY_NONE: f64 = 0.5;
+pub const CARRY_NONE: f64 = BRANCH_SWITCH;
+
+/// Where two keyframes one above the other differ by this in a joint
+/// (radians, or metres for a prismatic joint), they are on different
+/// branches of the per-frame IK (the spin about the tool axis, the elbow).
+pub const BRANCH_SWITCH: f64 = 0.5;
 
 /// How much of a previous solve's correction (its joints `q` minus its
 /// initialization `before`) a warm start carries onto the initialization
@@ -427,8 +428,9 @@ mod tests {
         let (rows, cols, key) = keys(|r, _| if r <= 2 { 0.6 } else { -1.0 });
         assert!(branch_switches(LAYOUT, &rows, &cols, &key, solve_at, cost_at).iter().all(Option::is_none));
         // An odd row joins the next on the left: with the branches apart on the right, the switch row is odd.
+        let width = grid(LAYOUT.width).len();
         let (rows, cols, key) = keys(|r, c| {
-            if c + 2 < cols_len() {
+            if c + 2 < width {
                 0.01 * r as f64
             } else if r <= 2 {
                 0.6
@@ -439,10 +441,6 @@ mod tests {
         let lasts: Vec<usize> =
             branch_switches(LAYOUT, &rows, &cols, &key, solve_at, cost_at).iter().flatten().map(|s| s.last).collect();
         assert!(!lasts.is_empty() && lasts.iter().all(|&last| last % 2 == 1 && last.abs_diff(40) == 1), "{lasts:?}");
-    }
-
-    fn cols_len() -> usize {
-        grid(LAYOUT.width).len()
     }
 
     #[test]
