@@ -31,6 +31,11 @@ pub fn initialize<const N: usize>(problem: &Problem<N>, layout: FrameMap, seed: 
     q
 }
 
+/// a + f (b - a), in joint space.
+fn lerp<const N: usize>(a: SVector<f64, N>, b: SVector<f64, N>, f: f64) -> SVector<f64, N> {
+    a * (1.0 - f) + b * f
+}
+
 /// The keyframes below and above `v` on `grid` and where `v` lies between them (0 to 1).
 fn span(grid: &[usize], v: usize) -> (usize, usize, f64) {
     let hi = grid.partition_point(|&g| g < v).clamp(1, grid.len().max(2) - 1).min(grid.len() - 1);
@@ -98,11 +103,11 @@ fn initialize_one<const N: usize>(
         // Down keyframe column c: linear, or a step past the cell's switch row.
         let down = |c: usize| match &switches[r0 * cols.len() + c] {
             Some(s) => s.at(row, (rows[r0], k(r0, c)), (rows[r1], k(r1, c))),
-            None => k(r0, c) * (1.0 - fr) + k(r1, c) * fr,
+            None => lerp(k(r0, c), k(r1, c), fr),
         };
         for col in 0..layout.width {
             let (c0, c1, fc) = span(&cols, col);
-            let value = down(c0) * (1.0 - fc) + down(c1) * fc;
+            let value = lerp(down(c0), down(c1), fc);
             set_frame_q(q, layout.frame(row, col) - origin, &value);
         }
         // Overscan: continue each row end linearly in joint space.
@@ -140,14 +145,11 @@ impl<const N: usize> Switch<N> {
         (top, upper): (usize, SVector<f64, N>),
         (bottom, lower): (usize, SVector<f64, N>),
     ) -> SVector<f64, N> {
-        let lerp = |a: SVector<f64, N>, b: SVector<f64, N>, from: usize, to: usize| {
-            let f = if to > from { (row - from) as f64 / (to - from) as f64 } else { 0.0 };
-            a * (1.0 - f) + b * f
-        };
+        let along = |from: usize, to: usize| if to > from { (row - from) as f64 / (to - from) as f64 } else { 0.0 };
         if row > self.last {
-            lerp(self.below, lower, self.last + 1, bottom)
+            lerp(self.below, lower, along(self.last + 1, bottom))
         } else {
-            lerp(upper, self.above, top, self.last)
+            lerp(upper, self.above, along(top, self.last))
         }
     }
 }
@@ -197,21 +199,24 @@ fn branch_switches<const N: usize>(
         .into_par_iter()
         .map(|(r, last)| {
             let (top, bottom) = (rows[r], rows[r + 1]);
-            let (mut stepped, mut blended) = (0.0, 0.0);
             let switches: Vec<(usize, Switch<N>)> = (0..width)
                 .filter(|&c| apart(r, c))
                 .map(|c| {
                     let (above, below) = (solve_at(last, cols[c], k(r, c)), solve_at(last + 1, cols[c], k(r + 1, c)));
-                    let switch = Switch { last, above, below };
-                    for row in top..=bottom {
-                        let f = (row - top) as f64 / (bottom - top) as f64;
-                        stepped += cost_at(row, cols[c], &switch.at(row, (top, k(r, c)), (bottom, k(r + 1, c))));
-                        blended += cost_at(row, cols[c], &(k(r, c) * (1.0 - f) + k(r + 1, c) * f));
-                    }
-                    (r * width + c, switch)
+                    (c, Switch { last, above, below })
                 })
                 .collect();
-            if stepped < blended { switches } else { Vec::new() }
+            // The switched and the blended columns' per-frame costs over the cell's rows.
+            let (mut stepped, mut blended) = (0.0, 0.0);
+            for (c, switch) in &switches {
+                let (upper, lower) = (k(r, *c), k(r + 1, *c));
+                for row in top..=bottom {
+                    let f = (row - top) as f64 / (bottom - top) as f64;
+                    stepped += cost_at(row, cols[*c], &switch.at(row, (top, upper), (bottom, lower)));
+                    blended += cost_at(row, cols[*c], &lerp(upper, lower, f));
+                }
+            }
+            if stepped < blended { switches.into_iter().map(|(c, s)| (r * width + c, s)).collect() } else { Vec::new() }
         })
         .collect();
     let mut switches: Vec<Option<Switch<N>>> = (0..rows.len() * width).map(|_| None).collect();
